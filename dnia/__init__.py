@@ -1,0 +1,26 @@
+"""dnia: a toolkit for DNIA (Disfluent Navigational Instruction Audio).
+
+DNIA holds 500 spoken navigation instructions, each tagged LU (language
+uncertainty) or VU (vocal-tone uncertainty), with five next-step options A-E
+and a human-chosen label ("Beyond Text", TMLR 2024).
+
+The top level stays light: importing :mod:`dnia` does not import torch,
+transformers or whisperx.  ``load_dataset`` and ``list_configs`` are resolved
+lazily from :mod:`dnia.loader`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__version__ = "0.1.0"
+
+__all__ = ["__version__", "list_configs", "load_dataset"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("load_dataset", "list_configs"):
+        from dnia import loader
+
+        return getattr(loader, name)
+    raise AttributeError(f"module 'dnia' has no attribute {name!r}")

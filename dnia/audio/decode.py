@@ -1,0 +1,66 @@
+"""Decode a clip's audio to float32 with soundfile, never downmixing.
+
+``datasets`` decodes ``Audio`` columns through torchcodec and FFmpeg
+(DESIGN.md section 7).  DNIA keeps the column undecoded (``bytes`` and
+``path``) and decodes here instead, which needs neither.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import soundfile as sf
+
+from dnia.errors import AudioError
+
+
+def decode_audio_value(value: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """Decode one ``{"bytes", "path"}`` audio struct.
+
+    Returns
+    -------
+    dict or None
+        ``{"array": float32 ndarray, "sampling_rate": int, "path": str | None}``.
+        ``array`` has shape (frames,) for mono and (channels, frames) for
+        multi-channel files (the layout ``datasets`` uses); samples are in
+        [-1, 1) full scale.  ``None`` when the audio is absent.
+    """
+    if value is None:
+        return None
+    data = value.get("bytes")
+    path = value.get("path")
+    src: Any
+    if data:
+        src = io.BytesIO(data)
+    elif path:
+        src = path
+    else:
+        return None
+    try:
+        samples, sr = sf.read(src, dtype="float32", always_2d=True)
+    except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
+        raise AudioError(f"{path or '<bytes>'}: cannot decode audio ({exc})") from None
+    array = samples[:, 0].copy() if samples.shape[1] == 1 else np.ascontiguousarray(samples.T)
+    return {"array": array, "sampling_rate": int(sr), "path": path}
+
+
+def decode(example: Mapping[str, Any], column: str = "audio") -> dict[str, Any]:
+    """Return ``example`` with its audio column decoded (see :func:`decode_audio_value`).
+
+    Use on one row (``decode(ds[0])``) or as a batched ``with_transform``
+    via :func:`decode_batch`.
+    """
+    out = dict(example)
+    out[column] = decode_audio_value(example.get(column))
+    return out
+
+
+def decode_batch(batch: Mapping[str, list[Any]], column: str = "audio") -> dict[str, list[Any]]:
+    """Batched form for ``Dataset.with_transform(decode_batch)``."""
+    out = dict(batch)
+    if column in batch:
+        out[column] = [decode_audio_value(v) for v in batch[column]]
+    return out

@@ -1,0 +1,67 @@
+"""The ``dnia`` command line: a thin click layer over the library.
+
+Each command lives in its own module of this package and is imported only
+when it runs, so ``dnia --help`` and ``dnia validate`` start fast and work
+without the optional extras (whisperx, torch, transformers).  Errors the user
+can fix are printed on one line and exit 2; a check that finds problems in
+the data exits 1 (DESIGN.md section 5).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import click
+
+from dnia import __version__
+
+#: Command name -> (module, function, one-line help shown by ``dnia --help``).
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "validate": ("dnia.cli.validate", "validate", "Check a DNIA root; report every problem."),
+    "manifest": ("dnia.cli.manifest", "manifest", "Write ROOT/data_manifest.csv from the copy."),
+    "normalise": ("dnia.cli.normalise", "normalise", "Peak-normalise the audio to -2 dBFS."),
+    "split": ("dnia.cli.split", "split", "Write reproducible stratified splits."),
+    "precompute-cues": (
+        "dnia.cli.cues",
+        "precompute_cues",
+        "Align words and compute the paper's vocal cues.",
+    ),
+    "plot": ("dnia.cli.plot", "plot", "Plot a clip's waveform, loudness, pitch and cues."),
+    "export": ("dnia.cli.export", "export", "Export for other tools (hf, jsonl, lm-eval, ...)."),
+    "download": ("dnia.cli.download", "download", "Download and verify the DNIA release."),
+    "ingest": ("dnia.cli.ingest", "ingest", "Lay out a DNIA root from an archive or folder."),
+    "eval": ("dnia.cli.eval", "eval_group", "Evaluate an LLM as in the paper."),
+    "demo": ("dnia.cli.demo", "demo", "Run the main job on the embedded sample."),
+}
+
+
+class LazyGroup(click.Group):
+    """A group whose commands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module, attr, _ = COMMANDS[name]
+        return getattr(importlib.import_module(module), attr)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        # Short help from the table, so ``dnia --help`` imports no command module.
+        rows = [(name, help_) for name, (_, _, help_) in COMMANDS.items()]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="dnia")
+def main() -> None:
+    """dnia: the DNIA toolkit (Disfluent Navigational Instruction Audio, 'Beyond Text').
+
+    Exit codes: 0 clean, 1 the data failed a check, 2 usage or input error.
+    """
+
+
+if __name__ == "__main__":  # pragma: no cover - python -m dnia.cli
+    main()

@@ -1,0 +1,64 @@
+"""``dnia validate ROOT``."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from dnia.cli.common import handle_errors, jobs_option, root_argument
+
+
+@click.command("validate")
+@root_argument
+@click.option(
+    "--json",
+    "json_path",
+    type=click.Path(dir_okay=False, writable=True),
+    help="Also write the full report as JSON to this file.",
+)
+@click.option(
+    "--manifest",
+    "manifest_path",
+    type=click.Path(dir_okay=False),
+    help="Compare with this manifest instead of ROOT/data_manifest.csv "
+    "(e.g. the release manifest, data_manifest.csv in the repository).",
+)
+@click.option("--strict", is_flag=True, help="Warnings fail too (exit 1).")
+@click.option(
+    "--limit",
+    type=click.IntRange(min=1),
+    default=50,
+    show_default=True,
+    help="Findings shown in the table (the JSON has all).",
+)
+@jobs_option
+@handle_errors
+def validate(
+    root: str, json_path: str | None, manifest_path: str | None, strict: bool, limit: int, jobs: int
+) -> None:
+    """Check the DNIA root ROOT and report every problem at once; change nothing.
+
+    Reads ROOT/annotation.csv, every clip in ROOT/audio/ (decoded to the end)
+    and ROOT/data_manifest.csv where it exists.  Checks the annotation (ids,
+    LU/VU against the file name, five options with E the ask-another-person
+    fallback, labels A-E, transcriptions), the audio (present, decodable,
+    mono, one sample rate, 10-30 s, peak at -2.0 +- 0.1 dBFS as the release
+    claims, clipping, silence, NaN/Inf), the manifest (missing and extra
+    clips, checksums) and, for a 500-clip root, the paper's counts.
+
+    Exit 0 when clean (warnings allowed unless --strict), 1 when the data
+    fails a check, 2 for a usage error or an unreadable root.
+    """
+    from dnia.validate import render_summary, validate_root
+
+    report = validate_root(root, manifest=manifest_path, strict=strict, jobs=jobs)
+    click.echo(report.render(limit=limit))
+    click.echo("")
+    click.echo(render_summary(report.summary))
+    n_err, n_warn = len(report.errors), len(report.warnings)
+    verdict = "OK" if report.ok else "FAILED"
+    click.echo(f"{verdict}: {n_err} errors, {n_warn} warnings")
+    if json_path:
+        report.write_json(json_path)
+    sys.exit(report.exit_code)

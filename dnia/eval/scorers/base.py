@@ -1,0 +1,76 @@
+"""The interfaces of scorers (A-E log-probabilities) and generators (free text).
+
+A :class:`Scorer` turns prompts into the next-token log-probabilities of the
+five letters ``" A"`` .. ``" E"``; rho is their normalised distribution and
+the pick its argmax (the paper's section "Scoring Choices by Polling LLMs").
+A :class:`Generator` writes text: the reasoning stage and the LLM paraphraser
+of the adversarial attack use one.
+
+Specs name a backend and a model: ``hf:PATH_OR_NAME``, ``openai:MODEL``,
+``baseline:NAME``; :func:`dnia.eval.scorers.load_scorer` and
+:func:`dnia.eval.scorers.load_generator` resolve them.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E")
+
+
+@dataclass(frozen=True)
+class PromptItem:
+    """One prompt to score, with what a baseline or a cache needs to know.
+
+    ``prefix`` is the part of ``prompt`` shared by every item of a run (the
+    system prompt and in-context examples); ``prompt.startswith(prefix)``
+    holds, so a scorer may compute it once and reuse it.
+    """
+
+    clip_id: str
+    mode: str
+    prompt: str
+    prefix: str = ""
+    transcription: str = ""
+    choices: tuple[str, ...] = ()
+    uncertainty: str = ""
+
+
+class Scorer(ABC):
+    """Scores prompts by the next-token log-probabilities of A..E."""
+
+    spec: str = ""
+
+    @abstractmethod
+    def identity(self) -> dict[str, Any]:
+        """What identifies the scorer's outputs for the cache: backend, model, revision, dtype."""
+
+    @abstractmethod
+    def score(self, items: Sequence[PromptItem]) -> list[list[float]]:
+        """Five natural-log probabilities (A..E) per item, in order.
+
+        Raises :class:`dnia.errors.DniaError` when the backend cannot give
+        usable log-probabilities (never chance-level filler).
+        """
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release resources (threads, sessions)."""
+
+
+class Generator(ABC):
+    """Generates text (reasoning, paraphrases) deterministically (temperature 0)."""
+
+    spec: str = ""
+
+    @abstractmethod
+    def identity(self) -> dict[str, Any]:
+        """Backend, model and settings, for the reasoning cache key."""
+
+    @abstractmethod
+    def generate(
+        self, prompts: Sequence[str], *, system: str | None = None, max_new_tokens: int = 256
+    ) -> list[str]:
+        """One completion per prompt, greedy."""

@@ -1,0 +1,64 @@
+"""Run a function over many items in worker processes, in order, with a progress bar.
+
+Shared by every command that works clip by clip (validate, manifest,
+normalise, precompute-cues).  ``jobs=1`` runs in this process, which keeps
+tracebacks simple and costs no start-up; ``jobs=0`` means one per CPU core.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import TypeVar
+
+from tqdm import tqdm
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def resolve_jobs(jobs: int | None) -> int:
+    """Number of worker processes: ``None`` or 0 -> CPU cores available to us."""
+    if jobs is None or jobs <= 0:
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except AttributeError:  # pragma: no cover - not Linux
+            return max(1, os.cpu_count() or 1)
+    return jobs
+
+
+def progress(
+    iterable: Iterable[T], *, total: int | None, desc: str, enabled: bool | None = None
+) -> Iterator[T]:
+    """A tqdm bar on stderr, shown only when stderr is a terminal unless ``enabled``."""
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return iter(
+        tqdm(iterable, total=total, desc=desc, unit="clip", disable=not enabled, leave=False)
+    )
+
+
+def map_ordered(
+    fn: Callable[[T], R],
+    items: Sequence[T],
+    *,
+    jobs: int | None = 1,
+    desc: str = "clips",
+    show_progress: bool | None = None,
+) -> Iterator[R]:
+    """Yield ``fn(item)`` for each item, in order, using ``jobs`` processes.
+
+    ``fn`` must be a module-level function (it is pickled to the workers).
+    Results are yielded as soon as they are ready in order, so a caller can
+    write each one out (and resume later) without waiting for the rest.
+    """
+    n = resolve_jobs(jobs)
+    if n == 1 or len(items) <= 1:
+        yield from progress(map(fn, items), total=len(items), desc=desc, enabled=show_progress)
+        return
+    chunk = max(1, min(8, len(items) // (n * 4) or 1))
+    with ProcessPoolExecutor(max_workers=min(n, len(items))) as pool:
+        results = pool.map(fn, items, chunksize=chunk)
+        yield from progress(results, total=len(items), desc=desc, enabled=show_progress)
