@@ -1,0 +1,135 @@
+"""Build the ``clips`` table (DESIGN.md section 4) from a DNIA root.
+
+One row per annotation record: its LU/VU tag, transcription, five choices,
+answer letter and label index, the human label distribution rho* with its
+``label_source`` (see :mod:`dnia.labels`), the vote counts where a votes CSV
+was given, the facts of its audio where present, and its split where
+``derived/splits.parquet`` exists.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import pyarrow as pa
+
+from dnia.audio.facts import AudioFacts
+from dnia.errors import AnnotationError
+from dnia.labels import EPS, distribution_from_votes, majority_source, smoothed_one_hot
+from dnia.schema import table_from_rows
+from dnia.sources import ClipRecord
+
+
+def clip_rows(
+    records: Sequence[ClipRecord],
+    *,
+    facts: Mapping[str, AudioFacts | None] | None = None,
+    votes: Mapping[str, Sequence[int]] | None = None,
+    splits: Mapping[str, str] | None = None,
+    eps: float = EPS,
+    votes_file: str | Path | None = None,
+) -> list[dict]:
+    """Rows of the clips table.
+
+    Parameters
+    ----------
+    records:
+        The annotation's records.
+    facts:
+        Audio facts by clip id (``None`` where the audio is absent).
+    votes:
+        Vote counts over A..E by clip id (from :func:`dnia.labels.read_votes`).
+        A clip without votes falls back to its majority label.
+    splits:
+        Split name by clip id.
+    eps:
+        Smoothing mass for the label distribution.
+
+    Raises
+    ------
+    AnnotationError
+        When ``votes`` names a clip the annotation does not have.
+    """
+    facts = facts or {}
+    votes = votes or {}
+    splits = splits or {}
+    known = {r.clip_id for r in records}
+    unknown = sorted(set(votes) - known)
+    if unknown:
+        where = f"{votes_file}: " if votes_file else "votes: "
+        raise AnnotationError(
+            f"{where}clip id(s) {', '.join(unknown[:5])} are not in the annotation",
+            file=str(votes_file) if votes_file else None,
+        )
+    rows = []
+    for r in records:
+        counts = votes.get(r.clip_id)
+        if counts is not None:
+            dist, source = distribution_from_votes(counts, eps)
+        else:
+            dist, source = smoothed_one_hot(r.label, eps), majority_source(eps)
+        f = facts.get(r.clip_id)
+        have = f is not None and f.readable
+        rows.append(
+            {
+                "clip_id": r.clip_id,
+                "audio_name": r.audio_name,
+                "uncertainty": r.uncertainty,
+                "transcription": r.transcription,
+                "choices": list(r.choices),
+                "answer": r.answer,
+                "label": r.label,
+                "label_distribution": dist,
+                "label_source": source,
+                "votes": list(counts) if counts is not None else None,
+                "audio_sha256": f.sha256 if have else None,
+                "duration_s": f.duration_s if have else None,
+                "sample_rate": f.sample_rate if have else None,
+                "channels": f.channels if have else None,
+                "peak_dbfs": f.peak_dbfs if have else None,
+                "split": splits.get(r.clip_id),
+            }
+        )
+    return rows
+
+
+def clips_table(records: Sequence[ClipRecord], **kwargs) -> pa.Table:
+    """The clips table as Arrow (schema :data:`dnia.schema.CLIPS`); see :func:`clip_rows`."""
+    return table_from_rows("clips", clip_rows(records, **kwargs))
+
+
+def read_splits(path: str | Path) -> dict[str, str]:
+    """Split name by clip id from a ``splits`` table (``derived/splits.parquet``)."""
+    from dnia.store import read_table
+
+    table, _ = read_table(path, "splits")
+    return dict(zip(table.column("clip_id").to_pylist(), table.column("split").to_pylist()))
+
+
+def build_clips_table(
+    root: str | Path,
+    *,
+    votes_path: str | Path | None = None,
+    jobs: int | None = 1,
+    eps: float = EPS,
+) -> pa.Table:
+    """The clips table of a DNIA root: annotation, audio facts, votes and splits.
+
+    Reads ``annotation.csv`` (strictly), measures every clip present in
+    ``audio/``, reads ``votes_path`` (``clip_id,annotator,choice``) if given
+    and ``derived/splits.parquet`` if it exists.
+    """
+    from dnia.labels import read_votes
+    from dnia.manifest import measure_root
+    from dnia.root import open_root
+
+    r = open_root(root)
+    records = r.records()
+    facts = measure_root(r, records, jobs=jobs)
+    votes = read_votes(votes_path) if votes_path else None
+    split_path = r.derived("splits")
+    splits = read_splits(split_path) if split_path.is_file() else None
+    return clips_table(
+        records, facts=facts, votes=votes, splits=splits, eps=eps, votes_file=votes_path
+    )
