@@ -36,7 +36,9 @@ REQUIRED_COLUMNS: tuple[str, ...] = ("audio_name", "type", "transcription", "cho
 #: The release's fallback option E (the paper: 'Ask another person near you for direction').
 FALLBACK_OPTION = "Ask another person near you for direction"
 
-_OPTION_MARK = re.compile(r"^\s*([A-Ea-e])\s*[:.)]\s?", re.MULTILINE)
+# An option marker at a line start: a capital letter (or a-e) and ':', ')' or '.'.
+# Any capital counts so that a sixth option 'F: ...' is an error, not glued to E.
+_OPTION_MARK = re.compile(r"^\s*([A-Za-e])\s*[:.)]\s?", re.MULTILINE)
 
 
 @dataclass(frozen=True)

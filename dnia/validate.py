@@ -127,8 +127,8 @@ def check_audio(
     where = dict(clip_id=record.clip_id, file=rel, row=record.row)
     for check, message in facts.problems:
         report.error(check, f"{rel}: {message}", **where)
-    if not facts.readable:
-        return
+    if not facts.readable or not facts.frames:
+        return  # nothing decodable to measure: the problems above say why
     if facts.channels != 1:
         report.error(
             "audio.channels",
@@ -161,7 +161,8 @@ def check_audio(
                 **where,
             )
     lo, hi = DURATION_RANGE_S
-    if facts.duration_s is not None and not lo <= facts.duration_s <= hi:
+    truncated = any(check == "audio.truncated" for check, _ in facts.problems)
+    if facts.duration_s is not None and not truncated and not lo <= facts.duration_s <= hi:
         report.warning(
             "audio.duration",
             f"{rel}: {facts.duration_s:.2f} s; the paper's clips last {lo:g}-{hi:g} s",
@@ -324,9 +325,14 @@ def validate_root(
             )
         else:
             check_audio(report, r, f, rel[r.clip_id], target_db=target_db)
+    # Files named by a row, including rows that failed to parse (their file is
+    # not 'extra': the row is what is wrong).  Without a readable header every
+    # file would look extra, so the check is skipped then.
     named = {r.audio_name for r in records}
-    for p in root.audio_files():
-        if p.name not in named:
+    named_stems = {p.clip_id for p in ann.problems if p.clip_id}
+    header_ok = not any(_problem_check(p) == "annotation.columns" for p in ann.problems)
+    for p in root.audio_files() if header_ok else []:
+        if p.name not in named and p.stem not in named_stems:
             report.warning(
                 "audio.extra",
                 f"audio/{p.name}: no annotation row names this file",

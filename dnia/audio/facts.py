@@ -208,6 +208,8 @@ def measure_bytes(data: bytes, path: str = "<bytes>") -> AudioFacts:
         )
         facts.frames = int(samples.shape[0])
         facts.duration_s = facts.frames / facts.sample_rate
+    if samples.shape[0] == 0 and not facts.problems:
+        facts.problems.append(("audio.unreadable", "holds no samples; expected audio"))
     if not np.issubdtype(samples.dtype, np.integer):
         facts.nonfinite = int(samples.size - np.count_nonzero(np.isfinite(samples)))
     facts.peak = peak_of(samples, subtype)

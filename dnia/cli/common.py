@@ -39,8 +39,8 @@ def handle_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-#: ``ROOT`` argument: a folder that must exist (checked by the library for a clear message).
-root_argument = click.argument("root", type=click.Path(file_okay=False, path_type=str))
+#: ``ROOT`` argument: a DNIA root folder; the library checks it and names what is wrong.
+root_argument = click.argument("root", type=click.Path(path_type=str))
 
 jobs_option = click.option(
     "--jobs",
