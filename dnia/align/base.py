@@ -48,6 +48,8 @@ class Alignment:
     transcript: str | None = None
     #: Words or tokens the backend could not handle, for the report.
     notes: list[str] = field(default_factory=list)
+    #: The clip's length in seconds (the bound :func:`dnia.align.interpolate_missing` fills to).
+    duration_s: float | None = None
 
 
 class Aligner(ABC):

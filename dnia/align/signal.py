@@ -1,0 +1,78 @@
+"""The audio an aligner is given: checked, and resampled to what its model needs.
+
+Every backend takes float32 mono samples at any rate (``Aligner.align``) and
+resamples internally: Whisper and wav2vec2 models need 16 kHz float32,
+pocketsphinx 16 kHz int16.  Resampling is polyphase (scipy's
+``resample_poly``), which is exact in rate for the release's 48 kHz
+(48000 / 16000 = 3).
+"""
+
+from __future__ import annotations
+
+from math import gcd
+
+import numpy as np
+
+from dnia.errors import AudioError
+
+#: The sample rate every bundled model expects, Hz.
+MODEL_RATE = 16_000
+
+
+def check_audio(audio: np.ndarray, sample_rate: int) -> np.ndarray:
+    """Validate one clip's samples and return them as a float32 1-D array.
+
+    Parameters
+    ----------
+    audio:
+        Samples in [-1, 1), shape (frames,).  A multi-channel array is refused
+        rather than downmixed silently (DESIGN.md section 7): pass one channel.
+    sample_rate:
+        Hz, a positive integer.
+
+    Raises
+    ------
+    AudioError
+        Not 1-D, empty, non-finite samples, or a non-positive rate.
+    """
+    if isinstance(sample_rate, bool) or not isinstance(sample_rate, int | np.integer):
+        raise AudioError(f"sample_rate must be an integer number of Hz, got {sample_rate!r}")
+    if sample_rate <= 0:
+        raise AudioError(f"sample_rate must be positive, got {sample_rate}")
+    x = np.asarray(audio)
+    if x.ndim != 1:
+        raise AudioError(
+            f"audio must be mono with shape (frames,), got shape {x.shape}; "
+            "select or mix the channel you want explicitly"
+        )
+    if x.size == 0:
+        raise AudioError("audio is empty (0 frames)")
+    if not np.issubdtype(x.dtype, np.floating):
+        raise AudioError(f"audio must be floating point samples in [-1, 1), got dtype {x.dtype}")
+    x = x.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(x)):
+        raise AudioError("audio holds NaN or infinite samples")
+    return x
+
+
+def to_model_rate(audio: np.ndarray, sample_rate: int, rate: int = MODEL_RATE) -> np.ndarray:
+    """Checked samples resampled to ``rate`` Hz, float32, shape (frames * rate / sample_rate,)."""
+    x = check_audio(audio, sample_rate)
+    sample_rate = int(sample_rate)
+    if sample_rate == rate:
+        return np.ascontiguousarray(x)
+    from scipy.signal import resample_poly
+
+    g = gcd(sample_rate, rate)
+    y = resample_poly(x.astype(np.float64), rate // g, sample_rate // g)
+    return np.ascontiguousarray(y, dtype=np.float32)
+
+
+def to_int16(audio: np.ndarray) -> np.ndarray:
+    """float32 samples in [-1, 1) as int16 PCM (clipped at full scale), shape unchanged."""
+    return np.clip(np.round(audio * 32768.0), -32768, 32767).astype(np.int16)
+
+
+def duration_s(audio: np.ndarray, sample_rate: int) -> float:
+    """Length of ``audio`` in seconds."""
+    return float(len(audio)) / float(sample_rate)
