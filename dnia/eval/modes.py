@@ -1,0 +1,288 @@
+"""Evaluation modes: what a prompt holds (reasoning, which vocal cues, an attack).
+
+A mode name is read left to right::
+
+    BASE [ "[" CUE, ... "]" ] [ "{" "l=" THETA_L "," "p=" THETA_P "}" ] [ "+attack=" PARAPHRASER ]
+
+``BASE``
+    ``transcript`` (transcription only), ``reasoning`` (transcription and
+    reasoning), ``cues`` (transcription, reasoning and the vocal cue block:
+    the paper's "Ours"), ``cues-noreason`` (transcription and the cue block).
+``[CUE, ...]``
+    For ``cues`` and ``cues-noreason``: the subset of ``pitch``,
+    ``loudness``, ``duration`` kept in the cue block (the paper's Table
+    "Ablation Study").  The full subset is the bare name (``cues``); the
+    empty subset is ``reasoning`` / ``transcript``.
+``{l=..., p=...}``
+    For cue modes: the loudness and pitch lines recomputed from the
+    ``frames`` table at these thresholds (loudness on the cue table's linear
+    scale, pitch in Hz) instead of taken from the ``cues`` table (the
+    paper's "Sensitivity Study").
+``+attack=rule`` / ``+attack=llm``
+    The adversarial attack: the transcription paraphrased to sound certain by
+    the rule-based or the LLM paraphraser, and option A replaced by the
+    paraphrase (:mod:`dnia.eval.attack`).
+
+Names are canonical: cues in the paper's order (pitch, loudness, duration),
+thresholds with ``%g``.  :func:`parse_mode` accepts any order and spacing and
+returns the canonical :class:`Mode`; ``str(mode)`` is its canonical name.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from dnia.errors import DniaError
+
+#: The vocal cues, in the paper's ablation-table order.
+CUE_KINDS: tuple[str, ...] = ("pitch", "loudness", "duration")
+
+#: The paraphrasers of the adversarial attack.
+ATTACKS: tuple[str, ...] = ("rule", "llm")
+
+#: Base names and what they hold: (reasoning, cue block).
+BASES: dict[str, tuple[bool, bool]] = {
+    "transcript": (False, False),
+    "reasoning": (True, False),
+    "cues": (True, True),
+    "cues-noreason": (False, True),
+}
+
+#: The paper's three methods (Table "Winning Rate by Context and Audio Type").
+PAPER_METHODS: tuple[str, ...] = ("transcript", "reasoning", "cues")
+
+_MODE_RE = re.compile(
+    r"""^(?P<base>[a-z-]+)
+        (?:\[(?P<cues>[^\]]*)\])?
+        (?:\{(?P<thr>[^}]*)\})?
+        (?:\+attack=(?P<attack>[a-z]+))?$""",
+    re.VERBOSE,
+)
+
+
+class ModeError(DniaError):
+    """A mode name that cannot be parsed; the message says what is accepted."""
+
+
+@dataclass(frozen=True, order=True)
+class Mode:
+    """One evaluation mode.
+
+    Attributes
+    ----------
+    reasoning:
+        The prompt holds a generated reasoning ("Reasoning is: ...").
+    cues:
+        The vocal cues in the cue block, a subset of :data:`CUE_KINDS` in its
+        order; empty for no cue block.
+    thresholds:
+        ``(loudness, pitch_hz)`` to recompute the loudness and pitch lines
+        from the frames table, or ``None`` to use the cues table as it is.
+    attack:
+        ``"rule"`` or ``"llm"`` for the adversarial paraphrase, else ``None``.
+    """
+
+    reasoning: bool
+    cues: tuple[str, ...] = ()
+    thresholds: tuple[float, float] | None = None
+    attack: str | None = None
+
+    def __post_init__(self) -> None:
+        if any(c not in CUE_KINDS for c in self.cues):
+            raise ModeError(f"unknown cue(s) in {self.cues}; expected some of {list(CUE_KINDS)}")
+        ordered = tuple(c for c in CUE_KINDS if c in self.cues)
+        if ordered != self.cues:
+            object.__setattr__(self, "cues", ordered)
+        if self.thresholds is not None and not self.cues:
+            raise ModeError("thresholds apply only to modes with a cue block")
+        if self.attack is not None and self.attack not in ATTACKS:
+            raise ModeError(f"unknown attack {self.attack!r}; expected one of {list(ATTACKS)}")
+
+    @property
+    def base(self) -> str:
+        """``transcript``, ``reasoning``, ``cues`` or ``cues-noreason``."""
+        if self.cues:
+            return "cues" if self.reasoning else "cues-noreason"
+        return "reasoning" if self.reasoning else "transcript"
+
+    @property
+    def has_cues(self) -> bool:
+        """True when the prompt holds a cue block (it needs the cues table)."""
+        return bool(self.cues)
+
+    @property
+    def needs_model_output(self) -> bool:
+        """True when building the prompt needs a generator (reasoning or the LLM attack)."""
+        return self.reasoning or self.attack == "llm"
+
+    @property
+    def name(self) -> str:
+        """The canonical mode name (see the module docstring)."""
+        out = self.base
+        if self.cues and self.cues != CUE_KINDS:
+            out += "[" + ",".join(self.cues) + "]"
+        if self.thresholds is not None:
+            loud, pitch = self.thresholds
+            out += f"{{l={loud:g},p={pitch:g}}}"
+        if self.attack:
+            out += f"+attack={self.attack}"
+        return out
+
+    def clean(self) -> Mode:
+        """The same mode without the attack (what the attack's decrease is measured against)."""
+        return Mode(self.reasoning, self.cues, self.thresholds, None)
+
+    def with_attack(self, attack: str | None) -> Mode:
+        """The same mode under ``attack`` (``None`` removes it)."""
+        return Mode(self.reasoning, self.cues, self.thresholds, attack)
+
+    def with_cues(self, cues: Iterable[str]) -> Mode:
+        """The same mode with another cue subset (an empty one drops the cue block)."""
+        cues = tuple(cues)
+        return Mode(self.reasoning, cues, self.thresholds if cues else None, self.attack)
+
+    def __str__(self) -> str:
+        return self.name
+
+
+def _parse_cue_list(text: str, mode: str) -> tuple[str, ...]:
+    items = [c.strip().lower() for c in text.split(",") if c.strip()]
+    bad = [c for c in items if c not in CUE_KINDS]
+    if bad:
+        raise ModeError(
+            f"mode {mode!r}: unknown cue(s) {', '.join(bad)}; expected some of "
+            f"{', '.join(CUE_KINDS)}"
+        )
+    if len(set(items)) != len(items):
+        raise ModeError(f"mode {mode!r}: a cue is listed twice")
+    return tuple(items)
+
+
+def _parse_thresholds(text: str, mode: str) -> tuple[float, float]:
+    values: dict[str, float] = {}
+    for part in text.split(","):
+        key, sep, value = part.partition("=")
+        key = key.strip().lower()
+        if not sep or key not in ("l", "p") or key in values:
+            raise ModeError(
+                f"mode {mode!r}: thresholds must read {{l=LOUDNESS,p=PITCH_HZ}}, "
+                f"e.g. {{l=0.05,p=500}}"
+            )
+        try:
+            values[key] = float(value)
+        except ValueError:
+            raise ModeError(f"mode {mode!r}: threshold {value.strip()!r} is not a number") from None
+        if not values[key] > 0:
+            raise ModeError(f"mode {mode!r}: thresholds must be positive")
+    if set(values) != {"l", "p"}:
+        raise ModeError(f"mode {mode!r}: give both thresholds, e.g. {{l=0.05,p=500}}")
+    return values["l"], values["p"]
+
+
+def parse_mode(text: str | Mode) -> Mode:
+    """Parse one mode name (see the module docstring) into a canonical :class:`Mode`.
+
+    Raises
+    ------
+    ModeError
+        Naming the mode and what is accepted.
+    """
+    if isinstance(text, Mode):
+        return text
+    raw = str(text)
+    compact = re.sub(r"\s+", "", raw).lower()
+    m = _MODE_RE.match(compact)
+    if not m or m.group("base") not in BASES:
+        raise ModeError(
+            f"unknown mode {raw!r}; expected transcript, reasoning, cues, cues-noreason, "
+            "a cue subset such as cues[pitch,loudness] or cues-noreason[duration], "
+            "optionally {l=0.05,p=500} and +attack=rule or +attack=llm"
+        )
+    reasoning, has_block = BASES[m.group("base")]
+    cues: tuple[str, ...] = CUE_KINDS if has_block else ()
+    if m.group("cues") is not None:
+        if not has_block:
+            raise ModeError(f"mode {raw!r}: a cue subset applies to cues and cues-noreason only")
+        cues = _parse_cue_list(m.group("cues"), raw)
+    thresholds = None
+    if m.group("thr") is not None:
+        if not cues:
+            raise ModeError(f"mode {raw!r}: thresholds apply only to modes with a cue block")
+        thresholds = _parse_thresholds(m.group("thr"), raw)
+    attack = m.group("attack")
+    if attack is not None and attack not in ATTACKS:
+        raise ModeError(f"mode {raw!r}: unknown attack {attack!r}; expected rule or llm")
+    return Mode(reasoning, cues, thresholds, attack)
+
+
+def split_mode_list(text: str) -> list[str]:
+    """Split ``"transcript,cues[pitch,loudness]"`` at the commas outside brackets."""
+    parts, depth, current = [], 0, []
+    for ch in text:
+        if ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+        if ch == "," and depth == 0:
+            parts.append("".join(current))
+            current = []
+        else:
+            current.append(ch)
+    parts.append("".join(current))
+    return [p.strip() for p in parts if p.strip()]
+
+
+def parse_modes(modes: str | Mode | Sequence[str | Mode]) -> list[Mode]:
+    """Parse a comma-separated list (or a sequence) of mode names; duplicates dropped, order kept.
+
+    Raises
+    ------
+    ModeError
+        For an empty list or any unknown mode.
+    """
+    if isinstance(modes, Mode):
+        items: list[str | Mode] = [modes]
+    elif isinstance(modes, str):
+        items = list(split_mode_list(modes))
+    else:
+        items = []
+        for m in modes:
+            items.extend(split_mode_list(m) if isinstance(m, str) else [m])
+    out: list[Mode] = []
+    for item in items:
+        mode = parse_mode(item)
+        if mode not in out:
+            out.append(mode)
+    if not out:
+        raise ModeError("no mode given; expected e.g. transcript,reasoning,cues")
+    return out
+
+
+def ablation_modes() -> list[Mode]:
+    """The paper's ablation grid: every cue subset (8) without and with reasoning (16 modes).
+
+    The empty subset is ``transcript`` / ``reasoning``.  Order: without
+    reasoning first, subsets in the paper's table order.
+    """
+    subsets = [
+        (),
+        ("pitch",),
+        ("loudness",),
+        ("duration",),
+        ("pitch", "loudness"),
+        ("pitch", "duration"),
+        ("loudness", "duration"),
+        CUE_KINDS,
+    ]
+    return [Mode(reasoning, s) for reasoning in (False, True) for s in subsets]
+
+
+#: The thresholds of the paper's Table "Sensitivity Study": (loudness, pitch Hz).
+SENSITIVITY_THRESHOLDS: tuple[tuple[float, float], ...] = (
+    (0.03, 300.0),
+    (0.05, 300.0),
+    (0.03, 500.0),
+    (0.05, 500.0),
+)
