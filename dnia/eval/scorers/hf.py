@@ -1,0 +1,597 @@
+"""The ``hf:`` backend: a transformers causal LM scores A-E and generates text.
+
+Scoring (:class:`HfScorer`)
+---------------------------
+For each prompt, the natural-log probabilities of the next tokens
+``" A"`` .. ``" E"`` after the prompt: ``log_softmax`` over the whole
+vocabulary of the logits at the prompt's last position, computed in float32
+whatever the model's dtype.  This is exactly what lm-evaluation-harness
+reports as the log-likelihood of the continuation ``" A"`` for a
+``multiple_choice`` task with target delimiter ``" "``.
+
+* The letter tokens carry their leading space (as the paper's ids do), so a
+  prompt's trailing whitespace is dropped before it is tokenized; each of
+  ``" A"`` .. ``" E"`` must be a single token of the tokenizer, else a
+  :class:`DniaError` names the model and the letter's tokens.
+* The prompt is tokenized as the tokenizer does by default (its own special
+  tokens, a BOS where the tokenizer adds one), as lm-eval does.
+* Speed: the items of a call are grouped by their declared shared
+  ``prefix``; within a group the longest run of *token ids* every item
+  starts with (not the prefix string, so a merge across the boundary can
+  never change a result) is computed once, and its key/value cache is
+  reused by every item.  The rest of each prompt is batched (right-padded,
+  positions continuing after the prefix, sorted by length to waste little
+  padding), and logits are computed at the last real position of each item
+  only, under ``torch.inference_mode``.  The prefix cache of the last few
+  prefixes is kept between calls, so a runner scoring in chunks pays for a
+  prefix once.
+* ``verify`` (default on): the first item a scorer sees is also scored by a
+  plain full forward pass; if the fast path disagrees (by more than 1e-4 in
+  float32, 0.5 in 16-bit types) the scorer logs a warning and scores every
+  item by plain full passes from then on.  This guards models whose
+  positions or cache do not follow the usual conventions.
+
+Threads come from the environment (``OMP_NUM_THREADS``, torch's default)
+unless ``threads=`` is given.
+
+Generation (:class:`HfGenerator`)
+---------------------------------
+Greedy decoding (temperature 0).  Where the tokenizer has a chat template
+the prompt is the user message (and ``system`` the system message) of that
+template with the generation prompt added; otherwise the text is ``system``,
+a blank line, and the prompt.  Batches are left-padded.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections import OrderedDict
+from collections.abc import Sequence
+from typing import Any
+
+from dnia.errors import DependencyError, DniaError
+from dnia.eval.scorers.base import LETTERS, Generator, PromptItem, Scorer
+
+log = logging.getLogger(__name__)
+
+#: The ``dtype=`` names the backend accepts.
+DTYPES: tuple[str, ...] = ("float32", "bfloat16", "float16")
+
+#: How far the fast path may be from a plain full forward pass on the first item.
+VERIFY_TOLERANCE = {"float32": 1e-4, "bfloat16": 0.5, "float16": 0.5}
+
+#: Prefix key/value caches kept between calls (most recent first out last).
+PREFIX_CACHE_SIZE = 4
+
+
+def _torch():
+    try:
+        import torch
+    except ImportError as exc:
+        raise DependencyError(
+            "the hf: backend needs torch and transformers: pip install 'dnia[eval]'"
+        ) from exc
+    return torch
+
+
+def _check_dtype(dtype: str) -> str:
+    if dtype not in DTYPES:
+        raise DniaError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
+    return dtype
+
+
+def _check_batch_size(batch_size: int) -> int:
+    if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
+        raise DniaError(f"batch_size must be a positive integer, got {batch_size!r}")
+    return batch_size
+
+
+def _device(device: str):
+    torch = _torch()
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise DniaError(
+            f"device {device!r} is not a torch device (cpu, cuda, cuda:1, mps)"
+        ) from exc
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise DependencyError(f"device {device!r} was asked for but torch sees no CUDA device")
+    if dev.type == "mps" and not torch.backends.mps.is_available():
+        raise DependencyError(f"device {device!r} was asked for but torch sees no MPS device")
+    return dev
+
+
+def load_model(
+    name: str,
+    *,
+    device: str = "cpu",
+    dtype: str = "float32",
+    threads: int | None = None,
+    attn_implementation: str | None = None,
+    cache: str | os.PathLike | None = None,
+) -> tuple[Any, Any, str]:
+    """Load a causal LM and its tokenizer for ``hf:name``.
+
+    Returns
+    -------
+    (model, tokenizer, revision)
+        The model in eval mode on ``device`` in ``dtype``, its tokenizer, and
+        the revision string of :func:`dnia.eval.models.resolve`.
+    """
+    _check_dtype(dtype)
+    torch = _torch()
+    if threads is not None:
+        if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+            raise DniaError(f"threads must be a positive integer, got {threads!r}")
+        torch.set_num_threads(threads)
+    dev = _device(device)
+    try:
+        from transformers import AutoModelForCausalLM, AutoTokenizer
+    except ImportError as exc:
+        raise DependencyError(
+            "the hf: backend needs transformers: pip install 'dnia[eval]'"
+        ) from exc
+    from dnia.eval.models import resolve
+
+    resolved = resolve(name, cache=cache)
+    kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype)}
+    if attn_implementation:
+        kwargs["attn_implementation"] = attn_implementation
+    try:
+        tokenizer = AutoTokenizer.from_pretrained(resolved.location)
+        model = AutoModelForCausalLM.from_pretrained(resolved.location, **kwargs)
+    except OSError as exc:
+        offline = os.environ.get("HF_HUB_OFFLINE") == "1"
+        raise DniaError(
+            f"hf:{name}: cannot load the model: not a local model folder or .gguf file, "
+            f"and not loadable from the Hugging Face Hub"
+            + (
+                " (HF_HUB_OFFLINE=1: only models already in the local cache load)"
+                if offline
+                else ""
+            )
+            + f": {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+        ) from exc
+    except (ValueError, KeyError) as exc:
+        raise DniaError(
+            f"hf:{name}: not a causal language model transformers can load: {exc}"
+        ) from exc
+    model.to(dev)
+    model.eval()
+    return model, tokenizer, resolved.revision
+
+
+def letter_token_ids(tokenizer: Any, model_name: str) -> list[int]:
+    """The single token id of each of ``" A"`` .. ``" E"``.
+
+    Raises
+    ------
+    DniaError
+        Naming the model and the letter's tokens when one is not a single token.
+    """
+    ids = []
+    for letter in LETTERS:
+        toks = tokenizer.encode(" " + letter, add_special_tokens=False)
+        if len(toks) != 1:
+            pieces = tokenizer.convert_ids_to_tokens(toks)
+            raise DniaError(
+                f"hf:{model_name}: the letter {' ' + letter!r} is {len(toks)} tokens "
+                f"{pieces} (ids {toks}) in this tokenizer, expected a single token: "
+                f"A-E scoring reads one next-token probability per letter"
+            )
+        ids.append(int(toks[0]))
+    if len(set(ids)) != len(ids):
+        raise DniaError(f"hf:{model_name}: the letters A-E share token ids {ids}")
+    return ids
+
+
+def _common_prefix_len(seqs: Sequence[Sequence[int]]) -> int:
+    first = seqs[0]
+    n = min(len(s) for s in seqs)
+    for s in seqs[1:]:
+        i = 0
+        while i < n and s[i] == first[i]:
+            i += 1
+        n = i
+        if n == 0:
+            break
+    return n
+
+
+class HfScorer(Scorer):
+    """Next-token log-probabilities of ``" A"`` .. ``" E"`` from a causal LM (module docstring).
+
+    Parameters
+    ----------
+    model, tokenizer:
+        A transformers causal LM (in eval mode, on its device) and its tokenizer.
+    name:
+        The model's name for identity and messages (``smollm2``, a path).
+    revision:
+        What identifies the weights (:func:`dnia.eval.models.resolve`).
+    dtype:
+        The name of the model's dtype (for identity and the verify tolerance).
+    batch_size:
+        Items per forward pass.
+    verify:
+        Check the fast path against a plain forward pass on the first item.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        tokenizer: Any,
+        *,
+        name: str,
+        revision: str = "",
+        dtype: str = "float32",
+        batch_size: int = 8,
+        verify: bool = True,
+    ) -> None:
+        self.model = model
+        self.tokenizer = tokenizer
+        self.name = name
+        self.spec = f"hf:{name}"
+        self.revision = revision
+        self.dtype = _check_dtype(dtype)
+        self.batch_size = _check_batch_size(batch_size)
+        self.letter_ids = letter_token_ids(tokenizer, name)
+        self.verify = bool(verify)
+        self._verified = not self.verify
+        self._fast = True
+        self._prefix_cache: OrderedDict[tuple[int, ...], Any] = OrderedDict()
+        self._pad_id = next(
+            (int(i) for i in (tokenizer.pad_token_id, tokenizer.eos_token_id, 0) if i is not None),
+            0,
+        )
+        import inspect
+
+        self._keeps_logits = "logits_to_keep" in inspect.signature(model.forward).parameters
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        name: str,
+        *,
+        device: str = "cpu",
+        dtype: str = "float32",
+        batch_size: int = 8,
+        threads: int | None = None,
+        attn_implementation: str | None = None,
+        verify: bool = True,
+        cache: str | os.PathLike | None = None,
+    ) -> HfScorer:
+        """Load ``hf:name`` (see :func:`load_model`) and wrap it."""
+        _check_batch_size(batch_size)
+        model, tokenizer, revision = load_model(
+            name,
+            device=device,
+            dtype=dtype,
+            threads=threads,
+            attn_implementation=attn_implementation,
+            cache=cache,
+        )
+        return cls(
+            model,
+            tokenizer,
+            name=name,
+            revision=revision,
+            dtype=dtype,
+            batch_size=batch_size,
+            verify=verify,
+        )
+
+    def identity(self) -> dict[str, Any]:
+        """Backend, model, revision of the weights, dtype and the letter token ids."""
+        return {
+            "backend": "hf",
+            "model": self.name,
+            "revision": self.revision,
+            "dtype": self.dtype,
+            "letter_token_ids": list(self.letter_ids),
+        }
+
+    # -- tokenization -------------------------------------------------------------------------
+
+    def encode(self, prompt: str) -> list[int]:
+        """Token ids of a prompt as scored (trailing whitespace dropped, default special tokens)."""
+        text = prompt.rstrip()
+        if not text:
+            raise DniaError(f"{self.spec}: cannot score an empty prompt")
+        return [int(i) for i in self.tokenizer(text)["input_ids"]]
+
+    # -- the forward passes -------------------------------------------------------------------
+
+    @property
+    def device(self):
+        return next(self.model.parameters()).device
+
+    def _prefix_kv(self, prefix: tuple[int, ...]):
+        """The legacy (key, value) tuples of a prefix, from the small LRU or one forward pass."""
+        torch = _torch()
+        if prefix in self._prefix_cache:
+            self._prefix_cache.move_to_end(prefix)
+            return self._prefix_cache[prefix]
+        ids = torch.tensor([prefix], dtype=torch.long, device=self.device)
+        out = (
+            self.model(input_ids=ids, use_cache=True, logits_to_keep=1)
+            if self._keeps_logits
+            else (self.model(input_ids=ids, use_cache=True))
+        )
+        pkv = out.past_key_values
+        legacy = pkv.to_legacy_cache() if hasattr(pkv, "to_legacy_cache") else tuple(pkv)
+        self._prefix_cache[prefix] = legacy
+        while len(self._prefix_cache) > PREFIX_CACHE_SIZE:
+            self._prefix_cache.popitem(last=False)
+        return legacy
+
+    def _batch_logits(self, prefix: tuple[int, ...], suffixes: Sequence[Sequence[int]]):
+        """Float32 next-token logits (B, V) after ``prefix + suffix`` for each suffix."""
+        torch = _torch()
+        from transformers import DynamicCache
+
+        dev = self.device
+        n_pre = len(prefix)
+        width = max(len(s) for s in suffixes)
+        batch = len(suffixes)
+        input_ids = torch.full((batch, width), self._pad_id, dtype=torch.long, device=dev)
+        mask = torch.zeros((batch, n_pre + width), dtype=torch.long, device=dev)
+        mask[:, :n_pre] = 1
+        last = []
+        for row, s in enumerate(suffixes):
+            input_ids[row, : len(s)] = torch.tensor(s, dtype=torch.long, device=dev)
+            mask[row, n_pre : n_pre + len(s)] = 1
+            last.append(len(s) - 1)
+        positions = torch.arange(n_pre, n_pre + width, device=dev).unsqueeze(0).expand(batch, -1)
+        kwargs: dict[str, Any] = {
+            "input_ids": input_ids,
+            "attention_mask": mask,
+            "position_ids": positions,
+            "use_cache": n_pre > 0,
+        }
+        if n_pre:
+            legacy = self._prefix_kv(prefix)
+            kwargs["past_key_values"] = DynamicCache.from_legacy_cache(
+                tuple(
+                    (k.expand(batch, *k.shape[1:]), v.expand(batch, *v.shape[1:]))
+                    for k, v in legacy
+                )
+            )
+        keep = sorted(set(last))
+        if self._keeps_logits:
+            kwargs["logits_to_keep"] = torch.tensor(keep, dtype=torch.long, device=dev)
+            logits = self.model(**kwargs).logits
+            cols = torch.tensor([keep.index(i) for i in last], device=dev)
+        else:
+            logits = self.model(**kwargs).logits
+            cols = torch.tensor(last, device=dev)
+        rows = torch.arange(batch, device=dev)
+        return logits[rows, cols].float()
+
+    def _plain_logits(self, ids: Sequence[int]):
+        """Float32 next-token logits (V,) of one full prompt by a plain forward pass."""
+        torch = _torch()
+        t = torch.tensor([list(ids)], dtype=torch.long, device=self.device)
+        kwargs: dict[str, Any] = {"input_ids": t, "use_cache": False}
+        if self._keeps_logits:
+            kwargs["logits_to_keep"] = 1
+        return self.model(**kwargs).logits[0, -1].float()
+
+    def last_logits(self, prompts: Sequence[str], prefixes: Sequence[str] | None = None) -> Any:
+        """Float32 next-token logits after each prompt, shape ``(len(prompts), vocab)``.
+
+        ``prefixes`` (one per prompt, or ``None``) group prompts for prefix
+        reuse as :class:`PromptItem.prefix` does.  The raw logits let a caller
+        apply its own bias (the openai test server does).
+        """
+        torch = _torch()
+        encoded = [self.encode(p) for p in prompts]
+        groups = list(prefixes) if prefixes is not None else [""] * len(prompts)
+        if len(groups) != len(encoded):
+            raise ValueError("prefixes must be one per prompt")
+        out: list[Any] = [None] * len(encoded)
+        with torch.inference_mode():
+            for index, row in self._iter_logits(encoded, groups):
+                out[index] = row
+        return torch.stack(out) if out else torch.empty((0, 0))
+
+    def _iter_logits(self, encoded: list[list[int]], groups: Sequence[str]):
+        """Yield ``(index, logits row)`` for every encoded prompt, by the fast path."""
+        by_group: dict[str, list[int]] = {}
+        for i, g in enumerate(groups):
+            by_group.setdefault(g, []).append(i)
+        for indices in by_group.values():
+            if not self._fast:
+                for i in indices:
+                    yield i, self._plain_logits(encoded[i])
+                continue
+            seqs = [encoded[i] for i in indices]
+            # Keep at least one token per item after the shared prefix: its logits are the output.
+            n_pre = min(_common_prefix_len(seqs), min(len(s) for s in seqs) - 1)
+            prefix = tuple(seqs[0][:n_pre])
+            order = sorted(indices, key=lambda i: len(encoded[i]), reverse=True)
+            for start in range(0, len(order), self.batch_size):
+                chunk = order[start : start + self.batch_size]
+                logits = self._batch_logits(prefix, [encoded[i][n_pre:] for i in chunk])
+                yield from zip(chunk, logits)
+
+    def _check_fast_path(self, items: Sequence[PromptItem]) -> None:
+        """Compare the fast path with a plain pass on the first item (``verify``)."""
+        torch = _torch()
+        self._verified = True
+        # Two items exercise both the shared prefix and the padding of a batch.
+        first = [self.encode(item.prompt) for item in items[:2]]
+        with torch.inference_mode():
+            fast = dict(self._iter_logits(first, [""] * len(first)))[0]
+            plain = self._plain_logits(first[0])
+        a = torch.log_softmax(fast, -1)[self.letter_ids]
+        b = torch.log_softmax(plain, -1)[self.letter_ids]
+        diff = float((a - b).abs().max())
+        if not diff <= VERIFY_TOLERANCE[self.dtype]:
+            log.warning(
+                "%s: prefix reuse and batching moved log-probs by %.3g against a plain forward "
+                "pass; scoring with plain passes (slower) from now on",
+                self.spec,
+                diff,
+            )
+            self._fast = False
+
+    def score(self, items: Sequence[PromptItem]) -> list[list[float]]:
+        """Five natural-log probabilities (A..E) per item, in order."""
+        torch = _torch()
+        if not items:
+            return []
+        if not self._verified:
+            self._check_fast_path(items)
+        encoded = [self.encode(item.prompt) for item in items]
+        letters = torch.tensor(self.letter_ids, device=self.device)
+        out: list[list[float]] = [[]] * len(items)
+        with torch.inference_mode():
+            for index, row in self._iter_logits(encoded, [item.prefix for item in items]):
+                lp = torch.log_softmax(row, -1)[letters]
+                values = [float(x) for x in lp.cpu()]
+                if not all(v == v and v != float("inf") for v in values):
+                    raise DniaError(
+                        f"{self.spec}: non-finite log-probabilities {values} for "
+                        f"{items[index].clip_id} ({items[index].mode}); the model or dtype "
+                        f"{self.dtype} overflowed"
+                    )
+                out[index] = values
+        return out
+
+
+class HfGenerator(Generator):
+    """Greedy text generation from a causal LM (module docstring).
+
+    Parameters
+    ----------
+    model, tokenizer:
+        A transformers causal LM and its tokenizer.
+    name, revision, dtype:
+        As for :class:`HfScorer`.
+    batch_size:
+        Prompts per ``generate`` call (left-padded).
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        tokenizer: Any,
+        *,
+        name: str,
+        revision: str = "",
+        dtype: str = "float32",
+        batch_size: int = 4,
+    ) -> None:
+        self.model = model
+        self.tokenizer = tokenizer
+        self.name = name
+        self.spec = f"hf:{name}"
+        self.revision = revision
+        self.dtype = _check_dtype(dtype)
+        self.batch_size = _check_batch_size(batch_size)
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        name: str,
+        *,
+        device: str = "cpu",
+        dtype: str = "float32",
+        batch_size: int = 4,
+        threads: int | None = None,
+        attn_implementation: str | None = None,
+        cache: str | os.PathLike | None = None,
+    ) -> HfGenerator:
+        """Load ``hf:name`` (see :func:`load_model`) and wrap it."""
+        _check_batch_size(batch_size)
+        model, tokenizer, revision = load_model(
+            name,
+            device=device,
+            dtype=dtype,
+            threads=threads,
+            attn_implementation=attn_implementation,
+            cache=cache,
+        )
+        return cls(
+            model, tokenizer, name=name, revision=revision, dtype=dtype, batch_size=batch_size
+        )
+
+    @property
+    def chat_template(self) -> str | None:
+        return getattr(self.tokenizer, "chat_template", None) or None
+
+    def identity(self) -> dict[str, Any]:
+        """Backend, model, revision, dtype, decoding and the chat template's hash."""
+        import hashlib
+
+        template = self.chat_template
+        return {
+            "backend": "hf",
+            "model": self.name,
+            "revision": self.revision,
+            "dtype": self.dtype,
+            "decoding": "greedy",
+            "chat_template_sha256": hashlib.sha256(template.encode()).hexdigest()
+            if template
+            else None,
+        }
+
+    def render(self, prompt: str, system: str | None = None) -> str:
+        """The text the model continues: the chat template if any, else system + blank line + prompt."""
+        if self.chat_template:
+            messages = []
+            if system:
+                messages.append({"role": "system", "content": system})
+            messages.append({"role": "user", "content": prompt})
+            return self.tokenizer.apply_chat_template(
+                messages, tokenize=False, add_generation_prompt=True
+            )
+        return f"{system}\n\n{prompt}" if system else prompt
+
+    def generate(
+        self, prompts: Sequence[str], *, system: str | None = None, max_new_tokens: int = 256
+    ) -> list[str]:
+        """One greedy completion per prompt (new text only, special tokens removed, stripped)."""
+        torch = _torch()
+        if not isinstance(max_new_tokens, int) or max_new_tokens < 1:
+            raise DniaError(f"max_new_tokens must be a positive integer, got {max_new_tokens!r}")
+        tok = self.tokenizer
+        texts = [self.render(p, system) for p in prompts]
+        pad_id = tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id
+        gen_cfg = getattr(self.model, "generation_config", None)
+        eos = getattr(gen_cfg, "eos_token_id", None) or tok.eos_token_id
+        if pad_id is None:
+            pad_id = eos if isinstance(eos, int) else 0
+        special = {"add_special_tokens": False} if self.chat_template else {}
+        out: list[str] = []
+        old_side = tok.padding_side
+        tok.padding_side = "left"
+        old_pad = tok.pad_token_id
+        if tok.pad_token_id is None:
+            tok.pad_token_id = pad_id
+        try:
+            for start in range(0, len(texts), self.batch_size):
+                chunk = texts[start : start + self.batch_size]
+                enc = tok(chunk, return_tensors="pt", padding=True, **special).to(
+                    next(self.model.parameters()).device
+                )
+                with torch.inference_mode():
+                    gen = self.model.generate(
+                        **enc,
+                        do_sample=False,
+                        temperature=None,
+                        top_p=None,
+                        top_k=None,
+                        max_new_tokens=max_new_tokens,
+                        pad_token_id=pad_id,
+                        eos_token_id=eos,
+                    )
+                new = gen[:, enc["input_ids"].shape[1] :]
+                out.extend(t.strip() for t in tok.batch_decode(new, skip_special_tokens=True))
+        finally:
+            tok.padding_side = old_side
+            if old_pad is None:
+                tok.pad_token_id = None
+        return out

@@ -1,0 +1,213 @@
+"""The hf: scoring path on a tiny random GPT-2: exactness of prefix reuse and batching,
+the single-token check, dtypes, generation."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import pytest
+
+from dnia.errors import DniaError
+from dnia.eval.scorers import PromptItem, load_generator, load_scorer
+from dnia.eval.scorers.hf import HfGenerator, HfScorer
+from tests.eval.conftest import build_tiny_gpt2, train_tokenizer
+
+torch = pytest.importorskip("torch", reason="the hf: backend needs torch")
+
+PREFIX = (
+    "You are a robot exploring a building. Choose the next step from the options.\n"
+    "Example: go straight and turn left at the library. Answer: B\n\n"
+)
+SUFFIXES = [
+    "Human: go straight. Options A: go B: ask C: left D: right E: ask another person. Answer:",
+    "Human: um maybe turn left at the hall, I think. Answer:",
+    "Human: take the stairs. Answer:",
+    "Human: go go go straight and then the locker room and pass the lab and then right. Answer:",
+    "Answer:",
+    "Human: uh like you will see the door? Answer:",
+    "Human: first left, second right, then the elevator near the library. Answer:",
+]
+
+
+def _items(prefix=PREFIX, suffixes=SUFFIXES, mode="transcript"):
+    return [
+        PromptItem(clip_id=f"LU_{i:03d}", mode=mode, prompt=prefix + s, prefix=prefix)
+        for i, s in enumerate(suffixes)
+    ]
+
+
+def _flat(rows):
+    return [x for row in rows for x in row]
+
+
+def _plain(model, tokenizer, prompt):
+    """The reference: one full forward pass, log-softmax at the last position."""
+    ids = tokenizer(prompt.rstrip(), return_tensors="pt")["input_ids"]
+    letters = [tokenizer.encode(" " + c, add_special_tokens=False)[0] for c in "ABCDE"]
+    with torch.no_grad():
+        logits = model(ids).logits[0, -1].double()
+    return torch.log_softmax(logits, -1)[letters].tolist()
+
+
+@pytest.mark.parametrize("batch_size", [1, 3, 8])
+def test_prefix_reuse_and_batching_equal_plain_forward_passes(tiny_lm, batch_size):
+    model, tokenizer = tiny_lm
+    scorer = HfScorer(model, tokenizer, name="tiny", batch_size=batch_size, verify=False)
+    items = _items()
+    got = scorer.score(items)
+    assert len(got) == len(items)
+    for item, lp in zip(items, got):
+        ref = _plain(model, tokenizer, item.prompt)
+        assert lp == pytest.approx(ref, abs=1e-5)
+        assert all(math.isfinite(x) for x in lp)
+    # The outputs differ between prompts: a test that could not fail would not.
+    assert max(abs(a - b) for a, b in zip(got[0], got[2])) > 1e-3
+
+
+def test_mixed_prefixes_and_a_prefix_ending_inside_a_word(tiny_lm):
+    model, tokenizer = tiny_lm
+    scorer = HfScorer(model, tokenizer, name="tiny", batch_size=4, verify=False)
+    # A declared prefix ending mid-word ("...go str" + "aight"): the tokens merge across the
+    # boundary, so only the shared *tokens* may be reused.
+    cut = "Human: go str"
+    items = _items()[:3] + [
+        PromptItem(clip_id=f"VU_{i}", mode="cues", prompt=cut + rest, prefix=cut)
+        for i, rest in enumerate(["aight. Answer:", "aight and left. Answer:", "ange. Answer:"])
+    ]
+    got = scorer.score(items)
+    for item, lp in zip(items, got):
+        assert lp == pytest.approx(_plain(model, tokenizer, item.prompt), abs=1e-5)
+
+
+def test_chunks_reuse_the_prefix_cache_and_equal_one_call(tiny_lm):
+    model, tokenizer = tiny_lm
+    scorer = HfScorer(model, tokenizer, name="tiny", batch_size=2)
+    items = _items()
+    whole = scorer.score(items)
+    parts = scorer.score(items[:3]) + scorer.score(items[3:5]) + scorer.score(items[5:])
+    assert _flat(parts) == pytest.approx(_flat(whole), abs=1e-5)
+    assert len(scorer._prefix_cache) >= 1
+
+
+def test_trailing_whitespace_is_dropped_so_the_letter_carries_the_space(tiny_lm):
+    model, tokenizer = tiny_lm
+    scorer = HfScorer(model, tokenizer, name="tiny", verify=False)
+    a, b = scorer.score(
+        [
+            PromptItem("LU_001", "t", PREFIX + "Answer:"),
+            PromptItem("LU_001", "t", PREFIX + "Answer: \n"),
+        ]
+    )
+    assert a == pytest.approx(b, abs=1e-6)
+
+
+def test_verify_catches_a_model_with_unusual_positions(tiny_lm, caplog):
+    """A model whose positions restart inside a cached call: the fast path would be wrong,
+    the verify check sees it and the scorer falls back to plain passes (correct results)."""
+    _, tokenizer = tiny_lm
+    model = build_tiny_gpt2(tokenizer)
+    forward = model.forward
+
+    def restarting_positions(*args, position_ids=None, **kwargs):
+        if position_ids is not None:
+            position_ids = position_ids - position_ids[:, :1]
+        return forward(*args, position_ids=position_ids, **kwargs)
+
+    model.forward = restarting_positions
+    scorer = HfScorer(model, tokenizer, name="odd", batch_size=4)
+    items = _items()
+    with caplog.at_level(logging.WARNING, logger="dnia.eval.scorers.hf"):
+        got = scorer.score(items)
+    assert any("plain passes" in r.message for r in caplog.records)
+    assert scorer._fast is False
+    for item, lp in zip(items, got):
+        assert lp == pytest.approx(_plain(model, tokenizer, item.prompt), abs=1e-5)
+
+
+def test_good_model_passes_verify(tiny_lm):
+    model, tokenizer = tiny_lm
+    scorer = HfScorer(model, tokenizer, name="tiny")
+    scorer.score(_items())
+    assert scorer._verified and scorer._fast
+
+
+def test_letters_that_are_not_single_tokens_are_a_clear_error():
+    tokenizer = train_tokenizer(vocab_size=257)  # the byte alphabet only: " A" is two tokens
+    model = build_tiny_gpt2(tokenizer)
+    with pytest.raises(DniaError, match=r"hf:bytes-only: the letter ' A' is 2 tokens") as info:
+        HfScorer(model, tokenizer, name="bytes-only")
+    assert "single token" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_load_from_folder_with_dtypes(tiny_lm_folder, tiny_lm):
+    ref = load_scorer(f"hf:{tiny_lm_folder}", dtype="float32")
+    ident = ref.identity()
+    assert ident["backend"] == "hf" and ident["dtype"] == "float32"
+    assert ident["revision"].startswith("fingerprint:")
+    assert len(ident["letter_token_ids"]) == 5
+    items = _items()
+    fp32 = ref.score(items)
+    model, tokenizer = tiny_lm
+    assert _flat(fp32) == pytest.approx(
+        _flat([_plain(model, tokenizer, i.prompt) for i in items]), abs=1e-5
+    )
+    bf16 = load_scorer(f"hf:{tiny_lm_folder}", dtype="bfloat16", batch_size=4)
+    assert next(bf16.model.parameters()).dtype == torch.bfloat16
+    assert bf16.identity()["dtype"] == "bfloat16"
+    low = bf16.score(items)
+    assert all(math.isfinite(x) for lp in low for x in lp)
+    assert max(abs(a - b) for x, y in zip(fp32, low) for a, b in zip(x, y)) < 0.5
+    with pytest.raises(DniaError, match="dtype must be one of"):
+        load_scorer(f"hf:{tiny_lm_folder}", dtype="int8")
+    with pytest.raises(DniaError, match="batch_size"):
+        load_scorer(f"hf:{tiny_lm_folder}", batch_size=0)
+
+
+def test_missing_models_are_one_line_errors(tmp_path):
+    with pytest.raises(DniaError, match="no such model folder"):
+        load_scorer(f"hf:{tmp_path / 'nope'}")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DniaError, match=r"has no config\.json"):
+        load_scorer(f"hf:{tmp_path / 'empty'}")
+    with pytest.raises(DniaError, match="cannot load the model") as info:
+        load_scorer("hf:nobody/no-such-model-here")
+    assert "\n" not in str(info.value)
+
+
+def test_cuda_asked_without_cuda_is_a_clear_error(tiny_lm_folder):
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    with pytest.raises(DniaError, match="no CUDA device"):
+        load_scorer(f"hf:{tiny_lm_folder}", device="cuda")
+
+
+def test_generator_is_greedy_deterministic_and_batch_independent(tiny_lm_folder):
+    gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=3)
+    assert isinstance(gen, HfGenerator)
+    prompts = ["go straight and", "turn left at the library then", "um maybe"]
+    a = gen.generate(prompts, system="You are a robot.", max_new_tokens=8)
+    b = gen.generate(prompts, system="You are a robot.", max_new_tokens=8)
+    assert a == b and len(a) == 3 and all(isinstance(t, str) and t for t in a)
+    one_by_one = [
+        gen.generate([p], system="You are a robot.", max_new_tokens=8)[0] for p in prompts
+    ]
+    assert one_by_one == a
+    n = [len(gen.tokenizer.encode(t)) for t in a]
+    assert max(n) <= 8 + 2  # 8 new tokens, re-encoding may split a byte sequence differently
+    assert gen.identity()["decoding"] == "greedy"
+
+
+def test_generator_uses_the_chat_template(tiny_lm_folder):
+    gen = load_generator(f"hf:{tiny_lm_folder}")
+    assert gen.render("hi", "sys") == "sys\n\nhi"
+    gen.tokenizer.chat_template = (
+        "{% for m in messages %}<{{ m['role'] }}>{{ m['content'] }}\n{% endfor %}"
+        "{% if add_generation_prompt %}<assistant>{% endif %}"
+    )
+    try:
+        assert gen.render("hi", "sys") == "<system>sys\n<user>hi\n<assistant>"
+        assert gen.identity()["chat_template_sha256"]
+        assert len(gen.generate(["hi"], system="sys", max_new_tokens=4)) == 1
+    finally:
+        gen.tokenizer.chat_template = None
