@@ -23,10 +23,13 @@ Names
     depends only on the seed, the clip and the mode (a hash of the three), not
     on the order or batching of the items, so a resumed run draws the same.
 ``keyword``
-    Reads the transcript: when it hedges (a word or phrase of the hedge
-    lexicon :data:`dnia.eval.lexicon.HEDGES`, whole words, case-insensitive),
-    the pick is the help-seeking option, else option A (the transcription
-    without hedges, the paper's construction).  The help-seeking option is the
+    Reads the transcript: when it shows language uncertainty by the lexicon
+    of :mod:`dnia.eval.lexicon` (:func:`dnia.eval.lexicon.is_hedged`: a strong
+    hedge such as "maybe" or "I think", a filler such as "um", or a speech
+    repair such as "sorry"; whole words, case-insensitive; the weak modal
+    hedges "should", "may", "might", "could" do not count), the pick is the
+    help-seeking option, else option A (the transcription without hedges,
+    the paper's construction).  The help-seeking option is the
     first of B, C, D whose text asks someone (:data:`HELP_SEEKING`: "ask",
     "help", "guidance", "someone", "another person", ...), which is a partial
     plan plus asking; if none of them does, option E (always "Ask another
@@ -167,12 +170,11 @@ class BaselineScorer(Scorer):
         self.seed = seed
         self.floor = floor
         self._prior: list[int] | None = None
-        self._hedge_re: re.Pattern[str] | None = None
         self._lexicon_sha256 = ""
         if name == "prior":
             self._prior = self._label_counts(records)
         if name == "keyword":
-            self._hedge_re, self._lexicon_sha256 = _hedge_pattern()
+            self._lexicon_sha256 = _lexicon_sha256()
 
     def _label_counts(self, records: Iterable[Any] | None) -> list[int]:
         if records is None:
@@ -218,8 +220,9 @@ class BaselineScorer(Scorer):
                 f"baseline:keyword: item {item.clip_id} ({item.mode}) has "
                 f"{len(item.choices)} choices, expected 5"
             )
-        assert self._hedge_re is not None
-        if self._hedge_re.search(item.transcription):
+        from dnia.eval.lexicon import is_hedged
+
+        if is_hedged(item.transcription):
             return help_seeking_index(item.choices)
         return 0
 
@@ -236,12 +239,10 @@ class BaselineScorer(Scorer):
         return [one_hot(self._keyword_index(item), self.floor) for item in items]
 
 
-def _hedge_pattern() -> tuple[re.Pattern[str], str]:
-    """The hedge regex from :mod:`dnia.eval.lexicon` and a sha256 of the lexicon (for the cache)."""
+def _lexicon_sha256() -> str:
+    """A sha256 of the lexicon's word lists, so a changed lexicon changes the cache key."""
     from dnia.eval import lexicon
 
-    hedges = tuple(getattr(lexicon, "HEDGES", ()))
-    if not hedges:
-        raise DniaError("baseline:keyword: dnia.eval.lexicon defines no HEDGES")
-    digest = hashlib.sha256("\n".join(sorted(hedges)).encode()).hexdigest()
-    return _phrase_pattern(hedges), digest
+    lists = [getattr(lexicon, name, ()) for name in ("HEDGES", "WEAK_HEDGES", "FILLERS", "REPAIRS")]
+    text = "\n\n".join("\n".join(sorted(words)) for words in lists)
+    return hashlib.sha256(text.encode()).hexdigest()

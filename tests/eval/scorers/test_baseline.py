@@ -147,3 +147,27 @@ def test_options_are_checked_per_backend():
     with pytest.raises(DniaError, match="do not generate"):
         load_generator("baseline:always-A")
     assert parse_spec(" HF : smollm2 ") == ("hf", "smollm2")
+
+
+def test_keyword_picks_the_help_seeking_option_when_the_transcript_hedges():
+    scorer = load_scorer("baseline:keyword")
+    opts = tuple(o.split(": ", 1)[1] for o in choices_text().split("\n"))
+    hedged = PromptItem("LU_001", "t", "p", transcription="Um, maybe turn left.", choices=opts)
+    sure = PromptItem("VU_001", "t", "p", transcription="Turn left at the library.", choices=opts)
+    weak = PromptItem("VU_002", "t", "p", transcription="It should be on your left.", choices=opts)
+    picks = [max(range(5), key=lambda i: lp[i]) for lp in scorer.score([hedged, sure, weak])]
+    assert picks == [1, 0, 0]  # B asks other people; weak modal hedges do not count
+    assert len(scorer.identity()["lexicon_sha256"]) == 64
+    with pytest.raises(DniaError, match="no transcription"):
+        scorer.score([PromptItem("LU_002", "t", "p", choices=opts)])
+
+
+def test_keyword_reads_the_language_uncertainty_of_the_release(release_records):
+    scorer = load_scorer("baseline:keyword")
+    picks = [max(range(5), key=lambda i: lp[i]) for lp in scorer.score(_items(release_records))]
+    asks = Counter(r.uncertainty for r, p in zip(release_records, picks) if p != 0)
+    n = Counter(r.uncertainty for r in release_records)
+    # LU clips hedge in their words, VU clips in their voice: the rule sees the former.
+    assert asks["LU"] / n["LU"] > 0.5 > 0.25 > asks["VU"] / n["VU"]
+    wins = _wins(release_records, scorer.score(_items(release_records)))
+    assert wins["all"] > PAPER_TABLE["B"][0]  # better than the best constant answer
