@@ -1,0 +1,73 @@
+"""The paper's vocal cues: sub-instructions, Algorithm 1, durations and the cue block.
+
+"Beyond Text" (TMLR 2024) gives an LLM, beside the transcript, the largest
+loudness change and the largest pitch change of the clip (its Algorithm 1)
+and the duration of every sub-instruction.  This package computes them:
+
+- :mod:`dnia.cues.subinstructions`: :func:`split_sub_instructions`, the cut
+  into sub-instructions that reproduces the paper's examples.
+- :mod:`dnia.cues.features`: per-second loudness (mean frame RMS) and pitch
+  (Praat, with a voicing decision).
+- :mod:`dnia.cues.detect`: Algorithm 1 on those series (or on a stored
+  ``frames`` table, at any thresholds).
+- :mod:`dnia.cues.segments`: sub-instruction times from a word alignment and
+  ``is_long``.
+- :mod:`dnia.cues.text`: the cue block in the paper's exact format
+  (:func:`render_cue_text`, :func:`render_clip_block`).
+- :mod:`dnia.cues.clip`: one clip's cue stage; :mod:`dnia.cues.pipeline`:
+  ``dnia precompute-cues`` over a root; :mod:`dnia.cues.plot`: ``dnia plot``.
+
+Importing this package imports numpy only; Praat, matplotlib and the
+aligners are imported by the functions that use them.
+"""
+
+from __future__ import annotations
+
+from dnia.cues.clip import ClipCues, CueSettings, audio_clip_cues, clip_cues
+from dnia.cues.detect import (
+    EDGE_EXCLUSION_S,
+    LOUDNESS_THRESHOLD,
+    PITCH_THRESHOLD_HZ,
+    Change,
+    Detection,
+    detect_cues,
+    detect_from_frames,
+)
+from dnia.cues.features import FeatureSettings, SecondSeries, measure
+from dnia.cues.segments import LONG_RATIO, Segment, build_segments, mark_long
+from dnia.cues.subinstructions import split_sub_instructions, sub_instruction_spans
+from dnia.cues.text import (
+    CUE_KINDS,
+    PREFIXES,
+    filter_cue_text,
+    render_clip_block,
+    render_cue_text,
+)
+
+__all__ = [
+    "CUE_KINDS",
+    "EDGE_EXCLUSION_S",
+    "LONG_RATIO",
+    "LOUDNESS_THRESHOLD",
+    "PITCH_THRESHOLD_HZ",
+    "PREFIXES",
+    "Change",
+    "ClipCues",
+    "CueSettings",
+    "Detection",
+    "FeatureSettings",
+    "SecondSeries",
+    "Segment",
+    "audio_clip_cues",
+    "build_segments",
+    "clip_cues",
+    "detect_cues",
+    "detect_from_frames",
+    "filter_cue_text",
+    "mark_long",
+    "measure",
+    "render_clip_block",
+    "render_cue_text",
+    "split_sub_instructions",
+    "sub_instruction_spans",
+]

@@ -1,0 +1,537 @@
+"""``dnia precompute-cues``: align and compute the cues of every clip of a root.
+
+Writes ``ROOT/derived/{words,segments,frames,cues}.parquet``
+(:data:`dnia.schema.SCHEMAS`) with :func:`dnia.store.write_table`.
+
+Incremental
+    The two expensive steps of a clip are cached in the tables themselves:
+    its word alignment (``words``) and its per-second series (``frames``).
+    A clip's words are reused when its audio sha256, its transcription and
+    the aligner request (backend, model, alignment model, compute type; the
+    device is not part of it) are those recorded in ``words``' provenance; its
+    frames when its audio sha256 and the feature settings are those recorded
+    in ``frames``'.  ``segments`` and ``cues`` are recomputed from those every
+    run (milliseconds), so new thresholds need no audio and no aligner.
+    ``force`` recomputes everything.
+Resumable
+    Tables are written atomically every :data:`CHECKPOINT_S` seconds and at
+    the end (also when interrupted): a killed run leaves every table complete
+    and consistent with its provenance, and the next run computes only what
+    is missing.
+Failures
+    A clip that fails (unreadable audio, an aligner error) is reported with
+    its reason and left out of the tables; the others go on.  A clip whose
+    audio is absent is reported and skipped (rows computed earlier for it
+    with the same parameters are kept: nothing says they are stale).
+Audio
+    Multi-channel audio is averaged to mono, and the report says so.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dnia.cues.clip import CueSettings, clip_cues, series_from_rows, series_rows
+from dnia.cues.features import PITCH_TRACKER, measure
+from dnia.errors import DniaError
+from dnia.fsutil import clean_temporaries, sha256_file
+from dnia.parallel import map_ordered, resolve_jobs
+from dnia.root import Root, open_root
+from dnia.schema import table_from_rows
+from dnia.sources import ClipRecord
+from dnia.store import make_provenance, read_table, table_bytes, with_provenance, write_table
+
+#: The tables this stage writes, in the order they are written.
+TABLES: tuple[str, ...] = ("words", "frames", "segments", "cues")
+
+#: Seconds between checkpoints of a long run.
+CHECKPOINT_S = 20.0
+
+#: Aligner options that do not change an alignment's result (not part of the cache key).
+_NON_KEY_OPTIONS = frozenset({"device", "threads"})
+
+
+def align_request(aligner: str, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The cache key of a words table: the aligner's name and result-changing options."""
+    opts = {k: v for k, v in sorted((options or {}).items()) if v is not None}
+    return {"aligner": aligner, **{k: v for k, v in opts.items() if k not in _NON_KEY_OPTIONS}}
+
+
+def text_sha256(text: str) -> str:
+    """The checksum of a transcription (a changed text is re-aligned)."""
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+# --------------------------------------------------------------------------- worker
+
+
+@dataclass(frozen=True)
+class _Task:
+    clip_id: str
+    path: str
+    text: str
+    align: bool
+    measure: bool
+    aligner: str
+    aligner_options: tuple[tuple[str, Any], ...]
+    settings: CueSettings
+
+
+_ALIGNERS: dict[tuple, Any] = {}
+
+
+def _aligner(name: str, options: tuple[tuple[str, Any], ...]) -> Any:
+    """One aligner per process and request (the model loads once per worker)."""
+    key = (name, options)
+    if key not in _ALIGNERS:
+        from dnia.align import get_aligner
+
+        _ALIGNERS.clear()
+        _ALIGNERS[key] = get_aligner(name, **dict(options))
+    return _ALIGNERS[key]
+
+
+def _one_line(exc: BaseException) -> str:
+    msg = " ".join(str(exc).split())
+    if isinstance(exc, DniaError):
+        return msg
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+
+
+def read_mono(path: str | Path) -> tuple[Any, int, str, list[str]]:
+    """Read a clip: float32 mono samples, rate, sha256 of the file, notes.
+
+    Multi-channel audio is averaged to mono and a note says so.
+    """
+    import soundfile as sf
+
+    data = Path(path).read_bytes()
+    sha = hashlib.sha256(data).hexdigest()
+    try:
+        x, sr = sf.read(io.BytesIO(data), dtype="float32", always_2d=True)
+    except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
+        raise DniaError(f"{path}: cannot decode audio ({exc})") from None
+    notes = []
+    if x.shape[1] > 1:
+        notes.append(f"{x.shape[1]} channels averaged to mono")
+        mono = x.mean(axis=1, dtype="float64").astype("float32")
+    else:
+        mono = x[:, 0].copy()
+    if mono.size == 0:
+        raise DniaError(f"{path}: the audio has no samples")
+    return mono, int(sr), sha, notes
+
+
+def _run(task: _Task) -> dict[str, Any]:
+    out: dict[str, Any] = {"clip_id": task.clip_id}
+    try:
+        x, sr, sha, notes = read_mono(task.path)
+        out.update(sha256=sha, sample_rate=sr, duration_s=x.size / sr, notes=notes)
+        if task.align:
+            from dnia.align import words_table_rows
+
+            aligner = _aligner(task.aligner, task.aligner_options)
+            alignment = aligner.align(x, sr, task.text)
+            out["words"] = words_table_rows(task.clip_id, alignment)
+            out["aligner"] = dict(aligner.provenance())
+            notes.extend(alignment.notes)
+        if task.measure:
+            out["frames"] = series_rows(task.clip_id, measure(x, sr, task.settings.features))
+    except Exception as exc:  # one clip's failure must not stop the others
+        return {"clip_id": task.clip_id, "error": _one_line(exc)}
+    return out
+
+
+# --------------------------------------------------------------------------- state
+
+
+@dataclass
+class _Stage:
+    """Rows and provenance of one table from a previous run."""
+
+    rows: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def shas(self) -> dict[str, str]:
+        return self.provenance.get("audio_sha256") or {}
+
+    def key(self, name: str) -> Any:
+        return (self.provenance.get("cue_stage") or {}).get(name)
+
+
+def _load(root: Root, name: str, notes: list[str]) -> _Stage:
+    path = root.derived(name)
+    if not path.is_file():
+        return _Stage()
+    try:
+        table, prov = read_table(path, name)
+    except DniaError as exc:
+        notes.append(f"{path}: unreadable, recomputing it ({exc})")
+        return _Stage()
+    rows: dict[str, list[dict[str, Any]]] = {}
+    for r in table.to_pylist():
+        rows.setdefault(r["clip_id"], []).append(r)
+    return _Stage(rows, prov)
+
+
+@dataclass
+class ClipOutcome:
+    """What happened to one clip in a run."""
+
+    clip_id: str
+    status: str  # computed | up-to-date | failed | no-audio | kept
+    detail: str = ""
+
+
+@dataclass
+class PrecomputeReport:
+    """The result of :func:`precompute`."""
+
+    root: Path
+    outcomes: list[ClipOutcome]
+    notes: list[str]
+    written: list[Path]
+
+    def by_status(self, status: str) -> list[ClipOutcome]:
+        return [o for o in self.outcomes if o.status == status]
+
+    @property
+    def failed(self) -> list[ClipOutcome]:
+        return self.by_status("failed")
+
+    @property
+    def exit_code(self) -> int:
+        return 1 if self.failed else 0
+
+    def summary(self) -> str:
+        counts = {s: len(self.by_status(s)) for s in ("computed", "up-to-date", "kept")}
+        n = sum(counts.values())
+        return (
+            f"{self.root / 'derived'}: {n} clips in the cue tables "
+            f"({counts['computed']} computed, {counts['up-to-date']} up to date"
+            + (f", {counts['kept']} kept without audio" if counts["kept"] else "")
+            + f"); {len(self.by_status('no-audio'))} without audio; {len(self.failed)} failed"
+        )
+
+
+# --------------------------------------------------------------------------- runner
+
+
+@dataclass
+class _Done:
+    """A clip's inputs for the cheap stages."""
+
+    record: ClipRecord
+    sha256: str | None
+    duration_s: float
+    sample_rate: int | None
+    words: list[dict[str, Any]]
+    frames: list[dict[str, Any]]
+
+
+def precompute(
+    root: str | Path | Root,
+    *,
+    aligner: str = "faster-whisper",
+    aligner_options: Mapping[str, Any] | None = None,
+    settings: CueSettings | None = None,
+    jobs: int | None = 1,
+    force: bool = False,
+    show_progress: bool | None = None,
+    checkpoint_s: float = CHECKPOINT_S,
+    on_outcome: Callable[[ClipOutcome], None] | None = None,
+) -> PrecomputeReport:
+    """Compute the four cue tables of ``root`` (see the module docstring).
+
+    Parameters
+    ----------
+    root:
+        A DNIA root (its ``annotation.csv`` and ``audio/``).
+    aligner, aligner_options:
+        The backend name for :func:`dnia.align.get_aligner` and its options
+        (``model``, ``align_model``, ``device``, ``compute_type``; ``None``
+        values are left out).
+    settings:
+        Thresholds and feature settings (the paper's defaults).
+    jobs:
+        Worker processes (0: one per core); each loads the aligner once.
+    force:
+        Recompute every clip.
+    show_progress:
+        Progress bar (default: when stderr is a terminal).
+    checkpoint_s:
+        Seconds between intermediate writes.
+    on_outcome:
+        Called with each clip's outcome as it is known.
+
+    Raises
+    ------
+    RootError, AnnotationError
+        The root or its annotation cannot be read.
+    """
+    settings = settings or CueSettings()
+    root = root if isinstance(root, Root) else open_root(root)
+    records = root.records()
+    options = {k: v for k, v in (aligner_options or {}).items() if v is not None}
+    n_jobs = resolve_jobs(jobs)
+    if n_jobs > 1 and "threads" not in options:
+        # Share the cores between the workers rather than oversubscribe them.
+        options_run = {**options, "threads": max(1, resolve_jobs(0) // n_jobs)}
+    else:
+        options_run = options
+    request = align_request(aligner, options)
+    features_key = settings.features.as_dict()
+    notes: list[str] = []
+    clean_temporaries(root.derived_dir)
+    prev = {name: (_Stage() if force else _load(root, name, notes)) for name in TABLES}
+    pw, pf = prev["words"], prev["frames"]
+    words_ok = pw.key("align") == request
+    frames_ok = pf.key("features") == features_key
+    prev_text = pw.provenance.get("text_sha256") or {}
+    prev_dur = {
+        **(pf.provenance.get("durations_s") or {}),
+        **(pw.provenance.get("durations_s") or {}),
+    }
+    prev_rates = pf.provenance.get("sample_rates") or {}
+
+    outcomes: dict[str, ClipOutcome] = {}
+    done: dict[str, _Done] = {}
+    tasks: list[_Task] = []
+    order = [r.clip_id for r in records]
+
+    def report(o: ClipOutcome) -> None:
+        outcomes[o.clip_id] = o
+        if on_outcome is not None:
+            on_outcome(o)
+
+    for rec in records:
+        cid = rec.clip_id
+        path = root.audio_path(rec)
+        tsha = text_sha256(rec.transcription)
+        if not path.is_file():
+            reuse_w = words_ok and cid in pw.rows and prev_text.get(cid) == tsha
+            reuse_f = frames_ok and cid in pf.rows and cid in prev_dur
+            if reuse_w and reuse_f and pw.shas.get(cid) == pf.shas.get(cid):
+                done[cid] = _Done(
+                    rec,
+                    pw.shas.get(cid),
+                    prev_dur[cid],
+                    prev_rates.get(cid),
+                    pw.rows[cid],
+                    pf.rows[cid],
+                )
+                report(ClipOutcome(cid, "kept", f"no audio at {path}; rows computed earlier kept"))
+            else:
+                report(ClipOutcome(cid, "no-audio", f"no audio at {path}"))
+            continue
+        try:
+            sha = sha256_file(path)
+        except OSError as exc:
+            report(ClipOutcome(cid, "failed", f"{path}: cannot read ({exc.strerror or exc})"))
+            continue
+        reuse_w = (
+            words_ok and cid in pw.rows and pw.shas.get(cid) == sha and prev_text.get(cid) == tsha
+        )
+        reuse_f = frames_ok and cid in pf.rows and pf.shas.get(cid) == sha and cid in prev_dur
+        if reuse_w and reuse_f:
+            done[cid] = _Done(
+                rec, sha, prev_dur[cid], prev_rates.get(cid), pw.rows[cid], pf.rows[cid]
+            )
+            report(ClipOutcome(cid, "up-to-date"))
+            continue
+        tasks.append(
+            _Task(
+                clip_id=cid,
+                path=str(path),
+                text=rec.transcription,
+                align=not reuse_w,
+                measure=not reuse_f,
+                aligner=aligner,
+                aligner_options=tuple(sorted(options_run.items())),
+                settings=settings,
+            )
+        )
+        if reuse_w or reuse_f:
+            done[cid] = _Done(
+                rec,
+                sha,
+                prev_dur.get(cid, 0.0),
+                prev_rates.get(cid),
+                pw.rows[cid] if reuse_w else [],
+                pf.rows[cid] if reuse_f else [],
+            )
+
+    by_id = {r.clip_id: r for r in records}
+    # The aligner's own provenance: from this run's first aligned clip, else the old table's.
+    aligner_prov = aligner_prov_fields(pw.provenance) if words_ok else {}
+    ready: dict[str, _Done] = {cid: d for cid, d in done.items() if cid in outcomes}
+    partial = {cid: d for cid, d in done.items() if cid not in outcomes}
+    written: list[Path] = []
+    state = {"last": time.monotonic()}
+
+    def checkpoint() -> None:
+        written[:] = _write_all(
+            root,
+            [c for c in order if c in ready],
+            ready,
+            settings,
+            request,
+            features_key,
+            aligner_prov,
+        )
+        state["last"] = time.monotonic()
+
+    if any(t.align for t in tasks):
+        # Make the aligner here first: a bad option or a missing model is one clear
+        # error, not one failure per clip.  One process reuses it; workers make their own.
+        _aligner(aligner, tasks[0].aligner_options)
+        if n_jobs > 1:
+            _ALIGNERS.clear()
+    try:
+        for res in map_ordered(
+            _run, tasks, jobs=n_jobs, desc="precompute-cues", show_progress=show_progress
+        ):
+            cid = res["clip_id"]
+            if "error" in res:
+                partial.pop(cid, None)
+                report(ClipOutcome(cid, "failed", res["error"]))
+                continue
+            base = partial.pop(cid, None)
+            d = _Done(
+                by_id[cid],
+                res["sha256"],
+                res["duration_s"],
+                res["sample_rate"],
+                res.get("words") or (base.words if base else []),
+                res.get("frames") or (base.frames if base else []),
+            )
+            if base is not None and base.sha256 != d.sha256:
+                # The audio changed while we worked: what was reused is stale.
+                report(ClipOutcome(cid, "failed", "the audio changed during the run; run again"))
+                continue
+            if "aligner" in res:
+                aligner_prov = aligner_prov_fields(res["aligner"])
+            try:
+                _assemble(d, settings)
+            except Exception as exc:
+                report(ClipOutcome(cid, "failed", _one_line(exc)))
+                continue
+            ready[cid] = d
+            what = [
+                w
+                for w, flag in (("aligned", "words" in res), ("measured", "frames" in res))
+                if flag
+            ]
+            detail = " and ".join(what)
+            if res.get("notes"):
+                detail += "; " + "; ".join(res["notes"])
+            report(ClipOutcome(cid, "computed", detail))
+            if time.monotonic() - state["last"] >= checkpoint_s:
+                checkpoint()
+    finally:
+        checkpoint()
+    return PrecomputeReport(
+        root.path, [outcomes[c] for c in order if c in outcomes], notes, written
+    )
+
+
+def _assemble(d: _Done, settings: CueSettings):
+    series = series_from_rows(d.frames, d.duration_s)
+    return clip_cues(d.record.clip_id, d.record.transcription, d.words, series, settings)
+
+
+def _write_all(
+    root: Root,
+    order: Sequence[str],
+    ready: Mapping[str, _Done],
+    settings: CueSettings,
+    request: Mapping[str, Any],
+    features_key: Mapping[str, Any],
+    aligner_prov: Mapping[str, Any],
+) -> list[Path]:
+    """Write the four tables for the clips in ``order`` (skipping unchanged files)."""
+    import parselmouth
+
+    rows: dict[str, list[dict[str, Any]]] = {name: [] for name in TABLES}
+    shas: dict[str, str] = {}
+    durations: dict[str, float] = {}
+    rates: dict[str, int] = {}
+    texts: dict[str, str] = {}
+    for cid in order:
+        d = ready[cid]
+        cc = _assemble(d, settings)
+        rows["words"].extend(cc.words_rows(sorted(d.words, key=lambda r: r["word_index"])))
+        rows["frames"].extend(cc.frames_rows())
+        rows["segments"].extend(cc.segments_rows())
+        rows["cues"].append(cc.cues_row())
+        if d.sha256 is not None:
+            shas[cid] = d.sha256
+        durations[cid] = d.duration_s
+        if d.sample_rate is not None:
+            rates[cid] = d.sample_rate
+        texts[cid] = text_sha256(d.record.transcription)
+    stage = {
+        "align": dict(request),
+        "features": dict(features_key),
+        "detection": settings.detection_parameters(),
+    }
+    aligner_summary = {"aligner": dict(aligner_prov)}
+    tracker = {
+        "pitch_tracker": PITCH_TRACKER,
+        "parselmouth_version": parselmouth.__version__,
+        "praat_version": parselmouth.PRAAT_VERSION,
+    }
+    common = {"cue_stage": stage, "audio_sha256": shas, "durations_s": durations}
+    provs = {
+        "words": make_provenance("words", **aligner_prov, **common, text_sha256=texts),
+        "frames": make_provenance(
+            "frames",
+            **tracker,
+            parameters=dict(features_key),
+            sample_rates=rates,
+            loudness="mean frame RMS per second (linear amplitude, samples in [-1, 1))",
+            pitch="mean voiced F0 per second, Hz; null with less than min_voiced_s voiced",
+            **common,
+        ),
+        "segments": make_provenance(
+            "segments",
+            **aligner_summary,
+            parameters={"long_ratio": settings.long_ratio},
+            rule="sub-instructions of dnia.cues.split_sub_instructions; boundary = end of "
+            "the last timed word; first starts at 0, last ends at the clip's end",
+            **common,
+        ),
+        "cues": make_provenance(
+            "cues",
+            **aligner_summary,
+            **tracker,
+            parameters={**settings.detection_parameters(), "features": dict(features_key)},
+            **common,
+        ),
+    }
+    written = []
+    for name in TABLES:
+        path = root.derived(name)
+        table = with_provenance(table_from_rows(name, rows[name]), provs[name])
+        if path.is_file() and path.read_bytes() == table_bytes(table):
+            continue
+        write_table(path, table, provs[name], name=name)
+        written.append(path)
+    return written
+
+
+_OWN_FIELDS = frozenset(
+    {"table", "toolkit_version", "audio_sha256", "cue_stage", "durations_s", "text_sha256"}
+)
+
+
+def aligner_prov_fields(provenance: Mapping[str, Any]) -> dict[str, Any]:
+    """The aligner's own fields of a provenance (backend, model, version, parameters)."""
+    return {k: v for k, v in provenance.items() if k not in _OWN_FIELDS}

@@ -1,0 +1,215 @@
+"""Sub-instruction times from a word alignment, and which ones are long.
+
+Times
+    The sub-instructions of a clip (:func:`dnia.cues.split_sub_instructions`)
+    partition it, as in the paper's cue blocks: the first starts at 0.000,
+    each starts where the one before ends, and the last ends at the clip's
+    end; times are rounded to the millisecond.  The boundary between two sub-instructions is the end of the last
+    timed word of the earlier one, so a pause before a sub-instruction counts
+    to it (the paper's in-context example: "Go straight." is [0.000, 0.360]
+    and the hesitation belongs to "and err, take the second left").  A
+    sub-instruction none of whose words has a time gets its boundary by
+    linear interpolation on the word count between the nearest known
+    boundaries.  Boundaries never go backwards nor past the clip's end.
+Long
+    A sub-instruction is *long* (``is_long``) when its duration is at least
+    :data:`LONG_RATIO` (1.5) times the median duration of the clip's other
+    sub-instructions.  Durations are per sub-instruction, as the paper
+    measures them ("the duration of each sub-instruction"), not per word.
+    On the paper's cafeteria block this marks 6.88 s, 6.04 s and 6.04 s
+    (median of the others 3.80 s), on its lab B block 7.40 s and 5.36 s
+    (median of the others 2.64 s), and in its in-context example 3.12 s
+    against 0.36 s.  A clip with a single sub-instruction has none long.
+    The first and last pieces include the silence before and after the
+    speech (they partition the clip), which can make them long.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from dnia.cues.subinstructions import sub_instruction_spans
+from dnia.errors import DniaError
+
+#: Duration ratio to the median of the clip's other sub-instructions that makes one long.
+LONG_RATIO = 1.5
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One sub-instruction with its time span (seconds from the clip's start)."""
+
+    index: int
+    text: str
+    start: float
+    end: float
+    first_word: int
+    stop_word: int  # one past the last word
+    is_long: bool = False
+
+    @property
+    def duration_s(self) -> float:
+        """``end - start`` in seconds (to the millisecond, as the times are)."""
+        return round(self.end - self.start, 3)
+
+
+def mark_long(durations: Sequence[float], ratio: float = LONG_RATIO) -> list[bool]:
+    """Which durations are at least ``ratio`` times the median of the others.
+
+    Parameters
+    ----------
+    durations:
+        Seconds, one per sub-instruction of a clip.
+    ratio:
+        > 0.
+
+    Examples
+    --------
+    >>> mark_long([0.36, 3.12])
+    [False, True]
+    """
+    if not ratio > 0:
+        raise ValueError(f"ratio must be > 0, not {ratio!r}")
+    d = [float(x) for x in durations]
+    if len(d) < 2:
+        return [False] * len(d)
+    out = []
+    for i, x in enumerate(d):
+        others = d[:i] + d[i + 1 :]
+        med = statistics.median(others)
+        out.append(x >= ratio * med - 1e-9 and x > med)
+    return out
+
+
+def _word_time(w: Any, key: str) -> float | None:
+    v = w.get(key) if isinstance(w, Mapping) else getattr(w, key, None)
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def build_segments(
+    text: str,
+    words: Sequence[Any],
+    duration_s: float,
+    *,
+    long_ratio: float = LONG_RATIO,
+) -> list[Segment]:
+    """The sub-instructions of ``text`` with their times from ``words``.
+
+    Parameters
+    ----------
+    text:
+        The release transcription.
+    words:
+        One entry per release word (whitespace token of ``text``), in order:
+        objects with ``start``/``end`` attributes or dicts with those keys,
+        seconds or ``None`` where the aligner gave no time.
+    duration_s:
+        The clip's duration in seconds.
+    long_ratio:
+        See :func:`mark_long`.
+
+    Raises
+    ------
+    DniaError
+        When ``words`` does not have one entry per release word.
+    """
+    if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s)):
+        raise ValueError(f"duration_s must be a finite number, not {duration_s!r}")
+    tokens = text.split()
+    if len(words) != len(tokens):
+        raise DniaError(
+            f"the alignment has {len(words)} words but the transcription has {len(tokens)}"
+        )
+    spans = sub_instruction_spans(text)
+    if not spans:
+        return []
+    duration = max(0.0, float(duration_s))
+    n = len(spans)
+    ends = word_end_estimates(words, duration)
+    bounds = [ends[b - 1] for _, b in spans[:-1]]
+    edges = [0.0, *bounds, duration]
+    # Monotone, inside the clip.
+    for i in range(1, len(edges)):
+        edges[i] = min(max(edges[i], edges[i - 1]), duration)
+    # Milliseconds, as the cue block prints them (aligners resolve 10-20 ms).
+    edges = [round(e, 3) for e in edges]
+    flags = mark_long([edges[i + 1] - edges[i] for i in range(n)], long_ratio)
+    return [
+        Segment(
+            index=i,
+            text=" ".join(tokens[a:b]),
+            start=edges[i],
+            end=edges[i + 1],
+            first_word=a,
+            stop_word=b,
+            is_long=flags[i],
+        )
+        for i, (a, b) in enumerate(spans)
+    ]
+
+
+def word_end_estimates(words: Sequence[Any], duration_s: float) -> list[float]:
+    """The end time of every word, estimated where the aligner gave none.
+
+    A word with an ``end`` keeps it; one with only a ``start`` ends there; one
+    with neither gets a time by linear interpolation on the word position
+    between the nearest timed words before and after it (the clip's start
+    and end where there is none).
+
+    Returns
+    -------
+    list of float
+        Seconds, one per word.
+    """
+    n = len(words)
+    est: list[float | None] = []
+    for w in words:
+        e = _word_time(w, "end")
+        est.append(e if e is not None else _word_time(w, "start"))
+    out: list[float] = []
+    for i, t in enumerate(est):
+        if t is not None:
+            out.append(t)
+            continue
+        left = next(((j, est[j]) for j in range(i - 1, -1, -1) if est[j] is not None), None)
+        right_j = next((j for j in range(i + 1, n) if est[j] is not None), None)
+        lj, lt = left if left is not None else (-1, 0.0)
+        if right_j is None:
+            rj, rt = n, float(duration_s)
+        else:
+            rs = _word_time(words[right_j], "start")
+            rj, rt = right_j, rs if rs is not None else est[right_j]
+        out.append(lt + (rt - lt) * (i - lj) / (rj - lj))
+    return out
+
+
+def segment_rows(clip_id: str, segments: Sequence[Segment]) -> list[dict]:
+    """Rows of the ``segments`` table (:data:`dnia.schema.SEGMENTS`)."""
+    return [
+        {
+            "clip_id": clip_id,
+            "segment_index": s.index,
+            "text": s.text,
+            "start": s.start,
+            "end": s.end,
+            "duration_s": s.duration_s,
+            "is_long": s.is_long,
+        }
+        for s in segments
+    ]
+
+
+def word_segment_index(segments: Sequence[Segment], n_words: int) -> list[int | None]:
+    """The ``segment_index`` of each release word."""
+    out: list[int | None] = [None] * n_words
+    for s in segments:
+        for i in range(s.first_word, min(s.stop_word, n_words)):
+            out[i] = s.index
+    return out
