@@ -1,0 +1,97 @@
+"""``dnia export --format hf``: a folder ready for the Hugging Face Hub.
+
+Layout::
+
+    OUT/README.md                                  dataset card (cards/dataset_card.md)
+    OUT/data/<config>/<split>-00000-of-00001.parquet
+
+One Parquet file per config and split, the audio bytes embedded in the
+``clips`` files (``Audio(decode=False)``), the ``datasets`` features (class
+labels, audio) in each file's schema metadata, and a card whose YAML
+``configs:`` block lists the files, so ``datasets.load_dataset(OUT)`` and
+``datasets.load_dataset(OUT, "words")`` work without dnia installed.  No
+loading script is written (datasets 4+ refuses them), and never a file
+named ``dnia.py``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from dnia.export.common import (
+    ExportResult,
+    check_out,
+    derived_available,
+    load_built,
+    staged_folder,
+)
+
+#: Rows per Parquet row group for tables holding audio (the Hub's viewer reads row groups).
+AUDIO_ROW_GROUP = 100
+
+
+def data_file(config: str, split: str) -> str:
+    """Relative path of one config's split in the export."""
+    return f"data/{config}/{split}-00000-of-00001.parquet"
+
+
+def export_hf(
+    root: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    force: bool = False,
+    votes_path: str | os.PathLike | None = None,
+    prompt_modes: list[str] | None = None,
+    jobs: int | None = 1,
+) -> ExportResult:
+    """Write the ``hf`` export of DNIA root ``root`` to ``out``.
+
+    Exports ``clips`` always, ``words``/``segments``/``frames``/``cues`` where
+    the root has them, and ``prompts`` (the prompt modes that need no model
+    output).
+
+    Raises
+    ------
+    DniaError
+        A missing root, a broken annotation, stale derived tables, or an
+        ``out`` that may not be written (see :func:`~dnia.export.common.check_out`).
+    """
+    from dnia.export import card
+    from dnia.loader import prompts_available
+    from dnia.root import open_root
+
+    rootp = Path(open_root(root).path).resolve()
+    outp = check_out(out, rootp, force=force)
+    names = ["clips", *derived_available(rootp)]
+    if prompts_available():
+        names.append("prompts")
+    built = load_built(
+        rootp,
+        names,
+        embed_audio=True,
+        votes_path=votes_path,
+        prompt_modes=prompt_modes,
+        jobs=jobs,
+    )
+    result = ExportResult(out=outp, format="hf")
+    data_files: dict[str, dict[str, str]] = {}
+    with staged_folder(outp) as tmp:
+        for name, b in built.items():
+            data_files[name] = {}
+            for split, table in b.splits.items():
+                rel = data_file(name, split)
+                path = tmp / rel
+                path.parent.mkdir(parents=True, exist_ok=True)
+                group = AUDIO_ROW_GROUP if "audio" in table.column_names else None
+                pq.write_table(table, path, row_group_size=group)
+                data_files[name][split] = rel
+                result.files.append(rel)
+                result.counts[f"{name}/{split}"] = table.num_rows
+            result.notes += [text for _, text in b.messages]
+        text = card.render(built, data_files, load_path=outp.name)
+        (tmp / "README.md").write_text(text, encoding="utf-8")
+        result.files.append("README.md")
+    return result

@@ -1,0 +1,154 @@
+"""``dnia export --format lhotse``: recordings and supervisions manifests.
+
+Per split (``train`` without a splits table)::
+
+    OUT/dnia_recordings_<split>.jsonl.gz     one Recording per clip with audio
+    OUT/dnia_supervisions_<split>.jsonl.gz   one SupervisionSegment per clip
+
+written in lhotse's own JSON form (what ``Recording.to_dict`` and
+``SupervisionSegment.to_dict`` give), so ``lhotse.load_manifest`` reads them;
+lhotse itself is not needed to write them.  A recording points at the clip's
+file in the root (absolute path, every channel).  A supervision covers the
+whole clip: ``text`` is the release transcription, ``language`` English, no
+speaker (DNIA's speakers must not be identified), ``custom`` holds
+``uncertainty``, ``choices``, ``answer``, ``label``, ``label_distribution``,
+``label_source``, ``split`` and ``cue_text``, and ``alignment["word"]`` the
+word alignment of the ``words`` table (``[word, start, duration, score]``,
+seconds): words without times (``status`` missing) are left out and counted
+in ``custom["words_without_times"]``.  Clips without audio have no recording
+and are left out of both manifests.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+from collections import defaultdict
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from dnia.export.common import (
+    ExportResult,
+    check_out,
+    concat_splits,
+    derived_available,
+    load_built,
+    staged_folder,
+    uncertainty_names,
+)
+
+LANGUAGE = "English"
+
+
+def recording(clip_id: str, path: Path, sample_rate: int, channels: int, duration_s: float) -> dict:
+    """A lhotse Recording dict for one clip's file (times in seconds)."""
+    num_samples = round(duration_s * sample_rate)
+    chans = list(range(channels))
+    return {
+        "id": clip_id,
+        "sources": [{"type": "file", "channels": chans, "source": str(path)}],
+        "sampling_rate": int(sample_rate),
+        "num_samples": int(num_samples),
+        "duration": num_samples / sample_rate,
+        "channel_ids": chans,
+    }
+
+
+def word_alignment(words: Iterable[Mapping[str, Any]]) -> tuple[list[list[Any]], int]:
+    """``[word, start, duration, score]`` items of the timed words, in order, and the untimed count."""
+    items, untimed = [], 0
+    for w in sorted(words, key=lambda w: w["word_index"]):
+        if w["start"] is None or w["end"] is None:
+            untimed += 1
+            continue
+        items.append([w["word"], w["start"], max(0.0, w["end"] - w["start"]), w["score"]])
+    return items, untimed
+
+
+def _write_jsonl_gz(path: Path, rows: Iterable[dict]) -> None:
+    with path.open("wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0, filename="") as gz:
+        for row in rows:
+            gz.write((json.dumps(row, ensure_ascii=False) + "\n").encode("utf-8"))
+
+
+def export_lhotse(
+    root: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    force: bool = False,
+    votes_path: str | os.PathLike | None = None,
+    jobs: int | None = 1,
+    **_: Any,
+) -> ExportResult:
+    """Write lhotse recordings and supervisions manifests for the DNIA root ``root``."""
+    from dnia.root import Root, open_root
+
+    rootp = Path(open_root(root).path).resolve()
+    outp = check_out(out, rootp, force=force)
+    names = ["clips"] + (["words"] if "words" in derived_available(rootp) else [])
+    built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
+    result = ExportResult(out=outp, format="lhotse", notes=[t for _, t in built["clips"].messages])
+    words_by_clip: dict[str, list[dict]] = defaultdict(list)
+    if "words" in built:
+        for w in concat_splits(built["words"]).to_pylist():
+            words_by_clip[w["clip_id"]].append(w)
+    else:
+        result.notes.append(
+            f"{Root(rootp).derived('words')} not found: supervisions carry no word alignment; "
+            f"compute it with 'dnia precompute-cues {rootp}'"
+        )
+    audio_dir = Root(rootp).audio_dir
+    skipped = 0
+    untimed_total = 0
+    with staged_folder(outp) as tmp:
+        for split, table in built["clips"].splits.items():
+            cols = table.to_pydict()
+            kinds = uncertainty_names(cols["uncertainty"])
+            recs, sups = [], []
+            for i, cid in enumerate(cols["clip_id"]):
+                sr, ch, dur = cols["sample_rate"][i], cols["channels"][i], cols["duration_s"][i]
+                if cols["audio"][i] is None or not sr or not ch or dur is None:
+                    skipped += 1
+                    continue
+                rec = recording(cid, (audio_dir / cols["audio_name"][i]).resolve(), sr, ch, dur)
+                custom = {
+                    "uncertainty": kinds[i],
+                    "choices": cols["choices"][i],
+                    "answer": cols["answer"][i],
+                    "label": cols["label"][i],
+                    "label_distribution": cols["label_distribution"][i],
+                    "label_source": cols["label_source"][i],
+                    "split": cols["split"][i],
+                    "cue_text": cols["cue_text"][i] if "cue_text" in cols else None,
+                }
+                sup: dict[str, Any] = {
+                    "id": cid,
+                    "recording_id": cid,
+                    "start": 0.0,
+                    "duration": rec["duration"],
+                    "channel": rec["channel_ids"][0] if ch == 1 else rec["channel_ids"],
+                    "text": cols["transcription"][i],
+                    "language": LANGUAGE,
+                    "custom": custom,
+                }
+                if "words" in built:
+                    items, untimed = word_alignment(words_by_clip.get(cid, []))
+                    custom["words_without_times"] = untimed
+                    untimed_total += untimed
+                    sup["alignment"] = {"word": items}
+                recs.append(rec)
+                sups.append(sup)
+            for kind, rows in (("recordings", recs), ("supervisions", sups)):
+                name = f"dnia_{kind}_{split}.jsonl.gz"
+                _write_jsonl_gz(tmp / name, rows)
+                result.files.append(name)
+                result.counts[f"{kind}/{split}"] = len(rows)
+    if skipped:
+        result.notes.append(f"{skipped} clips without audio are left out of the manifests")
+    if untimed_total:
+        result.notes.append(
+            f"{untimed_total} words without times (status missing) are left out of the alignments"
+        )
+    return result

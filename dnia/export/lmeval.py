@@ -1,0 +1,221 @@
+"""``dnia export --format lm-eval``: an lm-evaluation-harness task folder.
+
+For each prompt mode (default: those that need no model output, see
+:func:`dnia.loader.default_prompt_modes`) the folder holds a group and two
+``multiple_choice`` tasks, one per uncertainty type::
+
+    OUT/dnia_<mode>.yaml        group dnia_<mode>: acc over both, weighted by size
+    OUT/dnia_<mode>_lu.yaml     task dnia_<mode>_lu: the LU clips
+    OUT/dnia_<mode>_vu.yaml     task dnia_<mode>_vu: the VU clips
+    OUT/data/dnia_<mode>_<lu|vu>.jsonl
+    OUT/dnia_lmeval_utils.py    reads the data next to it (custom_dataset)
+    OUT/README.md               how to run it
+
+A task's context is the paper's prompt (:mod:`dnia.eval.prompts`): the
+system prompt as the task ``description`` followed by the prompt shape
+ending in ``Answer:``; the choices are the letters ``A``..``E`` after a
+space, so lm-eval scores the continuations ``" A"`` .. ``" E"``, the tokens
+the paper read the next-token probabilities of.  ``acc`` is the paper's
+winning rate (the model's top letter equals the human label); the group
+gives it over all clips and the subtasks per LU and VU.  Run it with::
+
+    lm-eval run --model hf --model_args pretrained=MODEL --tasks dnia_transcript --include_path OUT
+
+The folder may be moved: the data are found next to ``dnia_lmeval_utils.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+from dnia.errors import DniaError
+from dnia.export.common import (
+    ExportResult,
+    check_out,
+    concat_splits,
+    load_built,
+    staged_folder,
+    uncertainty_names,
+)
+from dnia.schema import LETTERS
+
+UTILS_MODULE = "dnia_lmeval_utils"
+TEST_SPLIT = "test"
+
+
+def task_slug(mode: str) -> str:
+    """A task-name fragment for a mode name: ``cues-noreason[pitch]`` -> ``cues_noreason_pitch``."""
+    slug = re.sub(r"[^0-9A-Za-z]+", "_", mode).strip("_").lower()
+    return slug or "mode"
+
+
+def _yaml(data: dict[str, Any]) -> str:
+    import yaml
+
+    return yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=100)
+
+
+def task_yaml(task: str, description: str) -> str:
+    """The YAML of one ``multiple_choice`` task reading its data through the utils module."""
+    body = {
+        "task": task,
+        "dataset_path": "json",
+        "output_type": "multiple_choice",
+        "test_split": TEST_SPLIT,
+        "description": description,
+        "doc_to_text": "user",
+        "doc_to_choice": list(LETTERS),
+        "doc_to_target": "label",
+        "target_delimiter": " ",
+        "metric_list": [{"metric": "acc", "aggregation": "mean", "higher_is_better": True}],
+        "metadata": {"version": 1.0},
+    }
+    return _yaml(body) + f"custom_dataset: !function {UTILS_MODULE}.{task}\n"
+
+
+def group_yaml(group: str, tasks: list[str]) -> str:
+    """The YAML of a group whose ``acc`` is the size-weighted mean over ``tasks``."""
+    return _yaml(
+        {
+            "group": group,
+            "task": tasks,
+            "aggregate_metric_list": [
+                {"metric": "acc", "aggregation": "mean", "weight_by_size": True}
+            ],
+            "metadata": {"version": 1.0},
+        }
+    )
+
+
+UTILS_SOURCE = '''"""Data of the DNIA lm-eval tasks (written by ``dnia export --format lm-eval``).
+
+Each task's ``custom_dataset`` is one function below; it reads
+``data/<task>.jsonl`` next to this file, so the folder can be moved.
+"""
+
+import json
+from pathlib import Path
+
+import datasets
+
+HERE = Path(__file__).resolve().parent
+
+
+def _load(task):
+    with (HERE / "data" / f"{task}.jsonl").open(encoding="utf-8") as fh:
+        rows = [json.loads(line) for line in fh if line.strip()]
+    return datasets.DatasetDict({"test": datasets.Dataset.from_list(rows)})
+'''
+
+
+def _utils_source(tasks: list[str]) -> str:
+    funcs = "".join(f"\n\ndef {t}(**kwargs):\n    return _load({t!r})\n" for t in tasks)
+    return UTILS_SOURCE + funcs
+
+
+def _readme(groups: dict[str, str], out_name: str) -> str:
+    first = next(iter(groups))
+    rows = "\n".join(f"| `{g}` | `{m}` |" for g, m in groups.items())
+    return f"""# DNIA tasks for lm-evaluation-harness
+
+Written by `dnia export --format lm-eval`. Each group is one prompt mode of the
+paper ("Beyond Text", TMLR 2024); `acc` is the winning rate (the model's most
+probable letter among " A".." E" equals the human label), over all clips for
+the group and per LU / VU for its two subtasks.
+
+| group | prompt mode |
+| --- | --- |
+{rows}
+
+Run (lm-eval 0.4.13 spelling; `lm_eval` and the legacy form without `run` work too):
+
+    lm-eval run --model hf --model_args pretrained=MODEL --tasks {first} --include_path {out_name}
+
+The system prompt is each task's `description`; with `--apply_chat_template`
+lm-eval sends it as the system message.
+"""
+
+
+def export_lmeval(
+    root: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    modes: list[str] | None = None,
+    split: str | None = None,
+    force: bool = False,
+    votes_path: str | os.PathLike | None = None,
+    jobs: int | None = 1,
+    **_: Any,
+) -> ExportResult:
+    """Write the lm-eval task folder for the DNIA root ``root`` (see the module docstring).
+
+    Parameters
+    ----------
+    modes:
+        Prompt modes; default those that need no model output.
+    split:
+        Only the clips of this split (default: every clip, as the paper).
+    """
+    from dnia.eval.prompts import JOIN, SYSTEM_PROMPT
+    from dnia.root import open_root
+
+    rootp = Path(open_root(root).path).resolve()
+    outp = check_out(out, rootp, force=force)
+    built = load_built(rootp, ["prompts"], votes_path=votes_path, prompt_modes=modes, jobs=jobs)[
+        "prompts"
+    ]
+    if split is not None:
+        if split not in built.splits:
+            raise DniaError(
+                f"split {split!r} not in {rootp}; its splits are {', '.join(built.splits)}"
+            )
+        table = built.splits[split]
+    else:
+        table = concat_splits(built)
+    rows = table.to_pylist()
+    if not rows:
+        raise DniaError(f"{rootp}: no prompts to export (no clips in the chosen split)")
+    kinds = uncertainty_names([r["uncertainty"] for r in rows])
+    by_task: dict[str, list[dict[str, Any]]] = {}
+    groups: dict[str, str] = {}
+    members: dict[str, list[str]] = {}
+    for row, kind in zip(rows, kinds):
+        group = f"dnia_{task_slug(row['mode'])}"
+        task = f"{group}_{kind.lower()}"
+        groups.setdefault(group, row["mode"])
+        if task not in members.setdefault(group, []):
+            members[group].append(task)
+        by_task.setdefault(task, []).append(
+            {
+                "clip_id": row["clip_id"],
+                "mode": row["mode"],
+                "uncertainty": kind,
+                "user": row["user"],
+                "choices": row["choices"],
+                "answer": row["answer"],
+                "label": row["label"],
+                "label_distribution": row["label_distribution"],
+            }
+        )
+    description = SYSTEM_PROMPT + JOIN
+    result = ExportResult(out=outp, format="lm-eval", notes=[t for _, t in built.messages])
+    with staged_folder(outp) as tmp:
+        (tmp / "data").mkdir()
+        for task, docs in by_task.items():
+            with (tmp / "data" / f"{task}.jsonl").open("w", encoding="utf-8") as fh:
+                for d in docs:
+                    fh.write(json.dumps(d, ensure_ascii=False) + "\n")
+            (tmp / f"{task}.yaml").write_text(task_yaml(task, description), encoding="utf-8")
+            result.files += [f"data/{task}.jsonl", f"{task}.yaml"]
+            result.counts[task] = len(docs)
+        for group, tasks in members.items():
+            (tmp / f"{group}.yaml").write_text(group_yaml(group, tasks), encoding="utf-8")
+            result.files.append(f"{group}.yaml")
+        (tmp / f"{UTILS_MODULE}.py").write_text(_utils_source(list(by_task)), encoding="utf-8")
+        (tmp / "README.md").write_text(_readme(groups, outp.name), encoding="utf-8")
+        result.files += [f"{UTILS_MODULE}.py", "README.md"]
+    return result
