@@ -44,7 +44,7 @@ def _hub_offline() -> bool:
     return os.environ.get("HF_HUB_OFFLINE", "").strip().lower() in ("1", "true", "yes", "on")
 
 
-def _snapshot_revision(path: Path) -> str | None:
+def snapshot_revision(path: Path) -> str | None:
     """The Hub commit of a folder inside the Hugging Face cache (``.../snapshots/<sha>``)."""
     parts = path.resolve().parts
     if len(parts) >= 2 and parts[-2] == "snapshots" and re.fullmatch(r"[0-9a-f]{40}", parts[-1]):
@@ -92,7 +92,7 @@ def resolve_whisper_model(model: str | os.PathLike | None) -> WhisperSource:
                 "(a CTranslate2 Whisper model folder is expected); "
                 f"{_PROVIDE}"
             )
-        return WhisperSource(str(path), str(path), _snapshot_revision(path), True)
+        return WhisperSource(str(path), str(path), snapshot_revision(path), True)
     if looks_like_path and not re.fullmatch(r"[\w.-]+/[\w.-]+", text):
         raise DependencyError(f"Whisper model {text}: no such folder {path}; {_PROVIDE}")
     return WhisperSource(text, text, None, False)
