@@ -1,0 +1,46 @@
+"""``get_aligner``: names, options, errors, and that importing dnia.align stays light."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from dnia.align import ALIGNERS, cached_aligner, get_aligner
+from dnia.errors import DniaError
+
+
+def test_unknown_aligner_names_the_choices():
+    with pytest.raises(DniaError, match=r"unknown aligner 'whisper'.*whisperx, faster-whisper"):
+        get_aligner("whisper")
+
+
+def test_unknown_option_is_a_usage_error():
+    with pytest.raises(DniaError, match=r"no option.*beam") as info:
+        get_aligner("pocketsphinx", beam=3)
+    assert info.value.exit_code == 2
+
+
+def test_none_options_take_the_defaults():
+    pytest.importorskip("pocketsphinx")
+    aligner = get_aligner("pocketsphinx", dictionary=None, threads=None)
+    assert aligner.name == "pocketsphinx"
+    assert aligner.provenance()["parameters"]["dictionary"].endswith("cmudict-en-us.dict")
+
+
+def test_cached_aligner_is_made_once_per_options():
+    pytest.importorskip("pocketsphinx")
+    a = cached_aligner("pocketsphinx")
+    assert cached_aligner("pocketsphinx") is a
+    assert set(ALIGNERS) == {"whisperx", "faster-whisper", "pocketsphinx"}
+
+
+def test_importing_dnia_align_loads_no_model_stack():
+    code = (
+        "import sys, dnia.align; "
+        "heavy = [m for m in ('torch', 'whisperx', 'faster_whisper', 'ctranslate2', "
+        "'pocketsphinx', 'transformers') if m in sys.modules]; print(heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
