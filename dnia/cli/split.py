@@ -1,0 +1,87 @@
+"""``dnia split ROOT``."""
+
+from __future__ import annotations
+
+import click
+
+from dnia.cli.common import handle_errors, root_argument
+
+
+@click.command("split")
+@root_argument
+@click.option("--seed", type=int, default=0, show_default=True, help="Any integer; cite it.")
+@click.option(
+    "--ratios",
+    help="Two (train,test) or three (train,validation,test) fractions summing to 1. "
+    "[default: 0.8,0.1,0.1]",
+)
+@click.option(
+    "--folds",
+    type=click.IntRange(min=2),
+    help="K folds (fold_0 .. fold_K-1) instead of --ratios.",
+)
+@click.option(
+    "--stratify",
+    default="uncertainty,label",
+    show_default=True,
+    help="Columns kept in proportion in every split: uncertainty (LU/VU), label (the human "
+    "answer A-E) or further annotation columns, comma-separated; 'none' for none.",
+)
+@click.option(
+    "--group-by",
+    "group_by",
+    metavar="COLUMN",
+    help="An annotation column (a speaker id, say) whose clips must stay in one split.",
+)
+@handle_errors
+def split(
+    root: str,
+    seed: int,
+    ratios: str | None,
+    folds: int | None,
+    stratify: str,
+    group_by: str | None,
+) -> None:
+    """Write reproducible splits of ROOT's clips to ROOT/derived/splits.parquet.
+
+    Reads ROOT/annotation.csv only.  Writes ROOT/derived/splits.parquet (one
+    row per clip: clip_id, split, seed, strategy; the seed, ratios or folds,
+    strategy and stratify columns in its 'dnia' provenance metadata) and its
+    CSV twin ROOT/derived/splits.csv, both atomically; prints the counts per
+    split x LU/VU x label.
+
+    Deterministic to the byte: clips are ordered by sha256 of the seed and
+    the clip id, so the same annotation and options give the same files on
+    any machine.  Stratified by default on LU/VU crossed with the human
+    label: each split's count per stratum is within one clip of the ideal.
+    A stratum too small to give every split a clip is an error naming it
+    (exit 2).
+
+    --group-by COLUMN keeps clips sharing a value together.  The public
+    release has no speaker ids, so speaker-disjoint splits are impossible
+    from it; where your copy has a speaker column, use it: clips of one
+    speaker in both train and test let a model recognise the voice instead
+    of the task and inflate scores.  Grouped splits keep the strata close to,
+    not exactly at, the ratios.
+    """
+    from dnia.split import DEFAULT_RATIOS, SplitSpec, parse_columns, parse_ratios, split_root
+
+    if ratios is not None and folds is not None:
+        from dnia.errors import DniaError
+
+        raise DniaError("give either --ratios or --folds, not both")
+    spec = SplitSpec(
+        seed=seed,
+        ratios=parse_ratios(ratios) if ratios is not None else DEFAULT_RATIOS,
+        folds=folds,
+        stratify=parse_columns(stratify),
+        group_by=group_by,
+    )
+    result = split_root(root, spec)
+    strat = ", ".join(spec.stratify) or "nothing"
+    group = f", groups by {spec.group_by}" if spec.group_by else ""
+    click.echo(
+        f"wrote {result.path} and {result.csv_path.name}: {len(result.records)} clips, "
+        f"seed {spec.seed}, {spec.strategy.split(';')[0]}, stratified by {strat}{group}"
+    )
+    click.echo(result.render())
