@@ -1,0 +1,518 @@
+"""Run an evaluation: prompts for every clip and mode, scored, cached, in JSONL.
+
+:func:`run_eval` is what ``dnia eval ROOT --model SPEC --out DIR`` does:
+
+1. read ``ROOT/annotation.csv`` (strictly; ``--limit N`` keeps the first N
+   rows), and the human label distributions rho* (:mod:`dnia.tables`,
+   :mod:`dnia.labels`; a votes CSV if given);
+2. for cue modes, read ``ROOT/derived/cues.parquet`` (checked fresh against
+   the audio present), and for threshold modes ``ROOT/derived/frames.parquet``
+   (Algorithm 1 is run again on it at the mode's thresholds by
+   :func:`dnia.cues.detect_from_frames`; the ``Duration:`` lines are kept);
+   text-only modes read no audio and no derived table;
+3. per mode: the attack paraphrases (:mod:`dnia.eval.attack`), then the
+   reasonings (:mod:`dnia.eval.reasoning`), then the prompts
+   (:func:`dnia.eval.prompts.build_prompts`);
+4. the prompts not yet in the results file (:mod:`dnia.eval.results`) are
+   scored in chunks, each chunk appended and fsynced before the next; a
+   prompt already scored by the same scorer in another mode (same hash) is
+   copied, not scored again;
+5. a progress bar per mode shows prompts per second.
+
+:func:`grid_modes` lists the paper's whole grid for ``dnia eval grid``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dnia.errors import DniaError
+from dnia.eval.modes import (
+    PAPER_METHODS,
+    SENSITIVITY_THRESHOLDS,
+    Mode,
+    ablation_modes,
+    parse_mode,
+    parse_modes,
+)
+
+#: Prompts scored and appended together (a kill loses at most one chunk).
+CHUNK_SIZE = 32
+
+
+@dataclass
+class ModeOutcome:
+    """What a run did for one mode."""
+
+    mode: str
+    items: int = 0
+    scored: int = 0
+    cached: int = 0
+    reused: int = 0
+    seconds: float = 0.0
+    reasoning_sources: dict[str, int] = field(default_factory=dict)
+    attack_fallbacks: int = 0
+
+
+@dataclass
+class RunOutcome:
+    """What :func:`run_eval` did: where the results are, and per mode."""
+
+    results_path: Path
+    scorer_identity: dict[str, Any]
+    modes: list[ModeOutcome]
+    clips: int
+
+    @property
+    def scored(self) -> int:
+        """Prompts sent to the scorer in this run."""
+        return sum(m.scored for m in self.modes)
+
+
+def grid_modes(*, attack: str = "rule", with_sensitivity: bool = True) -> list[Mode]:
+    """The paper's grid for one model, in report order.
+
+    The three methods (transcript, reasoning, cues), the rest of the cue
+    ablation (8 subsets x without/with reasoning), the attack pair
+    (``transcript`` and ``cues`` under ``attack``) and, with
+    ``with_sensitivity``, ``cues`` at the four thresholds of the paper's
+    sensitivity study.
+    """
+    out: list[Mode] = [parse_mode(m) for m in PAPER_METHODS]
+    for m in ablation_modes():
+        if m not in out:
+            out.append(m)
+    out.append(parse_mode("transcript").with_attack(attack))
+    out.append(parse_mode("cues").with_attack(attack))
+    if with_sensitivity:
+        for loud, pitch in SENSITIVITY_THRESHOLDS:
+            out.append(Mode(True, parse_mode("cues").cues, (loud, pitch)))
+    return out
+
+
+# --- inputs ---------------------------------------------------------------------------------
+
+
+def _current_audio_sha256(root: Any, records: Sequence[Any]) -> dict[str, str | None]:
+    from dnia.fsutil import sha256_file
+
+    out: dict[str, str | None] = {}
+    for r in records:
+        path = root.audio_path(r)
+        out[r.clip_id] = sha256_file(path) if path.is_file() else None
+    return out
+
+
+def load_cue_texts(root: Any, records: Sequence[Any], modes: Sequence[Mode]) -> dict[str, str]:
+    """The ``cue_text`` of every record from ``ROOT/derived/cues.parquet`` (checked fresh).
+
+    Raises
+    ------
+    DniaError
+        When the table is missing, stale, or lacks some clips; the message
+        says ``dnia precompute-cues ROOT`` computes it.
+    """
+    from dnia.store import check_fresh, read_table
+
+    path = root.derived("cues")
+    names = ", ".join(m.name for m in modes if m.has_cues)
+    if not path.is_file():
+        raise DniaError(
+            f"{path} not found: mode(s) {names} need the vocal cues; compute them with "
+            f"'dnia precompute-cues {root.path}'"
+        )
+    check_fresh(path, _current_audio_sha256(root, records))
+    table, _ = read_table(path, "cues")
+    texts = dict(zip(table.column("clip_id").to_pylist(), table.column("cue_text").to_pylist()))
+    missing = [r.clip_id for r in records if r.clip_id not in texts]
+    if missing:
+        few = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        raise DniaError(
+            f"{path} has no cues for {few}; compute them with 'dnia precompute-cues {root.path}'"
+        )
+    return texts
+
+
+def threshold_cue_texts(
+    root: Any, records: Sequence[Any], cue_texts: Mapping[str, str], thresholds: tuple[float, float]
+) -> dict[str, str]:
+    """Cue blocks with the loudness and pitch lines found again at other thresholds.
+
+    Runs Algorithm 1 (:func:`dnia.cues.detect_from_frames`) on
+    ``ROOT/derived/frames.parquet`` with the cues table's edge exclusion, and
+    replaces the ``Large loudness`` and ``Large pitch`` lines of each block;
+    the ``Duration:`` lines stay.
+
+    Raises
+    ------
+    DniaError
+        When the frames table is missing or lacks a clip.
+    """
+    from dnia.cues import detect_from_frames
+    from dnia.cues.text import loudness_line, pitch_line
+    from dnia.store import read_table
+
+    path = root.derived("frames")
+    if not path.is_file():
+        raise DniaError(
+            f"{path} not found: the threshold modes need the per-second loudness and pitch; "
+            f"compute them with 'dnia precompute-cues {root.path}'"
+        )
+    frames, prov = read_table(path, "frames")
+    cues, _ = read_table(root.derived("cues"), "cues")
+    edges = set(cues.column("edge_exclusion_s").to_pylist())
+    edge = edges.pop() if len(edges) == 1 else 3.0
+    wanted = {r.clip_id for r in records}
+    rows = [row for row in frames.to_pylist() if row["clip_id"] in wanted]
+    loud, pitch = thresholds
+    found = detect_from_frames(
+        rows,
+        durations=prov.get("durations_s") or {},
+        loudness_threshold=loud,
+        pitch_threshold_hz=pitch,
+        edge_s=edge,
+    )
+    out = {}
+    for r in records:
+        det = found.get(r.clip_id)
+        if det is None:
+            raise DniaError(f"{path} has no frames for {r.clip_id}; run 'dnia precompute-cues'")
+        new_loud = loudness_line(
+            det.loudness.time if det.loudness else None,
+            det.loudness.direction if det.loudness else None,
+        )
+        new_pitch = pitch_line(det.pitch.time if det.pitch else None)
+        lines = []
+        for line in cue_texts[r.clip_id].splitlines():
+            if line.startswith("Large loudness"):
+                line = new_loud
+            elif line.startswith("Large pitch"):
+                line = new_pitch
+            lines.append(line)
+        out[r.clip_id] = "\n".join(lines)
+    return out
+
+
+def _label_rows(records: Sequence[Any], votes: str | Path | None) -> dict[str, dict]:
+    from dnia.labels import read_votes
+    from dnia.tables import clip_rows
+
+    counts = read_votes(votes) if votes else None
+    rows = clip_rows(records, votes=counts, votes_file=votes)
+    return {row["clip_id"]: row for row in rows}
+
+
+# --- the run --------------------------------------------------------------------------------
+
+
+def _result_row(
+    item: Any,
+    logprobs: Sequence[float],
+    label_row: Mapping[str, Any],
+    scorer_identity: Mapping[str, Any],
+    scorer_key: str,
+    spec: str,
+    prompt_hash: str,
+    extra: Mapping[str, Any],
+) -> dict[str, Any]:
+    from dnia import __version__
+    from dnia.eval.metrics import LETTERS, kl_divergence, pick, rho
+
+    lp = [float(x) for x in logprobs]
+    if len(lp) != 5 or any(math.isnan(x) or x == math.inf for x in lp):
+        raise DniaError(
+            f"{spec}: expected five finite log-probabilities for {item.clip_id} ({item.mode}), "
+            f"got {lp}"
+        )
+    dist = rho(lp)
+    k = pick(lp)
+    row = {
+        "clip_id": item.clip_id,
+        "mode": item.mode,
+        "prompt_sha256": prompt_hash,
+        "logprobs": lp,
+        "rho": [float(x) for x in dist],
+        "pick": int(k),
+        "choice": LETTERS[int(k)],
+        "label": int(label_row["label"]),
+        "answer": label_row["answer"],
+        "uncertainty": label_row["uncertainty"],
+        "label_distribution": list(label_row["label_distribution"]),
+        "label_source": label_row["label_source"],
+        "kl": kl_divergence(dist, label_row["label_distribution"]),
+        "scorer": dict(scorer_identity),
+        "scorer_key": scorer_key,
+        "spec": spec,
+        "toolkit_version": __version__,
+    }
+    row.update(extra)
+    return row
+
+
+def _progress(total: int, desc: str, enabled: bool | None):
+    from tqdm import tqdm
+
+    show = sys.stderr.isatty() if enabled is None else enabled
+    return tqdm(total=total, desc=desc, unit="prompt", disable=not (show and total), leave=True)
+
+
+def run_eval(
+    root: str | Path,
+    model: str | Any,
+    modes: str | Sequence[str | Mode],
+    *,
+    out: str | Path,
+    generator: str | Any | None = None,
+    limit: int | None = None,
+    scorer_options: Mapping[str, Any] | None = None,
+    generator_options: Mapping[str, Any] | None = None,
+    max_new_tokens: int | None = None,
+    cache_dir: str | Path | None = None,
+    votes: str | Path | None = None,
+    chunk_size: int = CHUNK_SIZE,
+    progress: bool | None = None,
+) -> RunOutcome:
+    """Evaluate a model on a DNIA root in some modes; results in ``out/results/``.
+
+    Parameters
+    ----------
+    root:
+        A DNIA root (audio is needed only by the freshness check of cue modes).
+    model:
+        A scorer spec (``hf:smollm2``, ``openai:MODEL``, ``baseline:always-A``)
+        or a :class:`dnia.eval.scorers.base.Scorer`.
+    modes:
+        Mode names or :class:`Mode` objects (:mod:`dnia.eval.modes`).
+    out:
+        The output folder (results, and the report written by the CLI).
+    generator:
+        A generator spec or object for modes with reasoning and the LLM
+        attack; default the model's spec (a baseline cannot generate).
+    limit:
+        Keep the first ``limit`` clips of the annotation.
+    scorer_options, generator_options:
+        Options for :func:`dnia.eval.scorers.load_scorer` /
+        :func:`~dnia.eval.scorers.load_generator` (``dtype``, ``device``,
+        ``batch_size``, ``base_url``, ...).
+    max_new_tokens:
+        Cap on generated reasonings (default
+        :data:`dnia.eval.reasoning.MAX_NEW_TOKENS`) and paraphrases.
+    cache_dir:
+        Where reasonings and LLM paraphrases are cached (``reasoning/`` and
+        ``attack/`` inside it); default ``dnia.paths.cache_dir()``.
+    votes:
+        A votes CSV (``clip_id,annotator,choice``) for rho*.
+    chunk_size:
+        Prompts per scorer call and per append.
+    progress:
+        Show progress bars (default: when stderr is a terminal).
+
+    Raises
+    ------
+    DniaError
+        For a bad root, mode, spec or option, missing cue tables, or a
+        scorer that gives no usable log-probabilities.
+    """
+    from dnia.eval import attack as attack_mod
+    from dnia.eval import reasoning as reasoning_mod
+    from dnia.eval.prompts import build_prompts, cue_block_for, prompt_sha256
+    from dnia.eval.results import ResultsFile, identity_key, iter_batches, results_path
+    from dnia.root import open_root
+
+    if limit is not None and limit < 1:
+        raise DniaError(f"--limit must be at least 1, got {limit}")
+    if chunk_size < 1:
+        raise DniaError(f"chunk size must be positive, got {chunk_size}")
+    parsed = parse_modes(modes)
+    r = open_root(root)
+    records = r.records()
+    if not records:
+        raise DniaError(f"{r.annotation_path}: no clips to evaluate")
+    if limit is not None:
+        records = records[:limit]
+    labels = _label_rows(records, votes)
+
+    cue_texts: dict[str, str] | None = None
+    if any(m.has_cues for m in parsed):
+        cue_texts = load_cue_texts(r, records, parsed)
+    threshold_texts: dict[tuple[float, float], dict[str, str]] = {}
+    for m in parsed:
+        if m.thresholds is not None and m.thresholds not in threshold_texts:
+            threshold_texts[m.thresholds] = threshold_cue_texts(r, records, cue_texts, m.thresholds)
+
+    # The scorer, and the generator where a mode needs one.
+    from dnia.eval.scorers import load_scorer
+
+    scorer_options = dict(scorer_options or {})
+    if isinstance(model, str):
+        scorer = load_scorer(model, records=records, **scorer_options)
+        spec = model
+    else:
+        scorer, spec = model, getattr(model, "spec", "") or type(model).__name__
+    owned = [scorer] if isinstance(model, str) else []
+    gen = None
+    if any(m.needs_model_output for m in parsed):
+        gen = _generator(generator, spec, parsed, generator_options)
+        if gen is not generator:
+            owned.append(gen)
+    identity = scorer.identity()
+    key = identity_key(identity)
+    gen_identity = gen.identity() if gen is not None else None
+    new_tokens = max_new_tokens or reasoning_mod.MAX_NEW_TOKENS
+    cache_root = Path(cache_dir) if cache_dir is not None else None
+    outcomes: list[ModeOutcome] = []
+    path = results_path(out, identity)
+    goals_needed = {rec.clip_id: rec for rec in records}
+
+    try:
+        with ResultsFile(path) as results:
+            by_hash: dict[str, dict] = {}
+            for row in results.rows:
+                if row["scorer_key"] == key:
+                    by_hash.setdefault(row["prompt_sha256"], row)
+            for mode in parsed:
+                t0 = time.perf_counter()
+                outcome = ModeOutcome(mode.name)
+                texts = None
+                if mode.has_cues:
+                    texts = threshold_texts.get(mode.thresholds) if mode.thresholds else cue_texts
+                # 1. attack paraphrases
+                paraphrases = None
+                if mode.attack is not None:
+                    requests = attack_mod.attack_requests(records, texts)
+                    if mode.attack == "rule":
+                        paraphrases = attack_mod.rule_attack(requests)
+                    else:
+                        paraphrases = attack_mod.llm_paraphrase(
+                            requests,
+                            gen,
+                            cache_dir=(cache_root / attack_mod.CACHE_SUBDIR)
+                            if cache_root
+                            else None,
+                            max_new_tokens=max(new_tokens, attack_mod.MAX_NEW_TOKENS),
+                            progress=progress,
+                        )
+                    outcome.attack_fallbacks = sum(
+                        1 for p in paraphrases.values() if p.fallback is not None
+                    )
+                # 2. reasonings
+                reasonings = None
+                found: dict[str, Any] = {}
+                if mode.reasoning:
+                    from dnia.eval.destination import destination
+
+                    reqs = []
+                    for rec in records:
+                        p = paraphrases.get(rec.clip_id) if paraphrases else None
+                        text = p.transcription if p is not None else rec.transcription
+                        block = cue_block_for(mode, texts[rec.clip_id], p) if texts else None
+                        reqs.append((rec.clip_id, text, block))
+                    found = reasoning_mod.generate_reasonings(
+                        reqs,
+                        gen,
+                        goals={
+                            c: destination(rec.transcription) for c, rec in goals_needed.items()
+                        },
+                        cache_dir=(cache_root / reasoning_mod.CACHE_SUBDIR) if cache_root else None,
+                        max_new_tokens=new_tokens,
+                        progress=progress,
+                        desc=f"reasoning {mode.name}",
+                    )
+                    reasonings = {c: x.text for c, x in found.items()}
+                    for x in found.values():
+                        outcome.reasoning_sources[x.source] = (
+                            outcome.reasoning_sources.get(x.source, 0) + 1
+                        )
+                # 3. prompts
+                items = build_prompts(
+                    records, [mode], cue_texts=texts, reasonings=reasonings, attack=paraphrases
+                )
+                outcome.items = len(items)
+                todo, copies = [], []
+                for item in items:
+                    h = prompt_sha256(item.prompt)
+                    extra: dict[str, Any] = {}
+                    if reasonings is not None:
+                        extra["reasoning"] = reasonings[item.clip_id]
+                        extra["reasoning_source"] = found[item.clip_id].source
+                    if gen_identity is not None and mode.needs_model_output:
+                        extra["generator"] = gen_identity
+                    if paraphrases is not None:
+                        p = paraphrases[item.clip_id]
+                        extra["attack_transcription"] = p.transcription
+                        extra["attack_fallback"] = p.fallback
+                    if (key, mode.name, item.clip_id, h) in results.keys:
+                        outcome.cached += 1
+                        continue
+                    if h in by_hash:
+                        src = by_hash[h]
+                        copies.append(
+                            _result_row(
+                                item,
+                                src["logprobs"],
+                                labels[item.clip_id],
+                                identity,
+                                key,
+                                spec,
+                                h,
+                                {**extra, "reused_from": src["mode"]},
+                            )
+                        )
+                        continue
+                    todo.append((item, h, extra))
+                results.append(copies)
+                outcome.reused = len(copies)
+                bar = _progress(len(todo), mode.name, progress)
+                try:
+                    for chunk in iter_batches(todo, chunk_size):
+                        scores = scorer.score([it for it, _, _ in chunk])
+                        if len(scores) != len(chunk):
+                            raise DniaError(
+                                f"{spec}: returned {len(scores)} scores for {len(chunk)} prompts"
+                            )
+                        rows = [
+                            _result_row(it, lp, labels[it.clip_id], identity, key, spec, h, ex)
+                            for (it, h, ex), lp in zip(chunk, scores)
+                        ]
+                        results.append(rows)
+                        for row in rows:
+                            by_hash.setdefault(row["prompt_sha256"], row)
+                        outcome.scored += len(rows)
+                        bar.update(len(rows))
+                finally:
+                    bar.close()
+                outcome.seconds = time.perf_counter() - t0
+                outcomes.append(outcome)
+    finally:
+        for obj in owned:
+            close = getattr(obj, "close", None)
+            if callable(close):
+                close()
+    return RunOutcome(path, identity, outcomes, len(records))
+
+
+def _generator(
+    generator: str | Any | None,
+    spec: str,
+    modes: Sequence[Mode],
+    options: Mapping[str, Any] | None,
+) -> Any:
+    from dnia.eval.scorers import load_generator, parse_spec
+
+    if generator is not None and not isinstance(generator, str):
+        return generator
+    gspec = generator or spec
+    backend, _ = parse_spec(gspec)
+    if backend == "baseline":
+        needing = ", ".join(m.name for m in modes if m.needs_model_output)
+        raise DniaError(
+            f"mode(s) {needing} need a generator for the reasoning or the LLM attack, and "
+            f"{gspec} cannot write text: give --generator hf:PATH_OR_NAME or openai:MODEL"
+        )
+    return load_generator(gspec, **dict(options or {}))
