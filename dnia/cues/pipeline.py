@@ -482,15 +482,27 @@ def _write_all(
         "features": dict(features_key),
         "detection": settings.detection_parameters(),
     }
+    # Each table records the parameters it depends on, so a new threshold rewrites
+    # only the cues and a new aligner leaves the frames alone.
+    depends = {
+        "words": ("align",),
+        "frames": ("features",),
+        "segments": ("align", "detection"),
+        "cues": ("align", "features", "detection"),
+    }
     aligner_summary = {"aligner": dict(aligner_prov)}
     tracker = {
         "pitch_tracker": PITCH_TRACKER,
         "parselmouth_version": parselmouth.__version__,
         "praat_version": parselmouth.PRAAT_VERSION,
     }
-    common = {"cue_stage": stage, "audio_sha256": shas, "durations_s": durations}
+    common = {"audio_sha256": shas, "durations_s": durations}
+
+    def staged(name: str) -> dict[str, Any]:
+        return {"cue_stage": {k: stage[k] for k in depends[name]}, **common}
+
     provs = {
-        "words": make_provenance("words", **aligner_prov, **common, text_sha256=texts),
+        "words": make_provenance("words", **aligner_prov, **staged("words"), text_sha256=texts),
         "frames": make_provenance(
             "frames",
             **tracker,
@@ -498,7 +510,7 @@ def _write_all(
             sample_rates=rates,
             loudness="mean frame RMS per second (linear amplitude, samples in [-1, 1))",
             pitch="mean voiced F0 per second, Hz; null with less than min_voiced_s voiced",
-            **common,
+            **staged("frames"),
         ),
         "segments": make_provenance(
             "segments",
@@ -506,14 +518,14 @@ def _write_all(
             parameters={"long_ratio": settings.long_ratio},
             rule="sub-instructions of dnia.cues.split_sub_instructions; boundary = end of "
             "the last timed word; first starts at 0, last ends at the clip's end",
-            **common,
+            **staged("segments"),
         ),
         "cues": make_provenance(
             "cues",
             **aligner_summary,
             **tracker,
             parameters={**settings.detection_parameters(), "features": dict(features_key)},
-            **common,
+            **staged("cues"),
         ),
     }
     written = []

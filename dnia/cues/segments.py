@@ -159,9 +159,11 @@ def word_end_estimates(words: Sequence[Any], duration_s: float) -> list[float]:
     """The end time of every word, estimated where the aligner gave none.
 
     A word with an ``end`` keeps it; one with only a ``start`` ends there; one
-    with neither gets a time by linear interpolation on the word position
-    between the nearest timed words before and after it (the clip's start
-    and end where there is none).
+    with neither is placed by linear interpolation on the word position
+    between the nearest timed words: from the end of the timed word before it
+    (the clip's start where there is none) to the start of the timed word
+    after it (the clip's end where there is none), so a run of untimed words
+    shares that gap evenly and its last word ends where speech resumes.
 
     Returns
     -------
@@ -178,15 +180,16 @@ def word_end_estimates(words: Sequence[Any], duration_s: float) -> list[float]:
         if t is not None:
             out.append(t)
             continue
-        left = next(((j, est[j]) for j in range(i - 1, -1, -1) if est[j] is not None), None)
-        right_j = next((j for j in range(i + 1, n) if est[j] is not None), None)
-        lj, lt = left if left is not None else (-1, 0.0)
-        if right_j is None:
-            rj, rt = n, float(duration_s)
+        lj = next((j for j in range(i - 1, -1, -1) if est[j] is not None), -1)
+        lt = est[lj] if lj >= 0 else 0.0
+        rj = next((j for j in range(i + 1, n) if est[j] is not None), None)
+        if rj is None:
+            r_pos, rt = n - 1, float(duration_s)
         else:
-            rs = _word_time(words[right_j], "start")
-            rj, rt = right_j, rs if rs is not None else est[right_j]
-        out.append(lt + (rt - lt) * (i - lj) / (rj - lj))
+            rs = _word_time(words[rj], "start")
+            # The next timed word's start is where the word before it ends.
+            r_pos, rt = rj - 1, rs if rs is not None else est[rj]
+        out.append(lt + (rt - lt) * (i - lj) / (r_pos - lj))
     return out
 
 
