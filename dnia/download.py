@@ -16,7 +16,10 @@ terminal), hashes while streaming, keeps the bytes received so far in
 (checking the ``206`` answer's ``Content-Range``; a server that ignores the
 range and answers ``200`` restarts the file cleanly), retries dropped
 connections and 5xx answers, and renames the partial file onto ``dest`` only
-once it is complete and its checksum matches.  An HTML page where a file was
+once it is complete and its checksum matches.  ``<dest>.partial.json``
+remembers the size and validators (``ETag``, ``Last-Modified``) of the file
+the partial belongs to: a later run sends them as ``If-Range`` and starts
+over, rather than splice two versions, when the size differs.  An HTML page where a file was
 expected is an error and is never saved.  With ``drive=True`` it follows
 Google Drive's large-file flow: ``/uc?export=download&id=...`` answers with a
 "virus scan warning" page, either a link carrying a ``confirm`` token (older
@@ -429,6 +432,7 @@ def fetch(
     dest = Path(dest)
     what = what or dest.name
     partial = dest.with_name(dest.name + PARTIAL_SUFFIX)
+    meta_path = dest.with_name(dest.name + PARTIAL_SUFFIX + ".json")
     ensure_writable(dest.parent)
     own_session = session is None
     session = session or make_session()
@@ -446,7 +450,17 @@ def fetch(
     hops = 0
     resumed: list[int] = []
     filename: str | None = None
-    known_total: int | None = None
+    # What the partial file is a prefix of (size and validators of the first answer),
+    # kept beside it so a later run resumes only the same remote file.
+    meta = _read_meta(meta_path) if partial.exists() else {}
+    known_total: int | None = meta.get("total")
+
+    def discard() -> None:
+        nonlocal known_total
+        partial.unlink(missing_ok=True)
+        meta_path.unlink(missing_ok=True)
+        meta.clear()
+        known_total = None
 
     def wait_or_give_up(reason: str) -> None:
         nonlocal failures
@@ -465,6 +479,10 @@ def fetch(
             headers = {"Accept-Encoding": "identity"}
             if offset:
                 headers["Range"] = f"bytes={offset}-"
+                validator = meta.get("etag") or meta.get("last_modified")
+                if validator:
+                    # A server whose file changed answers 200 with all of it.
+                    headers["If-Range"] = validator
             try:
                 resp = session.get(
                     current, headers=headers, stream=True, timeout=timeout, allow_redirects=True
@@ -482,8 +500,13 @@ def fetch(
             with contextlib.closing(resp):
                 code = resp.status_code
                 if code == 416 and offset:
-                    # The partial is as long as the file or longer: start over.
-                    partial.unlink()
+                    m = re.fullmatch(r"bytes\s+\*/(\d+)", resp.headers.get("Content-Range", ""))
+                    if m and int(m.group(1)) == offset and known_total in (None, offset):
+                        # An earlier run received every byte but stopped before the rename.
+                        hasher, size = _hash_prefix(partial)
+                        known_total = offset
+                        break
+                    discard()  # longer than the file: not a prefix of it
                     wait_or_give_up("the server refused to resume (HTTP 416)")
                     continue
                 if code >= 500 or code == 429:
@@ -521,17 +544,25 @@ def fetch(
                         resp.url, text, requests.utils.dict_from_cookiejar(session.cookies)
                     )
                     continue
+                hops = 0  # the file itself: count confirmation pages afresh after a drop
                 if code == 206:
                     cr = _content_range(resp.headers.get("Content-Range", ""))
                     if cr is None or cr[0] != offset:
                         # Not the bytes we asked for: discard the partial and start over.
-                        partial.unlink(missing_ok=True)
+                        discard()
                         wait_or_give_up(
                             f"the server answered Range bytes={offset}- with Content-Range "
                             f"{resp.headers.get('Content-Range')!r}"
                         )
                         continue
                     total = cr[2]
+                    if known_total is not None and total != known_total:
+                        # The partial belongs to another version of the file: start over.
+                        discard()
+                        wait_or_give_up(
+                            f"{what} changed on the server ({known_total} then {total} bytes)"
+                        )
+                        continue
                     hasher, have = _hash_prefix(partial)
                     resumed.append(offset)
                     mode = "ab"
@@ -540,12 +571,15 @@ def fetch(
                     total = int(length) if length and length.isdigit() else None
                     hasher, have = hashlib.sha256(), 0
                     mode = "wb"
-                if known_total is not None and total is not None and total != known_total:
-                    partial.unlink(missing_ok=True)
-                    raise DownloadError(
-                        f"{what} changed size during the download ({known_total} then {total} "
-                        f"bytes) at {resp.url}; run again"
+                    # A fresh start: remember what this file is, for a later resume.
+                    meta.clear()
+                    meta.update(
+                        url=url,
+                        total=total,
+                        etag=_strong_etag(resp.headers.get("ETag")),
+                        last_modified=resp.headers.get("Last-Modified"),
                     )
+                    atomic_write_text(meta_path, json.dumps(meta) + "\n")
                 known_total = total if total is not None else known_total
                 filename = _filename(resp.headers.get("Content-Disposition", "")) or filename
                 if total is not None:
@@ -565,17 +599,35 @@ def fetch(
             session.close()
 
     if known_total is not None and size != known_total:
-        partial.unlink(missing_ok=True)
+        discard()
         raise DownloadError(f"{what}: received {size} bytes of {known_total} from {url}; run again")
     digest = hasher.hexdigest()
     if sha256 is not None and digest != sha256.lower():
-        partial.unlink(missing_ok=True)
+        discard()
         raise ChecksumError(
             f"{what} from {url}: sha256 {digest} but expected {sha256}; the bad file was removed"
         )
     os.replace(partial, dest)
+    meta_path.unlink(missing_ok=True)
     fsync_dir(dest.parent)
     return Fetched(dest, digest, size, current, filename, tuple(resumed))
+
+
+def _read_meta(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(data, dict):
+        return {}
+    if not isinstance(data.get("total"), int):
+        data["total"] = None
+    return data
+
+
+def _strong_etag(value: str | None) -> str | None:
+    """An ETag usable in ``If-Range`` (weak ones, ``W/"..."``, are not)."""
+    return value if value and not value.startswith("W/") else None
 
 
 def _read_page(head: bytes, stream: Any) -> str:

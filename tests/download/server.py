@@ -40,6 +40,7 @@ class Served:
     range_shift: int = 0
     disposition: str | None = None
     declared_length: int | None = None
+    etag: str | None = None
 
 
 @dataclass
@@ -102,9 +103,12 @@ def send_file(h: BaseHTTPRequestHandler, seen: Seen, f: Served) -> None:
     headers = {"Content-Type": f.content_type, "Accept-Ranges": "bytes"}
     if f.disposition:
         headers["Content-Disposition"] = f.disposition
+    if f.etag:
+        headers["ETag"] = f.etag
     status, start = 200, 0
     m = re.fullmatch(r"bytes=(\d+)-", seen.headers.get("Range", ""))
-    if m and f.ranges:
+    if_range = seen.headers.get("If-Range")
+    if m and f.ranges and (if_range is None or if_range == f.etag):
         start = int(m.group(1))
         if start >= len(data):
             _send(h, seen, 416, b"", {"Content-Range": f"bytes */{len(data)}"})

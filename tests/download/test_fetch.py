@@ -65,6 +65,39 @@ def test_wrong_content_range_discards_the_partial(server, tmp_path, payload, pay
     assert (tmp_path / "f.bin").read_bytes() == payload
 
 
+def test_a_partial_of_an_older_version_is_not_resumed(server, tmp_path, payload, payload_sha):
+    # The first run saw version "v1" and stopped; the server now has "v2".
+    old = Served(b"v1" * 200_000, etag='"v1"', drops=1, drop_after=150_000)
+    url = serve(server, "/f.bin", old)
+    with pytest.raises(DownloadError):
+        fetch(url, tmp_path / "f.bin", retries=0, **FAST)
+    assert (tmp_path / "f.bin.partial").stat().st_size > 0
+    serve(server, "/f.bin", Served(payload, etag='"v2"'))
+    fetch(url, tmp_path / "f.bin", sha256=payload_sha, **FAST)
+    assert server.seen[-1].headers["If-Range"] == '"v1"' and server.seen[-1].status == 200
+    assert (tmp_path / "f.bin").read_bytes() == payload
+    assert _left(tmp_path) == ["f.bin"]
+
+
+def test_a_partial_of_another_size_is_started_over(server, tmp_path, payload, payload_sha):
+    url = serve(server, "/f.bin", Served(b"x" * 400_000, drops=1, drop_after=150_000))
+    with pytest.raises(DownloadError):
+        fetch(url, tmp_path / "f.bin", retries=0, **FAST)
+    serve(server, "/f.bin", Served(payload))  # no validators: only the size tells
+    got = fetch(url, tmp_path / "f.bin", sha256=payload_sha, retries=1, **FAST)
+    asked = server.ranges_asked("/f.bin")
+    assert asked[-2].startswith("bytes=") and asked[-1] == ""  # tried, saw the size, restarted
+    assert (tmp_path / "f.bin").read_bytes() == payload and got.resumed_from == ()
+
+
+def test_a_complete_partial_is_finished_without_downloading(server, tmp_path, payload, payload_sha):
+    (tmp_path / "f.bin.partial").write_bytes(payload)  # a run stopped before its rename
+    url = serve(server, "/f.bin", Served(payload))
+    got = fetch(url, tmp_path / "f.bin", sha256=payload_sha, **FAST)
+    assert server.seen[0].status == 416 and len(server.seen) == 1
+    assert got.sha256 == payload_sha and (tmp_path / "f.bin").read_bytes() == payload
+
+
 def test_progress_between_drops_resets_the_retry_count(server, tmp_path, payload, payload_sha):
     # Seven drops with retries=1: each one made progress, so the transfer completes.
     url = serve(server, "/f.bin", Served(payload, drops=7, drop_after=90_000))

@@ -53,6 +53,7 @@ def _run(server, *args: str):
     return CliRunner().invoke(main, [*base, *args])
 
 
+@pytest.mark.slow  # 500 clips measured three times (manifest, validate, loader): ~5-12 s
 def test_download_end_to_end(server, tmp_path, shared_dnia, release_zip, release_names):
     _host(server, shared_dnia / "annotation.csv", release_zip)
     root = tmp_path / "DNIA"
@@ -84,6 +85,16 @@ def test_download_end_to_end(server, tmp_path, shared_dnia, release_zip, release
     report = validate_root(root, jobs=1)
     assert report.ok and report.summary["audio_present"] == 500
     assert len(open_root(root).records()) == 500
+
+    # ... and loaded.
+    import dnia
+
+    with pytest.warns(UserWarning, match=r"cues.parquet not found"):  # no cues computed yet
+        ds = dnia.load_dataset("dnia", data_dir=root, split="train", cache_dir=tmp_path / "cache")
+    assert ds.num_rows == 500
+    assert sorted(ds["audio_name"]) == sorted(release_names)
+    first = ds[0]
+    assert Path(first["audio"]["path"]) == (root / "audio" / first["audio_name"]).resolve()
 
 
 def test_rerun_force_and_a_changed_archive(server, tmp_path, shared_dnia, release_names):
@@ -226,7 +237,7 @@ def test_env_chooses_hosts_and_target(server, tmp_path, shared_dnia, release_zip
     assert "use it      dnia.load_dataset('dnia') and every command find it here" in res.output
 
 
-def test_default_target_is_the_user_data_folder(server, shared_dnia, release_zip, monkeypatch):
+def test_default_target_is_the_user_data_folder(server, tmp_path, shared_dnia, release_zip):
     import os
 
     _host(server, shared_dnia / "annotation.csv", release_zip)
@@ -235,6 +246,15 @@ def test_default_target_is_the_user_data_folder(server, shared_dnia, release_zip
     expected = Path(os.environ["XDG_DATA_HOME"]) / "dnia" / "DNIA"  # isolated by conftest
     assert (expected / "annotation.csv").is_file()
     assert f"root        {expected}" in res.output
+    # load_dataset("dnia") with no data_dir and no DNIA_DATA_DIR finds it there.
+    import warnings
+
+    import dnia
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # no audio was downloaded: MissingAudioWarning
+        ds = dnia.load_dataset("dnia", split="train", cache_dir=tmp_path / "cache")
+    assert ds.num_rows == 500
 
 
 def test_help_says_where_data_goes():
