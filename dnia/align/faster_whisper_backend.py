@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from dnia.align.base import AlignedWord, Aligner, Alignment, release_words
+from dnia.align.options import check_compute_type, check_device, check_positive, default_threads
 from dnia.align.signal import MODEL_RATE, duration_s, to_model_rate
 from dnia.align.whisper_models import (
     hub_downloads_allowed,
@@ -56,54 +57,6 @@ WINDOW_FRAMES = 3000
 MAX_TEXT_TOKENS = 440
 #: Words whose estimated end is within this many seconds of a window's end go to the next one.
 WINDOW_MARGIN_S = 1.0
-
-COMPUTE_TYPES = (
-    "default",
-    "auto",
-    "int8",
-    "int8_float32",
-    "int8_float16",
-    "int8_bfloat16",
-    "int16",
-    "float16",
-    "bfloat16",
-    "float32",
-)
-
-
-def check_device(device: str) -> str:
-    """``device`` if it is ``cpu`` or a visible ``cuda``; else a one-line error."""
-    if device not in ("cpu", "cuda"):
-        raise DniaError(f"device must be 'cpu' or 'cuda', got {device!r}")
-    if device == "cuda":
-        import ctranslate2
-
-        if ctranslate2.get_cuda_device_count() == 0:
-            raise DependencyError(
-                "device 'cuda' was asked for but CTranslate2 sees no CUDA device; use --device cpu"
-            )
-    return device
-
-
-def check_compute_type(compute_type: str) -> str:
-    """``compute_type`` if CTranslate2 knows it, else a one-line error."""
-    if compute_type not in COMPUTE_TYPES:
-        raise DniaError(
-            f"compute_type must be one of {', '.join(COMPUTE_TYPES)}, got {compute_type!r}"
-        )
-    return compute_type
-
-
-def default_threads() -> int:
-    """CPU threads for CTranslate2: ``OMP_NUM_THREADS`` if set, else up to 4 cores."""
-    env = os.environ.get("OMP_NUM_THREADS", "")
-    if env.isdigit() and int(env) > 0:
-        return int(env)
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(4, cores))
 
 
 class FasterWhisperAligner(Aligner):
@@ -147,14 +100,10 @@ class FasterWhisperAligner(Aligner):
         compute_type = check_compute_type(
             compute_type or ("float16" if device == "cuda" else "int8")
         )
-        if threads is not None and (not isinstance(threads, int) or threads < 1):
-            raise DniaError(f"threads must be a positive integer, got {threads!r}")
-        if not isinstance(beam_size, int) or beam_size < 1:
-            raise DniaError(f"beam_size must be a positive integer, got {beam_size!r}")
-        if not isinstance(median_filter_width, int) or median_filter_width < 1:
-            raise DniaError(
-                f"median_filter_width must be a positive odd integer, got {median_filter_width!r}"
-            )
+        if threads is not None:
+            check_positive("threads", threads)
+        check_positive("beam_size", beam_size)
+        check_positive("median_filter_width", median_filter_width)
         try:
             import ctranslate2
             from faster_whisper import WhisperModel

@@ -40,11 +40,7 @@ from typing import Any
 import numpy as np
 
 from dnia.align.base import AlignedWord, Aligner, Alignment, release_words
-from dnia.align.faster_whisper_backend import (
-    check_compute_type,
-    check_device,
-    default_threads,
-)
+from dnia.align.options import check_compute_type, check_device, check_positive, default_threads
 from dnia.align.punkt import ensure_punkt
 from dnia.align.signal import MODEL_RATE, duration_s, to_model_rate
 from dnia.align.whisper_models import (
@@ -161,10 +157,9 @@ class WhisperXAligner(Aligner):
         self.compute_type = check_compute_type(
             compute_type or ("float16" if device == "cuda" else "int8")
         )
-        if threads is not None and (not isinstance(threads, int) or threads < 1):
-            raise DniaError(f"threads must be a positive integer, got {threads!r}")
-        if not isinstance(batch_size, int) or batch_size < 1:
-            raise DniaError(f"batch_size must be a positive integer, got {batch_size!r}")
+        if threads is not None:
+            check_positive("threads", threads)
+        check_positive("batch_size", batch_size)
         self.device = device
         self.retranscribe = bool(retranscribe)
         self.threads = threads or default_threads()

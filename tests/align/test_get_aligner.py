@@ -44,3 +44,19 @@ def test_importing_dnia_align_loads_no_model_stack():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize(
+    ("name", "options", "message"),
+    [
+        ("faster-whisper", {"device": "tpu"}, "device must be 'cpu' or 'cuda'"),
+        ("faster-whisper", {"compute_type": "int4"}, "compute_type must be one of"),
+        ("faster-whisper", {"threads": 0}, "threads must be a positive integer"),
+        ("faster-whisper", {"beam_size": True}, "beam_size must be a positive integer"),
+        ("whisperx", {"batch_size": -1}, "batch_size must be a positive integer"),
+    ],
+)
+def test_bad_option_values_are_usage_errors(name, options, message):
+    with pytest.raises(DniaError, match=message) as info:
+        get_aligner(name, **options)
+    assert info.value.exit_code == 2
