@@ -10,6 +10,9 @@ of the clip's 30 s window.  A word starts at the frame where its first token
 starts and ends where the next word (or the end-of-text token) starts, in
 steps of 20 ms; its score is the mean probability of its tokens given the
 text before it.  Every release word gets a time, in order, inside the clip.
+As faster-whisper does for its own word times, an over-long first word and
+over-long sentence-final words are trimmed (:func:`trim_long_words`;
+``trim=False`` keeps the raw spans).
 
 A clip longer than one 30 s window is cut into windows first: the model's
 own transcription (``transcribe``) is mapped onto the release words
