@@ -119,3 +119,21 @@ def test_model_name_not_in_the_cache_offline(offline_hub, tmp_path, monkeypatch)
     monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path))
     with pytest.raises(DependencyError, match=r"small.en: not found in the Hugging Face cache"):
         get_aligner("faster-whisper", model="small.en")
+
+
+def test_trim_long_words_caps_the_first_and_sentence_final_words():
+    from dnia.align import AlignedWord
+    from dnia.align.faster_whisper_backend import trim_long_words
+
+    words = [
+        AlignedWord("So", 0.0, 2.0),  # DTW starts the first token at frame 0
+        AlignedWord("go", 2.0, 2.3),
+        AlignedWord("left.", 2.3, 5.0),  # absorbed the pause after the sentence
+        AlignedWord("Then", 5.0, 5.3),
+        AlignedWord("right", 5.3, 5.7),
+    ]
+    trim_long_words(words)
+    # median duration of the five is 0.4 s, so the cap is 0.8 s
+    assert (words[0].start, words[0].end) == (1.2, 2.0)
+    assert (words[2].start, words[2].end) == (2.3, 3.1)
+    assert [(w.start, w.end) for w in words[3:]] == [(5.0, 5.3), (5.3, 5.7)]
