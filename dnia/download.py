@@ -930,7 +930,11 @@ def download_release(
             digest = got.sha256
             result.archive = "downloaded"
             where = "pinned" if AUDIO_ARCHIVE_SHA256 else ("recorded" if known else "new")
-            say(f"            {got.bytes} bytes, sha256 {digest} ({where})")
+            resumed = f", resumed at byte {', '.join(map(str, got.resumed_from))}"
+            say(
+                f"            {got.bytes} bytes, sha256 {digest} ({where})"
+                + (resumed if got.resumed_from else "")
+            )
             arec.update(
                 url=v_url,
                 drive_file_id=AUDIO_DRIVE_ID,
@@ -941,7 +945,10 @@ def download_release(
             if not known:
                 arec.update(sha256=digest, first_downloaded_at=arec["downloaded_at"])
                 result.recorded = True
-                say(f"            sha256 recorded in {root / RECORD_NAME}")
+                say(
+                    f"            sha256 recorded in {root / RECORD_NAME} (it is not published; "
+                    "later downloads must match it)"
+                )
             arec.pop("ingested_at", None)
             record["audio_archive"] = arec
             write_record(root, record)
@@ -953,6 +960,7 @@ def download_release(
         )
         result.clips = laid.audio_files
         result.notes.extend(laid.notes)
+        say(f"            {laid.audio_files} audio files in {audio_dir}")
         arec = dict(record.get("audio_archive", {}))
         arec["ingested_at"] = _now()
         record["audio_archive"] = arec

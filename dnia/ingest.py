@@ -40,6 +40,7 @@ removed after, together with a ``data_manifest.csv`` that described them.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import shutil
@@ -630,9 +631,13 @@ def _extract(src: _Source, e: Entry, dst: Path) -> None:
     except IngestError:
         raise
     except OSError as exc:
-        if exc.errno == 28:  # ENOSPC
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
             raise IngestError(
                 f"no space left on the device writing {dst.parent}; nothing was written"
+            ) from None
+        if exc.filename == str(dst) or (exc.filename is None and exc.errno == errno.EROFS):
+            raise IngestError(
+                f"{dst.parent}: cannot write ({exc.strerror or exc}); nothing was written"
             ) from None
         raise IngestError(f"{what}: cannot be read ({exc})") from None
     except Exception as exc:  # BadZipFile (CRC), zlib/lzma/bz2 errors, EOFError

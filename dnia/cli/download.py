@@ -15,7 +15,6 @@ from dnia.download import (
     ENV_DRIVE_BASE,
     ENV_GITHUB_BASE,
     GITHUB_RAW_BASE,
-    RECORD_NAME,
     default_target,
 )
 
@@ -144,11 +143,6 @@ def download(
             "downloads again"
         )
         sys.exit(0)
-    if result.recorded:
-        click.echo(
-            f"note        the archive's sha256 was not published; it is now recorded in "
-            f"{root / RECORD_NAME} and later downloads are checked against it"
-        )
     report, written = finish_root(root, jobs=jobs)
     ignore: tuple[str, ...] = ()
     if annotation_only:
