@@ -27,6 +27,7 @@ an uninterrupted run; two runs must not write to the same root at once.
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import math
 import os
@@ -305,11 +306,14 @@ def normalise_root(
         raise RootError(f"{root.path}: no {root.audio_dir.name}/ folder; nothing to normalise")
     mode = "in-place" if in_place else ("out" if out is not None else "plan")
     out_root = _check_out(root, Path(out)) if out is not None else None
-    if out_root is not None and not dry_run:
-        _prepare_out(root, out_root)
-    if mode == "in-place" and not dry_run:
-        clean_temporaries(root.audio_dir)
-        clean_temporaries(root.path / BACKUP_DIR / root.audio_dir.name)
+    try:
+        if out_root is not None and not dry_run:
+            _prepare_out(root, out_root)
+        if mode == "in-place" and not dry_run:
+            clean_temporaries(root.audio_dir)
+            clean_temporaries(root.path / BACKUP_DIR / root.audio_dir.name)
+    except OSError as exc:
+        _raise_write_error(exc)
 
     tasks = _tasks(
         root,
@@ -351,7 +355,10 @@ def normalise_root(
         true_peak=true_peak,
     )
     if not dry_run:
-        _write_root_files(run, root, records, backup=backup)
+        try:
+            _write_root_files(run, root, records, backup=backup)
+        except OSError as exc:
+            _raise_write_error(exc)
     report.summary = {
         "root": str(root.path),
         "mode": mode,
@@ -365,6 +372,13 @@ def normalise_root(
         "files_written": sum(1 for r in results if r.written),
     }
     return run
+
+
+def _raise_write_error(exc: OSError) -> None:
+    """An OS error while writing as a one-line :class:`DniaError` (a full disk is left as it is)."""
+    if exc.errno == errno.ENOSPC:
+        raise exc
+    raise DniaError(f"cannot write {exc.filename or 'the output'}: {exc.strerror or exc}") from None
 
 
 def _write_text_if_changed(path: Path, text: str) -> bool:

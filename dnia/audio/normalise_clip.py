@@ -23,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from dnia.audio.encode import encode_like
 from dnia.audio.facts import SILENT_BELOW_DBFS, AudioFacts, measure_bytes, read_native, to_dbfs
 from dnia.audio.gain import GAIN_SUBTYPES, apply_gain, gain_for, measure_peak
@@ -61,6 +63,9 @@ class ClipOutcome:
         ``(severity, check, message)`` triples.
     output:
         The new file bytes when normalised, else ``None``.
+    clipped_samples:
+        Clipped samples found in the input (see :func:`clipped_samples`);
+        ``None`` for an unreadable file.
     """
 
     action: str
@@ -71,6 +76,28 @@ class ClipOutcome:
     gain_db: float = 0.0
     findings: list[tuple[str, str, str]] = field(default_factory=list)
     output: bytes | None = None
+    clipped_samples: int | None = None
+
+
+def clipped_samples(samples: np.ndarray, subtype: str, facts: AudioFacts) -> tuple[int, int]:
+    """Clipped samples and runs in the source: what a gain cannot undo.
+
+    Integer PCM: the samples :mod:`dnia.audio.facts` counts (runs at full
+    scale, as ``dnia validate`` reports them).  Float files store values
+    beyond full scale without loss, so there only flat tops count: runs of
+    equal samples at or above full scale.
+    """
+    if subtype not in ("FLOAT", "DOUBLE"):
+        return facts.clipped_samples, facts.clipped_runs
+    hot = np.abs(samples) >= 1.0
+    flat = hot[1:] & hot[:-1] & (samples[1:] == samples[:-1])
+    if not flat.any():
+        return 0, 0
+    member = np.zeros_like(hot)
+    member[1:] |= flat
+    member[:-1] |= flat
+    runs = int(np.count_nonzero(flat[1:] & ~flat[:-1]) + np.count_nonzero(flat[:1]))
+    return int(np.count_nonzero(member)), runs
 
 
 def skipped_outcome(
@@ -83,6 +110,7 @@ def skipped_outcome(
         peak_before_dbfs=peak_db,
         peak_after_dbfs=peak_db,
         findings=[(ERROR, check, message)],
+        clipped_samples=facts.clipped_samples if facts.readable else None,
     )
 
 
@@ -151,18 +179,20 @@ def normalise_bytes(
     peak_db = to_dbfs(peak)
     assert peak_db is not None  # not silent
     findings: list[tuple[str, str, str]] = []
-    if facts.clipped_samples:
+    n_clipped, n_runs = clipped_samples(samples, subtype, facts)
+    if n_clipped:
         findings.append(
             (
                 WARNING,
                 "audio.clipping",
-                f"{name}: {facts.clipped_samples} clipped samples in {facts.clipped_runs} runs "
-                "at full scale in the source; normalised, but clipping in the source cannot be "
-                "undone",
+                f"{name}: {n_clipped} clipped samples in {n_runs} runs at full scale in the "
+                "source; normalised, but clipping in the source cannot be undone",
             )
         )
     if abs(peak_db - target_db) <= tolerance_db:
-        return ClipOutcome(UNCHANGED, facts, facts, peak_db, peak_db, 0.0, findings)
+        return ClipOutcome(
+            UNCHANGED, facts, facts, peak_db, peak_db, 0.0, findings, clipped_samples=n_clipped
+        )
 
     gain = gain_for(peak, target_db)
     new = apply_gain(samples, subtype, gain)
@@ -191,7 +221,9 @@ def normalise_bytes(
                 f"{tolerance_db} dBFS with the same format; left as is",
             )
         )
-        return ClipOutcome(SKIPPED, facts, facts, peak_db, peak_db, 0.0, findings)
+        return ClipOutcome(
+            SKIPPED, facts, facts, peak_db, peak_db, 0.0, findings, clipped_samples=n_clipped
+        )
     return ClipOutcome(
         NORMALISED,
         facts,
@@ -201,4 +233,5 @@ def normalise_bytes(
         target_db - peak_db,
         findings,
         output,
+        clipped_samples=n_clipped,
     )

@@ -18,6 +18,7 @@ can run it in worker processes; tasks and results are plain picklable data.
 
 from __future__ import annotations
 
+import errno
 import os
 import stat
 from dataclasses import dataclass, field
@@ -115,7 +116,7 @@ def _result(task: ClipTask, outcome: ClipOutcome, **extra: Any) -> ClipResult:
         peak_before_dbfs=outcome.peak_before_dbfs,
         gain_db=outcome.gain_db,
         peak_after_dbfs=outcome.peak_after_dbfs,
-        clipped_samples_before=outcome.before.clipped_samples if outcome.before.readable else None,
+        clipped_samples_before=outcome.clipped_samples,
         sha256_before=outcome.before.sha256 or None,
         sha256_after=outcome.after.sha256 or None,
         findings=list(outcome.findings),
@@ -187,6 +188,22 @@ def _unopenable(task: ClipTask, exc: OSError) -> ClipResult:
     return result
 
 
+def _write_failed(result: ClipResult, task: ClipTask, path: Path, exc: OSError) -> ClipResult:
+    """A write that failed (other than a full disk, which stops the run) as an error finding."""
+    if exc.errno == errno.ENOSPC:
+        raise exc
+    result.findings.append(
+        (
+            ERROR,
+            "normalise.write",
+            f"{task.rel}: cannot write {path} ({exc.strerror or exc}); the file there is as it was",
+        )
+    )
+    result.action = SKIPPED
+    result.written = False
+    return result
+
+
 def _normalise(task: ClipTask, data: bytes) -> ClipOutcome:
     return normalise_bytes(
         data,
@@ -218,7 +235,14 @@ def _run_out(task: ClipTask) -> ClipResult:
         except OSError:
             existing = None
         if existing != final:
-            _write(dest, final, src.stat(), mode=default_mode(), keep_times=outcome.output is None)
+            copy = outcome.output is None
+            try:
+                _write(dest, final, src.stat(), mode=default_mode(), keep_times=copy)
+            except OSError as exc:
+                result.facts_after = None
+                result.sha256_after = None
+                result.peak_after_dbfs = None
+                return _write_failed(result, task, dest, exc)
             result.written = True
     return result
 
@@ -240,9 +264,20 @@ def _run_in_place(task: ClipTask) -> ClipResult:
         result = _result(task, outcome)
         if outcome.output is not None and task.dest is not None:
             like = cur.stat()
-            if bak is not None and original is None:
-                _write(bak, current, like, keep_times=True)
-            _write(cur, outcome.output, like)
+            target = cur
+            try:
+                if bak is not None and original is None:
+                    target = bak
+                    _write(bak, current, like, keep_times=True)
+                    original = current
+                target = cur
+                _write(cur, outcome.output, like)
+            except OSError as exc:
+                result.facts_after = outcome.before
+                result.sha256_after = outcome.before.sha256
+                result.peak_after_dbfs = outcome.peak_before_dbfs
+                result.gain_db = 0.0
+                return _write_failed(result, task, target, exc)
             result.written = True
         if original is not None:
             result.note = f"original kept in {BACKUP_DIR}/{task.rel}"
@@ -258,6 +293,7 @@ def _run_in_place(task: ClipTask) -> ClipResult:
             outcome.peak_after_dbfs,
             0.0,
             [f for f in outcome.findings if f[1] == "audio.clipping"],
+            clipped_samples=outcome.clipped_samples,
         )
         result = _result(task, done)
         result.note = (

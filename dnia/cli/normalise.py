@@ -69,8 +69,9 @@ def normalise(
     The release says its audio is "normalized with a headroom of -2dB"; the
     real clips peak from -12 to 0 dBFS.  One constant gain per clip, nothing
     else: no resampling, no change of channels, length or sample format
-    (PCM_16 stays PCM_16, float stays float, FLAC stays FLAC; a WAV keeps
-    every header byte and chunk, only its samples change).  Integer samples
+    (PCM_16 stays PCM_16, float stays float, FLAC stays FLAC; in a little-endian WAV
+    only the samples change, every other chunk is kept byte for byte, and a
+    float WAV's PEAK chunk is updated to the new peak).  Integer samples
     are scaled in double precision, rounded to the nearest code with ties to
     even, and clipped to the code range (never reached below 0 dBFS); no
     dither.  Every result is decoded and measured again: its peak is within

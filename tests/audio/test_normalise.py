@@ -324,3 +324,48 @@ def test_help_says_how_rounding_is_done():
     ).stdout
     for words in ("ties to", "even", "--in-place", ".originals", "normalise_audit.csv"):
         assert words in " ".join(out.split()), words
+
+
+def test_a_clip_that_cannot_be_written_is_an_error_and_the_rest_go_on(mixed_root, tmp_path):
+    out = tmp_path / "new"
+    normalise_root(mixed_root, out=out, jobs=1, dry_run=False)
+    (out / "audio" / "LU_001.wav").unlink()
+    (out / "audio" / "LU_001.wav").mkdir()  # something in the way
+    (out / "audio" / "VU_001.wav").unlink()
+    result = run_cli(str(mixed_root), "--out", str(out), "--jobs", "1")
+    assert result.exit_code == 1, result.output
+    assert "normalise.write" in result.output and "Traceback" not in result.output
+    assert abs(measure(out / "audio" / "VU_001.wav").peak_dbfs - -2.0) <= TOL
+    assert audit(out)["LU_001"]["action"] == "skipped"
+
+
+def test_an_unwritable_root_file_is_a_one_line_error(mixed_root, tmp_path):
+    out = tmp_path / "new"
+    normalise_root(mixed_root, out=out, jobs=1)
+    (out / "data_manifest.csv").unlink()
+    (out / "data_manifest.csv").mkdir()
+    result = CliRunner().invoke(main, ["normalise", str(mixed_root), "--out", str(out), "-j", "1"])
+    assert result.exit_code == 2, result.output
+    assert "cannot write" in result.output and "data_manifest.csv" in result.output
+
+
+def test_float_beyond_full_scale_is_not_clipping_but_flat_tops_are(tmp_path):
+    over = speech_like(1.0, 16000, peak_dbfs=3.0, seed=2)  # above 1.0, nothing lost
+    flat = np.clip(speech_like(1.0, 16000, peak_dbfs=3.0, seed=3), -1.0, 1.0)  # flat tops
+    root = build_root(
+        tmp_path / "root",
+        {"VU_001.wav": (over, 16000, "FLOAT"), "VU_002.wav": (flat, 16000, "FLOAT")},
+    )
+    out = tmp_path / "new"
+    run = normalise_root(root, out=out, jobs=1)
+    assert [f.clip_id for f in run.report.warnings if f.check == "audio.clipping"] == ["VU_002"]
+    rows = audit(out)
+    assert rows["VU_001"]["clipped_samples_before"] == "0"
+    assert int(rows["VU_002"]["clipped_samples_before"]) > 10
+    for name in ("VU_001.wav", "VU_002.wav"):
+        assert abs(measure(out / "audio" / name).peak_dbfs - -2.0) <= TOL
+    # The float clip over full scale comes back exactly, scaled.
+    x, _, _ = read_native(root / "audio" / "VU_001.wav")
+    y, _, _ = read_native(out / "audio" / "VU_001.wav")
+    gain = 10 ** (-2.0 / 20) / np.abs(x).max()
+    assert np.allclose(y, x * gain, rtol=1e-6, atol=1e-8)
