@@ -58,7 +58,7 @@ from dnia.audio.normalise_files import (
 )
 from dnia.errors import DniaError, RootError
 from dnia.findings import Report
-from dnia.fsutil import atomic_copy, atomic_write_text, clean_temporaries
+from dnia.fsutil import TMP_PREFIX, atomic_copy, atomic_write_text, clean_temporaries
 from dnia.parallel import map_ordered
 from dnia.root import Root, open_root
 from dnia.sources import ClipRecord
@@ -180,17 +180,18 @@ def _check_out(root: Root, out: Path) -> Path:
 
 def _prepare_out(root: Root, out: Path) -> None:
     """Create OUT (or accept an earlier run's OUT) and copy the annotation."""
-    clean_temporaries(out)
-    clean_temporaries(out / "audio")
     ann = root.annotation_path.read_bytes()
     out_ann = out / root.annotation_path.name
     earlier = out_ann.is_file() and out_ann.read_bytes() == ann
-    if out.is_dir() and any(out.iterdir()) and not earlier:
+    others = [p for p in out.iterdir() if not p.name.startswith(TMP_PREFIX)] if out.is_dir() else []
+    if others and not earlier:
         raise DniaError(
             f"--out {out}: the folder is not empty and holds no copy of "
             f"{root.annotation_path} (so it is not an earlier 'dnia normalise' output of "
             "ROOT); choose a new or empty folder"
         )
+    clean_temporaries(out)
+    clean_temporaries(out / "audio")
     (out / "audio").mkdir(parents=True, exist_ok=True)
     if not earlier:
         atomic_copy(root.annotation_path, out_ann)

@@ -65,7 +65,28 @@ class ClipTask:
 
 @dataclass
 class ClipResult:
-    """What happened to one file: the audit row, findings and the facts of the file now."""
+    """What happened to one file: its audit row, its findings and the facts of the file now.
+
+    Attributes
+    ----------
+    rel:
+        The file as findings name it (``audio/LU_001.wav``).
+    action:
+        ``normalised``, ``unchanged``, ``skipped`` or ``missing``.
+    peak_kind:
+        ``sample`` or ``true`` (4x oversampled).
+    peak_before_dbfs, gain_db, peak_after_dbfs:
+        The file as ROOT holds it (in place: as found by this run), the gain
+        this run applied (0.0 when none) and the file as written.
+    clipped_samples_before:
+        Clipped samples in the source the gain was computed from.
+    sha256_before, sha256_after:
+        Checksums of the same two files.
+    facts_after:
+        Facts of the file now in place (for the manifest); ``None`` when absent.
+    written:
+        Whether this run wrote the file.
+    """
 
     clip_id: str
     audio_name: str
