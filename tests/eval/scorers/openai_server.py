@@ -1,0 +1,237 @@
+"""A real HTTP server on 127.0.0.1 that speaks the OpenAI completions and chat protocols.
+
+It serves a real local model (an :class:`dnia.eval.scorers.hf.HfScorer` and
+its tokenizer): the next-token log-softmax over the whole vocabulary after
+the prompt, with the request's ``logit_bias`` added to the logits, and the
+``logprobs`` / ``top_logprobs`` most likely tokens; ``max_tokens > 1`` is
+greedy generation.  A vLLM-style ``POST /tokenize`` is served unless turned
+off.
+
+Faults are injected from a script: each request to a completions or chat
+endpoint takes the next entry of ``faults`` (``None`` = answer normally):
+
+``"429"``      HTTP 429 with ``Retry-After: <retry_after>``
+``"500"``      HTTP 500
+``"drop"``     a 200 whose body is cut in the middle (the connection closes)
+``"reset"``    the connection closes before any answer
+``"nologprobs"`` a 200 without ``logprobs``
+``"400"``      HTTP 400 with an error message
+
+Every request is recorded (path, body, fault, arrival time, whether the
+Authorization header carried the expected key).
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+
+
+@dataclass
+class Seen:
+    path: str
+    body: dict[str, Any]
+    fault: str | None
+    at: float
+    authorized: bool
+
+
+@dataclass
+class ServerState:
+    scorer: Any
+    api_key: str | None = None
+    faults: list[str | None] = field(default_factory=list)
+    retry_after: str = "1"
+    completions: bool = True
+    tokenize: bool = True
+    seen: list[Seen] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    model_lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def next_fault(self) -> str | None:
+        with self.lock:
+            return self.faults.pop(0) if self.faults else None
+
+    def prompts(self, path: str | None = None) -> list[str]:
+        return [_prompt_of(s.body) for s in self.seen if path is None or s.path == path]
+
+
+def _prompt_of(body: dict[str, Any]) -> str:
+    if "prompt" in body:
+        return str(body["prompt"])
+    return "\n\n".join(str(m.get("content", "")) for m in body.get("messages", []))
+
+
+class _Handler(BaseHTTPRequestHandler):
+    server_version = "dnia-test-openai/1"
+    protocol_version = "HTTP/1.1"
+
+    def log_message(self, *args: Any) -> None:  # keep test output quiet
+        pass
+
+    @property
+    def state(self) -> ServerState:
+        return self.server.state  # type: ignore[attr-defined]
+
+    def _send(self, status: int, payload: dict[str, Any], headers: Iterable[tuple[str, str]] = ()):
+        body = json.dumps(payload).encode()
+        self.send_response(status)
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(body)))
+        for k, v in headers:
+            self.send_header(k, v)
+        self.end_headers()
+        self.wfile.write(body)
+
+    def do_POST(self) -> None:
+        state = self.state
+        length = int(self.headers.get("Content-Length", "0"))
+        body = json.loads(self.rfile.read(length) or b"{}")
+        auth = self.headers.get("Authorization")
+        authorized = state.api_key is None or auth == f"Bearer {state.api_key}"
+        path = self.path
+        if path == "/tokenize" and state.tokenize:
+            with state.lock:
+                state.seen.append(Seen(path, body, None, time.monotonic(), authorized))
+            ids = state.scorer.tokenizer.encode(body["prompt"], add_special_tokens=False)
+            self._send(200, {"tokens": ids, "count": len(ids)})
+            return
+        endpoints = {"/v1/chat/completions"} | ({"/v1/completions"} if state.completions else set())
+        if path not in endpoints:
+            with state.lock:
+                state.seen.append(Seen(path, body, None, time.monotonic(), authorized))
+            self._send(404, {"error": {"message": f"no route {path}"}})
+            return
+        fault = state.next_fault()
+        with state.lock:
+            state.seen.append(Seen(path, body, fault, time.monotonic(), authorized))
+        if not authorized:
+            # Like OpenAI, the error quotes the key it was given: the client must redact it.
+            self._send(401, {"error": {"message": f"Incorrect API key provided: {auth}"}})
+            return
+        if fault == "429":
+            self._send(
+                429, {"error": {"message": "rate limited"}}, [("Retry-After", state.retry_after)]
+            )
+            return
+        if fault == "500":
+            self._send(500, {"error": {"message": "internal error"}})
+            return
+        if fault == "400":
+            self._send(400, {"error": {"message": "bad request: max_tokens is too large"}})
+            return
+        if fault == "reset":
+            self.connection.shutdown(socket.SHUT_RDWR)
+            self.close_connection = True
+            return
+        payload = self._answer(path, body, with_logprobs=fault != "nologprobs")
+        if fault == "drop":
+            data = json.dumps(payload).encode()
+            self.send_response(200)
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(data)))
+            self.end_headers()
+            self.wfile.write(data[: len(data) // 2])
+            self.wfile.flush()
+            self.connection.shutdown(socket.SHUT_RDWR)
+            self.close_connection = True
+            return
+        self._send(200, payload)
+
+    def _answer(self, path: str, body: dict[str, Any], *, with_logprobs: bool) -> dict[str, Any]:
+        import torch
+
+        state = self.state
+        scorer = state.scorer
+        tok = scorer.tokenizer
+        chat = path.endswith("/chat/completions")
+        prompt = _prompt_of(body)
+        max_tokens = int(body.get("max_tokens", 16))
+        with state.model_lock:
+            if max_tokens > 1:
+                from dnia.eval.scorers.hf import HfGenerator
+
+                gen = HfGenerator(scorer.model, tok, name="served")
+                if chat:
+                    system = [m["content"] for m in body["messages"] if m["role"] == "system"]
+                    user = [m["content"] for m in body["messages"] if m["role"] == "user"][-1]
+                    text = gen.generate(
+                        [user], system=system[0] if system else None, max_new_tokens=max_tokens
+                    )[0]
+                else:
+                    text = gen.generate([prompt], max_new_tokens=max_tokens)[0]
+                if chat:
+                    return {
+                        "choices": [{"index": 0, "message": {"role": "assistant", "content": text}}]
+                    }
+                return {"choices": [{"index": 0, "text": text}]}
+            logits = scorer.last_logits([prompt])[0].double()
+        for tid, bias in (body.get("logit_bias") or {}).items():
+            logits[int(tid)] += float(bias)
+        logprobs = torch.log_softmax(logits, -1)
+        k = int(body.get("top_logprobs", 0) if chat else body.get("logprobs", 0) or 0)
+        top = torch.topk(logprobs, max(k, 1))
+        tokens = [tok.decode([int(i)]) for i in top.indices]
+        values = [float(v) for v in top.values]
+        if chat:
+            choice: dict[str, Any] = {
+                "index": 0,
+                "message": {"role": "assistant", "content": tokens[0]},
+                "logprobs": {
+                    "content": [
+                        {
+                            "token": tokens[0],
+                            "logprob": values[0],
+                            "top_logprobs": [
+                                {"token": t, "logprob": v} for t, v in zip(tokens, values)
+                            ],
+                        }
+                    ]
+                }
+                if with_logprobs and body.get("logprobs")
+                else None,
+            }
+        else:
+            choice = {
+                "index": 0,
+                "text": tokens[0],
+                "logprobs": {
+                    "tokens": [tokens[0]],
+                    "token_logprobs": [values[0]],
+                    "top_logprobs": [dict(zip(tokens, values))],
+                }
+                if with_logprobs and k
+                else None,
+            }
+        return {"object": "chat.completion" if chat else "text_completion", "choices": [choice]}
+
+
+class FakeOpenAI:
+    """The server in a thread: ``with FakeOpenAI(scorer) as srv: srv.base_url ...``."""
+
+    def __init__(self, scorer: Any, **state: Any) -> None:
+        self.state = ServerState(scorer=scorer, **state)
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), _Handler)
+        self.httpd.daemon_threads = True
+        self.httpd.state = self.state  # type: ignore[attr-defined]
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+
+    @property
+    def base_url(self) -> str:
+        host, port = self.httpd.server_address[:2]
+        return f"http://{host}:{port}/v1"
+
+    def __enter__(self) -> FakeOpenAI:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+        self.thread.join(timeout=5)
