@@ -21,6 +21,16 @@ from typing import IO
 TMP_PREFIX = ".dnia-tmp-"
 
 
+def _read_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: The process umask, read once at import (os.umask can only be read by setting it).
+_UMASK = _read_umask()
+
+
 def fsync_dir(path: str | Path) -> None:
     """fsync a folder so a rename inside it is durable (no-op where unsupported)."""
     try:
@@ -52,6 +62,13 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs) -> Iterator[IO]:
         kwargs.setdefault("encoding", "utf-8")
         kwargs.setdefault("newline", "")
     try:
+        # mkstemp creates 0600; give the file the mode a plain open() would
+        # (or the mode of the file it replaces).
+        try:
+            perm = path.stat().st_mode & 0o7777
+        except OSError:
+            perm = 0o666 & ~_UMASK
+        os.chmod(tmp, perm)
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
             fh.flush()

@@ -19,6 +19,27 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+def _die_with_parent(parent_pid: int) -> None:
+    """Worker initializer: on Linux, ask for SIGKILL when the parent dies.
+
+    Without it a worker of a parent killed with SIGKILL lives on, blocked on
+    its queue.  Elsewhere this does nothing (the pool's own shutdown applies).
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
+        if os.getppid() != parent_pid:  # the parent died before prctl took effect
+            os._exit(1)
+    except (OSError, AttributeError):
+        pass
+
+
 def resolve_jobs(jobs: int | None) -> int:
     """Number of worker processes: ``None`` or 0 -> CPU cores available to us."""
     if jobs is None or jobs <= 0:
@@ -59,6 +80,8 @@ def map_ordered(
         yield from progress(map(fn, items), total=len(items), desc=desc, enabled=show_progress)
         return
     chunk = max(1, min(8, len(items) // (n * 4) or 1))
-    with ProcessPoolExecutor(max_workers=min(n, len(items))) as pool:
+    with ProcessPoolExecutor(
+        max_workers=min(n, len(items)), initializer=_die_with_parent, initargs=(os.getpid(),)
+    ) as pool:
         results = pool.map(fn, items, chunksize=chunk)
         yield from progress(results, total=len(items), desc=desc, enabled=show_progress)

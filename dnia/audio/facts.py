@@ -130,11 +130,23 @@ def _wav_chunk_problem(data: bytes) -> str | None:
 
 
 def _clipping(x: np.ndarray, threshold: float) -> tuple[int, int]:
-    """Samples and runs of consecutive samples with |x| >= threshold (run >= CLIP_RUN)."""
+    """Clipped samples and runs, per channel, of at least :data:`CLIP_RUN` samples.
+
+    Integer PCM: runs of samples at the full-scale codes (|x| >= threshold).
+    Float files store values beyond full scale without loss, so there only
+    flat tops count: runs of equal samples at or above full scale (1.0).
+    """
     if np.issubdtype(x.dtype, np.integer):
         hot = (x >= threshold) | (x <= -threshold)
     else:
-        hot = np.abs(x) >= threshold
+        over = np.abs(x) >= threshold
+        if not over.any():
+            return 0, 0
+        same = np.zeros_like(over)
+        eq = over[1:] & over[:-1] & (x[1:] == x[:-1])
+        same[1:] |= eq
+        same[:-1] |= eq
+        hot = same
     if not hot.any():
         return 0, 0
     samples = runs = 0

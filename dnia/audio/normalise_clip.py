@@ -82,22 +82,11 @@ class ClipOutcome:
 def clipped_samples(samples: np.ndarray, subtype: str, facts: AudioFacts) -> tuple[int, int]:
     """Clipped samples and runs in the source: what a gain cannot undo.
 
-    Integer PCM: the samples :mod:`dnia.audio.facts` counts (runs at full
-    scale, as ``dnia validate`` reports them).  Float files store values
-    beyond full scale without loss, so there only flat tops count: runs of
-    equal samples at or above full scale.
+    The counts of :mod:`dnia.audio.facts`, as ``dnia validate`` reports them:
+    runs at full scale for integer PCM, flat tops at or above full scale for
+    float files (which store values beyond full scale without loss).
     """
-    if subtype not in ("FLOAT", "DOUBLE"):
-        return facts.clipped_samples, facts.clipped_runs
-    hot = np.abs(samples) >= 1.0
-    flat = hot[1:] & hot[:-1] & (samples[1:] == samples[:-1])
-    if not flat.any():
-        return 0, 0
-    member = np.zeros_like(hot)
-    member[1:] |= flat
-    member[:-1] |= flat
-    runs = int(np.count_nonzero(flat[1:] & ~flat[:-1]) + np.count_nonzero(flat[:1]))
-    return int(np.count_nonzero(member)), runs
+    return facts.clipped_samples, facts.clipped_runs
 
 
 def skipped_outcome(
