@@ -39,7 +39,7 @@ from typing import Any
 
 from dnia.cues.clip import CueSettings, clip_cues, series_from_rows, series_rows
 from dnia.cues.features import PITCH_TRACKER, measure
-from dnia.errors import DniaError
+from dnia.errors import DependencyError, DniaError
 from dnia.fsutil import clean_temporaries, sha256_file
 from dnia.parallel import map_ordered, resolve_jobs
 from dnia.root import Root, open_root
@@ -93,7 +93,13 @@ def _aligner(name: str, options: tuple[tuple[str, Any], ...]) -> Any:
         from dnia.align import get_aligner
 
         _ALIGNERS.clear()
-        _ALIGNERS[key] = get_aligner(name, **dict(options))
+        try:
+            _ALIGNERS[key] = get_aligner(name, **dict(options))
+        except ImportError as exc:  # a backend module or its package is not installed
+            raise DependencyError(
+                f"the {name} aligner is not available here ({exc}); "
+                "pip install dnia[asr], or choose another --aligner"
+            ) from None
     return _ALIGNERS[key]
 
 
