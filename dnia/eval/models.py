@@ -225,10 +225,13 @@ def convert_gguf(gguf_path: str | os.PathLike, *, cache: str | os.PathLike | Non
         fsync_dir(tmp)
         try:
             os.rename(tmp, dest)
-        except OSError:
-            # Another process finished first: keep its folder, drop ours.
+        except OSError as exc:
             if not (dest / MARKER).is_file():
-                raise
+                raise DniaError(
+                    f"cannot put the converted model in place: {dest} exists without "
+                    f"{MARKER} (not made by dnia, or damaged); remove it and run again"
+                ) from exc
+            # Another process finished first: keep its folder, drop ours.
             shutil.rmtree(tmp, ignore_errors=True)
         fsync_dir(root)
     except BaseException:
