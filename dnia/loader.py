@@ -712,6 +712,15 @@ def _prompts_table(
             f"{', '.join(m.name for m in parsed if m.has_cues)} need the cue table; compute it "
             f"with 'dnia precompute-cues {root}'"
         )
+    if cues is None and not modes:
+        messages.append(
+            (
+                "MissingDerivedWarning",
+                f"{root / 'derived' / 'cues.parquet'} not found: the prompts config holds the "
+                "transcript mode only (the cues-noreason modes need the cue table); compute it "
+                f"with 'dnia precompute-cues {root}'",
+            )
+        )
     rows_of = {c: i for i, c in enumerate(clips.column("clip_id").to_pylist())}
     dist = clips.column("label_distribution").to_pylist()
     split = clips.column("split").to_pylist()
@@ -759,7 +768,7 @@ def _write_entry(base: Path, fingerprint: str, built: BuiltConfig) -> Path:
     base.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{built.name}-", dir=base))
     try:
-        files = {}
+        files = []
         for i, (split, table) in enumerate(built.splits.items()):
             fname = f"{i:02d}-{_safe(split)}.arrow"
             with (
@@ -767,11 +776,11 @@ def _write_entry(base: Path, fingerprint: str, built: BuiltConfig) -> Path:
                 pa.ipc.new_stream(sink, table.schema) as writer,
             ):
                 writer.write_table(table, max_chunksize=1000)
-            files[split] = fname
+            files.append([split, fname])
         meta = {
             "config": built.name,
             "fingerprint": fingerprint,
-            "splits": files,
+            "splits": files,  # a list: the order of the splits is kept
             "messages": built.messages,
             "audio_sha256": built.audio_sha256,
         }
@@ -936,8 +945,20 @@ def load_dataset(
             jobs=kwargs.get("num_proc") or 1,
             cache=rcache,
         )
-        entry = _write_entry(rcache, fingerprint, built)
-        meta = json.loads((entry / "dataset.json").read_text(encoding="utf-8"))
+        try:
+            entry = _write_entry(rcache, fingerprint, built)
+            meta = json.loads((entry / "dataset.json").read_text(encoding="utf-8"))
+        except OSError as exc:
+            built.messages.append(
+                (
+                    "DniaWarning",
+                    f"cannot write the dnia cache in {rcache} ({exc.strerror or exc}): the "
+                    "tables are held in memory; set DNIA_CACHE_DIR or cache_dir= to a "
+                    "writable folder",
+                )
+            )
+            _emit(built.messages)
+            return _open_tables(built, request, split, decode_audio, kwargs)
     _emit(meta.get("messages") or [])
     return _open_entry(entry, meta, request, split, decode_audio, kwargs)
 
@@ -950,32 +971,94 @@ def _open_entry(
     decode_audio: bool,
     kwargs: Mapping[str, Any],
 ) -> Any:
+    """Open a cache entry's memory-mapped Arrow files as ``datasets`` objects."""
     import datasets
 
-    files: dict[str, str] = meta["splits"]
-    if split is not None and split not in files:
-        raise DniaError(
-            f"split {split!r} not in DNIA config {request.name!r} of {request.root}; "
-            f"its splits are {', '.join(files)}"
+    files: dict[str, str] = dict(meta["splits"])
+    in_memory = bool(kwargs.get("keep_in_memory", False))
+
+    def opener(s: str) -> Any:
+        return datasets.Dataset.from_file(
+            str(entry / files[s]), split=datasets.NamedSplit(s), in_memory=in_memory
         )
+
+    return _finish(list(files), opener, request, split, decode_audio, kwargs)
+
+
+def _open_tables(
+    built: BuiltConfig,
+    request: _Request,
+    split: str | None,
+    decode_audio: bool,
+    kwargs: Mapping[str, Any],
+) -> Any:
+    """``datasets`` objects over in-memory tables (when the cache cannot be written)."""
+    import datasets
+
+    def opener(s: str) -> Any:
+        return datasets.Dataset(built.splits[s], split=datasets.NamedSplit(s))
+
+    return _finish(list(built.splits), opener, request, split, decode_audio, kwargs)
+
+
+def _finish(
+    names: list[str],
+    opener: Any,
+    request: _Request,
+    split: str | None,
+    decode_audio: bool,
+    kwargs: Mapping[str, Any],
+) -> Any:
+    import datasets
+
     if decode_audio and request.name == "clips":
         _require_torchcodec()
-    wanted = [split] if split is not None else list(files)
-    out = {}
-    for s in wanted:
-        ds = datasets.Dataset.from_file(
-            str(entry / files[s]),
-            split=datasets.NamedSplit(s),
-            in_memory=bool(kwargs.get("keep_in_memory", False)),
-        )
+
+    def prepare(ds: Any) -> Any:
         ds.info.update(_info(request.name, ds.features, request.root), ignore_none=True)
         if decode_audio and "audio" in ds.column_names:
             ds = ds.cast_column("audio", datasets.Audio(decode=True))
         if kwargs.get("streaming"):
             ds = ds.to_iterable_dataset()
-        out[s] = ds
+        return ds
+
     if split is not None:
-        return out[split]
+        return prepare(_select_split(names, opener, request, str(split)))
+    out = {s: prepare(opener(s)) for s in names}
     if kwargs.get("streaming"):
         return datasets.IterableDatasetDict(out)
     return datasets.DatasetDict(out)
+
+
+def _select_split(names: list[str], opener: Any, request: _Request, spec: str) -> Any:
+    """One split, or a ``datasets`` split spec (``"train[:10]"``, ``"train+test"``, ``"test[50%:]"``)."""
+    import datasets
+
+    def unknown() -> DniaError:
+        return DniaError(
+            f"split {spec!r} not in DNIA config {request.name!r} of {request.root}; its splits "
+            f"are {', '.join(names)} (slices such as 'train[:10]' or 'train+test' work too)"
+        )
+
+    if spec in names:
+        return opener(spec)
+    try:
+        instruction = datasets.ReadInstruction.from_spec(spec)
+    except (ValueError, AssertionError):
+        raise unknown() from None
+    wanted = {i.splitname for i in instruction._relative_instructions}
+    if not wanted <= set(names):
+        raise unknown()
+    opened = {s: opener(s) for s in names if s in wanted}
+    try:
+        absolute = instruction.to_absolute({s: d.num_rows for s, d in opened.items()})
+    except (ValueError, AssertionError) as exc:
+        raise DniaError(f"split {spec!r}: {exc}") from None
+    parts = []
+    for a in absolute:
+        n = opened[a.splitname].num_rows
+        lo, hi = min(a.from_, n), min(max(a.to, a.from_), n)
+        parts.append(opened[a.splitname].select(range(lo, hi) if hi > lo else []))
+    ds = parts[0] if len(parts) == 1 else datasets.concatenate_datasets(parts)
+    ds._split = datasets.NamedSplit(spec)
+    return ds

@@ -78,9 +78,10 @@ def export(
 
     \b
     hf       README.md dataset card (YAML configs:, figures from the data) and
-             data/<config>/<split>-00000-of-00001.parquet for clips (audio
-             bytes embedded), words, segments, frames, cues (where ROOT has
-             them) and prompts; datasets.load_dataset(OUT) loads it without dnia
+             data/<config>/<split>-<i>-of-<n>.parquet (shards of ~500 MB at
+             most) for clips (audio bytes embedded), words, segments, frames,
+             cues (where ROOT has them) and prompts;
+             datasets.load_dataset(OUT) loads it without dnia
     jsonl    clips.jsonl, one record per clip (transcription, choices, label,
              cue_text, the audio as --audio says)
     lm-eval  a task folder for lm-evaluation-harness (multiple_choice, the

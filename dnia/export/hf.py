@@ -3,9 +3,10 @@
 Layout::
 
     OUT/README.md                                  dataset card (cards/dataset_card.md)
-    OUT/data/<config>/<split>-00000-of-00001.parquet
+    OUT/data/<config>/<split>-<i>-of-<n>.parquet
 
-One Parquet file per config and split, the audio bytes embedded in the
+Parquet files per config and split (shards of at most about 500 MB, as
+``push_to_hub`` writes them), the audio bytes embedded in the
 ``clips`` files (``Audio(decode=False)``), the ``datasets`` features (class
 labels, audio) in each file's schema metadata, and a card whose YAML
 ``configs:`` block lists the files, so ``datasets.load_dataset(OUT)`` and
@@ -16,9 +17,11 @@ named ``dnia.py``.
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dnia.export.common import (
@@ -33,9 +36,29 @@ from dnia.export.common import (
 AUDIO_ROW_GROUP = 100
 
 
-def data_file(config: str, split: str) -> str:
-    """Relative path of one config's split in the export."""
-    return f"data/{config}/{split}-00000-of-00001.parquet"
+#: Largest Parquet shard written (bytes of Arrow data), as ``push_to_hub``'s default.
+MAX_SHARD_BYTES = 500 * 2**20
+
+
+def data_file(config: str, split: str, index: int = 0, count: int = 1) -> str:
+    """Relative path of one shard of one config's split in the export."""
+    return f"data/{config}/{split}-{index:05d}-of-{count:05d}.parquet"
+
+
+def data_pattern(config: str, split: str) -> str:
+    """The ``data_files`` pattern of a split in the card (every shard)."""
+    return f"data/{config}/{split}-*.parquet"
+
+
+def shards(table: pa.Table, max_bytes: int | None = None) -> list[pa.Table]:
+    """``table`` cut into consecutive row ranges of at most about ``max_bytes`` each.
+
+    ``max_bytes`` defaults to :data:`MAX_SHARD_BYTES`.
+    """
+    n = max(1, math.ceil(table.nbytes / (max_bytes or MAX_SHARD_BYTES)))
+    n = min(n, max(1, table.num_rows))
+    step = math.ceil(table.num_rows / n) if table.num_rows else 0
+    return [table.slice(i * step, step) for i in range(n)] if step else [table]
 
 
 def export_hf(
@@ -82,13 +105,15 @@ def export_hf(
         for name, b in built.items():
             data_files[name] = {}
             for split, table in b.splits.items():
-                rel = data_file(name, split)
-                path = tmp / rel
-                path.parent.mkdir(parents=True, exist_ok=True)
+                parts = shards(table)
                 group = AUDIO_ROW_GROUP if "audio" in table.column_names else None
-                pq.write_table(table, path, row_group_size=group)
-                data_files[name][split] = rel
-                result.files.append(rel)
+                for i, part in enumerate(parts):
+                    rel = data_file(name, split, i, len(parts))
+                    path = tmp / rel
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    pq.write_table(part, path, row_group_size=group)
+                    result.files.append(rel)
+                data_files[name][split] = data_pattern(name, split)
                 result.counts[f"{name}/{split}"] = table.num_rows
             result.notes += [text for _, text in b.messages]
         text = card.render(built, data_files, load_path=outp.name)
