@@ -33,6 +33,7 @@ import hashlib
 import io
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -394,9 +395,11 @@ def precompute(
         )
         state["last"] = time.monotonic()
 
-    if any(t.align for t in tasks):
+    if any(t.align for t in tasks) and not (n_jobs > 1 and options.get("device") == "cuda"):
         # Make the aligner here first: a bad option or a missing model is one clear
-        # error, not one failure per clip.  One process reuses it; workers make their own.
+        # error, not one failure per clip.  One process reuses it; workers make their
+        # own (not probed with CUDA and several workers: a CUDA context does not
+        # survive the fork that starts them).
         _aligner(aligner, tasks[0].aligner_options)
         if n_jobs > 1:
             _ALIGNERS.clear()
@@ -415,8 +418,8 @@ def precompute(
                 res["sha256"],
                 res["duration_s"],
                 res["sample_rate"],
-                res.get("words") or (base.words if base else []),
-                res.get("frames") or (base.frames if base else []),
+                res.get("words", base.words if base else []),
+                res.get("frames", base.frames if base else []),
             )
             if base is not None and base.sha256 != d.sha256:
                 # The audio changed while we worked: what was reused is stale.
@@ -441,6 +444,11 @@ def precompute(
             report(ClipOutcome(cid, "computed", detail))
             if time.monotonic() - state["last"] >= checkpoint_s:
                 checkpoint()
+    except BrokenProcessPool:
+        raise DniaError(
+            "a worker process died (out of memory? try fewer --jobs); the clips finished "
+            "so far are saved and a new run resumes from them"
+        ) from None
     finally:
         checkpoint()
     return PrecomputeReport(
