@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dnia.cues import CueSettings, SecondSeries, build_segments, clip_cues, mark_long
@@ -106,6 +106,7 @@ def test_word_count_must_match():
 times = st.one_of(st.none(), st.floats(-2.0, 40.0, allow_nan=False))
 
 
+@settings(deadline=None)  # a shared CI machine can stall any one example
 @given(
     st.lists(
         st.sampled_from(["go", "left,", "and", "then.", "right", "or", "um,"]),

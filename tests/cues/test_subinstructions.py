@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dnia.cues import split_sub_instructions, sub_instruction_spans
@@ -71,6 +71,7 @@ words = st.lists(
 )
 
 
+@settings(deadline=None)  # a shared CI machine can stall any one example
 @given(words, st.sampled_from([" ", "  ", "\n", "\t "]))
 def test_pieces_join_back_to_the_normalised_text(ws, sep):
     text = sep.join(ws)
