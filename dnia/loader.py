@@ -138,7 +138,6 @@ def find_root(path: str | os.PathLike = "dnia", data_dir: str | os.PathLike | No
         When no DNIA copy is found; the message says where it looked and how
         to get one.
     """
-    from dnia.root import open_root
 
     spec = os.fspath(path)
     if spec == SAMPLE_NAME:
@@ -171,7 +170,7 @@ def find_root(path: str | os.PathLike = "dnia", data_dir: str | os.PathLike | No
             f"load_dataset({spec!r}): not a DNIA name ('dnia', {SAMPLE_NAME!r}) and no such "
             "folder; pass 'dnia' with data_dir=, or the path of a DNIA root"
         )
-    return Path(open_root(p.expanduser()).path)
+    return _checked(p, "path")
 
 
 def _checked(where: Path, how: str) -> Path:
@@ -190,6 +189,8 @@ def _checked(where: Path, how: str) -> Path:
     try:
         return Path(open_root(where).path)
     except RootError as exc:
+        if how == "path":
+            raise
         raise RootError(f"{exc} (found through {how})") from None
 
 
@@ -577,6 +578,19 @@ def build_config(
                     "MissingDerivedWarning",
                     f"{r.derived('cues')} not found: loading without the cue columns "
                     f"(cue_text); compute them with 'dnia precompute-cues {rootp}'",
+                )
+            )
+        broken = [
+            rec.clip_id
+            for rec in records
+            if facts.get(rec.clip_id) is not None and not facts[rec.clip_id].readable
+        ]
+        if broken:
+            messages.append(
+                (
+                    "DniaWarning",
+                    f"{r.audio_dir}: the audio of {_few(broken)} cannot be decoded (its facts are "
+                    f"null and decoding it raises AudioError); 'dnia validate {rootp}' says why",
                 )
             )
         missing = [rec.clip_id for rec in records if facts.get(rec.clip_id) is None]

@@ -9,8 +9,11 @@ temporary folder, then measures in one run:
   written) and warm (the cache is memory-mapped), in this process and in a
   fresh one (where ``import datasets`` is counted separately);
 * a full pass decoding every clip's audio to float32: through the loaded
-  dataset with :func:`dnia.audio.decode`, and the naive loop
-  (``pandas.read_csv`` of the annotation, ``soundfile.read`` of each file).
+  dataset with :func:`dnia.audio.decode`; through the loaded rows with
+  ``soundfile.read(row["audio"]["path"])`` (what the loader itself costs);
+  and the naive loop (``pandas.read_csv`` of the annotation,
+  ``soundfile.read`` of each file).  Each is run ``--repeat`` times,
+  alternating, and its best time kept.
 
 The ratio naive / dnia of the full pass is printed last.  Goals (issue 5):
 warm open under 0.5 s for 500 clips; the decode pass no slower than the

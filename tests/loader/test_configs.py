@@ -14,7 +14,7 @@ from dnia.schema import SCHEMAS
 from tests.loader.derived import write_derived, write_splits
 from tests.synth import make_root, row, speech_like, write_audio
 
-pytestmark = pytest.mark.filterwarnings("ignore::dnia.loader.MissingAudioWarning")
+pytestmark = pytest.mark.filterwarnings("ignore::dnia.loader.DniaWarning")
 
 
 def _root(tmp_path: Path, n: int = 3) -> Path:

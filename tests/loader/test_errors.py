@@ -144,3 +144,20 @@ def test_decode_audio_true_uses_datasets_or_says_why_not(tmp_path: Path) -> None
         load_dataset(root, decode_audio=True)
     text = _one_line(exc)
     assert "torchcodec" in text and "FFmpeg" in text and "dnia.audio.decode" in text
+
+
+def test_undecodable_audio_is_loaded_with_a_warning(tmp_path: Path) -> None:
+    from dnia.audio import decode
+    from dnia.errors import AudioError
+    from dnia.loader import DniaWarning
+
+    root = _root(tmp_path)
+    data = (root / "audio" / "VU_001.wav").read_bytes()
+    (root / "audio" / "VU_001.wav").write_bytes(b"RIFF" + b"\0" * 40 + data[-100:])
+    with pytest.warns(DniaWarning, match="VU_001 cannot be decoded"):
+        ds = load_dataset(root, split="train")
+    row = ds[1]
+    assert row["clip_id"] == "VU_001" and row["duration_s"] is None
+    with pytest.raises(AudioError) as exc:
+        decode(row)
+    assert "VU_001.wav" in _one_line(exc)

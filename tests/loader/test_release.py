@@ -16,6 +16,9 @@ from dnia.audio import decode
 from dnia.fsutil import sha256_file
 from dnia.loader import MissingAudioWarning, MissingDerivedWarning
 
+# pytest.warns below still sees these; the filter only keeps the report quiet.
+pytestmark = pytest.mark.filterwarnings("ignore::dnia.loader.DniaWarning")
+
 #: The paper's Table "Human Choices Distribution" (appendix, DNIA dataset details).
 PAPER_CHOICES = {
     "LU": {"A": 40, "B": 90, "C": 52, "D": 53, "E": 50},
