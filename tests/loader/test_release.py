@@ -87,3 +87,22 @@ def test_no_derived_tables_says_how_to_compute_them(early_copy: Path) -> None:
     with pytest.warns(MissingDerivedWarning, match="dnia precompute-cues"):
         ds = load_dataset(early_copy)
     assert "cue_text" not in ds["train"].column_names
+
+
+def test_loading_and_decoding_need_no_torch(early_copy: Path, tmp_path: Path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, warnings; warnings.simplefilter('ignore')\n"
+        "from dnia import load_dataset\nfrom dnia.audio import decode\n"
+        f"ds = load_dataset({str(early_copy)!r}, split='train')\n"
+        "assert decode(ds[0])['audio']['array'].size > 0\n"
+        "heavy = [m for m in ('torch', 'torchcodec', 'transformers', 'lhotse') if m in sys.modules]\n"
+        "print(','.join(heavy))\n"
+    )
+    env = dict(os.environ, DNIA_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == ""
