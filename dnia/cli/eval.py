@@ -93,7 +93,7 @@ def _options(fn):
         click.option(
             "--max-new-tokens",
             type=click.IntRange(min=1),
-            help="Cap on each generated reasoning, in tokens (default 256).",
+            help="Cap on each generated reasoning (default 256) and LLM paraphrase (default 384), in tokens.",
         ),
         click.option(
             "--cache-dir",

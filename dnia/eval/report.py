@@ -700,6 +700,7 @@ def _plots(data: ReportData) -> dict[str, bytes]:
                     width,
                     yerr=yerr,
                     capsize=3,
+                    error_kw={"elinewidth": 0.9, "ecolor": "0.3", "capthick": 0.9},
                     label=m,
                 )
             ax.set_xticks(x, groups)

@@ -247,19 +247,22 @@ class AppendLog:
         """Append rows (one JSON line each), flush and fsync; rows already present are skipped."""
         if self._fh is None:
             raise RuntimeError("ResultsFile is not open")
-        lines = []
+        lines, new, keys = [], [], set()
         for row in rows:
             key = self.key(row)
-            if key in self.keys:
+            if key in self.keys or key in keys:
                 continue
-            self.keys.add(key)
-            self.rows.append(dict(row))
+            # Serialise first: a row that cannot be written (NaN) changes nothing.
             lines.append(json.dumps(row, ensure_ascii=False, allow_nan=False) + "\n")
+            keys.add(key)
+            new.append(dict(row))
         if not lines:
             return
         self._fh.write("".join(lines).encode("utf-8"))
         self._fh.flush()
         os.fsync(self._fh.fileno())
+        self.keys |= keys
+        self.rows.extend(new)
 
     def close(self) -> None:
         """Close the file and release the lock."""

@@ -301,8 +301,9 @@ def run_eval(
         :func:`~dnia.eval.scorers.load_generator` (``dtype``, ``device``,
         ``batch_size``, ``base_url``, ...).
     max_new_tokens:
-        Cap on generated reasonings (default
-        :data:`dnia.eval.reasoning.MAX_NEW_TOKENS`) and paraphrases.
+        Cap on generated reasonings and paraphrases, in tokens (default
+        :data:`dnia.eval.reasoning.MAX_NEW_TOKENS` and
+        :data:`dnia.eval.attack.MAX_NEW_TOKENS`).
     cache_dir:
         Where reasonings and LLM paraphrases are cached (``reasoning/`` and
         ``attack/`` inside it); default ``dnia.paths.cache_dir()``.
@@ -395,7 +396,7 @@ def run_eval(
                             cache_dir=(cache_root / attack_mod.CACHE_SUBDIR)
                             if cache_root
                             else None,
-                            max_new_tokens=max(new_tokens, attack_mod.MAX_NEW_TOKENS),
+                            max_new_tokens=max_new_tokens or attack_mod.MAX_NEW_TOKENS,
                             progress=progress,
                         )
                     outcome.attack_fallbacks = sum(

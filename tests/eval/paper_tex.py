@@ -23,12 +23,14 @@ def tex_text() -> str:
 
 
 def _unlatex(text: str) -> str:
-    text = re.sub(r"\\textit\{(.*)\}", r"\1", text.strip(), flags=re.DOTALL)
-    text = text.replace(r"\{\}", "{}").replace(r"\#", "#")
-    text = text.replace("``", '"').replace("''", '"')
+    text = text.strip().replace(r"\{\}", "\x00").replace(r"\#", "#").replace(r"\quad", "")
+    while True:  # \textit{...} around any run without braces, innermost first
+        new = re.sub(r"\\textit\{([^{}]*)\}", r"\1", text)
+        if new == text:
+            break
+        text = new
+    text = text.replace("``", '"').replace("''", '"').replace("\x00", "{}")
     text = re.sub(r"\s*\$\\Rightarrow\$\s*", " => ", text)
-    text = text.replace(r"\quad", "")
-    text = re.sub(r"\\textit\{([^}]*)\}", r"\1", text)
     return " ".join(text.split())
 
 
@@ -48,6 +50,15 @@ def box_to_text(latex: str) -> str:
     while lines and lines[-1] == "":
         lines.pop()
     return "\n".join(lines)
+
+
+def tcolorbox_after(marker: str, start_at: str) -> str:
+    """The raw LaTeX of the first tcolorbox after ``marker`` (itself after ``start_at``)."""
+    tex = tex_text()
+    pos = tex.find(marker, tex.find(start_at))
+    b = tex.find(r"\begin{tcolorbox}", pos)
+    b = tex.find("\n", b) + 1
+    return tex[b : tex.find(r"\end{tcolorbox}", b)]
 
 
 def promptbox_before(caption: str) -> str:

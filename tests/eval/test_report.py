@@ -1,0 +1,204 @@
+"""The report: the paper's table shapes, numbers against hand counts, CSV, JSON and PNGs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import pytest
+
+from dnia.errors import DniaError
+from dnia.eval.metrics import kl_divergence
+from dnia.eval.report import (
+    METHOD_LABELS,
+    SIGN_SLIP_NOTE,
+    ablation_rows,
+    attack_rows,
+    by_method_rows,
+    sensitivity_rows,
+    write_report,
+)
+from dnia.eval.results import ResultsFile, identity_key
+from dnia.labels import smoothed_one_hot
+
+CLIPS = [("LU_001", "LU", 1), ("LU_002", "LU", 2), ("VU_001", "VU", 1), ("VU_002", "VU", 4)]
+
+#: mode -> picks for the four clips (labels 1, 2, 1, 4)
+PICKS_M1 = {
+    "transcript": [0, 0, 0, 0],  # 0 %
+    "reasoning": [1, 2, 0, 0],  # 50 %: LU 100 %, VU 0 %
+    "cues": [1, 2, 1, 4],  # 100 %
+    "cues+attack=rule": [1, 0, 1, 0],  # 50 %: decrease 50 %
+    "transcript+attack=rule": [0, 0, 0, 0],
+    "cues-noreason[pitch]": [1, 0, 0, 0],  # 25 %
+    "cues{l=0.05,p=500}": [1, 2, 1, 0],  # 75 %
+}
+
+
+def logprobs_for(pick: int) -> list[float]:
+    return [-0.1 if i == pick else -3.0 - i for i in range(5)]
+
+
+def write_rows(out, identity, picks_by_mode, spec):
+    from dnia.eval.metrics import rho
+
+    key = identity_key(identity)
+    path = out / "results" / f"{identity['model']}.jsonl"
+    rows = []
+    for mode, picks in picks_by_mode.items():
+        for (cid, u, label), p in zip(CLIPS, picks):
+            lp = logprobs_for(p)
+            dist = [float(x) for x in rho(lp)]
+            star = smoothed_one_hot(label)
+            rows.append(
+                {
+                    "clip_id": cid,
+                    "mode": mode,
+                    "prompt_sha256": f"{mode}-{cid}",
+                    "logprobs": lp,
+                    "rho": dist,
+                    "pick": p,
+                    "label": label,
+                    "uncertainty": u,
+                    "label_distribution": star,
+                    "label_source": "majority, smoothed eps=0.05",
+                    "kl": kl_divergence(dist, star),
+                    "scorer": identity,
+                    "scorer_key": key,
+                    "spec": spec,
+                }
+            )
+    with ResultsFile(path) as f:
+        f.append(rows)
+    return rows
+
+
+@pytest.fixture
+def results_dir(tmp_path):
+    out = tmp_path / "out"
+    rows = write_rows(out, {"backend": "baseline", "model": "m1"}, PICKS_M1, "baseline:m1")
+    write_rows(
+        out, {"backend": "baseline", "model": "m2"}, {"transcript": [1, 1, 1, 1]}, "baseline:m2"
+    )
+    return out, rows
+
+
+def test_tables_in_the_papers_shapes(results_dir):
+    out, _ = results_dir
+    data = write_report(out, resamples=300).data
+    assert data.models == ["baseline:m1", "baseline:m2"]
+    methods = by_method_rows(data, "baseline:m1")
+    assert [r[0] for r in methods] == list(METHOD_LABELS.values())
+    # columns All, VU, LU
+    assert [c.winning_rate for c in methods[1][2:]] == [0.5, 0.0, 1.0]
+    abl = ablation_rows(data, "baseline:m1")
+    assert len(abl) == 8
+    assert abl[0][:5] == ["no", "no", "no", "transcript", "reasoning"]
+    assert abl[1][:5] == ["yes", "no", "no", "cues-noreason[pitch]", "cues[pitch]"]
+    assert abl[1][5].winning_rate == 0.25 and abl[1][8] is None  # cues[pitch] not run
+    assert abl[7][8].winning_rate == 1.0  # cues, All
+    attacks = attack_rows(data, "baseline:m1")
+    assert [e["mode"] for e in attacks] == ["cues", "transcript"]
+    cues_attack = next(e for e in attacks if e["mode"] == "cues")
+    assert cues_attack["groups"]["All"][2] == pytest.approx(0.5)
+    assert math.isnan(next(e for e in attacks if e["mode"] == "transcript")["groups"]["All"][2])
+    sens = sensitivity_rows(data, "baseline:m1")
+    assert [r[:3] for r in sens] == [[0.05, 500.0, "cues{l=0.05,p=500}"]]
+    assert sens[0][3].winning_rate == 0.75
+    assert data.human["All"] == {"A": 0, "B": 2, "C": 1, "D": 0, "E": 1}
+
+
+def test_markdown_csv_and_json(results_dir):
+    out, rows = results_dir
+    written = write_report(out, resamples=300)
+    md = (written.folder / "report.md").read_text()
+    for heading in (
+        "### Winning rate by method",
+        "### Ablation: winning rate by vocal cue",
+        "### Under the adversarial attack",
+        "### Threshold sensitivity",
+        "### Confidence C(rho)",
+        "### Choice distribution",
+        "### Paired tests (McNemar, same clips)",
+        "## baseline:m2",
+    ):
+        assert heading in md
+    assert SIGN_SLIP_NOTE in md
+    assert "| Decrease (in percentage) | 50.00% | 50.00% | 50.00% |" in md
+    assert "| Loudness 0.05, Pitch 500 Hz | 0.750 | 1.000 | 0.500 |" in md
+    with open(written.folder / "winning_rates.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == len(PICKS_M1) * 3 + 3
+    # every winning rate and mean confidence recomputed from the rows by hand
+    for rec in table:
+        members = [
+            r
+            for r in rows
+            if rec["model"] == "baseline:m1"
+            and r["mode"] == rec["mode"]
+            and (rec["group"] == "All" or r["uncertainty"] == rec["group"])
+        ]
+        if rec["model"] != "baseline:m1":
+            continue
+        wr = sum(r["pick"] == r["label"] for r in members) / len(members)
+        assert float(rec["winning_rate"]) == pytest.approx(wr)
+        conf = [1 / r["kl"] for r in members]
+        assert float(rec["confidence_mean"]) == pytest.approx(sum(conf) / len(conf))
+        assert float(rec["ci_low"]) <= wr <= float(rec["ci_high"])
+    with open(written.folder / "mcnemar.csv", newline="") as fh:
+        tests = {
+            (t["mode_a"], t["mode_b"]): t for t in csv.DictReader(fh) if t["model"] == "baseline:m1"
+        }
+    t = tests[("transcript", "cues")]
+    assert (t["only_a_right"], t["only_b_right"], t["method"]) == ("0", "4", "exact")
+    assert float(t["p_value"]) == pytest.approx(2 * 0.5**4)
+    assert ("cues", "cues+attack=rule") in tests
+    summary = json.loads((written.folder / "summary.json").read_text())
+    assert summary["models"] == ["baseline:m1", "baseline:m2"]
+    with open(written.folder / "attack.csv", newline="") as fh:
+        att = [r for r in csv.DictReader(fh) if r["mode"] == "cues" and r["group"] == "All"]
+    assert float(att[0]["decrease_ratio"]) == pytest.approx(0.5)
+
+
+def test_plots_are_pngs(results_dir):
+    import matplotlib.image as mpimg
+
+    out, _ = results_dir
+    written = write_report(out, resamples=300)
+    for name in ("choice_distribution.png", "confidence.png", "winning_rate.png"):
+        path = written.folder / name
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        image = mpimg.imread(path)
+        assert image.shape[0] > 300 and image.shape[1] > 600
+        # two models: two panels stacked, so taller than wide / 2
+        assert image.shape[0] > image.shape[1] / 2
+
+
+def test_the_last_row_of_a_clip_wins(tmp_path):
+    out = tmp_path / "out"
+    identity = {"backend": "baseline", "model": "m1"}
+    write_rows(out, identity, {"transcript": [0, 0, 0, 0]}, "baseline:m1")
+    # a re-run with another prompt (say, other reasonings) appends new rows for the same clips
+    rows = write_rows(out, identity, {"transcript": [1, 2, 1, 4]}, "baseline:m1")
+    del rows
+    path = out / "results" / "m1.jsonl"
+    lines = path.read_text().splitlines()
+    assert len(lines) == 4  # same prompt hashes: nothing appended twice
+    again = [json.loads(x) for x in lines]
+    for r in again:
+        r["prompt_sha256"] += "-v2"
+        r["pick"] = r["label"]
+    with ResultsFile(path) as f:
+        f.append(again)
+    data = write_report(out, resamples=200, plots=False).data
+    assert data.cell("baseline:m1", "transcript", "All").winning_rate == 1.0
+    assert data.cell("baseline:m1", "transcript", "All").n == 4
+
+
+def test_no_results_is_a_clear_error(tmp_path):
+    with pytest.raises(DniaError, match="no such folder"):
+        write_report(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DniaError, match="no results; run 'dnia eval ROOT --model SPEC"):
+        write_report(tmp_path / "empty")
