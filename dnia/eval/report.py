@@ -7,7 +7,7 @@ writes into ``DIR/report/``:
 ``report.md``
     The tables in the shapes of the paper's: winning rate by method
     (transcription only / with reasoning / Ours), by LLM (one pair of rows per
-    model), the cue ablation grid (8 subsets x without/with reasoning), the
+    model, when DIR holds several models' results), the cue ablation grid (8 subsets x without/with reasoning), the
     attack table with the decrease ratio, the threshold sensitivity table;
     then every mode with bootstrap 95 % intervals, the confidence C(rho) by
     LU/VU, the choice distribution, McNemar tests between modes, and how the
@@ -16,8 +16,9 @@ writes into ``DIR/report/``:
     table, like the paper's, gives fractions).
 ``*.csv``
     The same tables, tidy (one row per model, mode and group):
-    ``winning_rates.csv`` (with the confidence), ``choice_distribution.csv``,
-    ``ablation.csv``, ``attack.csv``, ``sensitivity.csv``, ``mcnemar.csv``.
+    ``winning_rates.csv`` (every mode, with the confidence), ``by_method.csv``,
+    ``by_llm.csv``, ``choice_distribution.csv``, ``ablation.csv``,
+    ``attack.csv``, ``sensitivity.csv``, ``mcnemar.csv``.
 ``summary.json``
     Everything above, machine-readable.
 ``choice_distribution.png``, ``confidence.png``, ``winning_rate.png``
@@ -312,6 +313,23 @@ def by_method_rows(data: ReportData, model: str) -> list[list[Any]]:
     return out
 
 
+def by_llm_rows(data: ReportData) -> list[list[Any]]:
+    """Rows of the paper's "Winning Rate on Different LLMs": per model, transcript and Ours."""
+    out = []
+    for model in data.models:
+        for mode, label in (("transcript", "Transcription Only"), ("cues", "Beyond Text")):
+            if mode in data.modes[model]:
+                out.append(
+                    [
+                        f"{model} ({label})",
+                        model,
+                        mode,
+                        *(data.cell(model, mode, g) for g in GROUPS),
+                    ]
+                )
+    return out
+
+
 def ablation_rows(data: ReportData, model: str) -> list[list[Any]]:
     """The paper's ablation grid for one model: (P, L, D marks, 3 cells without, 3 with)."""
     present = set(data.modes.get(model, []))
@@ -379,6 +397,17 @@ def _markdown(data: ReportData, out_dir: Path) -> str:
         SIGN_SLIP_NOTE + " rho* here: " + "; ".join(s for s in sources if s) + ".",
         "",
     ]
+    if len(data.models) > 1:
+        llm = by_llm_rows(data)
+        if llm:
+            parts += [
+                "## Winning rate on different LLMs",
+                "",
+                _md_table(
+                    ["LLM", "All", "VU", "LU"], [[r[0], *(_wr(c) for c in r[3:])] for r in llm]
+                ),
+                "",
+            ]
     for model in data.models:
         parts += [f"## {model}", ""]
         rows = by_method_rows(data, model)
@@ -510,6 +539,22 @@ def _csvs(data: ReportData) -> dict[str, str]:
     out["winning_rates.csv"] = _csv_text(
         wr_fields, [[getattr(c, f) for f in wr_fields] for c in cells]
     )
+    cell_cols = ["n", "correct", "winning_rate", "ci_low", "ci_high"]
+
+    def cell_values(c: Cell | None) -> list[Any]:
+        return [getattr(c, k) for k in cell_cols] if c is not None else [None] * len(cell_cols)
+
+    rows = []
+    for model in data.models:
+        for r in by_method_rows(data, model):
+            for g, c in zip(GROUPS, r[2:]):
+                rows.append([model, r[0], r[1], g, *cell_values(c)])
+    out["by_method.csv"] = _csv_text(["model", "method", "mode", "group", *cell_cols], rows)
+    rows = []
+    for r in by_llm_rows(data):
+        for g, c in zip(GROUPS, r[3:]):
+            rows.append([r[0], r[1], r[2], g, *cell_values(c)])
+    out["by_llm.csv"] = _csv_text(["row", "model", "mode", "group", *cell_cols], rows)
     rows = []
     for g in ("All", "LU", "VU"):
         rows.append(["human labels", "", g, *(data.human[g][x] for x in "ABCDE")])

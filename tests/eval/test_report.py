@@ -202,3 +202,29 @@ def test_no_results_is_a_clear_error(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(DniaError, match="no results; run 'dnia eval ROOT --model SPEC"):
         write_report(tmp_path / "empty")
+
+
+def test_by_llm_table_when_several_models(results_dir):
+    out, _ = results_dir
+    written = write_report(out, resamples=300, plots=False)
+    md = (written.folder / "report.md").read_text()
+    assert "## Winning rate on different LLMs" in md
+    assert "| baseline:m1 (Transcription Only) | 0.00%" in md
+    assert "| baseline:m1 (Beyond Text) | 100.00%" in md
+    assert "| baseline:m2 (Transcription Only) | 50.00%" in md
+    with open(written.folder / "by_llm.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["row"] for r in rows if r["group"] == "All"] == [
+        "baseline:m1 (Transcription Only)",
+        "baseline:m1 (Beyond Text)",
+        "baseline:m2 (Transcription Only)",
+    ]
+    with open(written.folder / "by_method.csv", newline="") as fh:
+        methods = [
+            r for r in csv.DictReader(fh) if r["model"] == "baseline:m1" and r["group"] == "LU"
+        ]
+    assert [(r["mode"], float(r["winning_rate"])) for r in methods] == [
+        ("transcript", 0.0),
+        ("reasoning", 1.0),
+        ("cues", 1.0),
+    ]
