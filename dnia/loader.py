@@ -58,6 +58,7 @@ import pyarrow as pa
 from dnia import __version__
 from dnia.errors import DependencyError, DniaError, RootError, StaleTableError
 from dnia.paths import ENV_DATA_DIR, cache_dir, data_dir_candidates, download_dir, sample_root
+from dnia.schema import PROMPTS, hf_features
 
 #: Every config, in the order :func:`list_configs` gives them; the first is the default.
 CONFIGS: tuple[str, ...] = ("clips", "words", "segments", "frames", "cues", "prompts")
@@ -641,22 +642,8 @@ def _pairs(records: Sequence[Any], facts: Mapping[str, Any]) -> Iterable[tuple[A
         yield rec, facts.get(rec.clip_id)
 
 
-#: Columns of the ``prompts`` config (one row per clip and prompt mode), as
-#: ``datasets`` features; ``uncertainty`` is the clips' class label.
-#: (Declared here until :mod:`dnia.schema` holds a ``PROMPTS`` schema.)
-PROMPT_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("clip_id", "string"),
-    ("mode", "string"),
-    ("uncertainty", "class_label"),
-    ("prompt", "string"),
-    ("system", "string"),
-    ("user", "string"),
-    ("choices", "list_string"),
-    ("answer", "string"),
-    ("label", "int8"),
-    ("label_distribution", "list_float64"),
-    ("split", "string"),
-)
+#: Columns of the ``prompts`` config, in order (the schema is :data:`dnia.schema.PROMPTS`).
+PROMPT_COLUMNS: tuple[str, ...] = tuple(PROMPTS.names)
 
 
 def prompts_available() -> bool:
@@ -681,19 +668,8 @@ def default_prompt_modes(has_cues: bool) -> list[str]:
 
 
 def prompt_features() -> Any:
-    """The ``datasets.Features`` of the ``prompts`` config."""
-    import datasets
-
-    from dnia.schema import UNCERTAINTY_NAMES
-
-    kinds = {
-        "string": datasets.Value("string"),
-        "int8": datasets.Value("int8"),
-        "class_label": datasets.ClassLabel(names=list(UNCERTAINTY_NAMES)),
-        "list_string": datasets.List(datasets.Value("string")),
-        "list_float64": datasets.List(datasets.Value("float64")),
-    }
-    return datasets.Features({name: kinds[kind] for name, kind in PROMPT_COLUMNS})
+    """The ``datasets.Features`` of the ``prompts`` config (``uncertainty`` a class label)."""
+    return hf_features("prompts")
 
 
 def _prompts_table(
@@ -748,7 +724,7 @@ def _prompts_table(
                 "those clips are left out of the cue prompt modes",
             )
         )
-    columns: dict[str, list[Any]] = {name: [] for name, _ in PROMPT_COLUMNS}
+    columns: dict[str, list[Any]] = {name: [] for name in PROMPT_COLUMNS}
     head = SYSTEM_PROMPT + JOIN
     for mode in parsed:
         chosen = with_cues if mode.has_cues else list(records)

@@ -103,6 +103,24 @@ SPLITS = pa.schema(
     ]
 )
 
+#: The ``prompts`` config of the loader: one row per clip and prompt mode,
+#: ready for a model (``prompt`` = ``system`` + the join + ``user``).
+PROMPTS = pa.schema(
+    [
+        pa.field("clip_id", pa.string(), nullable=False),
+        pa.field("mode", pa.string(), nullable=False),
+        pa.field("uncertainty", pa.string(), nullable=False),  # "LU" | "VU"
+        pa.field("prompt", pa.string(), nullable=False),
+        pa.field("system", pa.string(), nullable=False),
+        pa.field("user", pa.string(), nullable=False),
+        pa.field("choices", pa.list_(pa.string()), nullable=False),
+        pa.field("answer", pa.string(), nullable=False),
+        pa.field("label", pa.int8(), nullable=False),
+        pa.field("label_distribution", pa.list_(pa.float64()), nullable=False),
+        pa.field("split", pa.string()),
+    ]
+)
+
 #: Columns of a root's ``data_manifest.csv`` and of the repository's release
 #: manifest, in order.  Audio columns are empty where the audio is absent.
 MANIFEST_COLUMNS: tuple[str, ...] = (
@@ -127,6 +145,7 @@ SCHEMAS: dict[str, pa.Schema] = {
     "frames": FRAMES,
     "cues": CUES,
     "splits": SPLITS,
+    "prompts": PROMPTS,
 }
 
 

@@ -40,10 +40,11 @@ def decode_audio_value(value: Mapping[str, Any] | None) -> dict[str, Any] | None
     else:
         return None
     try:
-        samples, sr = sf.read(src, dtype="float32", always_2d=True)
+        samples, sr = sf.read(src, dtype="float32")
     except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
         raise AudioError(f"{path or '<bytes>'}: cannot decode audio ({exc})") from None
-    array = samples[:, 0].copy() if samples.shape[1] == 1 else np.ascontiguousarray(samples.T)
+    # Mono comes back 1-D already; multi-channel as (frames, channels) -> (channels, frames).
+    array = samples if samples.ndim == 1 else np.ascontiguousarray(samples.T)
     return {"array": array, "sampling_rate": int(sr), "path": path}
 
 
