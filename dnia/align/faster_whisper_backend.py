@@ -159,7 +159,9 @@ class FasterWhisperAligner(Aligner):
             "ctranslate2_version": metadata.version("ctranslate2"),
             "model": self.source.name,
             "model_revision": self.source.revision,
-            "model_path": self.source.location if self.source.local else None,
+            "model_path": (
+                self.source.location if self.source.local and not self.source.bundled else None
+            ),
             "parameters": {
                 "mode": "forced alignment of the release text (Whisper cross-attention DTW)",
                 "language": "en",

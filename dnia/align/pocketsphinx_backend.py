@@ -122,6 +122,7 @@ class PocketSphinxAligner(Aligner):
                 raise DniaError(f"pocketsphinx dictionary {dict_path}: no such file")
         self.hmm = hmm
         self.dictionary = dict_path
+        self._bundled_dict = dictionary is None
         self.version = metadata.version("pocketsphinx")
         try:
             self._decoder = pocketsphinx.Decoder(
@@ -139,11 +140,13 @@ class PocketSphinxAligner(Aligner):
             "backend_version": self.version,
             "model": "en-us (pocketsphinx bundled)",
             "model_revision": f"pocketsphinx=={self.version}",
-            "model_path": str(self.hmm),
+            "model_path": None,  # the wheel's bundled model: the version says which
             "parameters": {
                 "mode": "forced alignment of the release text (set_align_text)",
                 "language": "en-us",
-                "dictionary": str(self.dictionary),
+                "dictionary": "cmudict-en-us (bundled)"
+                if self._bundled_dict
+                else str(self.dictionary),
                 "sample_rate": MODEL_RATE,
                 "frame_rate": self.frame_rate,
                 "oov": f"aligned as {SPOKEN_NOISE}, reported missing",

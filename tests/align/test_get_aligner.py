@@ -26,7 +26,8 @@ def test_none_options_take_the_defaults():
     pytest.importorskip("pocketsphinx")
     aligner = get_aligner("pocketsphinx", dictionary=None, threads=None)
     assert aligner.name == "pocketsphinx"
-    assert aligner.provenance()["parameters"]["dictionary"].endswith("cmudict-en-us.dict")
+    assert aligner.dictionary.name == "cmudict-en-us.dict"
+    assert aligner.provenance()["parameters"]["dictionary"] == "cmudict-en-us (bundled)"
 
 
 def test_cached_aligner_is_made_once_per_options():
