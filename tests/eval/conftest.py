@@ -77,7 +77,7 @@ def build_tiny_gpt2(tokenizer, seed: int = 0):
     torch.manual_seed(seed)
     config = GPT2Config(
         vocab_size=len(tokenizer),
-        n_positions=1024,
+        n_positions=4096,
         n_embd=64,
         n_layer=2,
         n_head=4,

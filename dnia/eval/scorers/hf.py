@@ -248,6 +248,18 @@ class HfScorer(Scorer):
         import inspect
 
         self._keeps_logits = "logits_to_keep" in inspect.signature(model.forward).parameters
+        config = getattr(model, "config", None)
+        self.max_tokens: int | None = next(
+            (
+                int(v)
+                for v in (
+                    getattr(config, "max_position_embeddings", None),
+                    getattr(config, "n_positions", None),
+                )
+                if isinstance(v, int) and v > 0
+            ),
+            None,
+        )
 
     @classmethod
     def from_pretrained(
@@ -387,6 +399,7 @@ class HfScorer(Scorer):
         """
         torch = _torch()
         encoded = [self.encode(p) for p in prompts]
+        self._check_lengths(encoded, [f"prompt {i}" for i in range(len(encoded))])
         groups = list(prefixes) if prefixes is not None else [""] * len(prompts)
         if len(groups) != len(encoded):
             raise ValueError("prefixes must be one per prompt")
@@ -416,12 +429,25 @@ class HfScorer(Scorer):
                 logits = self._batch_logits(prefix, [encoded[i][n_pre:] for i in chunk])
                 yield from zip(chunk, logits)
 
-    def _check_fast_path(self, items: Sequence[PromptItem]) -> None:
-        """Compare the fast path with a plain pass on the first item (``verify``)."""
+    def _check_lengths(self, encoded: Sequence[Sequence[int]], names: Sequence[str]) -> None:
+        """A clear error for a prompt longer than the model's context."""
+        if self.max_tokens is None:
+            return
+        for ids, name in zip(encoded, names):
+            if len(ids) > self.max_tokens:
+                raise DniaError(
+                    f"{self.spec}: the prompt of {name} is {len(ids)} tokens, longer than "
+                    f"the model's context of {self.max_tokens} tokens"
+                )
+
+    def _check_fast_path(self, first: list[list[int]]) -> None:
+        """Compare the fast path with a plain pass on the first item (``verify``).
+
+        ``first`` holds the token ids of up to two items: two exercise both the
+        shared prefix and the padding of a batch.
+        """
         torch = _torch()
         self._verified = True
-        # Two items exercise both the shared prefix and the padding of a batch.
-        first = [self.encode(item.prompt) for item in items[:2]]
         with torch.inference_mode():
             fast = dict(self._iter_logits(first, [""] * len(first)))[0]
             plain = self._plain_logits(first[0])
@@ -442,9 +468,10 @@ class HfScorer(Scorer):
         torch = _torch()
         if not items:
             return []
-        if not self._verified:
-            self._check_fast_path(items)
         encoded = [self.encode(item.prompt) for item in items]
+        self._check_lengths(encoded, [f"{item.clip_id} ({item.mode})" for item in items])
+        if not self._verified:
+            self._check_fast_path(encoded[:2])
         letters = torch.tensor(self.letter_ids, device=self.device)
         out: list[list[float]] = [[]] * len(items)
         with torch.inference_mode():

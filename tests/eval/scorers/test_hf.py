@@ -193,8 +193,10 @@ def test_generator_is_greedy_deterministic_and_batch_independent(tiny_lm_folder)
         gen.generate([p], system="You are a robot.", max_new_tokens=8)[0] for p in prompts
     ]
     assert one_by_one == a
-    n = [len(gen.tokenizer.encode(t)) for t in a]
-    assert max(n) <= 8 + 2  # 8 new tokens, re-encoding may split a byte sequence differently
+    # Greedy: a shorter budget gives a prefix of the longer answer.
+    short = gen.generate(prompts, system="You are a robot.", max_new_tokens=3)
+    for s, full in zip(short, a):
+        assert full.startswith(s.rstrip("\ufffd")) and len(s) < len(full)
     assert gen.identity()["decoding"] == "greedy"
 
 
@@ -211,3 +213,11 @@ def test_generator_uses_the_chat_template(tiny_lm_folder):
         assert len(gen.generate(["hi"], system="sys", max_new_tokens=4)) == 1
     finally:
         gen.tokenizer.chat_template = None
+
+
+def test_a_prompt_longer_than_the_context_is_a_clear_error(tiny_lm):
+    model, tokenizer = tiny_lm
+    scorer = HfScorer(model, tokenizer, name="tiny")
+    long = PromptItem("LU_009", "transcript", "go straight " * 3000 + "Answer:")
+    with pytest.raises(DniaError, match=r"prompt of LU_009 \(transcript\) is \d+ tokens, longer"):
+        scorer.score([long])
