@@ -91,7 +91,11 @@ def _label_models(rows: Sequence[Mapping[str, Any]]) -> dict[str, str]:
     """scorer_key -> a readable model label (the spec, made unique where needed)."""
     specs: dict[str, str] = {}
     for r in rows:
-        specs.setdefault(r["scorer_key"], r.get("spec") or r["scorer"].get("model", "model"))
+        spec = str(r.get("spec") or r["scorer"].get("model", "model"))
+        backend, sep, name = spec.partition(":")
+        if sep and ("/" in name or "\\" in name):  # hf:/long/path/to/model -> hf:model
+            spec = f"{backend}:{name.rstrip('/').replace(chr(92), '/').rsplit('/', 1)[-1]}"
+        specs.setdefault(r["scorer_key"], spec)
     counts: dict[str, int] = {}
     for s in specs.values():
         counts[s] = counts.get(s, 0) + 1

@@ -228,3 +228,13 @@ def test_by_llm_table_when_several_models(results_dir):
         ("reasoning", 1.0),
         ("cues", 1.0),
     ]
+
+
+def test_model_labels_are_short_and_unique(tmp_path):
+    out = tmp_path / "out"
+    write_rows(
+        out, {"backend": "hf", "model": "a"}, {"transcript": [0] * 4}, "hf:/models/x/SmolLM2"
+    )
+    write_rows(out, {"backend": "hf", "model": "b"}, {"transcript": [1] * 4}, "hf:/other/SmolLM2/")
+    models = write_report(out, resamples=100, plots=False).data.models
+    assert len(models) == 2 and all(m.startswith("hf:SmolLM2 [") for m in models)
