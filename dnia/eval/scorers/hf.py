@@ -20,9 +20,10 @@ reports as the log-likelihood of the continuation ``" A"`` for a
   starts with (not the prefix string, so a merge across the boundary can
   never change a result) is computed once, and its key/value cache is
   reused by every item.  The rest of each prompt is batched (right-padded,
-  positions continuing after the prefix, sorted by length to waste little
-  padding), and logits are computed at the last real position of each item
-  only, under ``torch.inference_mode``.  The prefix cache of the last few
+  positions continuing after the prefix; sorted by length, and a batch is
+  closed early rather than pad more than 5 % of its tokens: on a CPU,
+  padding costs as much as real tokens), and logits are computed at the
+  last real position of each item only, under ``torch.inference_mode``.  The prefix cache of the last few
   prefixes is kept between calls, so a runner scoring in chunks pays for a
   prefix once.
 * ``verify`` (default on): the first item a scorer sees is also scored by a
@@ -60,6 +61,9 @@ DTYPES: tuple[str, ...] = ("float32", "bfloat16", "float16")
 
 #: How far the fast path may be from a plain full forward pass on the first item.
 VERIFY_TOLERANCE = {"float32": 1e-4, "bfloat16": 0.5, "float16": 0.5}
+
+#: A batch is closed before its padding exceeds this fraction of its real tokens.
+MAX_PADDING = 0.05
 
 #: Prefix key/value caches kept between calls (most recent first out last).
 PREFIX_CACHE_SIZE = 4
@@ -184,6 +188,37 @@ def letter_token_ids(tokenizer: Any, model_name: str) -> list[int]:
     if len(set(ids)) != len(ids):
         raise DniaError(f"hf:{model_name}: the letters A-E share token ids {ids}")
     return ids
+
+
+def pack_batches(
+    lengths: Sequence[int], batch_size: int, max_padding: float = MAX_PADDING
+) -> list[list[int]]:
+    """Positions of ``lengths`` (sorted longest first) grouped into batches.
+
+    A batch holds at most ``batch_size`` items and is closed early when
+    adding the next item would make its padding more than ``max_padding`` of
+    its real tokens (the first item of a batch is its longest).
+
+    Returns
+    -------
+    list of list of int
+        Consecutive positions into ``lengths``, every position exactly once.
+    """
+    batches: list[list[int]] = []
+    current: list[int] = []
+    real = 0
+    for pos, n in enumerate(lengths):
+        if current:
+            width = lengths[current[0]]
+            padding = width * (len(current) + 1) - (real + n)
+            if len(current) >= batch_size or padding > max_padding * (real + n):
+                batches.append(current)
+                current, real = [], 0
+        current.append(pos)
+        real += n
+    if current:
+        batches.append(current)
+    return batches
 
 
 def _common_prefix_len(seqs: Sequence[Sequence[int]]) -> int:
@@ -424,10 +459,10 @@ class HfScorer(Scorer):
             n_pre = min(_common_prefix_len(seqs), min(len(s) for s in seqs) - 1)
             prefix = tuple(seqs[0][:n_pre])
             order = sorted(indices, key=lambda i: len(encoded[i]), reverse=True)
-            for start in range(0, len(order), self.batch_size):
-                chunk = order[start : start + self.batch_size]
-                logits = self._batch_logits(prefix, [encoded[i][n_pre:] for i in chunk])
-                yield from zip(chunk, logits)
+            for chunk in pack_batches([len(encoded[i]) - n_pre for i in order], self.batch_size):
+                rows = [order[j] for j in chunk]
+                logits = self._batch_logits(prefix, [encoded[i][n_pre:] for i in rows])
+                yield from zip(rows, logits)
 
     def _check_lengths(self, encoded: Sequence[Sequence[int]], names: Sequence[str]) -> None:
         """A clear error for a prompt longer than the model's context."""

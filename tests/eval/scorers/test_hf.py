@@ -221,3 +221,17 @@ def test_a_prompt_longer_than_the_context_is_a_clear_error(tiny_lm):
     long = PromptItem("LU_009", "transcript", "go straight " * 3000 + "Answer:")
     with pytest.raises(DniaError, match=r"prompt of LU_009 \(transcript\) is \d+ tokens, longer"):
         scorer.score([long])
+
+
+def test_batches_are_packed_without_much_padding():
+    from dnia.eval.scorers.hf import pack_batches
+
+    lengths = [300, 299, 298, 250, 249, 100, 100, 100, 100, 100, 99]
+    batches = pack_batches(lengths, batch_size=4)
+    assert [p for b in batches for p in b] == list(range(len(lengths)))
+    assert batches == [[0, 1, 2, 3], [4], [5, 6, 7, 8], [9, 10]]
+    for b in batches:
+        real = sum(lengths[p] for p in b)
+        assert lengths[b[0]] * len(b) - real <= 0.05 * real
+    assert pack_batches([5, 5, 5], batch_size=1) == [[0], [1], [2]]
+    assert pack_batches([], batch_size=8) == []
