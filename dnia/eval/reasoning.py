@@ -175,10 +175,12 @@ _ANSWER_KEY_RE = re.compile(r"""["']?answer["']?\s*[:=]""", re.IGNORECASE)
 _CHOICE_LINE_RE = re.compile(r"""^\s*["']?[A-E]["']?\s*[:).]""", re.MULTILINE)
 
 
-def _clean(text: str) -> str:
+def _clean(text: str, *, field: bool = False) -> str:
     text = text.strip().strip(",").strip()
     if len(text) >= 2 and text[0] == text[-1] and text[0] in "\"'":
         text = text[1:-1]
+    elif field and text[:1] in "\"'":  # a field cut off by max_new_tokens: no closing quote
+        text = text[1:]
     text = text.replace('\\"', '"').replace("\\n", " ")
     return " ".join(text.split())
 
@@ -233,7 +235,8 @@ def extract_reasoning(output: str) -> tuple[str, str]:
     ``field``
         A ``"Reasoning": "..."`` (or ``Reasoning:``) field read as text: up to
         the ``"Answer"`` key, else the first choice line (``A)``, ``A:``), else
-        the end; inner double quotes are kept (the paper's example answer
+        the end (an answer cut off by ``max_new_tokens`` has no closing
+        quote); inner double quotes are kept (the paper's example answer
         quotes phrases without escaping them).
     ``text``
         No field: the answer's text before its first choice line or
@@ -267,7 +270,7 @@ def extract_reasoning(output: str) -> tuple[str, str]:
         end = _ANSWER_KEY_RE.search(rest)
         choice = _CHOICE_LINE_RE.search(rest)
         cut = min([x.start() for x in (end, choice) if x is not None] or [len(rest)])
-        value = _clean(rest[:cut].rstrip().rstrip("{").rstrip())
+        value = _clean(rest[:cut].rstrip().rstrip("{").rstrip(), field=True)
         if value:
             return value, "field"
     cut_points = [

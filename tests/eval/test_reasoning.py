@@ -119,6 +119,10 @@ def test_extraction_of_the_papers_own_answers():
             ("The speaker sounds unsure of the turn.", "text"),
         ),
         ("A: go\nB: stop", ("", "empty")),
+        (
+            '{\n "Reasoning":"Cut off by the token cap, and the',
+            ("Cut off by the token cap, and the", "field"),
+        ),
         ("", ("", "empty")),
         ('{"Reasoning": "", "Answer": {}}', ("", "empty")),
     ],
