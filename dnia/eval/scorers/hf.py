@@ -45,6 +45,7 @@ a blank line, and the prompt.  Batches are left-padded.
 
 from __future__ import annotations
 
+import inspect
 import logging
 import os
 from collections import OrderedDict
@@ -65,7 +66,7 @@ VERIFY_TOLERANCE = {"float32": 1e-4, "bfloat16": 0.5, "float16": 0.5}
 #: A batch is closed before its padding exceeds this fraction of its real tokens.
 MAX_PADDING = 0.05
 
-#: Prefix key/value caches kept between calls (most recent first out last).
+#: Prefix key/value caches kept between calls (the least recently used is dropped).
 PREFIX_CACHE_SIZE = 4
 
 
@@ -246,9 +247,10 @@ class HfScorer(Scorer):
     revision:
         What identifies the weights (:func:`dnia.eval.models.resolve`).
     dtype:
-        The name of the model's dtype (for identity and the verify tolerance).
+        The model's dtype (``float32``, ``bfloat16``, ``float16``); default
+        read from the model's weights.
     batch_size:
-        Items per forward pass.
+        The most items per forward pass.
     verify:
         Check the fast path against a plain forward pass on the first item.
     """
@@ -260,7 +262,7 @@ class HfScorer(Scorer):
         *,
         name: str,
         revision: str = "",
-        dtype: str = "float32",
+        dtype: str | None = None,
         batch_size: int = 8,
         verify: bool = True,
     ) -> None:
@@ -269,7 +271,10 @@ class HfScorer(Scorer):
         self.name = name
         self.spec = f"hf:{name}"
         self.revision = revision
-        self.dtype = _check_dtype(dtype)
+        actual = str(next(model.parameters()).dtype).removeprefix("torch.")
+        if dtype is not None and _check_dtype(dtype) != actual:
+            raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
+        self.dtype = _check_dtype(actual)
         self.batch_size = _check_batch_size(batch_size)
         self.letter_ids = letter_token_ids(tokenizer, name)
         self.verify = bool(verify)
@@ -280,8 +285,6 @@ class HfScorer(Scorer):
             (int(i) for i in (tokenizer.pad_token_id, tokenizer.eos_token_id, 0) if i is not None),
             0,
         )
-        import inspect
-
         self._keeps_logits = "logits_to_keep" in inspect.signature(model.forward).parameters
         config = getattr(model, "config", None)
         self.max_tokens: int | None = next(
@@ -543,7 +546,7 @@ class HfGenerator(Generator):
         *,
         name: str,
         revision: str = "",
-        dtype: str = "float32",
+        dtype: str | None = None,
         batch_size: int = 4,
     ) -> None:
         self.model = model
@@ -551,7 +554,10 @@ class HfGenerator(Generator):
         self.name = name
         self.spec = f"hf:{name}"
         self.revision = revision
-        self.dtype = _check_dtype(dtype)
+        actual = str(next(model.parameters()).dtype).removeprefix("torch.")
+        if dtype is not None and _check_dtype(dtype) != actual:
+            raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
+        self.dtype = _check_dtype(actual)
         self.batch_size = _check_batch_size(batch_size)
 
     @classmethod

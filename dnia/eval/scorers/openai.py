@@ -332,15 +332,17 @@ def _run_ordered(fn: Callable[[int], Any], n: int, concurrency: int, stop: threa
     out: list[Any] = [None] * n
     pool = ThreadPoolExecutor(max_workers=min(concurrency, n), thread_name_prefix="dnia-openai")
     try:
-        futures = {pool.submit(fn, i): i for i in range(n)}
+        futures = [pool.submit(fn, i) for i in range(n)]
         done, _ = wait(futures, return_when=FIRST_EXCEPTION)
-        for future in done:
-            exc = future.exception()
-            if exc is not None:
-                stop.set()
-                raise exc
-        for future, i in futures.items():
+        failed = [f for f in futures if f in done and f.exception() is not None]
+        if failed:
+            stop.set()
+            raise failed[0].exception()  # the earliest item's error, whatever finished first
+        for i, future in enumerate(futures):
             out[i] = future.result()
+    except BaseException:
+        stop.set()  # a failure or an interrupt: in-flight requests stop retrying
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         stop.clear()
