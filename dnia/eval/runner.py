@@ -369,7 +369,6 @@ def run_eval(
     cache_root = Path(cache_dir) if cache_dir is not None else None
     outcomes: list[ModeOutcome] = []
     path = results_path(out, identity)
-    goals_needed = {rec.clip_id: rec for rec in records}
 
     try:
         with ResultsFile(path) as results:
@@ -417,9 +416,7 @@ def run_eval(
                     found = reasoning_mod.generate_reasonings(
                         reqs,
                         gen,
-                        goals={
-                            c: destination(rec.transcription) for c, rec in goals_needed.items()
-                        },
+                        goals={rec.clip_id: destination(rec.transcription) for rec in records},
                         cache_dir=(cache_root / reasoning_mod.CACHE_SUBDIR) if cache_root else None,
                         max_new_tokens=new_tokens,
                         progress=progress,
