@@ -132,3 +132,20 @@ def smollm2_cache(smollm2_folder: Path, tmp_path: Path, monkeypatch: pytest.Monk
     (cache / "models").symlink_to(smollm2_folder.parent, target_is_directory=True)
     monkeypatch.setenv("DNIA_CACHE_DIR", str(cache))
     return cache
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Run a test with one torch thread, then restore the setting.
+
+    On a machine shared by several jobs, two OpenMP threads that wait on each
+    other at every barrier made SmolLM2 scoring about 7x slower than one
+    thread (measured: 71 s against 11 s for 10 prompts, load average 3.7 on
+    2 CPUs).
+    """
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -68,7 +68,7 @@ def lmeval_logprobs(model_folder: Path, task_folder: Path, n: int, batch_size: i
 
 
 @pytest.mark.slow
-def test_our_logprobs_equal_lm_eval(smollm2_folder, shared_dnia, tmp_path):
+def test_our_logprobs_equal_lm_eval(smollm2_folder, shared_dnia, tmp_path, one_torch_thread):
     pytest.importorskip("lm_eval", reason="lm-eval (pip install 'lm-eval[hf]') is not installed")
     from dnia.eval.prompts import build_prompts
 

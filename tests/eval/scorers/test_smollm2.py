@@ -42,7 +42,9 @@ def test_converted_folder_is_complete_and_applies_the_gguf_token_settings(smollm
 
 
 @pytest.mark.slow
-def test_smollm2_scores_real_prompts_with_single_letter_tokens(smollm2_cache, shared_dnia):
+def test_smollm2_scores_real_prompts_with_single_letter_tokens(
+    smollm2_cache, shared_dnia, one_torch_thread
+):
     from dnia.eval.prompts import build_prompts
 
     records = read_annotation(shared_dnia / "annotation.csv")
@@ -70,7 +72,7 @@ def test_smollm2_scores_real_prompts_with_single_letter_tokens(smollm2_cache, sh
 
 
 @pytest.mark.slow
-def test_smollm2_generates_with_its_chat_template(smollm2_cache):
+def test_smollm2_generates_with_its_chat_template(smollm2_cache, one_torch_thread):
     gen = load_generator("hf:smollm2")
     assert gen.chat_template
     rendered = gen.render("Where is the library?", "You are a robot.")
