@@ -26,8 +26,9 @@ class WhereCommand(click.Command):
     def format_epilog(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         super().format_epilog(ctx, formatter)
         formatter.write_paragraph()
-        with formatter.indentation():
-            formatter.write_text(f"Default root here and now: {default_target()}")
+        # Written as is, not wrapped: a wrapped path breaks at its hyphens.
+        indent = " " * (formatter.current_indent + 2)
+        formatter.write(f"{indent}Default root here and now: {default_target()}\n")
 
 
 def print_outcome(
