@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import io
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import soundfile as sf
 
+from dnia.audio.wav import pcm16_to_float32, pcm16_view
 from dnia.errors import AudioError
 
 
@@ -32,15 +34,21 @@ def decode_audio_value(value: Mapping[str, Any] | None) -> dict[str, Any] | None
         return None
     data = value.get("bytes")
     path = value.get("path")
-    src: Any
-    if data:
-        src = io.BytesIO(data)
-    elif path:
-        src = path
-    else:
+    if not data and not path:
         return None
+    if not data:
+        try:
+            data = Path(path).read_bytes()
+        except OSError as exc:
+            raise AudioError(f"{path}: cannot read audio ({exc.strerror or exc})") from None
+    fast = pcm16_view(data)
+    if fast is not None:  # the release's format: numpy instead of libsndfile, same samples
+        view, sr = fast
+        samples = pcm16_to_float32(view[:, 0] if view.shape[1] == 1 else view)
+        array = samples if samples.ndim == 1 else np.ascontiguousarray(samples.T)
+        return {"array": array, "sampling_rate": int(sr), "path": path}
     try:
-        samples, sr = sf.read(src, dtype="float32")
+        samples, sr = sf.read(io.BytesIO(data), dtype="float32")
     except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
         raise AudioError(f"{path or '<bytes>'}: cannot decode audio ({exc})") from None
     # Mono comes back 1-D already; multi-channel as (frames, channels) -> (channels, frames).

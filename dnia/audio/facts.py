@@ -14,13 +14,14 @@ from __future__ import annotations
 import hashlib
 import io
 import math
-import struct
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import soundfile as sf
+
+from dnia.audio.wav import iter_chunks, pcm16_view
 
 #: A clip whose sample peak is below this level (dBFS) counts as all-silent:
 #: nothing but dither or noise, so no gain should be applied to it.
@@ -99,6 +100,10 @@ def read_native(data: bytes | Path | str) -> tuple[np.ndarray, int, str]:
     (left-justified) for PCM_24/32, float32/float64 otherwise.  Nothing is
     downmixed or resampled.
     """
+    if isinstance(data, bytes):
+        fast = pcm16_view(data)
+        if fast is not None:
+            return fast[0], fast[1], "PCM_16"
     src = io.BytesIO(data) if isinstance(data, bytes) else str(data)
     with sf.SoundFile(src) as f:
         subtype = f.subtype
@@ -113,19 +118,15 @@ def _wav_chunk_problem(data: bytes) -> str | None:
         return None
     if data[:4] == b"RF64":
         return None  # sizes live in the ds64 chunk; libsndfile checks those
-    pos = 12
-    while pos + 8 <= len(data):
-        cid = data[pos : pos + 4]
-        (size,) = struct.unpack_from("<I", data, pos + 4)
+    for cid, off, size in iter_chunks(data):
         if cid == b"data":
-            have = len(data) - pos - 8
+            have = len(data) - off
             if size > have and size != 0xFFFFFFFF:
                 return (
                     f"truncated: the data chunk declares {size} bytes but the file holds {have} "
                     f"({have / max(size, 1):.0%})"
                 )
             return None
-        pos += 8 + size + (size & 1)
     return "truncated: no complete data chunk found"
 
 
@@ -193,24 +194,32 @@ def measure_bytes(data: bytes, path: str = "<bytes>") -> AudioFacts:
     damage = _wav_chunk_problem(data)
     if damage:
         facts.problems.append(("audio.truncated", damage))
-    try:
-        info = sf.info(io.BytesIO(data))
-    except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
-        facts.readable = False
-        facts.problems.append(("audio.unreadable", f"cannot decode: {_sf_message(exc)}"))
-        return facts
-    facts.sample_rate = int(info.samplerate)
-    facts.channels = int(info.channels)
-    facts.frames = int(info.frames)
-    facts.subtype = info.subtype
-    facts.format = info.format
-    facts.duration_s = info.frames / info.samplerate if info.samplerate else None
-    try:
-        samples, _, subtype = read_native(data)
-    except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
-        facts.readable = False
-        facts.problems.append(("audio.unreadable", f"decoding stopped: {_sf_message(exc)}"))
-        return facts
+    fast = None if damage else pcm16_view(data)
+    if fast is not None:  # plain 16-bit PCM WAV: the header says it all
+        samples, rate = fast
+        subtype = "PCM_16"
+        facts.sample_rate, facts.channels, facts.frames = rate, samples.shape[1], samples.shape[0]
+        facts.subtype, facts.format = subtype, "WAV"
+        facts.duration_s = facts.frames / rate
+    else:
+        try:
+            info = sf.info(io.BytesIO(data))
+        except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
+            facts.readable = False
+            facts.problems.append(("audio.unreadable", f"cannot decode: {_sf_message(exc)}"))
+            return facts
+        facts.sample_rate = int(info.samplerate)
+        facts.channels = int(info.channels)
+        facts.frames = int(info.frames)
+        facts.subtype = info.subtype
+        facts.format = info.format
+        facts.duration_s = info.frames / info.samplerate if info.samplerate else None
+        try:
+            samples, _, subtype = read_native(data)
+        except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
+            facts.readable = False
+            facts.problems.append(("audio.unreadable", f"decoding stopped: {_sf_message(exc)}"))
+            return facts
     if samples.shape[0] != facts.frames:
         facts.problems.append(
             (
