@@ -93,13 +93,15 @@ def test_chunks_reuse_the_prefix_cache_and_equal_one_call(tiny_lm):
 def test_trailing_whitespace_is_dropped_so_the_letter_carries_the_space(tiny_lm):
     model, tokenizer = tiny_lm
     scorer = HfScorer(model, tokenizer, name="tiny", verify=False)
+    assert scorer.encode(PREFIX + "Answer: \n") == scorer.encode(PREFIX + "Answer:")
     a, b = scorer.score(
         [
             PromptItem("LU_001", "t", PREFIX + "Answer:"),
             PromptItem("LU_001", "t", PREFIX + "Answer: \n"),
         ]
     )
-    assert a == pytest.approx(b, abs=1e-6)
+    # The same tokens; rows of one batch may differ in the last float32 bits.
+    assert a == pytest.approx(b, abs=1e-5)
 
 
 def test_verify_catches_a_model_with_unusual_positions(tiny_lm, caplog):
