@@ -12,6 +12,17 @@ torch threads, in one process:
 * dnia: :class:`dnia.eval.scorers.hf.HfScorer` in each ``--dtypes`` entry
   (prefix key/value reuse, batches sorted by length, last-position logits).
 
+Where the speed comes from, and its limit: lm-eval runs one full forward
+pass per prompt (it groups the five one-token continuations of a context) and
+computes full-vocabulary logits at every position; dnia computes the shared
+prefix once and logits at the last position only.  The transcript-only prompts
+share only the system prompt (about 98 of 317 tokens on average), so prefix
+reuse alone saves 1.45x (printed), and the last-position logits and batching
+bring float32 to about 2x; that is near the limit of exact float32 arithmetic
+on a CPU.  A 16-bit dtype (``--dtypes``) is faster only on CPUs with native
+bfloat16 (AVX512-BF16, AMX; measured 3.8x on one, 0.3x on an AVX2 EPYC), and
+its log-probs are close to lm-eval's but not equal (both are printed).
+
 Printed: wall and CPU seconds of the scoring itself (model loading is timed
 apart), items per second, the largest ``|delta log-prob|`` against lm-eval
 and the agreement of picks, and last the wall-time ratios.  The machine may be
@@ -122,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
     logging.getLogger("lm_eval").setLevel(logging.ERROR)
     import torch
+    from transformers import AutoTokenizer
 
     torch.set_num_threads(args.threads)
     sys.path.insert(0, str(REPO))
@@ -141,6 +153,16 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{len(items)} transcript-only prompts, torch threads {torch.get_num_threads()}, "
         f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs",
+        flush=True,
+    )
+
+    tokenizer = AutoTokenizer.from_pretrained(folder)
+    lengths = [len(tokenizer(i.prompt.rstrip())["input_ids"]) for i in items]
+    shared = len(tokenizer(items[0].prefix)["input_ids"]) if items else 0
+    print(
+        f"prompt tokens: mean {sum(lengths) / max(len(lengths), 1):.0f}, shared prefix about "
+        f"{shared}; prefix reuse alone would save "
+        f"{sum(lengths) / max(sum(n - shared for n in lengths), 1):.2f}x",
         flush=True,
     )
 
