@@ -73,7 +73,7 @@ def _options(fn):
         click.option(
             "--dtype",
             type=click.Choice(["float32", "bfloat16", "float16"]),
-            help="hf: weights' dtype (float32 is the reference).",
+            help="hf: weights' dtype (float32 is the reference; bfloat16 is faster on GPUs and CPUs with native bf16, slower elsewhere).",
         ),
         click.option("--device", help="hf: torch device (cpu, cuda, cuda:1)."),
         click.option(
