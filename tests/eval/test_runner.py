@@ -4,6 +4,7 @@ reasoning and the LLM attack with a real generator, and SmolLM2 on the 500 real 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import signal
@@ -209,6 +210,23 @@ def test_reasoning_and_llm_attack_with_a_real_generator(tmp_path, tiny_folder):
     assert set(counts.values()) == {3} and len(counts) == 4
     again = run_eval(root, "baseline:keyword", modes, **kw)
     assert again.scored == 0 and gen.prompts == 12  # nothing generated or scored again
+
+
+def test_a_finished_run_rerun_never_loads_the_weights(tmp_path, tiny_folder, caplog):
+    """A re-run whose items are all in the results costs no model load (identity needs none)."""
+    root = make_cue_root(tmp_path / "root")
+    spec = f"hf:{tiny_folder}"
+    kw = dict(out=tmp_path / "o", generator=spec, cache_dir=tmp_path / "cache", max_new_tokens=8)
+    caplog.set_level(logging.INFO, logger="dnia.eval.scorers.hf")
+    first = run_eval(root, spec, "transcript,reasoning", **kw)
+    assert first.scored == 6
+    loads = [r for r in caplog.records if "loading the weights" in r.getMessage()]
+    assert len(loads) == 2  # the scorer's and the generator's
+    caplog.clear()
+    again = run_eval(root, spec, "transcript,reasoning", **kw)
+    assert again.scored == 0 and [m.cached for m in again.modes] == [3, 3]
+    assert not [r for r in caplog.records if "loading the weights" in r.getMessage()]
+    assert len(rows_of(tmp_path / "o")) == 6  # nothing appended twice
 
 
 def test_grid_on_a_small_root(tmp_path, tiny_folder):

@@ -35,6 +35,13 @@ reports as the log-likelihood of the continuation ``" A"`` for a
 Threads come from the environment (``OMP_NUM_THREADS``, torch's default)
 unless ``threads=`` is given.
 
+Loading (``from_pretrained``): the model is resolved, its tokenizer and
+config are read and checked at once (a bad name, folder, device or a model
+that is not a causal LM fails before anything runs), but the weights are
+loaded on the first prompt to score or generate.  The identity of a scorer
+needs no weights, so a finished run re-run (every item already in the
+results) never loads them.
+
 Generation (:class:`HfGenerator`)
 ---------------------------------
 Greedy decoding (temperature 0).  Where the tokenizer has a chat template
@@ -107,6 +114,104 @@ def _device(device: str):
     return dev
 
 
+def _load_error(name: str, exc: Exception) -> DniaError:
+    offline = os.environ.get("HF_HUB_OFFLINE") == "1"
+    return DniaError(
+        f"hf:{name}: cannot load the model: not a local model folder or .gguf file, "
+        f"and not loadable from the Hugging Face Hub"
+        + (" (HF_HUB_OFFLINE=1: only models already in the local cache load)" if offline else "")
+        + f": {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+    )
+
+
+def _transformers():
+    try:
+        import transformers
+    except ImportError as exc:
+        raise DependencyError(
+            "the hf: backend needs transformers: pip install 'dnia[eval]'"
+        ) from exc
+    return transformers
+
+
+def open_model(
+    name: str,
+    *,
+    device: str = "cpu",
+    dtype: str = "float32",
+    cache: str | os.PathLike | None = None,
+) -> tuple[Any, Any, Any]:
+    """Resolve ``hf:name`` and read its tokenizer and config, without the weights.
+
+    Returns
+    -------
+    (tokenizer, config, resolved)
+        The tokenizer, the model's ``transformers`` config (checked to be a
+        causal LM) and the :class:`dnia.eval.models.ResolvedModel`.
+
+    Raises
+    ------
+    DniaError
+        For a bad dtype or device, a name that resolves to nothing, or a model
+        that is not a causal language model.
+    """
+    _check_dtype(dtype)
+    _device(device)
+    transformers = _transformers()
+    from dnia.eval.models import resolve
+
+    resolved = resolve(name, cache=cache)
+    try:
+        tokenizer = transformers.AutoTokenizer.from_pretrained(resolved.location)
+        config = transformers.AutoConfig.from_pretrained(resolved.location)
+    except OSError as exc:
+        raise _load_error(name, exc) from exc
+    except (ValueError, KeyError) as exc:
+        raise DniaError(f"hf:{name}: not a model transformers can load: {exc}") from exc
+    from transformers.models.auto.modeling_auto import MODEL_FOR_CAUSAL_LM_MAPPING_NAMES
+
+    if getattr(config, "model_type", None) not in MODEL_FOR_CAUSAL_LM_MAPPING_NAMES:
+        raise DniaError(
+            f"hf:{name}: a {getattr(config, 'model_type', '?')!r} model is not a causal "
+            f"language model transformers can load (AutoModelForCausalLM)"
+        )
+    return tokenizer, config, resolved
+
+
+def load_weights(
+    name: str,
+    location: str,
+    *,
+    device: str = "cpu",
+    dtype: str = "float32",
+    threads: int | None = None,
+    attn_implementation: str | None = None,
+) -> Any:
+    """The causal LM at ``location`` (a resolved folder) in eval mode on ``device`` in ``dtype``."""
+    _check_dtype(dtype)
+    torch = _torch()
+    if threads is not None:
+        if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+            raise DniaError(f"threads must be a positive integer, got {threads!r}")
+        torch.set_num_threads(threads)
+    dev = _device(device)
+    transformers = _transformers()
+    kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype)}
+    if attn_implementation:
+        kwargs["attn_implementation"] = attn_implementation
+    try:
+        model = transformers.AutoModelForCausalLM.from_pretrained(location, **kwargs)
+    except OSError as exc:
+        raise _load_error(name, exc) from exc
+    except (ValueError, KeyError) as exc:
+        raise DniaError(
+            f"hf:{name}: not a causal language model transformers can load: {exc}"
+        ) from exc
+    model.to(dev)
+    model.eval()
+    return model
+
+
 def load_model(
     name: str,
     *,
@@ -116,7 +221,7 @@ def load_model(
     attn_implementation: str | None = None,
     cache: str | os.PathLike | None = None,
 ) -> tuple[Any, Any, str]:
-    """Load a causal LM and its tokenizer for ``hf:name``.
+    """Load a causal LM and its tokenizer for ``hf:name`` (weights included, at once).
 
     Returns
     -------
@@ -124,47 +229,40 @@ def load_model(
         The model in eval mode on ``device`` in ``dtype``, its tokenizer, and
         the revision string of :func:`dnia.eval.models.resolve`.
     """
-    _check_dtype(dtype)
-    torch = _torch()
-    if threads is not None:
-        if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
-            raise DniaError(f"threads must be a positive integer, got {threads!r}")
-        torch.set_num_threads(threads)
-    dev = _device(device)
-    try:
-        from transformers import AutoModelForCausalLM, AutoTokenizer
-    except ImportError as exc:
-        raise DependencyError(
-            "the hf: backend needs transformers: pip install 'dnia[eval]'"
-        ) from exc
-    from dnia.eval.models import resolve
-
-    resolved = resolve(name, cache=cache)
-    kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype)}
-    if attn_implementation:
-        kwargs["attn_implementation"] = attn_implementation
-    try:
-        tokenizer = AutoTokenizer.from_pretrained(resolved.location)
-        model = AutoModelForCausalLM.from_pretrained(resolved.location, **kwargs)
-    except OSError as exc:
-        offline = os.environ.get("HF_HUB_OFFLINE") == "1"
-        raise DniaError(
-            f"hf:{name}: cannot load the model: not a local model folder or .gguf file, "
-            f"and not loadable from the Hugging Face Hub"
-            + (
-                " (HF_HUB_OFFLINE=1: only models already in the local cache load)"
-                if offline
-                else ""
-            )
-            + f": {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
-        ) from exc
-    except (ValueError, KeyError) as exc:
-        raise DniaError(
-            f"hf:{name}: not a causal language model transformers can load: {exc}"
-        ) from exc
-    model.to(dev)
-    model.eval()
+    tokenizer, _config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
+    model = load_weights(
+        name,
+        resolved.location,
+        device=device,
+        dtype=dtype,
+        threads=threads,
+        attn_implementation=attn_implementation,
+    )
     return model, tokenizer, resolved.revision
+
+
+def _max_tokens(config: Any) -> int | None:
+    """The model's context length from its config, where it declares one."""
+    return next(
+        (
+            int(v)
+            for v in (
+                getattr(config, "max_position_embeddings", None),
+                getattr(config, "n_positions", None),
+            )
+            if isinstance(v, int) and v > 0
+        ),
+        None,
+    )
+
+
+def _lazy_loader(name: str, location: str, **options: Any):
+    """A zero-argument function loading the weights once (see :func:`load_weights`)."""
+
+    def load() -> Any:
+        return load_weights(name, location, **options)
+
+    return load
 
 
 def letter_token_ids(tokenizer: Any, model_name: str) -> list[int]:
@@ -253,6 +351,10 @@ class HfScorer(Scorer):
         The most items per forward pass.
     verify:
         Check the fast path against a plain forward pass on the first item.
+    loader, config:
+        Instead of ``model`` (``None``): a zero-argument function returning
+        the model, called on the first prompt to score, and the model's
+        config (for its context length); ``dtype`` is then required.
     """
 
     def __init__(
@@ -265,16 +367,13 @@ class HfScorer(Scorer):
         dtype: str | None = None,
         batch_size: int = 8,
         verify: bool = True,
+        loader: Any = None,
+        config: Any = None,
     ) -> None:
-        self.model = model
         self.tokenizer = tokenizer
         self.name = name
         self.spec = f"hf:{name}"
         self.revision = revision
-        actual = str(next(model.parameters()).dtype).removeprefix("torch.")
-        if dtype is not None and _check_dtype(dtype) != actual:
-            raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
-        self.dtype = _check_dtype(actual)
         self.batch_size = _check_batch_size(batch_size)
         self.letter_ids = letter_token_ids(tokenizer, name)
         self.verify = bool(verify)
@@ -285,19 +384,38 @@ class HfScorer(Scorer):
             (int(i) for i in (tokenizer.pad_token_id, tokenizer.eos_token_id, 0) if i is not None),
             0,
         )
+        self._model: Any = None
+        self._loader = loader
+        if model is None:
+            if loader is None or dtype is None:
+                raise ValueError("HfScorer needs a model, or a loader and its dtype")
+            self.dtype = _check_dtype(dtype)
+            self.max_tokens: int | None = _max_tokens(config)
+        else:
+            self._bind(model, dtype)
+
+    def _bind(self, model: Any, dtype: str | None) -> None:
+        actual = str(next(model.parameters()).dtype).removeprefix("torch.")
+        if dtype is not None and _check_dtype(dtype) != actual:
+            raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
+        self.dtype = _check_dtype(actual)
         self._keeps_logits = "logits_to_keep" in inspect.signature(model.forward).parameters
-        config = getattr(model, "config", None)
-        self.max_tokens: int | None = next(
-            (
-                int(v)
-                for v in (
-                    getattr(config, "max_position_embeddings", None),
-                    getattr(config, "n_positions", None),
-                )
-                if isinstance(v, int) and v > 0
-            ),
-            None,
-        )
+        self.max_tokens = _max_tokens(getattr(model, "config", None))
+        self._model = model
+
+    @property
+    def model(self) -> Any:
+        """The causal LM, loaded on first use where the scorer was made with a loader."""
+        if self._model is None:
+            log.info("%s: loading the weights", self.spec)
+            self._bind(self._loader(), self.dtype)
+            self._loader = None
+        return self._model
+
+    @property
+    def loaded(self) -> bool:
+        """Whether the weights are in memory."""
+        return self._model is not None
 
     @classmethod
     def from_pretrained(
@@ -312,24 +430,27 @@ class HfScorer(Scorer):
         verify: bool = True,
         cache: str | os.PathLike | None = None,
     ) -> HfScorer:
-        """Load ``hf:name`` (see :func:`load_model`) and wrap it."""
+        """Open ``hf:name`` (see :func:`open_model`); the weights load on the first prompt."""
         _check_batch_size(batch_size)
-        model, tokenizer, revision = load_model(
+        tokenizer, config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
+        loader = _lazy_loader(
             name,
+            resolved.location,
             device=device,
             dtype=dtype,
             threads=threads,
             attn_implementation=attn_implementation,
-            cache=cache,
         )
         return cls(
-            model,
+            None,
             tokenizer,
             name=name,
-            revision=revision,
+            revision=resolved.revision,
             dtype=dtype,
             batch_size=batch_size,
             verify=verify,
+            loader=loader,
+            config=config,
         )
 
     def identity(self) -> dict[str, Any]:
@@ -437,6 +558,8 @@ class HfScorer(Scorer):
         """
         torch = _torch()
         encoded = [self.encode(p) for p in prompts]
+        if encoded:
+            self.model  # noqa: B018 - loads the weights where they are not yet loaded
         self._check_lengths(encoded, [f"prompt {i}" for i in range(len(encoded))])
         groups = list(prefixes) if prefixes is not None else [""] * len(prompts)
         if len(groups) != len(encoded):
@@ -507,6 +630,7 @@ class HfScorer(Scorer):
         if not items:
             return []
         encoded = [self.encode(item.prompt) for item in items]
+        self.model  # noqa: B018 - loads the weights where they are not yet loaded
         self._check_lengths(encoded, [f"{item.clip_id} ({item.mode})" for item in items])
         if not self._verified:
             self._check_fast_path(encoded[:2])
@@ -537,6 +661,10 @@ class HfGenerator(Generator):
         As for :class:`HfScorer`.
     batch_size:
         Prompts per ``generate`` call (left-padded).
+    loader:
+        Instead of ``model`` (``None``): a zero-argument function returning
+        the model, called on the first prompt to generate for; ``dtype`` is
+        then required.
     """
 
     def __init__(
@@ -548,17 +676,42 @@ class HfGenerator(Generator):
         revision: str = "",
         dtype: str | None = None,
         batch_size: int = 4,
+        loader: Any = None,
     ) -> None:
-        self.model = model
         self.tokenizer = tokenizer
         self.name = name
         self.spec = f"hf:{name}"
         self.revision = revision
+        self.batch_size = _check_batch_size(batch_size)
+        self._model: Any = None
+        self._loader = loader
+        if model is None:
+            if loader is None or dtype is None:
+                raise ValueError("HfGenerator needs a model, or a loader and its dtype")
+            self.dtype = _check_dtype(dtype)
+        else:
+            self._bind(model, dtype)
+
+    def _bind(self, model: Any, dtype: str | None) -> None:
         actual = str(next(model.parameters()).dtype).removeprefix("torch.")
         if dtype is not None and _check_dtype(dtype) != actual:
             raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
         self.dtype = _check_dtype(actual)
-        self.batch_size = _check_batch_size(batch_size)
+        self._model = model
+
+    @property
+    def model(self) -> Any:
+        """The causal LM, loaded on first use where the generator was made with a loader."""
+        if self._model is None:
+            log.info("%s: loading the weights", self.spec)
+            self._bind(self._loader(), self.dtype)
+            self._loader = None
+        return self._model
+
+    @property
+    def loaded(self) -> bool:
+        """Whether the weights are in memory."""
+        return self._model is not None
 
     @classmethod
     def from_pretrained(
@@ -572,18 +725,25 @@ class HfGenerator(Generator):
         attn_implementation: str | None = None,
         cache: str | os.PathLike | None = None,
     ) -> HfGenerator:
-        """Load ``hf:name`` (see :func:`load_model`) and wrap it."""
+        """Open ``hf:name`` (see :func:`open_model`); the weights load on the first prompt."""
         _check_batch_size(batch_size)
-        model, tokenizer, revision = load_model(
+        tokenizer, _config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
+        loader = _lazy_loader(
             name,
+            resolved.location,
             device=device,
             dtype=dtype,
             threads=threads,
             attn_implementation=attn_implementation,
-            cache=cache,
         )
         return cls(
-            model, tokenizer, name=name, revision=revision, dtype=dtype, batch_size=batch_size
+            None,
+            tokenizer,
+            name=name,
+            revision=resolved.revision,
+            dtype=dtype,
+            batch_size=batch_size,
+            loader=loader,
         )
 
     @property
@@ -625,6 +785,8 @@ class HfGenerator(Generator):
         torch = _torch()
         if not isinstance(max_new_tokens, int) or max_new_tokens < 1:
             raise DniaError(f"max_new_tokens must be a positive integer, got {max_new_tokens!r}")
+        if not prompts:
+            return []
         tok = self.tokenizer
         texts = [self.render(p, system) for p in prompts]
         pad_id = tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id

@@ -166,6 +166,38 @@ def test_load_from_folder_with_dtypes(tiny_lm_folder, tiny_lm):
         load_scorer(f"hf:{tiny_lm_folder}", batch_size=0)
 
 
+def test_weights_load_on_the_first_prompt_only(tiny_lm_folder, tiny_lm):
+    scorer = load_scorer(f"hf:{tiny_lm_folder}")
+    ident = scorer.identity()
+    assert not scorer.loaded  # the identity (results cache key) needs no weights
+    assert scorer.score([]) == [] and not scorer.loaded
+    got = scorer.score(_items()[:2])
+    assert scorer.loaded and ident == scorer.identity()
+    model, tokenizer = tiny_lm
+    assert _flat(got) == pytest.approx(
+        _flat([_plain(model, tokenizer, i.prompt) for i in _items()[:2]]), abs=1e-5
+    )
+    gen = load_generator(f"hf:{tiny_lm_folder}")
+    assert gen.identity()["dtype"] == "float32" and not gen.loaded
+    assert gen.generate([]) == [] and not gen.loaded
+    assert gen.generate(["go straight and"], max_new_tokens=2) and gen.loaded
+
+
+def test_a_model_that_is_not_a_causal_lm_fails_before_loading(tiny_lm_folder, tmp_path):
+    import json
+    import shutil
+
+    folder = tmp_path / "not-causal"
+    shutil.copytree(tiny_lm_folder, folder)
+    config = json.loads((folder / "config.json").read_text())
+    config["model_type"] = "vit"
+    config.pop("architectures", None)
+    (folder / "config.json").write_text(json.dumps(config))
+    with pytest.raises(DniaError, match=r"'vit' model is not a causal language model") as info:
+        load_scorer(f"hf:{folder}")
+    assert "\n" not in str(info.value)
+
+
 def test_missing_models_are_one_line_errors(tmp_path):
     with pytest.raises(DniaError, match="no such model folder"):
         load_scorer(f"hf:{tmp_path / 'nope'}")
