@@ -94,8 +94,11 @@ def _load() -> None:
     if row.get("cue_text"):
         row["cue_text"] = row["cue_text"].splitlines()[0] + " ..."
     click.echo("first row:")
+    features = ds["train"].features
     for key, value in row.items():
-        click.echo(f"  {key:<18} {value!r}")
+        names = getattr(features.get(key), "names", None)
+        shown = f"{value!r} ({names[value]})" if names and isinstance(value, int) else repr(value)
+        click.echo(f"  {key:<18} {shown}")
     click.echo("table sizes:")
     for name in list_configs():
         sizes = {k: v.num_rows for k, v in load_dataset("dnia-sample", name).items()}
