@@ -1,0 +1,382 @@
+"""Building one config of one root as Arrow tables with ``datasets`` features (what the cache holds)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from dnia.errors import DependencyError, DniaError, StaleTableError
+from dnia.loader.cache import measure_cached
+from dnia.loader.names import CONFIGS, DEFAULT_CONFIG, LONE_SPLIT, SPLIT_ORDER
+from dnia.schema import PROMPTS, hf_features
+
+
+@dataclass
+class BuiltConfig:
+    """One config of one root, as Arrow tables ready for ``datasets``.
+
+    Attributes
+    ----------
+    name:
+        The config name.
+    splits:
+        Split name -> Arrow table whose schema carries the ``datasets``
+        features (schema metadata key ``huggingface``).
+    messages:
+        ``(warning class name, text)`` pairs to show the user.
+    audio_sha256:
+        Clip id -> sha256 of the audio the tables were built from (None: absent).
+    """
+
+    name: str
+    splits: dict[str, pa.Table]
+    messages: list[tuple[str, str]] = field(default_factory=list)
+    audio_sha256: dict[str, str | None] = field(default_factory=dict)
+
+    @property
+    def features(self) -> Any:
+        import datasets
+
+        first = next(iter(self.splits.values()))
+        return datasets.Features.from_arrow_schema(first.schema)
+
+
+def _split_order(names: Iterable[str]) -> list[str]:
+    names = set(names)
+    head = [s for s in SPLIT_ORDER if s in names]
+    return head + sorted(names - set(head))
+
+
+def _read_derived(root: Path, name: str, current: Mapping[str, str | None]) -> pa.Table | None:
+    """Derived table ``name`` checked fresh against ``current`` audio sha256, or None if absent."""
+    from dnia.root import Root
+    from dnia.store import check_fresh, read_table
+
+    path = Root(root).derived(name)
+    if not path.is_file():
+        return None
+    check_fresh(path, current)
+    table, _ = read_table(path, name)
+    return table
+
+
+def _splits_of(root: Path, clip_ids: Sequence[str]) -> dict[str, str] | None:
+    """Split by clip id from ``derived/splits.parquet``, checked to cover the annotation."""
+    from dnia.root import Root
+    from dnia.tables import read_splits
+
+    path = Root(root).derived("splits")
+    if not path.is_file():
+        return None
+    splits = read_splits(path)
+    missing = [c for c in clip_ids if c not in splits]
+    extra = sorted(set(splits) - set(clip_ids))
+    if missing or extra:
+        what = (
+            f"assigns no split to {_few(missing)}"
+            if missing
+            else f"names clips the annotation lacks ({_few(extra)})"
+        )
+        raise StaleTableError(
+            f"{path}: {what}; it was made for another annotation, rerun 'dnia split {root}'"
+        )
+    return splits
+
+
+def _few(items: Sequence[str], n: int = 5) -> str:
+    items = list(items)
+    more = f" and {len(items) - n} more" if len(items) > n else ""
+    return ", ".join(items[:n]) + more
+
+
+def _audio_column(
+    root: Path, records: Sequence[Any], facts: Mapping[str, Any], embed: bool
+) -> pa.Array:
+    from dnia.root import Root
+
+    r = Root(root)
+    values: list[dict[str, Any] | None] = []
+    for rec in records:
+        if facts.get(rec.clip_id) is None:
+            values.append(None)
+            continue
+        path = r.audio_path(rec)
+        if embed:
+            try:
+                data = path.read_bytes()
+            except OSError as exc:
+                raise DniaError(f"{path}: cannot read ({exc.strerror or exc})") from None
+            values.append({"bytes": data, "path": rec.audio_name})
+        else:
+            values.append({"bytes": None, "path": str(path.resolve())})
+    return pa.array(values, pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
+
+
+def _uncertainty_index(column: pa.ChunkedArray | pa.Array) -> pa.Array:
+    from dnia.schema import UNCERTAINTY_NAMES
+
+    return pa.array([UNCERTAINTY_NAMES.index(v) for v in column.to_pylist()], pa.int64())
+
+
+def _with_features(columns: Mapping[str, Any], features: Any) -> pa.Table:
+    """A table of ``columns`` with exactly the arrow schema (and metadata) of ``features``."""
+    schema = features.arrow_schema
+    arrays = []
+    for f in schema:
+        col = columns[f.name]
+        if isinstance(col, pa.ChunkedArray):
+            col = col.combine_chunks()
+        arrays.append(col.cast(f.type))
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def _partition(table: pa.Table, split_of: Mapping[str, str] | None) -> dict[str, pa.Table]:
+    """Rows of ``table`` by the split of their ``clip_id`` (all in :data:`LONE_SPLIT` without)."""
+    if split_of is None:
+        return {LONE_SPLIT: table}
+    names = [split_of.get(c) for c in table.column("clip_id").to_pylist()]
+    return {
+        s: table.filter(pa.array([n == s for n in names], pa.bool_()))
+        for s in _split_order(split_of.values())
+    }
+
+
+def build_config(
+    root: str | os.PathLike,
+    name: str = DEFAULT_CONFIG,
+    *,
+    embed_audio: bool = False,
+    votes_path: str | os.PathLike | None = None,
+    prompt_modes: Sequence[str] | None = None,
+    jobs: int | None = 1,
+    cache: Path | None = None,
+) -> BuiltConfig:
+    """Build config ``name`` of the DNIA root ``root`` as Arrow tables (no ``datasets`` cache).
+
+    This is what :func:`load_dataset` caches and what ``dnia export`` writes.
+
+    Raises
+    ------
+    RootError, AnnotationError
+        For a missing root or a broken annotation.
+    StaleTableError
+        When a derived table was computed from other audio than the root holds.
+    DniaError
+        When the config needs a derived table the root lacks.
+    """
+    from dnia.root import open_root
+    from dnia.schema import hf_features
+    from dnia.tables import clips_table
+
+    if name not in CONFIGS:
+        raise DniaError(f"unknown config {name!r}; the configs are {', '.join(CONFIGS)}")
+    r = open_root(root)
+    rootp = Path(r.path).resolve()
+    records = r.records()
+    facts = measure_cached(rootp, records, jobs=jobs, cache=cache)
+    current = {
+        rec.clip_id: (f.sha256 if f is not None else None) for rec, f in _pairs(records, facts)
+    }
+    ids = [rec.clip_id for rec in records]
+    split_of = _splits_of(rootp, ids)
+    messages: list[tuple[str, str]] = []
+
+    votes = None
+    if votes_path is not None and name in ("clips", "prompts"):
+        from dnia.labels import read_votes
+
+        votes = read_votes(votes_path)
+    if name == "clips":
+        base = clips_table(
+            records, facts=facts, votes=votes, splits=split_of, votes_file=votes_path
+        )
+        cues = _read_derived(rootp, "cues", current)
+        features = hf_features("clips", with_audio=True)
+        columns: dict[str, Any] = {c: base.column(c) for c in base.column_names}
+        columns["uncertainty"] = _uncertainty_index(base.column("uncertainty"))
+        columns["audio"] = _audio_column(rootp, records, facts, embed_audio)
+        if cues is not None:
+            import datasets
+
+            by_clip = dict(
+                zip(cues.column("clip_id").to_pylist(), cues.column("cue_text").to_pylist())
+            )
+            features["cue_text"] = datasets.Value("string")
+            columns["cue_text"] = pa.array([by_clip.get(c) for c in ids], pa.string())
+        else:
+            messages.append(
+                (
+                    "MissingDerivedWarning",
+                    f"{r.derived('cues')} not found: loading without the cue columns "
+                    f"(cue_text); compute them with 'dnia precompute-cues {rootp}'",
+                )
+            )
+        broken = [
+            rec.clip_id
+            for rec in records
+            if facts.get(rec.clip_id) is not None and not facts[rec.clip_id].readable
+        ]
+        if broken:
+            messages.append(
+                (
+                    "DniaWarning",
+                    f"{r.audio_dir}: the audio of {_few(broken)} cannot be decoded (its facts are "
+                    f"null and decoding it raises AudioError); 'dnia validate {rootp}' says why",
+                )
+            )
+        missing = [rec.clip_id for rec in records if facts.get(rec.clip_id) is None]
+        if missing:
+            messages.append(
+                (
+                    "MissingAudioWarning",
+                    f"{r.audio_dir}: no audio for {len(missing)} of {len(records)} clips "
+                    f"({_few(missing)}); their audio is None; get the audio with "
+                    "'dnia download' or copy the release's WAV files there",
+                )
+            )
+        table = _with_features(columns, features)
+    elif name == "prompts":
+        base = clips_table(
+            records, facts=facts, votes=votes, splits=split_of, votes_file=votes_path
+        )
+        cues = _read_derived(rootp, "cues", current)
+        table = _prompts_table(rootp, records, base, cues, prompt_modes, messages)
+    else:
+        derived = _read_derived(rootp, name, current)
+        if derived is None:
+            raise DniaError(
+                f"{r.derived(name)} not found: the {name!r} config needs the derived tables; "
+                f"compute them with 'dnia precompute-cues {rootp}'"
+            )
+        known = set(ids)
+        cids = derived.column("clip_id").to_pylist()
+        unknown = sorted({c for c in cids if c not in known})
+        if unknown:
+            messages.append(
+                (
+                    "DniaWarning",
+                    f"{r.derived(name)}: rows of clips the annotation lacks left out "
+                    f"({_few(unknown)})",
+                )
+            )
+            derived = derived.filter(pa.array([c in known for c in cids]))
+        features = hf_features(name)
+        table = _with_features({c: derived.column(c) for c in derived.column_names}, features)
+    return BuiltConfig(
+        name=name, splits=_partition(table, split_of), messages=messages, audio_sha256=current
+    )
+
+
+def _pairs(records: Sequence[Any], facts: Mapping[str, Any]) -> Iterable[tuple[Any, Any]]:
+    for rec in records:
+        yield rec, facts.get(rec.clip_id)
+
+
+#: Columns of the ``prompts`` config, in order (the schema is :data:`dnia.schema.PROMPTS`).
+PROMPT_COLUMNS: tuple[str, ...] = tuple(PROMPTS.names)
+
+
+def prompts_available() -> bool:
+    """True when the prompt builder (:mod:`dnia.eval.prompts`) is installed."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("dnia.eval.prompts") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def default_prompt_modes(has_cues: bool) -> list[str]:
+    """The prompt modes that need no model output.
+
+    ``transcript``, and with a cues table the paper's ablation row without
+    reasoning: ``cues-noreason`` with every cue subset.
+    """
+    from dnia.eval.modes import ablation_modes
+
+    return [m.name for m in ablation_modes() if not m.reasoning and (has_cues or not m.has_cues)]
+
+
+def prompt_features() -> Any:
+    """The ``datasets.Features`` of the ``prompts`` config (``uncertainty`` a class label)."""
+    return hf_features("prompts")
+
+
+def _prompts_table(
+    root: Path,
+    records: Sequence[Any],
+    clips: pa.Table,
+    cues: pa.Table | None,
+    modes: Sequence[str] | None,
+    messages: list[tuple[str, str]],
+) -> pa.Table:
+    """One row per clip and prompt mode, in the paper's prompt shapes (:mod:`dnia.eval.prompts`)."""
+    if not prompts_available():
+        raise DependencyError(
+            "the prompts config needs dnia.eval.prompts, which this installation lacks; "
+            "reinstall dnia"
+        )
+    from dnia.eval.modes import parse_modes
+    from dnia.eval.prompts import JOIN, SYSTEM_PROMPT, build_prompts
+    from dnia.schema import UNCERTAINTY_NAMES
+
+    cue_texts = (
+        dict(zip(cues.column("clip_id").to_pylist(), cues.column("cue_text").to_pylist()))
+        if cues is not None
+        else {}
+    )
+    parsed = parse_modes(list(modes) if modes else default_prompt_modes(cues is not None))
+    if cues is None and any(m.has_cues for m in parsed):
+        raise DniaError(
+            f"{root / 'derived' / 'cues.parquet'} not found: the prompt mode(s) "
+            f"{', '.join(m.name for m in parsed if m.has_cues)} need the cue table; compute it "
+            f"with 'dnia precompute-cues {root}'"
+        )
+    if cues is None and not modes:
+        messages.append(
+            (
+                "MissingDerivedWarning",
+                f"{root / 'derived' / 'cues.parquet'} not found: the prompts config holds the "
+                "transcript mode only (the cues-noreason modes need the cue table); compute it "
+                f"with 'dnia precompute-cues {root}'",
+            )
+        )
+    rows_of = {c: i for i, c in enumerate(clips.column("clip_id").to_pylist())}
+    dist = clips.column("label_distribution").to_pylist()
+    split = clips.column("split").to_pylist()
+    with_cues = [r for r in records if cue_texts.get(r.clip_id) is not None]
+    if cues is not None and len(with_cues) < len(records) and any(m.has_cues for m in parsed):
+        lacking = [r.clip_id for r in records if cue_texts.get(r.clip_id) is None]
+        messages.append(
+            (
+                "DniaWarning",
+                f"{root / 'derived' / 'cues.parquet'} has no cue_text for {_few(lacking)}: "
+                "those clips are left out of the cue prompt modes",
+            )
+        )
+    columns: dict[str, list[Any]] = {name: [] for name in PROMPT_COLUMNS}
+    head = SYSTEM_PROMPT + JOIN
+    for mode in parsed:
+        chosen = with_cues if mode.has_cues else list(records)
+        items = build_prompts(chosen, [mode], cue_texts=cue_texts)
+        for rec, item in zip(chosen, items):
+            i = rows_of[rec.clip_id]
+            columns["clip_id"].append(rec.clip_id)
+            columns["mode"].append(item.mode)
+            columns["uncertainty"].append(UNCERTAINTY_NAMES.index(rec.uncertainty))
+            columns["prompt"].append(item.prompt)
+            columns["system"].append(SYSTEM_PROMPT)
+            columns["user"].append(item.prompt[len(head) :])
+            columns["choices"].append(list(item.choices))
+            columns["answer"].append(rec.answer)
+            columns["label"].append(rec.label)
+            columns["label_distribution"].append(dist[i])
+            columns["split"].append(split[i])
+    features = prompt_features()
+    arrays = {name: pa.array(values) for name, values in columns.items()}
+    return _with_features(arrays, features)
