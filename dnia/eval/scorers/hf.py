@@ -258,11 +258,58 @@ def _max_tokens(config: Any) -> int | None:
 
 def _lazy_loader(name: str, location: str, **options: Any):
     """A zero-argument function loading the weights once (see :func:`load_weights`)."""
+    threads = options.get("threads")
+    if threads is not None and (
+        not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
+    ):
+        raise DniaError(f"threads must be a positive integer, got {threads!r}")
 
     def load() -> Any:
         return load_weights(name, location, **options)
 
     return load
+
+
+class _LazyWeights:
+    """A model given at once, or a loader called on first use (the ``model`` property)."""
+
+    spec: str
+    dtype: str
+
+    def _init_weights(self, model: Any, dtype: str | None, loader: Any) -> None:
+        self._model: Any = None
+        self._loader = loader
+        if model is None:
+            if loader is None or dtype is None:
+                raise ValueError(f"{type(self).__name__} needs a model, or a loader and its dtype")
+            self.dtype = _check_dtype(dtype)
+        else:
+            self._bind(model, dtype)
+
+    def _bind(self, model: Any, dtype: str | None) -> None:
+        actual = str(next(model.parameters()).dtype).removeprefix("torch.")
+        if dtype is not None and _check_dtype(dtype) != actual:
+            raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
+        self.dtype = _check_dtype(actual)
+        self._bound(model)
+        self._model = model
+
+    def _bound(self, model: Any) -> None:
+        """What a subclass reads off the model once it is there."""
+
+    @property
+    def model(self) -> Any:
+        """The causal LM, loaded on first use where a loader was given instead."""
+        if self._model is None:
+            log.info("%s: loading the weights", self.spec)
+            self._bind(self._loader(), self.dtype)
+            self._loader = None
+        return self._model
+
+    @property
+    def loaded(self) -> bool:
+        """Whether the weights are in memory."""
+        return self._model is not None
 
 
 def letter_token_ids(tokenizer: Any, model_name: str) -> list[int]:
@@ -333,7 +380,7 @@ def _common_prefix_len(seqs: Sequence[Sequence[int]]) -> int:
     return n
 
 
-class HfScorer(Scorer):
+class HfScorer(_LazyWeights, Scorer):
     """Next-token log-probabilities of ``" A"`` .. ``" E"`` from a causal LM (module docstring).
 
     Parameters
@@ -384,38 +431,12 @@ class HfScorer(Scorer):
             (int(i) for i in (tokenizer.pad_token_id, tokenizer.eos_token_id, 0) if i is not None),
             0,
         )
-        self._model: Any = None
-        self._loader = loader
-        if model is None:
-            if loader is None or dtype is None:
-                raise ValueError("HfScorer needs a model, or a loader and its dtype")
-            self.dtype = _check_dtype(dtype)
-            self.max_tokens: int | None = _max_tokens(config)
-        else:
-            self._bind(model, dtype)
+        self.max_tokens: int | None = _max_tokens(config)
+        self._init_weights(model, dtype, loader)
 
-    def _bind(self, model: Any, dtype: str | None) -> None:
-        actual = str(next(model.parameters()).dtype).removeprefix("torch.")
-        if dtype is not None and _check_dtype(dtype) != actual:
-            raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
-        self.dtype = _check_dtype(actual)
+    def _bound(self, model: Any) -> None:
         self._keeps_logits = "logits_to_keep" in inspect.signature(model.forward).parameters
         self.max_tokens = _max_tokens(getattr(model, "config", None))
-        self._model = model
-
-    @property
-    def model(self) -> Any:
-        """The causal LM, loaded on first use where the scorer was made with a loader."""
-        if self._model is None:
-            log.info("%s: loading the weights", self.spec)
-            self._bind(self._loader(), self.dtype)
-            self._loader = None
-        return self._model
-
-    @property
-    def loaded(self) -> bool:
-        """Whether the weights are in memory."""
-        return self._model is not None
 
     @classmethod
     def from_pretrained(
@@ -650,7 +671,7 @@ class HfScorer(Scorer):
         return out
 
 
-class HfGenerator(Generator):
+class HfGenerator(_LazyWeights, Generator):
     """Greedy text generation from a causal LM (module docstring).
 
     Parameters
@@ -683,35 +704,7 @@ class HfGenerator(Generator):
         self.spec = f"hf:{name}"
         self.revision = revision
         self.batch_size = _check_batch_size(batch_size)
-        self._model: Any = None
-        self._loader = loader
-        if model is None:
-            if loader is None or dtype is None:
-                raise ValueError("HfGenerator needs a model, or a loader and its dtype")
-            self.dtype = _check_dtype(dtype)
-        else:
-            self._bind(model, dtype)
-
-    def _bind(self, model: Any, dtype: str | None) -> None:
-        actual = str(next(model.parameters()).dtype).removeprefix("torch.")
-        if dtype is not None and _check_dtype(dtype) != actual:
-            raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
-        self.dtype = _check_dtype(actual)
-        self._model = model
-
-    @property
-    def model(self) -> Any:
-        """The causal LM, loaded on first use where the generator was made with a loader."""
-        if self._model is None:
-            log.info("%s: loading the weights", self.spec)
-            self._bind(self._loader(), self.dtype)
-            self._loader = None
-        return self._model
-
-    @property
-    def loaded(self) -> bool:
-        """Whether the weights are in memory."""
-        return self._model is not None
+        self._init_weights(model, dtype, loader)
 
     @classmethod
     def from_pretrained(
