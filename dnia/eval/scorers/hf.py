@@ -212,35 +212,6 @@ def load_weights(
     return model
 
 
-def load_model(
-    name: str,
-    *,
-    device: str = "cpu",
-    dtype: str = "float32",
-    threads: int | None = None,
-    attn_implementation: str | None = None,
-    cache: str | os.PathLike | None = None,
-) -> tuple[Any, Any, str]:
-    """Load a causal LM and its tokenizer for ``hf:name`` (weights included, at once).
-
-    Returns
-    -------
-    (model, tokenizer, revision)
-        The model in eval mode on ``device`` in ``dtype``, its tokenizer, and
-        the revision string of :func:`dnia.eval.models.resolve`.
-    """
-    tokenizer, _config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
-    model = load_weights(
-        name,
-        resolved.location,
-        device=device,
-        dtype=dtype,
-        threads=threads,
-        attn_implementation=attn_implementation,
-    )
-    return model, tokenizer, resolved.revision
-
-
 def _max_tokens(config: Any) -> int | None:
     """The model's context length from its config, where it declares one."""
     return next(
@@ -256,18 +227,38 @@ def _max_tokens(config: Any) -> int | None:
     )
 
 
-def _lazy_loader(name: str, location: str, **options: Any):
-    """A zero-argument function loading the weights once (see :func:`load_weights`)."""
-    threads = options.get("threads")
+def _open_lazily(
+    name: str,
+    *,
+    device: str,
+    dtype: str,
+    threads: int | None,
+    attn_implementation: str | None,
+    cache: str | os.PathLike | None,
+) -> tuple[Any, Any, Any, Any]:
+    """:func:`open_model`, and a zero-argument function that loads the weights (:func:`load_weights`).
+
+    Returns
+    -------
+    (tokenizer, config, resolved, loader)
+    """
     if threads is not None and (
         not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
     ):
         raise DniaError(f"threads must be a positive integer, got {threads!r}")
+    tokenizer, config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
 
     def load() -> Any:
-        return load_weights(name, location, **options)
+        return load_weights(
+            name,
+            resolved.location,
+            device=device,
+            dtype=dtype,
+            threads=threads,
+            attn_implementation=attn_implementation,
+        )
 
-    return load
+    return tokenizer, config, resolved, load
 
 
 class _LazyWeights:
@@ -453,14 +444,13 @@ class HfScorer(_LazyWeights, Scorer):
     ) -> HfScorer:
         """Open ``hf:name`` (see :func:`open_model`); the weights load on the first prompt."""
         _check_batch_size(batch_size)
-        tokenizer, config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
-        loader = _lazy_loader(
+        tokenizer, config, resolved, loader = _open_lazily(
             name,
-            resolved.location,
             device=device,
             dtype=dtype,
             threads=threads,
             attn_implementation=attn_implementation,
+            cache=cache,
         )
         return cls(
             None,
@@ -720,14 +710,13 @@ class HfGenerator(_LazyWeights, Generator):
     ) -> HfGenerator:
         """Open ``hf:name`` (see :func:`open_model`); the weights load on the first prompt."""
         _check_batch_size(batch_size)
-        tokenizer, _config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
-        loader = _lazy_loader(
+        tokenizer, _config, resolved, loader = _open_lazily(
             name,
-            resolved.location,
             device=device,
             dtype=dtype,
             threads=threads,
             attn_implementation=attn_implementation,
+            cache=cache,
         )
         return cls(
             None,
