@@ -143,6 +143,19 @@ def _char_sequence(words: Sequence[str]) -> tuple[np.ndarray, list[tuple[int, in
     return np.asarray(codes, dtype=np.int64), owner
 
 
+def _fraction(start: float, end: float, k: int, n: int) -> float:
+    """The time ``k / n`` of the way from ``start`` to ``end`` (s), exactly the ends at 0 and n.
+
+    ``start + (end - start) * n / n`` can miss ``end`` by a rounding step,
+    which would put a word past the backend word it came from.
+    """
+    if k <= 0:
+        return start
+    if k >= n:
+        return end
+    return min(max(start + (end - start) * k / n, start), end)
+
+
 def map_to_release(release: Sequence[str], backend: Sequence[BackendWord]) -> list[AlignedWord]:
     """The release words with the times of the backend's words (see the module docstring).
 
@@ -185,9 +198,8 @@ def map_to_release(release: Sequence[str], backend: Sequence[BackendWord]) -> li
         bw = backend[bw_index]
         if not _timed(bw):
             continue
-        span = float(bw.end) - float(bw.start)
-        c0 = float(bw.start) + span * k / length
-        c1 = float(bw.start) + span * (k + 1) / length
+        c0 = _fraction(float(bw.start), float(bw.end), k, length)
+        c1 = _fraction(float(bw.start), float(bw.end), k + 1, length)
         starts[rw] = min(starts.get(rw, c0), c0)
         ends[rw] = max(ends.get(rw, c1), c1)
         if bw.score is not None and math.isfinite(bw.score):
@@ -239,7 +251,7 @@ def fill_missing_times(words: Sequence[AlignedWord], duration_s: float) -> list[
         total = float(sum(weights))
         t = left
         for k, wgt in zip(range(i, j), weights):
-            t1 = right if k == j - 1 else t + (right - left) * wgt / total
+            t1 = right if k == j - 1 else min(t + (right - left) * wgt / total, right)
             out[k] = replace(out[k], start=t, end=t1, score=None, status=INTERPOLATED)
             t = t1
         i = j

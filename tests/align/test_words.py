@@ -124,6 +124,13 @@ def test_extra_backend_words_are_ignored():
     assert spans(map_to_release(release, backend)) == [(0.5, 1, "aligned"), (1.2, 2, "aligned")]
 
 
+def test_a_word_split_over_backend_words_ends_exactly_where_the_last_one_ends():
+    # Found by hypothesis: start + (end - start) * n / n overshot end by one rounding step.
+    end = 18.678862677074523
+    out = map_to_release(["1"], [bw("1", 0.0, 0.0), bw("1", 1.7092577211069209, end)])
+    assert out[0].end <= end and out[0].start >= 0.0
+
+
 def test_empty_inputs():
     assert map_to_release([], [bw("a", 0, 1)]) == []
     assert spans(map_to_release(["a", "b"], [])) == [(None, None, "missing")] * 2
