@@ -175,11 +175,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  lm-eval done: {lm_wall:.1f} s", flush=True)
 
     for dtype in [d.strip() for d in args.dtypes.split(",") if d.strip()]:
-        scorer, load_s, _ = timed(
-            lambda dtype=dtype: HfScorer.from_pretrained(
-                folder, dtype=dtype, batch_size=args.batch_size
-            )
-        )
+
+        def load(dtype=dtype):
+            scorer = HfScorer.from_pretrained(folder, dtype=dtype, batch_size=args.batch_size)
+            scorer.model  # noqa: B018 - load the weights now: loading is timed apart
+            return scorer
+
+        scorer, load_s, _ = timed(load)
         ours, wall, cpu = timed(lambda scorer=scorer: scorer.score(items))
         delta, agree = compare(ours, ref)
         rows.append((f"dnia hf {dtype} batch {args.batch_size}", wall, cpu, load_s, delta, agree))
