@@ -32,6 +32,7 @@ Usage::
 
     python scripts/bench_eval.py                  # all 500 prompts (slow on a CPU)
     python scripts/bench_eval.py --limit 40 --threads 2
+    python scripts/bench_eval.py --device cuda    # on a GPU (both backends)
 """
 
 from __future__ import annotations
@@ -93,13 +94,15 @@ def timed(fn):
     return out, time.perf_counter() - wall, time.process_time() - cpu
 
 
-def run_lmeval(folder: str, task_dir: Path, n: int, batch_size: int, threads: int):
+def run_lmeval(
+    folder: str, task_dir: Path, n: int, batch_size: int, threads: int, device: str = "cpu"
+):
     import lm_eval
     from lm_eval.models.huggingface import HFLM
     from lm_eval.tasks import TaskManager
 
     (lm, load_s, _) = timed(
-        lambda: HFLM(pretrained=folder, dtype="float32", batch_size=batch_size, device="cpu")
+        lambda: HFLM(pretrained=folder, dtype="float32", batch_size=batch_size, device=device)
     )
     manager = TaskManager(include_path=str(task_dir))
 
@@ -126,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         "--lmeval-batch-size", type=int, default=1, help="lm-eval's batch size (its default: 1)"
     )
     parser.add_argument("--dtypes", default="float32,bfloat16", help="dnia dtypes to time")
+    parser.add_argument("--device", default="cpu", help="torch device of both (cpu, cuda)")
     args = parser.parse_args(argv)
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -169,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="dnia-bench-") as tmp:
         write_task(Path(tmp), [i.prompt for i in items], [r.label for r in records])
         ref, lm_wall, lm_cpu, lm_load = run_lmeval(
-            folder, Path(tmp), len(items), args.lmeval_batch_size, args.threads
+            folder, Path(tmp), len(items), args.lmeval_batch_size, args.threads, args.device
         )
     rows = [("lm-eval hf float32", lm_wall, lm_cpu, lm_load, 0.0, len(items))]
     print(f"  lm-eval done: {lm_wall:.1f} s", flush=True)
@@ -177,7 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     for dtype in [d.strip() for d in args.dtypes.split(",") if d.strip()]:
 
         def load(dtype=dtype):
-            scorer = HfScorer.from_pretrained(folder, dtype=dtype, batch_size=args.batch_size)
+            scorer = HfScorer.from_pretrained(
+                folder, dtype=dtype, batch_size=args.batch_size, device=args.device
+            )
             scorer.model  # noqa: B018 - load the weights now: loading is timed apart
             return scorer
 
