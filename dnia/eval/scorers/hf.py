@@ -99,6 +99,14 @@ def _check_batch_size(batch_size: int) -> int:
     return batch_size
 
 
+def _check_threads(threads: int | None) -> int | None:
+    if threads is not None and (
+        not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
+    ):
+        raise DniaError(f"threads must be a positive integer, got {threads!r}")
+    return threads
+
+
 def _device(device: str):
     torch = _torch()
     try:
@@ -190,9 +198,7 @@ def load_weights(
     """The causal LM at ``location`` (a resolved folder) in eval mode on ``device`` in ``dtype``."""
     _check_dtype(dtype)
     torch = _torch()
-    if threads is not None:
-        if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
-            raise DniaError(f"threads must be a positive integer, got {threads!r}")
+    if _check_threads(threads) is not None:
         torch.set_num_threads(threads)
     dev = _device(device)
     transformers = _transformers()
@@ -242,10 +248,7 @@ def _open_lazily(
     -------
     (tokenizer, config, resolved, loader)
     """
-    if threads is not None and (
-        not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
-    ):
-        raise DniaError(f"threads must be a positive integer, got {threads!r}")
+    _check_threads(threads)
     tokenizer, config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
 
     def load() -> Any:
