@@ -210,8 +210,8 @@ def eval_group() -> None:
     frames.parquet from 'dnia precompute-cues'); text-only modes need no audio.
     Scores the next-token log-probabilities of A-E of the paper's prompts and
     appends one JSON line per clip and mode to DIR/results/<scorer>.jsonl: a
-    killed run resumes where it stopped, a finished one re-run scores nothing.
-    Writes DIR/report/ (report.md, CSV tables, PNG plots).  See
+    killed run resumes where it stopped, a finished one re-run scores nothing
+    (and loads no hf: weights).  Writes DIR/report/ (report.md, CSV tables, PNG plots).  See
     'dnia eval run --help' for the options.
     """
 
