@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
             scorer = HfScorer.from_pretrained(
                 folder, dtype=dtype, batch_size=args.batch_size, device=args.device
             )
-            scorer.model  # noqa: B018 - load the weights now: loading is timed apart
+            scorer.load()  # the weights now: loading is timed apart
             return scorer
 
         scorer, load_s, _ = timed(load)

@@ -291,14 +291,18 @@ class _LazyWeights:
     def _bound(self, model: Any) -> None:
         """What a subclass reads off the model once it is there."""
 
-    @property
-    def model(self) -> Any:
-        """The causal LM, loaded on first use where a loader was given instead."""
+    def load(self) -> Any:
+        """The causal LM, loading the weights now where a loader was given and not yet called."""
         if self._model is None:
             log.info("%s: loading the weights", self.spec)
             self._bind(self._loader(), self.dtype)
             self._loader = None
         return self._model
+
+    @property
+    def model(self) -> Any:
+        """The causal LM (:meth:`load` on first use)."""
+        return self.load()
 
     @property
     def loaded(self) -> bool:
@@ -573,7 +577,7 @@ class HfScorer(_LazyWeights, Scorer):
         torch = _torch()
         encoded = [self.encode(p) for p in prompts]
         if encoded:
-            self.model  # noqa: B018 - loads the weights where they are not yet loaded
+            self.load()
         self._check_lengths(encoded, [f"prompt {i}" for i in range(len(encoded))])
         groups = list(prefixes) if prefixes is not None else [""] * len(prompts)
         if len(groups) != len(encoded):
@@ -644,7 +648,7 @@ class HfScorer(_LazyWeights, Scorer):
         if not items:
             return []
         encoded = [self.encode(item.prompt) for item in items]
-        self.model  # noqa: B018 - loads the weights where they are not yet loaded
+        self.load()
         self._check_lengths(encoded, [f"{item.clip_id} ({item.mode})" for item in items])
         if not self._verified:
             self._check_fast_path(encoded[:2])
