@@ -88,6 +88,67 @@ def compare(ours: list[list[float]], ref: list[list[float]]) -> tuple[float, int
     return delta, agree
 
 
+def common_prefix(seqs: list[list[int]]) -> int:
+    """The number of leading token ids all of ``seqs`` share."""
+    n = 0
+    for column in zip(*seqs):
+        if any(c != column[0] for c in column):
+            break
+        n += 1
+    return n
+
+
+def arithmetic(config, lengths: list[int], shared: int) -> tuple[float, float]:
+    """Floating-point operations (a multiply and an add count as two) of each backend's passes.
+
+    For a Llama-shaped decoder (SmolLM2): the linear layers of every layer,
+    attention of each query to itself and the keys before it, and the
+    tied output layer.  lm-eval: every token of every prompt, logits at every
+    position.  dnia, a lower bound: the ``shared`` prefix once, the rest of
+    each prompt (padding not counted), logits at the last position only.
+
+    Returns
+    -------
+    (lm-eval, dnia):
+        Operations, in FLOP.
+    """
+    h, layers = config.hidden_size, config.num_hidden_layers
+    heads = config.num_attention_heads
+    kv = getattr(config, "num_key_value_heads", None) or heads
+    hd = getattr(config, "head_dim", None) or h // heads
+    per_token = (
+        2 * layers * (2 * h * heads * hd + 2 * h * kv * hd + 3 * h * config.intermediate_size)
+    )
+    head = 2 * h * config.vocab_size
+
+    def attention(start: int, end: int) -> float:  # queries start..end-1, key i+1 for query i
+        pairs = (end * (end + 1) - start * (start + 1)) / 2
+        return 4 * layers * heads * hd * pairs
+
+    lm = sum(n * (per_token + head) + attention(0, n) for n in lengths)
+    ours = shared * per_token + attention(0, shared)
+    ours += sum((n - shared) * per_token + attention(shared, n) + head for n in lengths)
+    return lm, ours
+
+
+def matmul_peak(torch, device: str) -> float:
+    """The best float32 matrix-multiply rate of ``device`` over the model's shapes, FLOP/s."""
+    best = 0.0
+    for m, k, n in [(2048, 576, 1536), (2048, 1536, 576), (2048, 2048, 2048)]:
+        a = torch.randn(m, k, device=device)
+        b = torch.randn(k, n, device=device)
+        for _ in range(3):
+            a @ b
+        reps, start = 0, time.perf_counter()
+        while reps < 5 or time.perf_counter() - start < 0.3:
+            a @ b
+            reps += 1
+            if device != "cpu":
+                torch.cuda.synchronize()
+        best = max(best, 2 * m * k * n * reps / (time.perf_counter() - start))
+    return best
+
+
 def timed(fn):
     wall, cpu = time.perf_counter(), time.process_time()
     out = fn()
@@ -137,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
     logging.getLogger("lm_eval").setLevel(logging.ERROR)
     import torch
-    from transformers import AutoTokenizer
+    from transformers import AutoConfig, AutoTokenizer
 
     torch.set_num_threads(args.threads)
     sys.path.insert(0, str(REPO))
@@ -161,8 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     tokenizer = AutoTokenizer.from_pretrained(folder)
-    lengths = [len(tokenizer(i.prompt.rstrip())["input_ids"]) for i in items]
-    shared = len(tokenizer(items[0].prefix)["input_ids"]) if items else 0
+    encoded = [tokenizer(i.prompt.rstrip())["input_ids"] for i in items]
+    lengths = [len(ids) for ids in encoded]
+    shared = min(common_prefix(encoded), min(lengths) - 1) if encoded else 0
     print(
         f"prompt tokens: mean {sum(lengths) / max(len(lengths), 1):.0f}, shared prefix about "
         f"{shared}; prefix reuse alone would save "
@@ -208,6 +270,21 @@ def main(argv: list[str] | None = None) -> int:
         f"picks agree {agree}/{n}, max|dlp| {delta:.1e})"
         for name, wall, cpu, _, delta, agree in rows[1:]
     ]
+    lm_flop, our_flop = arithmetic(AutoConfig.from_pretrained(folder), lengths, shared)
+    peak = matmul_peak(torch, args.device)
+    floor = our_flop / peak
+    print(
+        f"arithmetic: lm-eval {lm_flop / 1e12:.2f} TFLOP, dnia at least {our_flop / 1e12:.2f} "
+        f"TFLOP ({lm_flop / our_flop:.2f}x fewer); float32 matmul peak here "
+        f"{peak / 1e9:.0f} GFLOP/s, so exact float32 scoring takes at least {floor:.1f} s "
+        f"and the most this machine allows over lm-eval's {lm_wall:.1f} s is "
+        f"{lm_wall / floor:.2f}x"
+    )
+    for name, wall, *_ in rows[1:]:
+        if name.split()[2] == "float32":
+            print(
+                f"dnia float32 ran at {our_flop / wall / 1e9:.0f} GFLOP/s, {floor / wall:.0%} of that peak"
+            )
     print("speedup of dnia over lm-eval: " + "; ".join(ratios))
     return 0
 
