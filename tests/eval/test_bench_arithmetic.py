@@ -1,0 +1,93 @@
+"""The arithmetic ``scripts/bench_eval.py`` prints, against torch's own FLOP counter.
+
+The README quotes the bench's operation counts (lm-eval against dnia) and the
+bound they put on the speedup; here they are checked on a tiny random Llama,
+the architecture of SmolLM2, by counting the operations of real forward passes.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+
+import pytest
+
+from tests.synth import REPO
+
+torch = pytest.importorskip("torch")
+transformers = pytest.importorskip("transformers")
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_eval", REPO / "scripts" / "bench_eval.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def llama():
+    from transformers import LlamaConfig, LlamaForCausalLM
+
+    torch.manual_seed(0)
+    config = LlamaConfig(
+        hidden_size=64,
+        intermediate_size=160,
+        num_hidden_layers=3,
+        num_attention_heads=4,
+        num_key_value_heads=2,
+        vocab_size=500,
+        tie_word_embeddings=True,
+    )
+    return LlamaForCausalLM(config).eval()
+
+
+def _counted(model, ids, **kwargs) -> int:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
+        model(input_ids=ids, **kwargs)
+    return counter.get_total_flops()
+
+
+def _uncounted(config, n: int) -> float:
+    """What torch counts and the bench leaves out, for a prompt of ``n`` tokens.
+
+    The masked half of every attention score matrix (the bench counts causal
+    pairs only) and the outer product that builds the rotary table (2 * head
+    dim / 2 * n, a few thousand operations against millions).
+    """
+    heads, hd = config.num_attention_heads, config.hidden_size // config.num_attention_heads
+    return 4 * config.num_hidden_layers * heads * hd * (n * n - n * (n + 1) / 2) + hd * n
+
+
+@pytest.mark.parametrize("n", [1, 7, 40])
+def test_arithmetic_matches_torch_flop_counter(llama, n):
+    bench = _bench()
+    config = llama.config
+    ids = torch.randint(0, config.vocab_size, (1, n))
+    lm_eval, ours = bench.arithmetic(config, [n], 0)
+    # lm-eval: logits at every position; dnia: at the last position only.
+    assert lm_eval == pytest.approx(_counted(llama, ids) - _uncounted(config, n), rel=1e-12)
+    assert ours == pytest.approx(
+        _counted(llama, ids, logits_to_keep=1) - _uncounted(config, n), rel=1e-12
+    )
+
+
+def test_shared_prefix_is_counted_once(llama):
+    bench = _bench()
+    config = llama.config
+    lengths, shared = [30, 25, 40], 12
+    lm_eval, ours = bench.arithmetic(config, lengths, shared)
+    assert lm_eval == sum(bench.arithmetic(config, [n], 0)[0] for n in lengths)
+    # Each prompt alone costs its tokens after the prefix; the prefix is paid once.
+    alone = sum(bench.arithmetic(config, [n], 0)[1] for n in lengths)
+    prefix = bench.arithmetic(config, [shared], 0)[1] - 2 * config.hidden_size * config.vocab_size
+    assert ours == pytest.approx(alone - 2 * prefix, rel=1e-12)
+    assert ours < lm_eval
+
+
+def test_common_prefix():
+    bench = _bench()
+    assert bench.common_prefix([[1, 2, 3], [1, 2, 4], [1, 2]]) == 2
+    assert bench.common_prefix([[5], [6]]) == 0
+    assert bench.common_prefix([[1, 2, 3]]) == 3
