@@ -20,9 +20,10 @@ share only the system prompt (about 98 of 317 tokens on average), so prefix
 reuse alone saves 1.45x (printed), and the last-position logits and batching
 bring float32 to about 2.3x on a 2-core CPU.  The bench prints each
 backend's arithmetic and the device's float32 matrix-multiply peak, and from
-them the most an exact float32 run could gain there (3.0x on that CPU).  A 16-bit dtype (``--dtypes``) is faster only on CPUs with native
-bfloat16 (AVX512-BF16, AMX; measured 3.8x on one, 0.3x on an AVX2 EPYC), and
-its log-probs are close to lm-eval's but not equal (both are printed).
+them the most an exact float32 run could gain there (3.0x on that CPU).  A
+16-bit dtype (``--dtypes``) is faster only on CPUs with native bfloat16
+(AVX512-BF16, AMX; measured 3.8x on one, 0.3x on an AVX2 EPYC), and its
+log-probs are close to lm-eval's but not equal (both are printed).
 
 Printed: wall and CPU seconds of the scoring itself (model loading is timed
 apart), items per second, the largest ``|delta log-prob|`` against lm-eval
