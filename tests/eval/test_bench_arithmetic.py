@@ -17,7 +17,9 @@ torch = pytest.importorskip("torch")
 transformers = pytest.importorskip("transformers")
 
 
-def _bench():
+@pytest.fixture(scope="module")
+def bench():
+    """``scripts/bench_eval.py`` as a module, executed once for these tests."""
     spec = importlib.util.spec_from_file_location("bench_eval", REPO / "scripts" / "bench_eval.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -61,8 +63,7 @@ def _uncounted(config, n: int) -> float:
 
 
 @pytest.mark.parametrize("n", [1, 7, 40])
-def test_arithmetic_matches_torch_flop_counter(llama, n):
-    bench = _bench()
+def test_arithmetic_matches_torch_flop_counter(bench, llama, n):
     config = llama.config
     ids = torch.randint(0, config.vocab_size, (1, n))
     lm_eval, ours = bench.arithmetic(config, [n], 0)
@@ -73,8 +74,7 @@ def test_arithmetic_matches_torch_flop_counter(llama, n):
     )
 
 
-def test_shared_prefix_is_counted_once(llama):
-    bench = _bench()
+def test_shared_prefix_is_counted_once(bench, llama):
     config = llama.config
     lengths, shared = [30, 25, 40], 12
     lm_eval, ours = bench.arithmetic(config, lengths, shared)
@@ -86,8 +86,7 @@ def test_shared_prefix_is_counted_once(llama):
     assert ours < lm_eval
 
 
-def test_common_prefix():
-    bench = _bench()
+def test_common_prefix(bench):
     assert bench.common_prefix([[1, 2, 3], [1, 2, 4], [1, 2]]) == 2
     assert bench.common_prefix([[5], [6]]) == 0
     assert bench.common_prefix([[1, 2, 3]]) == 3
