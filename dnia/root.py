@@ -71,10 +71,16 @@ class Root:
         return parse_annotation(self.annotation_path)
 
     def records(self) -> list[ClipRecord]:
-        """The annotation's records; raises :class:`~dnia.errors.AnnotationError` on any problem."""
-        ann = self.parse()
-        ann.raise_for_problems()
-        return ann.records
+        """The annotation's records, read strictly: what every command but ``validate`` uses.
+
+        Raises
+        ------
+        AnnotationError
+            On any malformed row, for an annotation without clips, and for a
+            clip id two rows use (naming the id and both rows); see
+            :meth:`dnia.sources.Annotation.strict_records`.
+        """
+        return self.parse().strict_records()
 
 
 def open_root(path: str | Path) -> Root:

@@ -13,15 +13,23 @@ position.  CRLF line ends and a UTF-8 byte order mark are accepted.
 Rows are numbered as a spreadsheet numbers them: the header is row 1, the first
 clip is row 2, and a quoted field spanning several lines stays one row.  Every
 problem names the file, that row number, the field and what was expected.
+
+A field of any length is read (Python's ``csv`` stops at 128 KiB by default,
+which would end the parsing of every later row); one longer than
+:data:`MAX_FIELD_CHARS` is reported as a problem of its row, since no real
+transcription or option list is that long.  The strict readers
+(:meth:`Annotation.strict_records`, :func:`read_annotation`) also refuse an
+annotation without clips and one where two rows name the same clip id.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,6 +40,10 @@ UNCERTAINTY_TYPES: tuple[str, ...] = ("LU", "VU")
 
 #: The column names of the release annotation, as the reader looks them up.
 REQUIRED_COLUMNS: tuple[str, ...] = ("audio_name", "type", "transcription", "choices", "annotation")
+
+#: The longest field accepted, in characters (Python csv's default limit, 128 KiB).
+#: The release's longest field has under 2,000 characters.
+MAX_FIELD_CHARS = 131072
 
 #: The release's fallback option E (the paper: 'Ask another person near you for direction').
 FALLBACK_OPTION = "Ask another person near you for direction"
@@ -106,6 +118,8 @@ class RowProblem:
     field: str | None
     message: str
     clip_id: str | None = None
+    #: The ``dnia validate`` check name where the field alone does not say it.
+    check: str | None = None
 
     def __str__(self) -> str:
         where = self.file
@@ -141,6 +155,67 @@ class Annotation:
                 f" (and {len(self.problems) - 1} more problems)" if len(self.problems) > 1 else ""
             )
             raise AnnotationError(f"{p}{more}", file=p.file, row=p.row, field=p.field)
+
+    def strict_records(self) -> list[ClipRecord]:
+        """The records, when every row parsed, there is one at least and ids are unique.
+
+        Raises
+        ------
+        AnnotationError
+            For the first problem (see :meth:`raise_for_problems`); for an
+            annotation with a header and no clip rows; for a clip id that two
+            rows use, naming the id and both row numbers.
+        """
+        self.raise_for_problems()
+        file = str(self.path)
+        if not self.records:
+            raise AnnotationError(
+                f"{file}: no clips; expected one row per clip after the header", file=file
+            )
+        dups = duplicate_problems(self.records, file)
+        if dups:
+            p = dups[0]
+            more = f" (and {len(dups) - 1} more duplicates)" if len(dups) > 1 else ""
+            raise AnnotationError(f"{p}{more}", file=file, row=p.row, field=p.field)
+        return self.records
+
+
+def duplicate_problems(records: Iterable[ClipRecord], file: str) -> list[RowProblem]:
+    """One problem per row whose clip id an earlier row already uses.
+
+    The clip id is the audio name without its extension, so ``LU_001.wav``
+    and ``LU_001.flac`` collide too.  Each message names the id and both
+    row numbers.
+    """
+    first: dict[str, int] = {}
+    out = []
+    for r in records:
+        if r.clip_id in first:
+            out.append(
+                RowProblem(
+                    file,
+                    r.row,
+                    "audio_name",
+                    f"clip id {r.clip_id} already used in row {first[r.clip_id]}; "
+                    "expected unique clip ids",
+                    r.clip_id,
+                    check="annotation.duplicate_id",
+                )
+            )
+        else:
+            first[r.clip_id] = r.row
+    return out
+
+
+@contextlib.contextmanager
+def _field_limit(chars: int) -> Iterator[None]:
+    """Let the csv module read fields of up to ``chars`` characters, then restore its limit."""
+    old = csv.field_size_limit()
+    csv.field_size_limit(max(old, chars))
+    try:
+        yield
+    finally:
+        csv.field_size_limit(old)
 
 
 def parse_choices(text: str) -> tuple[str, ...]:
@@ -220,7 +295,13 @@ def _decode(data: bytes, file: str) -> tuple[str, list[RowProblem]]:
 
 
 def parse_annotation_text(text: str, file: str = "annotation.csv") -> Annotation:
-    """Parse annotation CSV text; see :func:`read_annotation` for the rules."""
+    """Parse annotation CSV text; see :func:`parse_annotation` for the rules."""
+    # No field can be longer than the text: every row is read, however long a field.
+    with _field_limit(len(text) + 1):
+        return _parse_text(text, file)
+
+
+def _parse_text(text: str, file: str) -> Annotation:
     problems: list[RowProblem] = []
     records: list[ClipRecord] = []
     if text.startswith("\ufeff"):
@@ -303,6 +384,23 @@ def _parse_row(
     def bad(field_name: str, message: str) -> None:
         problems.append(RowProblem(file, row, field_name, message, clip_id))
 
+    names = {i: n for n, i in index.items()}
+    for i, value in enumerate(fields):
+        if len(value) > MAX_FIELD_CHARS:
+            problems.append(
+                RowProblem(
+                    file,
+                    row,
+                    names.get(i) or f"column {i + 1}",
+                    f"{len(value)} characters; expected at most {MAX_FIELD_CHARS} "
+                    "(no transcription or option list is that long)",
+                    clip_id if len(audio_name) <= MAX_FIELD_CHARS else None,
+                    check="annotation.field_size",
+                )
+            )
+    if problems:
+        return None, problems
+
     if not audio_name:
         bad("audio_name", "empty; expected an audio file name such as LU_001.wav")
     elif "/" in audio_name or "\\" in audio_name or audio_name in (".", ".."):
@@ -358,7 +456,10 @@ def parse_annotation(path: str | Path) -> Annotation:
     Annotation
         Parsed records and the list of problems (non-UTF-8 bytes, missing
         columns, rows with a wrong field count, a bad ``type``,
-        ``annotation`` or ``choices``).
+        ``annotation`` or ``choices``, a field over :data:`MAX_FIELD_CHARS`
+        characters).  Duplicate clip ids and an annotation without rows are
+        not problems here (``dnia validate`` reports them as findings); the
+        strict readers refuse them.
 
     Raises
     ------
@@ -380,17 +481,17 @@ def parse_annotation(path: str | Path) -> Annotation:
 
 
 def read_annotation(path: str | Path) -> list[ClipRecord]:
-    """Read an annotation CSV strictly: every row must parse.
+    """Read an annotation CSV strictly: every row must parse, ids must be unique.
 
     Raises
     ------
     AnnotationError
         Naming the file, the row number, the field and what was expected,
-        for the first malformed row (and how many more there are).
+        for the first malformed row (and how many more there are); for an
+        annotation without clip rows; for a clip id used by two rows (both
+        named).  See :meth:`Annotation.strict_records`.
     """
-    ann = parse_annotation(path)
-    ann.raise_for_problems()
-    return ann.records
+    return parse_annotation(path).strict_records()
 
 
 def is_fallback_option(text: str) -> bool:

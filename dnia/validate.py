@@ -4,15 +4,19 @@ Checks (the ``check`` names of the findings):
 
 annotation
     ``annotation.encoding`` (not UTF-8), ``annotation.columns`` (header),
-    ``annotation.row`` (field count, unreadable CSV), ``annotation.type``
+    ``annotation.empty`` (a header and no clip rows), ``annotation.row``
+    (field count, unreadable CSV), ``annotation.field_size`` (a field over
+    128 KiB; the rows after it are still checked), ``annotation.type``
     (not LU/VU), ``annotation.label`` (not A-E), ``annotation.options`` (not
-    five options A-E), ``annotation.duplicate_id``, ``annotation.type_prefix``
+    five options A-E), ``annotation.duplicate_id`` (naming both rows; every
+    other command refuses such an annotation), ``annotation.type_prefix``
     (LU/VU disagreeing with the file name's prefix), ``annotation.fallback``
     (option E is not the ask-another-person fallback),
     ``annotation.transcription`` (empty).
 audio
-    ``audio.missing``, ``audio.unreadable``, ``audio.truncated``,
-    ``audio.channels`` (not mono), ``audio.sample_rate`` (more than one rate in
+    ``audio.missing``, ``audio.unreadable`` (also an empty file),
+    ``audio.truncated``, ``audio.container`` (the bytes are another format
+    than the extension says: an MP3 named ``.wav``), ``audio.channels`` (not mono), ``audio.sample_rate`` (more than one rate in
     the root, or not the manifest's), ``audio.duration`` (outside 10-30 s, a
     warning), ``audio.headroom`` (sample peak off the -2 dBFS the release
     claims by more than 0.1 dB), ``audio.clipping`` (runs of full-scale
@@ -22,7 +26,10 @@ manifest
     ``manifest.missing`` (listed in the manifest, absent from the
     annotation), ``manifest.extra`` (in the annotation, not in the manifest),
     ``manifest.checksum`` (audio sha256 differs), ``manifest.annotation``
-    (the annotation row's checksum differs), ``manifest.unreadable``.
+    (the annotation row's checksum differs), ``manifest.unreadable`` (the
+    root's own manifest is malformed).  A ``manifest`` argument that names no
+    readable file is a usage error (:class:`~dnia.errors.DniaError`, exit 2),
+    raised before anything is read.
 release
     ``release.counts``: a root of 500 clips (the full release) must have the
     paper's counts: 285 LU, 215 VU; labels A 66, B 154, C 95, D 96, E 89.
@@ -38,11 +45,17 @@ from pathlib import Path
 from typing import Any
 
 from dnia import manifest as manifest_mod
-from dnia.audio.facts import AudioFacts
+from dnia.audio.facts import AudioFacts, container_mismatch
 from dnia.errors import DniaError
 from dnia.findings import Report
 from dnia.root import Root, open_root
-from dnia.sources import LETTERS, ClipRecord, RowProblem, is_fallback_option
+from dnia.sources import (
+    LETTERS,
+    ClipRecord,
+    RowProblem,
+    duplicate_problems,
+    is_fallback_option,
+)
 
 #: The headroom the release claims (dBFS) and the tolerance of the check (dB).
 TARGET_PEAK_DBFS = -2.0
@@ -59,6 +72,8 @@ RELEASE_LABEL_COUNTS = {"A": 66, "B": 154, "C": 95, "D": 96, "E": 89}
 
 
 def _problem_check(p: RowProblem) -> str:
+    if p.check:
+        return p.check
     if "not UTF-8" in p.message:
         return "annotation.encoding"
     if p.field is None:
@@ -73,18 +88,10 @@ def _problem_check(p: RowProblem) -> str:
 
 def check_records(report: Report, records: Sequence[ClipRecord], file: str) -> None:
     """Annotation checks that look at parsed records."""
-    seen: dict[str, int] = {}
+    for p in duplicate_problems(records, file):
+        report.error("annotation.duplicate_id", str(p), clip_id=p.clip_id, file=file, row=p.row)
     for r in records:
         where = dict(clip_id=r.clip_id, file=file, row=r.row)
-        if r.clip_id in seen:
-            report.error(
-                "annotation.duplicate_id",
-                f"{file} row {r.row}: clip id {r.clip_id} already used in row {seen[r.clip_id]}; "
-                "expected unique audio names",
-                **where,
-            )
-        else:
-            seen[r.clip_id] = r.row
         prefix = r.clip_id.split("_", 1)[0].upper()
         if prefix in ("LU", "VU") and prefix != r.uncertainty:
             report.error(
@@ -127,6 +134,9 @@ def check_audio(
     where = dict(clip_id=record.clip_id, file=rel, row=record.row)
     for check, message in facts.problems:
         report.error(check, f"{rel}: {message}", **where)
+    mismatch = container_mismatch(facts.format, rel)
+    if mismatch:
+        report.error("audio.container", f"{rel}: {mismatch}", **where)
     if not facts.readable or not facts.frames:
         return  # nothing decodable to measure: the problems above say why
     if facts.channels != 1:
@@ -296,8 +306,12 @@ def validate_root(
     ------
     RootError
         When the root is missing or has no readable annotation (exit code 2).
+    DniaError
+        When ``manifest`` names no readable file (exit code 2).
     """
     root = open_root(path)
+    if manifest:
+        _check_readable(Path(manifest))
     report = Report(strict=strict)
     ann = root.parse()
     afile = root.annotation_path.name
@@ -310,6 +324,12 @@ def validate_root(
             clip_id=p.clip_id,
         )
     records = ann.records
+    if not records and not ann.problems:
+        report.error(
+            "annotation.empty",
+            f"{afile}: no clips (a header and no rows); expected one row per clip",
+            file=afile,
+        )
     check_records(report, records, afile)
 
     facts, rel = _measure(root, records, jobs)
@@ -357,6 +377,19 @@ def validate_root(
         check_release_counts(report, records)
     report.summary = _summary(root, ann.layout, records, facts, rate, mfile if mrows else None)
     return report
+
+
+def _check_readable(path: Path) -> None:
+    """Raise a usage error unless ``path`` is a file that can be opened for reading."""
+    if not path.exists():
+        raise DniaError(f"--manifest {path}: no such file; expected a data_manifest.csv")
+    if path.is_dir():
+        raise DniaError(f"--manifest {path}: a folder; expected a data_manifest.csv file")
+    try:
+        with path.open("rb") as fh:
+            fh.read(1)
+    except OSError as exc:
+        raise DniaError(f"--manifest {path}: cannot read ({exc.strerror or exc})") from None
 
 
 def _measure(

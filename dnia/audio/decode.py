@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import soundfile as sf
 
+from dnia.audio.facts import soundfile_reason
 from dnia.audio.wav import pcm16_to_float32, pcm16_view
 from dnia.errors import AudioError
 
@@ -29,6 +30,12 @@ def decode_audio_value(value: Mapping[str, Any] | None) -> dict[str, Any] | None
         ``array`` has shape (frames,) for mono and (channels, frames) for
         multi-channel files (the layout ``datasets`` uses); samples are in
         [-1, 1) full scale.  ``None`` when the audio is absent.
+
+    Raises
+    ------
+    AudioError
+        When the file cannot be read, is empty (0 bytes) or cannot be
+        decoded; the message names the file and the reason.
     """
     if value is None:
         return None
@@ -41,6 +48,8 @@ def decode_audio_value(value: Mapping[str, Any] | None) -> dict[str, Any] | None
             data = Path(path).read_bytes()
         except OSError as exc:
             raise AudioError(f"{path}: cannot read audio ({exc.strerror or exc})") from None
+        if not data:
+            raise AudioError(f"{path}: the audio file is empty (0 bytes)")
     fast = pcm16_view(data)
     if fast is not None:  # the release's format: numpy instead of libsndfile, same samples
         view, sr = fast
@@ -50,7 +59,8 @@ def decode_audio_value(value: Mapping[str, Any] | None) -> dict[str, Any] | None
     try:
         samples, sr = sf.read(io.BytesIO(data), dtype="float32")
     except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
-        raise AudioError(f"{path or '<bytes>'}: cannot decode audio ({exc})") from None
+        reason = soundfile_reason(exc)
+        raise AudioError(f"{path or '<bytes>'}: cannot decode audio ({reason})") from None
     # Mono comes back 1-D already; multi-channel as (frames, channels) -> (channels, frames).
     array = samples if samples.ndim == 1 else np.ascontiguousarray(samples.T)
     return {"array": array, "sampling_rate": int(sr), "path": path}

@@ -32,6 +32,18 @@ CLIP_RUN = 2
 
 _INT_DTYPES = {"PCM_16": ("int16", 16), "PCM_24": ("int32", 32), "PCM_32": ("int32", 32)}
 
+#: The containers (libsndfile's major format names) each audio extension may hold.
+EXTENSION_FORMATS: dict[str, frozenset[str]] = {
+    ".wav": frozenset({"WAV", "WAVEX", "RF64"}),
+    ".flac": frozenset({"FLAC"}),
+    ".ogg": frozenset({"OGG"}),
+    ".aiff": frozenset({"AIFF"}),
+    ".aif": frozenset({"AIFF"}),
+}
+
+#: How a message names a container that the file's bytes show.
+_CONTAINER_NAMES = {"WAVEX": "WAV", "MP3": "MPEG audio (MP3)", "OGG": "Ogg"}
+
 
 @dataclass
 class AudioFacts:
@@ -42,7 +54,9 @@ class AudioFacts:
     sha256, bytes:
         Checksum and size of the file.
     sample_rate, channels, frames, subtype, format:
-        As the file's header (libsndfile) reports them.
+        As the file's header (libsndfile) reports them.  For a file that
+        libsndfile cannot open, ``format`` is the container its first bytes
+        show (:func:`sniff_container`), or None.
     duration_s:
         frames / sample_rate, in seconds.
     peak:
@@ -112,8 +126,59 @@ def read_native(data: bytes | Path | str) -> tuple[np.ndarray, int, str]:
         return samples, f.samplerate, subtype
 
 
-def _wav_chunk_problem(data: bytes) -> str | None:
-    """Check a RIFF/WAVE file's chunk sizes against its length; describe the damage or None."""
+def container_mismatch(format: str | None, name: str | Path) -> str | None:
+    """Describe a container that does not match the file's extension, or None.
+
+    Parameters
+    ----------
+    format:
+        The container as libsndfile reports it (``AudioFacts.format``:
+        ``"WAV"``, ``"FLAC"``, ``"MP3"`` ...).
+    name:
+        The file name or path; only its extension is used.  An extension
+        not in :data:`EXTENSION_FORMATS` is not checked.
+    """
+    suffix = Path(str(name)).suffix.lower()
+    allowed = EXTENSION_FORMATS.get(suffix)
+    if not format or allowed is None or format in allowed:
+        return None
+    found = _CONTAINER_NAMES.get(format, format)
+    want = " or ".join(sorted(_CONTAINER_NAMES.get(f, f) for f in allowed if f != "WAVEX"))
+    return (
+        f"the file holds {found} data, not what its extension {suffix} says; "
+        f"expected {want} (convert it, or name it for what it is)"
+    )
+
+
+def sniff_container(data: bytes) -> str | None:
+    """The container a file's first bytes show, as libsndfile names it, or None.
+
+    Knows RIFF/WAVE (``"WAV"``), RF64, FLAC, Ogg, AIFF and MPEG audio
+    (``"MP3"``: an ID3 tag or an MPEG frame sync).
+    """
+    if data[:4] in (b"RIFF", b"RF64") and data[8:12] == b"WAVE":
+        return "WAV" if data[:4] == b"RIFF" else "RF64"
+    if data[:4] == b"fLaC":
+        return "FLAC"
+    if data[:4] == b"OggS":
+        return "OGG"
+    if data[:4] == b"FORM" and data[8:12] in (b"AIFF", b"AIFC"):
+        return "AIFF"
+    if data[:3] == b"ID3" or (len(data) >= 2 and data[0] == 0xFF and data[1] & 0xE0 == 0xE0):
+        return "MP3"
+    return None
+
+
+def wav_damage(data: bytes) -> str | None:
+    """Check a RIFF/WAVE file's data chunk size against its length.
+
+    Returns
+    -------
+    str or None
+        ``"truncated: the data chunk declares N bytes but the file holds M
+        (P%)"`` when the header promises more samples than the file holds;
+        None for a complete WAV and for anything that is not RIFF/WAVE.
+    """
     if len(data) < 12 or data[:4] not in (b"RIFF", b"RF64") or data[8:12] != b"WAVE":
         return None
     if data[:4] == b"RF64":
@@ -189,9 +254,9 @@ def measure_bytes(data: bytes, path: str = "<bytes>") -> AudioFacts:
     facts = AudioFacts(path=path, sha256=hashlib.sha256(data).hexdigest(), bytes=len(data))
     if not data:
         facts.readable = False
-        facts.problems.append(("audio.unreadable", "zero-byte file; expected audio"))
+        facts.problems.append(("audio.unreadable", "empty (a zero-byte file); expected audio"))
         return facts
-    damage = _wav_chunk_problem(data)
+    damage = wav_damage(data)
     if damage:
         facts.problems.append(("audio.truncated", damage))
     fast = None if damage else pcm16_view(data)
@@ -206,7 +271,8 @@ def measure_bytes(data: bytes, path: str = "<bytes>") -> AudioFacts:
             info = sf.info(io.BytesIO(data))
         except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
             facts.readable = False
-            facts.problems.append(("audio.unreadable", f"cannot decode: {_sf_message(exc)}"))
+            facts.format = sniff_container(data)
+            facts.problems.append(("audio.unreadable", f"cannot decode: {soundfile_reason(exc)}"))
             return facts
         facts.sample_rate = int(info.samplerate)
         facts.channels = int(info.channels)
@@ -218,7 +284,9 @@ def measure_bytes(data: bytes, path: str = "<bytes>") -> AudioFacts:
             samples, _, subtype = read_native(data)
         except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
             facts.readable = False
-            facts.problems.append(("audio.unreadable", f"decoding stopped: {_sf_message(exc)}"))
+            facts.problems.append(
+                ("audio.unreadable", f"decoding stopped: {soundfile_reason(exc)}")
+            )
             return facts
     if samples.shape[0] != facts.frames:
         facts.problems.append(
@@ -260,7 +328,8 @@ def measure(path: str | Path) -> AudioFacts:
     return measure_bytes(data, str(path))
 
 
-def _sf_message(exc: BaseException) -> str:
+def soundfile_reason(exc: BaseException) -> str:
+    """A soundfile error's reason on one line, without the repr of the file object it read."""
     msg = " ".join(str(exc).split())
     # soundfile prefixes the file object's repr; keep the library's reason only.
     if ": " in msg and msg.startswith("Error opening"):

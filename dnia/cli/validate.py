@@ -20,9 +20,11 @@ from dnia.cli.common import handle_errors, jobs_option, root_argument
 @click.option(
     "--manifest",
     "manifest_path",
-    type=click.Path(dir_okay=False),
+    # Checked by validate_root: a missing or unreadable file is one line, exit 2.
+    type=click.Path(path_type=str),
     help="Compare with this manifest instead of ROOT/data_manifest.csv "
-    "(e.g. the release manifest, data_manifest.csv in the repository).",
+    "(e.g. the release manifest, data_manifest.csv in the repository); "
+    "a file that is missing or unreadable is a usage error (exit 2).",
 )
 @click.option("--strict", is_flag=True, help="Warnings fail too (exit 1).")
 @click.option(
