@@ -19,8 +19,14 @@ Resumable
     and consistent with its provenance, and the next run computes only what
     is missing.
 Failures
-    A clip that fails (unreadable audio, an aligner error) is reported with
-    its reason and left out of the tables; the others go on.  A clip whose
+    A clip that fails (unreadable or empty audio, an aligner error) is
+    reported with its reason and left out of the tables; the others go on.
+Warnings
+    A clip whose audio is truncated (its header declares more samples than
+    the file holds) or all-silent (peak below
+    :data:`dnia.audio.facts.SILENT_BELOW_DBFS`) gets its cues, and a note
+    naming the clip and its file says what is wrong, on every run (the
+    frames' provenance keeps them for clips that are not read again).  A clip whose
     audio is absent is reported and skipped (rows computed earlier for it
     with the same parameters are kept: nothing says they are stale).
 Audio
@@ -31,18 +37,19 @@ from __future__ import annotations
 
 import hashlib
 import io
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dnia.audio.facts import SILENT_BELOW_DBFS, soundfile_reason, wav_damage
 from dnia.cues.clip import CueSettings, clip_cues, series_from_rows, series_rows
 from dnia.cues.features import PITCH_TRACKER, measure
 from dnia.errors import DependencyError, DniaError
 from dnia.fsutil import clean_temporaries, sha256_file
-from dnia.parallel import map_ordered, resolve_jobs
+from dnia.parallel import WorkerDied, map_ordered, resolve_jobs
 from dnia.root import Root, open_root
 from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
@@ -111,20 +118,49 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
 
 
-def read_mono(path: str | Path) -> tuple[Any, int, str, list[str]]:
-    """Read a clip: float32 mono samples, rate, sha256 of the file, notes.
+@dataclass
+class MonoAudio:
+    """A clip as precompute-cues reads it (see :func:`load_mono`)."""
 
-    Multi-channel audio is averaged to mono and a note says so.
+    samples: Any  # float32 ndarray, shape (frames,), full scale [-1, 1)
+    sample_rate: int  # Hz
+    sha256: str  # of the file's bytes
+    notes: list[str]  # what was done to the audio (a downmix)
+    warnings: list[str]  # what is wrong with it (truncated, all-silent), without the path
+
+
+def load_mono(path: str | Path) -> MonoAudio:
+    """Read a clip: float32 mono samples, rate, checksum, notes and warnings.
+
+    Multi-channel audio is averaged to mono and a note says so.  A truncated
+    file (a WAV data chunk, or a header's frame count, promising more than
+    the file holds) and an all-silent one (peak below
+    :data:`~dnia.audio.facts.SILENT_BELOW_DBFS` dBFS) are read and get a
+    warning.
+
+    Raises
+    ------
+    DniaError
+        Naming the file: it cannot be read, is empty (0 bytes), cannot be
+        decoded or holds no samples.
     """
     import soundfile as sf
 
-    data = Path(path).read_bytes()
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise DniaError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if not data:
+        raise DniaError(f"{path} is empty (0 bytes); expected audio")
     sha = hashlib.sha256(data).hexdigest()
     try:
-        x, sr = sf.read(io.BytesIO(data), dtype="float32", always_2d=True)
+        with sf.SoundFile(io.BytesIO(data)) as f:
+            declared = f.frames
+            x = f.read(dtype="float32", always_2d=True)
+            sr = f.samplerate
     except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
-        raise DniaError(f"{path}: cannot decode audio ({exc})") from None
-    notes = []
+        raise DniaError(f"{path}: cannot decode audio ({soundfile_reason(exc)})") from None
+    notes: list[str] = []
     if x.shape[1] > 1:
         notes.append(f"{x.shape[1]} channels averaged to mono")
         mono = x.mean(axis=1, dtype="float64").astype("float32")
@@ -132,14 +168,43 @@ def read_mono(path: str | Path) -> tuple[Any, int, str, list[str]]:
         mono = x[:, 0].copy()
     if mono.size == 0:
         raise DniaError(f"{path}: the audio has no samples")
-    return mono, int(sr), sha, notes
+    warnings: list[str] = []
+    present = f"the cues cover the {x.shape[0] / sr:.2f} s present"
+    damage = wav_damage(data)
+    if damage:
+        warnings.append(f"{damage}; {present}")
+    elif x.shape[0] < declared:
+        warnings.append(
+            f"truncated: the header declares {declared} frames but {x.shape[0]} decode; {present}"
+        )
+    peak = float(abs(x).max())
+    if peak == 0.0 or 20.0 * math.log10(peak) < SILENT_BELOW_DBFS:
+        level = "all zero" if peak == 0.0 else f"peak {20.0 * math.log10(peak):.1f} dBFS"
+        warnings.append(f"all-silent ({level}); its cues describe no speech")
+    return MonoAudio(mono, int(sr), sha, notes, warnings)
+
+
+def read_mono(path: str | Path) -> tuple[Any, int, str, list[str]]:
+    """Read a clip: float32 mono samples, rate, sha256 of the file, notes.
+
+    See :func:`load_mono` (which also returns the warnings).
+    """
+    a = load_mono(path)
+    return a.samples, a.sample_rate, a.sha256, a.notes
 
 
 def _run(task: _Task) -> dict[str, Any]:
     out: dict[str, Any] = {"clip_id": task.clip_id}
     try:
-        x, sr, sha, notes = read_mono(task.path)
-        out.update(sha256=sha, sample_rate=sr, duration_s=x.size / sr, notes=notes)
+        audio = load_mono(task.path)
+        x, sr, notes = audio.samples, audio.sample_rate, audio.notes
+        out.update(
+            sha256=audio.sha256,
+            sample_rate=sr,
+            duration_s=x.size / sr,
+            notes=notes,
+            warnings=audio.warnings,
+        )
         if task.align:
             from dnia.align import words_table_rows
 
@@ -241,6 +306,7 @@ class _Done:
     sample_rate: int | None
     words: list[dict[str, Any]]
     frames: list[dict[str, Any]]
+    warnings: list[str] = field(default_factory=list)
 
 
 def precompute(
@@ -307,6 +373,7 @@ def precompute(
         **(pw.provenance.get("durations_s") or {}),
     }
     prev_rates = pf.provenance.get("sample_rates") or {}
+    prev_warnings = pf.provenance.get("audio_warnings") or {}
 
     outcomes: dict[str, ClipOutcome] = {}
     done: dict[str, _Done] = {}
@@ -349,7 +416,13 @@ def precompute(
         reuse_f = frames_ok and cid in pf.rows and pf.shas.get(cid) == sha and cid in prev_dur
         if reuse_w and reuse_f:
             done[cid] = _Done(
-                rec, sha, prev_dur[cid], prev_rates.get(cid), pw.rows[cid], pf.rows[cid]
+                rec,
+                sha,
+                prev_dur[cid],
+                prev_rates.get(cid),
+                pw.rows[cid],
+                pf.rows[cid],
+                list(prev_warnings.get(cid) or []),
             )
             report(ClipOutcome(cid, "up-to-date"))
             continue
@@ -405,7 +478,12 @@ def precompute(
             _ALIGNERS.clear()
     try:
         for res in map_ordered(
-            _run, tasks, jobs=n_jobs, desc="precompute-cues", show_progress=show_progress
+            _run,
+            tasks,
+            jobs=n_jobs,
+            desc="precompute-cues",
+            show_progress=show_progress,
+            label=lambda t: t.clip_id,
         ):
             cid = res["clip_id"]
             if "error" in res:
@@ -420,6 +498,7 @@ def precompute(
                 res["sample_rate"],
                 res.get("words", base.words if base else []),
                 res.get("frames", base.frames if base else []),
+                list(res.get("warnings") or []),
             )
             if base is not None and base.sha256 != d.sha256:
                 # The audio changed while we worked: what was reused is stale.
@@ -444,13 +523,16 @@ def precompute(
             report(ClipOutcome(cid, "computed", detail))
             if time.monotonic() - state["last"] >= checkpoint_s:
                 checkpoint()
-    except BrokenProcessPool:
-        raise DniaError(
-            "a worker process died (out of memory? try fewer --jobs); the clips finished "
-            "so far are saved and a new run resumes from them"
+    except WorkerDied as exc:
+        raise WorkerDied(
+            f"{exc}; the clips finished so far are saved and a new run resumes from them"
         ) from None
     finally:
         checkpoint()
+    for cid in order:
+        d = ready.get(cid)
+        if d is not None and outcomes[cid].status != "kept":
+            notes.extend(f"{cid}: warning: {root.audio_path(d.record)}: {w}" for w in d.warnings)
     return PrecomputeReport(
         root.path, [outcomes[c] for c in order if c in outcomes], notes, written
     )
@@ -478,6 +560,7 @@ def _write_all(
     durations: dict[str, float] = {}
     rates: dict[str, int] = {}
     texts: dict[str, str] = {}
+    warnings: dict[str, list[str]] = {}
     for cid in order:
         d = ready[cid]
         cc = _assemble(d, settings)
@@ -491,6 +574,8 @@ def _write_all(
         if d.sample_rate is not None:
             rates[cid] = d.sample_rate
         texts[cid] = text_sha256(d.record.transcription)
+        if d.warnings:
+            warnings[cid] = list(d.warnings)
     stage = {
         "align": dict(request),
         "features": dict(features_key),
@@ -524,6 +609,9 @@ def _write_all(
             sample_rates=rates,
             loudness="mean frame RMS per second (linear amplitude, samples in [-1, 1))",
             pitch="mean voiced F0 per second, Hz; null with less than min_voiced_s voiced",
+            # What is wrong with a clip's audio (truncated, all-silent), kept so
+            # that a later run that reuses its rows warns again; absent when none.
+            **({"audio_warnings": warnings} if warnings else {}),
             **staged("frames"),
         ),
         "segments": make_provenance(
