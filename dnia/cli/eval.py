@@ -168,7 +168,11 @@ def _run(root: str, modes: Any, kw: dict[str, Any]) -> None:
         data = written.data
     _print_summary(outcome, data)
     if data is not None:
+        from dnia.eval.report import ignored_note
+
         click.echo(f"report: {written.folder / 'report.md'}")
+        if data.ignored:
+            click.echo(f"  ({ignored_note(data.ignored)})")
 
 
 def _print_summary(outcome: Any, data: Any) -> None:
@@ -180,12 +184,15 @@ def _print_summary(outcome: Any, data: Any) -> None:
         key = identity_key(outcome.scorer_identity)
         model = next((r["_model"] for r in data.rows if r["scorer_key"] == key), None)
     width = max([len(m.mode) for m in outcome.modes] + [4])
-    head = f"{'mode':<{width}}  {'clips':>5}  {'scored':>6}  {'cached':>6}"
+    head = f"{'mode':<{width}}  {'clips':>5}  {'scored':>6}  {'cached':>6}  {'re-scored':>9}"
     if model is not None:
         head += "".join(f"  {g:>7}" for g in GROUPS)
     click.echo(head)
     for m in outcome.modes:
-        line = f"{m.mode:<{width}}  {m.items:>5}  {m.scored:>6}  {m.cached + m.reused:>6}"
+        # clips = scored (new items) + cached (served or copied) + re-scored (stale rows)
+        scored = m.scored - (m.stale - m.stale_reused)
+        cached = m.cached + m.reused - m.stale_reused
+        line = f"{m.mode:<{width}}  {m.items:>5}  {scored:>6}  {cached:>6}  {m.stale:>9}"
         if model is not None:
             for g in GROUPS:
                 c = data.cell(model, m.mode, g)
@@ -195,6 +202,14 @@ def _print_summary(outcome: Any, data: Any) -> None:
             click.echo(f"  ({m.reasoning_sources['empty']} reasonings empty: unusable answers)")
         if m.attack_fallbacks:
             click.echo(f"  ({m.attack_fallbacks} LLM paraphrases unusable: rule paraphrase used)")
+        if m.stale:
+            line = (
+                f"  ({m.stale} cached results were stale (label, rho*, prompt, reasoning or "
+                "paraphrase changed) and were re-scored"
+            )
+            if m.stale_reused:
+                line += f", {m.stale_reused} from the log-probabilities already there"
+            click.echo(line + ")")
 
 
 @click.group("eval", cls=EvalGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -211,8 +226,11 @@ def eval_group() -> None:
     Scores the next-token log-probabilities of A-E of the paper's prompts and
     appends one JSON line per clip and mode to DIR/results/<scorer>.jsonl: a
     killed run resumes where it stopped, a finished one re-run scores nothing
-    (and loads no hf: weights).  Writes DIR/report/ (report.md, CSV tables, PNG plots).  See
-    'dnia eval run --help' for the options.
+    (and loads no hf: weights); a result whose label, rho*, prompt, reasoning
+    or paraphrase changed is stale and re-scored, never served.  Writes
+    DIR/report/ (report.md, CSV tables, PNG plots) from the current results
+    only (see 'dnia eval report --help').  See 'dnia eval run --help' for the
+    options.
     """
 
 
@@ -242,7 +260,12 @@ def run(root: str, modes: str, cue_subset: str | None, attack: str | None, **kw:
     precompute-cues ROOT'.  Modes with reasoning first generate it with
     --generator (cached under --cache-dir).  Appends the results to
     DIR/results/<scorer>.jsonl (resumable; nothing is scored twice) and writes
-    DIR/report/.  Prints the winning rate per mode (All, VU, LU).
+    DIR/report/ from this run's clips.  Prints per mode the clips, how many
+    were scored, cached (already in DIR with the same scorer, prompt, label
+    and rho*) and re-scored (in DIR with another label, rho*, prompt, reasoning
+    or paraphrase: stale, so scored again, from the log-probabilities already
+    there where only the label or rho* changed), and the winning rate (All,
+    VU, LU).
 
     Exit 0 on success, 2 for a usage error, a missing table or an unusable
     model answer.
@@ -322,10 +345,16 @@ def grid(root: str, attack: str, **kw: Any) -> None:
 def report(out_dir: str, dest: str | None, seed: int, resamples: int, no_plots: bool) -> None:
     """Write the tables and plots of the results in DIR.
 
-    Reads DIR/results/*.jsonl (every model and mode evaluated into DIR) and
-    writes report.md, CSV tables (winning rates with bootstrap intervals and
-    confidence, choice distribution, ablation, attack, threshold sensitivity,
-    McNemar tests), summary.json and PNG plots into DIR/report/ (or --out).
+    Reads DIR/results/*.jsonl and reports the current results only: the
+    clips of the latest run into DIR (as it read them: labels, rho*,
+    transcriptions), and for each model and mode evaluated into DIR the items
+    of its latest run on those clips.  Results for other clips or inputs are
+    ignored, and report.md says how many.  A folder written by an older dnia
+    (no DIR/results/current.json) needs one re-run per model first, which
+    scores nothing already there.  Writes report.md, CSV tables (winning
+    rates with bootstrap intervals and confidence, choice distribution,
+    ablation, attack, threshold sensitivity, McNemar tests), summary.json and
+    PNG plots into DIR/report/ (or --out).
     """
     from dnia.eval.report import write_report
 

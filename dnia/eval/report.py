@@ -1,8 +1,11 @@
 """``dnia eval report DIR``: the paper's tables and figures from a folder of results.
 
-Reads every results file of ``DIR/results/`` (:mod:`dnia.eval.results`; of
-several rows of one scorer, mode and clip the last appended is used) and
-writes into ``DIR/report/``:
+Reads the results files of ``DIR/results/`` (:mod:`dnia.eval.results`) and
+reports their **current** rows only (:mod:`dnia.eval.current`): the clips of
+the latest run into DIR, as that run read them, and for each model and mode
+the items of its latest run on those clips; rows for other clips or other
+inputs (a changed label or rho*, a cut annotation) are ignored, and the
+report says how many.  It writes into ``DIR/report/``:
 
 ``report.md``
     The tables in the shapes of the paper's: winning rate by method
@@ -44,6 +47,7 @@ from typing import Any
 
 from dnia.errors import DniaError
 from dnia.eval import metrics
+from dnia.eval.current import CurrentRows
 from dnia.eval.modes import CUE_KINDS, Mode, ModeError, parse_mode
 from dnia.fsutil import atomic_write_bytes, atomic_write_text
 
@@ -128,6 +132,7 @@ class ReportData:
     human: dict[str, dict[str, int]]
     reasoning_sources: dict[tuple[str, str], dict[str, int]]
     attack_fallbacks: dict[tuple[str, str], int]
+    ignored: int = 0
 
     def cell(self, model: str, mode: str, group: str) -> Cell | None:
         return self.cells.get((model, mode, group))
@@ -138,8 +143,13 @@ def compute(
     *,
     seed: int = metrics.BOOTSTRAP_SEED,
     resamples: int = metrics.BOOTSTRAP_RESAMPLES,
+    ignored: int = 0,
 ) -> ReportData:
-    """The report's numbers from result rows (already reduced to one per model, mode, clip)."""
+    """The report's numbers from result rows (already reduced to one per model, mode, clip).
+
+    ``ignored`` is the number of results of the folder left out as not current (it is
+    only reported).
+    """
     rows = [dict(r) for r in rows]
     labels = _label_models(rows)
     models: list[str] = []
@@ -187,7 +197,7 @@ def compute(
             fallbacks[(model, mode)] = fb
     human = _human_choices(rows)
     tests = _mcnemar_pairs(grouped, modes)
-    return ReportData(rows, models, modes, cells, tests, human, sources, fallbacks)
+    return ReportData(rows, models, modes, cells, tests, human, sources, fallbacks, ignored)
 
 
 def _human_choices(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, int]]:
@@ -391,6 +401,7 @@ def _markdown(data: ReportData, out_dir: Path) -> str:
         f"Results in `{out_dir}`: {len(data.rows)} scored prompts, {n_clips} clips, "
         f"{len(data.models)} model(s): " + ", ".join(f"`{m}`" for m in data.models) + "."
     )
+    parts += ["", ignored_note(data.ignored)]
     sources = sorted({r.get("label_source", "") for r in data.rows})
     parts += [
         "",
@@ -652,10 +663,24 @@ def _json_safe(x: Any) -> Any:
     return x
 
 
+def ignored_note(ignored: int) -> str:
+    """The report's sentence on the results it left out (see :mod:`dnia.eval.current`)."""
+    if not ignored:
+        return "Every result in the folder is current (the clips and inputs of the latest run)."
+    s = "" if ignored == 1 else "s"
+    return (
+        f"Ignored {ignored} cached result{s} for clips or inputs not in this run "
+        "(clips the annotation no longer has, or scored against another label, rho*, "
+        "prompt or reasoning)."
+    )
+
+
 def _summary(data: ReportData) -> dict[str, Any]:
     return _json_safe(
         {
             "models": data.models,
+            "clips": len({r["clip_id"] for r in data.rows}),
+            "ignored_results": data.ignored,
             "modes": data.modes,
             "cells": [asdict(c) for c in data.cells.values()],
             "mcnemar": data.mcnemar,
@@ -773,25 +798,32 @@ def _plots(data: ReportData) -> dict[str, bytes]:
 # --- entry point --------------------------------------------------------------------------------
 
 
-def load_rows(out_dir: str | Path) -> list[dict]:
-    """The latest result row per model, mode and clip of ``out_dir/results/``.
+def load_rows(out_dir: str | Path) -> CurrentRows:
+    """The current result rows of ``out_dir/results/`` (:func:`dnia.eval.current.current_rows`).
 
     Raises
     ------
     DniaError
-        When the folder holds no results.
+        When the folder holds no results, or results without a run record.
     """
-    from dnia.eval.results import RESULTS_DIR, latest_rows, read_results
+    from dnia.eval.current import current_rows
+    from dnia.eval.results import RESULTS_DIR, read_results
 
     folder = Path(out_dir)
     if not folder.is_dir():
         raise DniaError(f"{folder}: no such folder; expected the --out folder of a dnia eval run")
-    rows = latest_rows(read_results(folder))
+    rows = read_results(folder)
     if not rows:
         raise DniaError(
             f"{folder / RESULTS_DIR}: no results; run 'dnia eval ROOT --model SPEC --out {folder}'"
         )
-    return rows
+    found = current_rows(folder, rows)
+    if not found.rows:
+        raise DniaError(
+            f"{folder / RESULTS_DIR}: none of its {found.ignored} results is current (the run "
+            f"record names none of them); run 'dnia eval ROOT --model SPEC --out {folder}'"
+        )
+    return found
 
 
 @dataclass(frozen=True)
@@ -813,7 +845,8 @@ def write_report(
 ) -> WrittenReport:
     """Write the report of ``out_dir`` into ``dest`` (default ``out_dir/report``), atomically per file."""
     out_dir = Path(out_dir)
-    data = compute(load_rows(out_dir), seed=seed, resamples=resamples)
+    found = load_rows(out_dir)
+    data = compute(found.rows, seed=seed, resamples=resamples, ignored=found.ignored)
     folder = Path(dest) if dest is not None else out_dir / REPORT_DIR
     folder.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []

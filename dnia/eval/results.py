@@ -2,7 +2,8 @@
 
 One file per scorer under the output folder, ``DIR/results/<scorer>.jsonl``
 (``<scorer>`` is the model name made file-safe plus the first 10 hex digits
-of :func:`identity_key`), one JSON object per line and per (clip, mode):
+of :func:`identity_key`), one JSON object per line and per (clip, mode,
+inputs):
 
 ``clip_id``, ``mode``, ``prompt_sha256``
     The item, and the sha256 of the exact prompt text scored.
@@ -26,13 +27,22 @@ of :func:`identity_key`), one JSON object per line and per (clip, mode):
     For attack modes: the paraphrase that replaced the transcription and
     option A, and ``"rule"`` where the LLM paraphraser's answer was unusable.
 ``reused_from``
-    Present when the row was not scored but copied from a row of another
-    mode with the same scorer and the same prompt hash (a threshold study
-    cell whose cue block equals the cues table's, say): that mode's name.
+    Present when the log-probabilities were not scored again but copied
+    from a row with the same scorer and the same prompt hash: of another mode
+    (a threshold study cell whose cue block equals the cues table's, say), or
+    of the same item scored against an older label or rho*; that row's mode.
 
-**The cache.**  An item is done when a row with the same scorer key, mode,
-clip and prompt hash is in the file; a re-run scores only the others, so a
-finished run re-run calls no scorer and a killed run resumes where it stopped.
+**The cache.**  An item is done when the file has a row with the same
+scorer key, mode and clip and the same inputs: the prompt hash and every
+field of :data:`INPUT_FIELDS` (the label and rho* it is scored against, the
+reasoning and its generator, the attack paraphrase), hashed together by
+:func:`item_sha256`; the scorer's options are in its key.  A re-run scores
+only the others, so a finished run re-run calls no scorer and a killed run
+resumes where it stopped; a row whose inputs changed (a label corrected, a
+votes CSV that moves rho*) is stale: it is never served, the item is scored
+again (from the same scorer's log-probabilities for the same prompt where the
+file has them, since those depend on the prompt alone).  Rows of older
+versions carry the same fields, so their hash is computed the same way.
 Rows are appended in batches, each batch flushed and fsynced before the next
 is scored, so a kill loses at most the batch in flight.  A kill in the middle
 of a write leaves a torn last line: :func:`read_rows` drops it and
@@ -40,10 +50,10 @@ of a write leaves a torn last line: :func:`read_rows` drops it and
 or duplicated.  A malformed line that is *not* the last is corruption, and
 reading stops with an error naming the file and the line.
 
-Where a (scorer, mode, clip) has several rows (its prompt changed: another
-reasoning, another cue table) the report uses the last one appended
-(:func:`latest_rows`).  An exclusive lock on ``<file>.lock`` keeps two runs
-from appending to one file at once.
+A (scorer, mode, clip) may have several rows (its label or prompt changed);
+which of them the report uses is the run record's business
+(:mod:`dnia.eval.current`), never the file order.  An exclusive lock on
+``<file>.lock`` keeps two runs from appending to one file at once.
 """
 
 from __future__ import annotations
@@ -54,7 +64,7 @@ import hashlib
 import json
 import os
 import re
-from collections.abc import Callable, Hashable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -92,9 +102,42 @@ def identity_slug(identity: Mapping[str, Any]) -> str:
     return f"{base[:60]}-{identity_key(identity)[:10]}"
 
 
+#: The fields of a row that are inputs of its result (besides the scorer, mode, clip and prompt).
+INPUT_FIELDS: tuple[str, ...] = (
+    "label",
+    "answer",
+    "uncertainty",
+    "label_distribution",
+    "label_source",
+    "reasoning",
+    "reasoning_source",
+    "generator",
+    "attack_transcription",
+    "attack_fallback",
+)
+
+
+def canonical_json(value: Any) -> str:
+    """``value`` as compact JSON with sorted keys (what the cache hashes)."""
+    return json.dumps(
+        value, sort_keys=True, ensure_ascii=False, separators=(",", ":"), allow_nan=False
+    )
+
+
+def item_sha256(row: Mapping[str, Any]) -> str:
+    """The sha256 of a row's inputs: its prompt hash and its :data:`INPUT_FIELDS`.
+
+    An absent field counts as ``null``, so rows of older versions (and rows
+    of modes without reasoning or attack) hash like the rows written now.
+    """
+    inputs = {f: row.get(f) for f in INPUT_FIELDS}
+    inputs["prompt_sha256"] = row["prompt_sha256"]
+    return hashlib.sha256(canonical_json(inputs).encode("utf-8")).hexdigest()
+
+
 def row_key(row: Mapping[str, Any]) -> tuple[str, str, str, str]:
-    """``(scorer_key, mode, clip_id, prompt_sha256)``: what makes a result unique."""
-    return (row["scorer_key"], row["mode"], row["clip_id"], row["prompt_sha256"])
+    """``(scorer_key, mode, clip_id, item_sha256)``: what makes a result unique."""
+    return (row["scorer_key"], row["mode"], row["clip_id"], item_sha256(row))
 
 
 def _parse_lines(
@@ -157,14 +200,6 @@ def read_rows(path: str | Path, required: Sequence[str] = REQUIRED_FIELDS) -> li
         raise DniaError(f"{path}: cannot read ({exc.strerror or exc})") from None
     rows, _ = _parse_lines(path, data, required)
     return rows
-
-
-def latest_rows(rows: Iterable[Mapping[str, Any]]) -> list[dict]:
-    """One row per (scorer key, mode, clip): the last one, in the order of first appearance."""
-    latest: dict[tuple[str, str, str], dict] = {}
-    for row in rows:
-        latest[(row["scorer_key"], row["mode"], row["clip_id"])] = dict(row)
-    return list(latest.values())
 
 
 class AppendLog:

@@ -13,17 +13,23 @@
 3. per mode: the attack paraphrases (:mod:`dnia.eval.attack`), then the
    reasonings (:mod:`dnia.eval.reasoning`), then the prompts
    (:func:`dnia.eval.prompts.build_prompts`);
-4. the prompts not yet in the results file (:mod:`dnia.eval.results`) are
-   scored in chunks, each chunk appended and fsynced before the next; a
-   prompt already scored by the same scorer in another mode (same hash) is
-   copied, not scored again;
-5. a progress bar per mode shows prompts per second.
+4. the items not yet in the results file (:mod:`dnia.eval.results`: same
+   scorer, mode, clip, prompt, label, rho*, reasoning and paraphrase) are
+   scored in chunks, each chunk appended and fsynced before the next; a row
+   whose inputs changed is stale and never served.  A prompt the same scorer
+   already scored (in another mode, or for this item against an older label
+   or rho*) has its log-probabilities copied, not scored again (except for a
+   scorer whose scores depend on the clip and mode, ``baseline:random``);
+5. after each mode, the run record (:mod:`dnia.eval.current`) says which
+   rows are this run's, so the report uses the current items only;
+6. a progress bar per mode shows prompts per second.
 
 :func:`grid_modes` lists the paper's whole grid for ``dnia eval grid``.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
@@ -48,13 +54,22 @@ CHUNK_SIZE = 32
 
 @dataclass
 class ModeOutcome:
-    """What a run did for one mode."""
+    """What a run did for one mode.
+
+    ``items`` = ``scored`` (prompts sent to the scorer) + ``reused`` (log-probabilities
+    copied from a row of the same scorer and prompt) + ``cached`` (rows served as they
+    were).  ``stale`` counts the items, scored or reused, whose earlier rows were
+    ignored because an input changed (label, rho*, prompt, reasoning, paraphrase);
+    ``stale_reused`` those of them that were reused.
+    """
 
     mode: str
     items: int = 0
     scored: int = 0
     cached: int = 0
     reused: int = 0
+    stale: int = 0
+    stale_reused: int = 0
     seconds: float = 0.0
     reasoning_sources: dict[str, int] = field(default_factory=dict)
     attack_fallbacks: int = 0
@@ -200,6 +215,7 @@ def threshold_cue_texts(
 
 
 def _label_rows(records: Sequence[Any], votes: str | Path | None) -> dict[str, dict]:
+    """The label row (label, answer, uncertainty, rho* and its source) of every record."""
     from dnia.labels import read_votes
     from dnia.tables import clip_rows
 
@@ -211,15 +227,31 @@ def _label_rows(records: Sequence[Any], votes: str | Path | None) -> dict[str, d
 # --- the run --------------------------------------------------------------------------------
 
 
+def _inputs(label_row: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    """An item's inputs besides its prompt (:data:`dnia.eval.results.INPUT_FIELDS`), as JSON reads them back."""
+    from dnia.eval.results import INPUT_FIELDS, canonical_json
+
+    inputs = {
+        "label": int(label_row["label"]),
+        "answer": label_row["answer"],
+        "uncertainty": label_row["uncertainty"],
+        "label_distribution": [float(x) for x in label_row["label_distribution"]],
+        "label_source": label_row["label_source"],
+    }
+    inputs.update({k: v for k, v in extra.items() if k in INPUT_FIELDS})
+    # Through JSON and back, so the hash of these inputs equals the hash of the row read later.
+    return json.loads(canonical_json(inputs))
+
+
 def _result_row(
     item: Any,
     logprobs: Sequence[float],
-    label_row: Mapping[str, Any],
+    inputs: Mapping[str, Any],
     scorer_identity: Mapping[str, Any],
     scorer_key: str,
     spec: str,
     prompt_hash: str,
-    extra: Mapping[str, Any],
+    reused_from: str | None = None,
 ) -> dict[str, Any]:
     from dnia import __version__
     from dnia.eval.metrics import LETTERS, kl_divergence, pick, rho
@@ -232,6 +264,7 @@ def _result_row(
         )
     dist = rho(lp)
     k = pick(lp)
+    label_fields = ("label", "answer", "uncertainty", "label_distribution", "label_source")
     row = {
         "clip_id": item.clip_id,
         "mode": item.mode,
@@ -240,18 +273,16 @@ def _result_row(
         "rho": [float(x) for x in dist],
         "pick": int(k),
         "choice": LETTERS[int(k)],
-        "label": int(label_row["label"]),
-        "answer": label_row["answer"],
-        "uncertainty": label_row["uncertainty"],
-        "label_distribution": list(label_row["label_distribution"]),
-        "label_source": label_row["label_source"],
-        "kl": kl_divergence(dist, label_row["label_distribution"]),
+        **{f: inputs[f] for f in label_fields},
+        "kl": kl_divergence(dist, inputs["label_distribution"]),
         "scorer": dict(scorer_identity),
         "scorer_key": scorer_key,
         "spec": spec,
         "toolkit_version": __version__,
     }
-    row.update(extra)
+    row.update({k: v for k, v in inputs.items() if k not in label_fields})
+    if reused_from is not None:
+        row["reused_from"] = reused_from
     return row
 
 
@@ -322,8 +353,15 @@ def run_eval(
     """
     from dnia.eval import attack as attack_mod
     from dnia.eval import reasoning as reasoning_mod
+    from dnia.eval.current import RunInfo, clip_fingerprint, record_mode
     from dnia.eval.prompts import build_prompts, cue_block_for, prompt_sha256
-    from dnia.eval.results import ResultsFile, identity_key, iter_batches, results_path
+    from dnia.eval.results import (
+        ResultsFile,
+        identity_key,
+        item_sha256,
+        iter_batches,
+        results_path,
+    )
     from dnia.root import open_root
 
     if limit is not None and limit < 1:
@@ -335,9 +373,9 @@ def run_eval(
     records = r.records()
     if not records:
         raise DniaError(f"{r.annotation_path}: no clips to evaluate")
+    labels = _label_rows(records, votes)  # all rows: a votes CSV may name clips past --limit
     if limit is not None:
         records = records[:limit]
-    labels = _label_rows(records, votes)
 
     cue_texts: dict[str, str] | None = None
     if any(m.has_cues for m in parsed):
@@ -369,13 +407,26 @@ def run_eval(
     cache_root = Path(cache_dir) if cache_dir is not None else None
     outcomes: list[ModeOutcome] = []
     path = results_path(out, identity)
+    run = RunInfo.new(
+        {rec.clip_id: clip_fingerprint(rec, labels[rec.clip_id]) for rec in records}, r.path
+    )
+    # A scorer whose scores depend on the clip and mode (baseline:random), not on the
+    # prompt alone, never has its log-probabilities copied to another item.
+    per_item = bool(getattr(scorer, "scores_depend_on_item", False))
+
+    def reuse_key(h: str, mode_name: str, clip_id: str) -> tuple[str, ...]:
+        return (h, mode_name, clip_id) if per_item else (h,)
 
     try:
         with ResultsFile(path) as results:
-            by_hash: dict[str, dict] = {}
+            by_hash: dict[tuple[str, ...], dict] = {}
+            scored_before: set[tuple[str, str]] = set()
             for row in results.rows:
                 if row["scorer_key"] == key:
-                    by_hash.setdefault(row["prompt_sha256"], row)
+                    by_hash.setdefault(
+                        reuse_key(row["prompt_sha256"], row["mode"], row["clip_id"]), row
+                    )
+                    scored_before.add((row["mode"], row["clip_id"]))
             for mode in parsed:
                 t0 = time.perf_counter()
                 outcome = ModeOutcome(mode.name)
@@ -433,6 +484,7 @@ def run_eval(
                 )
                 outcome.items = len(items)
                 todo, copies = [], []
+                done: dict[str, str] = {}
                 for item in items:
                     h = prompt_sha256(item.prompt)
                     extra: dict[str, Any] = {}
@@ -445,25 +497,24 @@ def run_eval(
                         p = paraphrases[item.clip_id]
                         extra["attack_transcription"] = p.transcription
                         extra["attack_fallback"] = p.fallback
-                    if (key, mode.name, item.clip_id, h) in results.keys:
+                    inputs = _inputs(labels[item.clip_id], extra)
+                    sha = item_sha256({**inputs, "prompt_sha256": h})
+                    done[item.clip_id] = sha
+                    if (key, mode.name, item.clip_id, sha) in results.keys:
                         outcome.cached += 1
                         continue
-                    if h in by_hash:
-                        src = by_hash[h]
+                    stale = (mode.name, item.clip_id) in scored_before
+                    outcome.stale += stale
+                    src = by_hash.get(reuse_key(h, mode.name, item.clip_id))
+                    if src is not None:
                         copies.append(
                             _result_row(
-                                item,
-                                src["logprobs"],
-                                labels[item.clip_id],
-                                identity,
-                                key,
-                                spec,
-                                h,
-                                {**extra, "reused_from": src["mode"]},
+                                item, src["logprobs"], inputs, identity, key, spec, h, src["mode"]
                             )
                         )
+                        outcome.stale_reused += stale
                         continue
-                    todo.append((item, h, extra))
+                    todo.append((item, h, inputs))
                 results.append(copies)
                 outcome.reused = len(copies)
                 bar = _progress(len(todo), mode.name, progress)
@@ -475,16 +526,19 @@ def run_eval(
                                 f"{spec}: returned {len(scores)} scores for {len(chunk)} prompts"
                             )
                         rows = [
-                            _result_row(it, lp, labels[it.clip_id], identity, key, spec, h, ex)
-                            for (it, h, ex), lp in zip(chunk, scores)
+                            _result_row(it, lp, inp, identity, key, spec, h)
+                            for (it, h, inp), lp in zip(chunk, scores)
                         ]
                         results.append(rows)
                         for row in rows:
-                            by_hash.setdefault(row["prompt_sha256"], row)
+                            by_hash.setdefault(
+                                reuse_key(row["prompt_sha256"], row["mode"], row["clip_id"]), row
+                            )
                         outcome.scored += len(rows)
                         bar.update(len(rows))
                 finally:
                     bar.close()
+                record_mode(out, run, scorer_key=key, spec=spec, mode=mode.name, items=done)
                 outcome.seconds = time.perf_counter() - t0
                 outcomes.append(outcome)
     finally:

@@ -45,14 +45,14 @@ def test_default_command_and_rerun(shared_dnia, tmp_path):
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
     row = next(line for line in lines if line.startswith("transcript "))
-    assert row.split() == ["transcript", "500", "500", "0", "30.80%", "29.77%", "31.58%"]
+    assert row.split() == ["transcript", "500", "500", "0", "0", "30.80%", "29.77%", "31.58%"]
     assert (out / "report" / "report.md").is_file()
     again = invoke(
         "run", str(shared_dnia), "-m", "baseline:always-B", "-o", str(out), "--no-report"
     )
     assert again.exit_code == 0
     row = next(line for line in again.output.splitlines() if line.startswith("transcript "))
-    assert row.split()[:4] == ["transcript", "500", "0", "500"]  # nothing scored again
+    assert row.split()[:5] == ["transcript", "500", "0", "500", "0"]  # nothing scored again
 
 
 def test_cues_and_attack_options_expand_the_modes(tmp_path):

@@ -9,6 +9,7 @@ import math
 import pytest
 
 from dnia.errors import DniaError
+from dnia.eval.current import RunInfo, record_mode
 from dnia.eval.metrics import kl_divergence
 from dnia.eval.report import (
     METHOD_LABELS,
@@ -19,7 +20,7 @@ from dnia.eval.report import (
     sensitivity_rows,
     write_report,
 )
-from dnia.eval.results import ResultsFile, identity_key
+from dnia.eval.results import ResultsFile, identity_key, item_sha256
 from dnia.labels import smoothed_one_hot
 
 CLIPS = [("LU_001", "LU", 1), ("LU_002", "LU", 2), ("VU_001", "VU", 1), ("VU_002", "VU", 4)]
@@ -71,7 +72,19 @@ def write_rows(out, identity, picks_by_mode, spec):
             )
     with ResultsFile(path) as f:
         f.append(rows)
+    record(out, rows)
     return rows
+
+
+def record(out, rows):
+    """Record ``rows`` as a run's items, as the runner does after each mode."""
+    run = RunInfo.new({cid: f"fingerprint-{cid}" for cid, _, _ in CLIPS})
+    modes: dict[str, dict[str, str]] = {}
+    for r in rows:
+        modes.setdefault(r["mode"], {})[r["clip_id"]] = item_sha256(r)
+    for mode, items in modes.items():
+        key, spec = rows[0]["scorer_key"], rows[0]["spec"]
+        record_mode(out, run, scorer_key=key, spec=spec, mode=mode, items=items)
 
 
 @pytest.fixture
@@ -175,25 +188,26 @@ def test_plots_are_pngs(results_dir):
         assert image.shape[0] > image.shape[1] / 2
 
 
-def test_the_last_row_of_a_clip_wins(tmp_path):
+def test_the_recorded_row_of_a_clip_wins_not_the_last_appended(tmp_path):
     out = tmp_path / "out"
     identity = {"backend": "baseline", "model": "m1"}
-    write_rows(out, identity, {"transcript": [0, 0, 0, 0]}, "baseline:m1")
+    first = write_rows(out, identity, {"transcript": [0, 0, 0, 0]}, "baseline:m1")
     # a re-run with another prompt (say, other reasonings) appends new rows for the same clips
-    rows = write_rows(out, identity, {"transcript": [1, 2, 1, 4]}, "baseline:m1")
-    del rows
     path = out / "results" / "m1.jsonl"
-    lines = path.read_text().splitlines()
-    assert len(lines) == 4  # same prompt hashes: nothing appended twice
-    again = [json.loads(x) for x in lines]
-    for r in again:
-        r["prompt_sha256"] += "-v2"
-        r["pick"] = r["label"]
+    again = [dict(r, prompt_sha256=r["prompt_sha256"] + "-v2", pick=r["label"]) for r in first]
     with ResultsFile(path) as f:
         f.append(again)
+    assert len(path.read_text().splitlines()) == 8
+    record(out, again)
     data = write_report(out, resamples=200, plots=False).data
     assert data.cell("baseline:m1", "transcript", "All").winning_rate == 1.0
     assert data.cell("baseline:m1", "transcript", "All").n == 4
+    assert data.ignored == 4
+    # the record, not the file order, says which row is current: back to the first prompts
+    record(out, first)
+    data = write_report(out, resamples=200, plots=False).data
+    assert data.cell("baseline:m1", "transcript", "All").winning_rate == 0.0
+    assert data.ignored == 4
 
 
 def test_no_results_is_a_clear_error(tmp_path):

@@ -11,7 +11,7 @@ from dnia.eval.results import (
     ResultsFile,
     identity_key,
     identity_slug,
-    latest_rows,
+    item_sha256,
     read_results,
     read_rows,
     results_path,
@@ -103,12 +103,18 @@ def test_a_second_writer_is_refused(tmp_path):
         pass
 
 
-def test_latest_rows_keep_the_last_per_scorer_mode_clip():
-    rows = [row("LU_001", h="a", pick=0), row("LU_002"), row("LU_001", h="b", pick=3)]
-    latest = latest_rows(rows)
-    assert [(r["clip_id"], r["pick"]) for r in latest] == [("LU_001", 3), ("LU_002", 0)]
-    other_mode = [*rows, row("LU_001", mode="reasoning")]
-    assert len(latest_rows(other_mode)) == 3
+def test_a_row_with_other_inputs_is_another_item(tmp_path):
+    """The label, rho* and reasoning are in a row's key: a changed one is appended, not skipped."""
+    path = tmp_path / "x.jsonl"
+    relabelled = dict(row("LU_001"), label=3)
+    other_star = dict(row("LU_001"), label_distribution=[0.2] * 5)
+    with ResultsFile(path) as f:
+        f.append([row("LU_001"), relabelled, other_star, dict(row("LU_001"), reasoning="r")])
+        f.append([dict(row("LU_001")), dict(relabelled)])  # already there: skipped
+    assert len(read_rows(path)) == 4
+    assert item_sha256(row("LU_001")) == item_sha256(dict(row("LU_001"), reasoning=None))
+    assert item_sha256(row("LU_001")) != item_sha256(row("LU_001", h="h1"))
+    assert item_sha256(row("LU_001")) == item_sha256(row("LU_001", pick=3))  # an output
 
 
 def test_non_finite_values_are_refused(tmp_path):

@@ -65,13 +65,14 @@ def test_always_x_baselines_give_the_papers_label_table(shared_dnia, tmp_path, l
 
 def test_a_finished_run_rerun_scores_nothing(shared_dnia, tmp_path):
     run_eval(shared_dnia, "baseline:random", "transcript,transcript+attack=rule", out=tmp_path)
-    before = (tmp_path / "results").iterdir().__next__().read_bytes()
+    (path,) = results_files(tmp_path)
+    before = path.read_bytes()
     again = run_eval(
         shared_dnia, "baseline:random", "transcript,transcript+attack=rule", out=tmp_path
     )
     assert again.scored == 0
     assert [m.cached for m in again.modes] == [500, 500]
-    assert next((tmp_path / "results").iterdir()).read_bytes() == before
+    assert path.read_bytes() == before
 
 
 def test_resume_after_a_torn_write(shared_dnia, tmp_path):

@@ -40,9 +40,16 @@ class PromptItem:
 
 
 class Scorer(ABC):
-    """Scores prompts by the next-token log-probabilities of A..E."""
+    """Scores prompts by the next-token log-probabilities of A..E.
+
+    ``scores_depend_on_item`` is true for a scorer whose answer depends on the
+    item's clip id and mode as well as on its prompt (``baseline:random``):
+    the runner then never copies its scores from one item to another with the
+    same prompt.
+    """
 
     spec: str = ""
+    scores_depend_on_item: bool = False
 
     @abstractmethod
     def identity(self) -> dict[str, Any]:

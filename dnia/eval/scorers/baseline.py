@@ -167,6 +167,7 @@ class BaselineScorer(Scorer):
             raise DniaError(f"baseline:{name}: floor must be in (0, 0.2), got {floor!r}")
         self.name = name
         self.spec = f"baseline:{name}"
+        self.scores_depend_on_item = name == "random"
         self.seed = seed
         self.floor = floor
         self._prior: list[int] | None = None

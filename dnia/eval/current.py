@@ -1,0 +1,237 @@
+"""Which results of an output folder are current: the run record ``DIR/results/current.json``.
+
+A results file keeps every row ever appended (it is also the cache), so it
+may hold rows scored against another label, rho*, prompt, or for clips the
+annotation no longer has.  The run record says which rows the report uses.
+After each mode of a run, :func:`record_mode` writes (atomically, under the
+lock ``current.json.lock``):
+
+* the run's clips with a fingerprint of each (:func:`clip_fingerprint`: the
+  annotation row's content and rho*), and this run becomes the folder's
+  latest run;
+* for the scorer and mode, the item of each clip (its
+  :func:`dnia.eval.results.item_sha256`), replacing what an earlier run of
+  the same scorer and mode recorded.
+
+**Current** (:func:`current_rows`) means: the clips of the folder's latest
+run, as that run read them.  A result is current when it is the item the
+latest run of its scorer and mode recorded for one of those clips, and that
+run saw the clip with the same fingerprint.  So a re-run on a cut
+annotation, with changed labels or another votes CSV makes the results of
+removed or changed clips (of every model and mode of the folder) not
+current; results of other models and modes on unchanged clips stay, so a
+folder can compare several models run one after the other.  The cue tables
+are not in the fingerprint: a cue mode's results stay current until that
+mode is run again (when a changed cue block changes its prompts).
+
+Folders written before the record existed have none; the report then says
+to re-run (which scores nothing already in the results and writes it).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import time
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dnia.errors import DniaError
+from dnia.eval.results import RESULTS_DIR, canonical_json, row_key
+
+RECORD_NAME = "current.json"
+#: The record's format number (a record of another number is refused, naming it).
+RECORD_FORMAT = 1
+
+
+def record_path(out_dir: str | Path) -> Path:
+    """Where the run record of ``out_dir`` is."""
+    return Path(out_dir) / RESULTS_DIR / RECORD_NAME
+
+
+def clip_fingerprint(record: Any, label_row: Mapping[str, Any]) -> str:
+    """What identifies a clip as a run read it: its annotation row and its rho*.
+
+    Parameters
+    ----------
+    record:
+        A :class:`dnia.sources.ClipRecord` (its ``content_sha256`` covers the
+        audio name, type, transcription, options and answer).
+    label_row:
+        Its row of :func:`dnia.tables.clip_rows` (``label_distribution`` and
+        ``label_source``).
+    """
+    text = canonical_json(
+        {
+            "content": record.content_sha256(),
+            "label_distribution": [float(x) for x in label_row["label_distribution"]],
+            "label_source": label_row["label_source"],
+        }
+    )
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """One run, as the record keeps it.
+
+    Attributes
+    ----------
+    run_id:
+        A unique name of the run.
+    clips:
+        The run's clips (annotation order) and their :func:`clip_fingerprint`.
+    root:
+        The DNIA root it read.
+    started:
+        When it started (UTC, ISO 8601).
+    """
+
+    run_id: str
+    clips: dict[str, str]
+    root: str = ""
+    started: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+
+    @classmethod
+    def new(cls, clips: Mapping[str, str], root: str | Path = "") -> RunInfo:
+        """A run with a fresh id."""
+        return cls(f"{time.time_ns():x}-{os.getpid()}", dict(clips), str(root))
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path.with_name(path.name + ".lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # short: held only to rewrite the record
+        yield
+    finally:
+        os.close(fd)
+
+
+def read_record(out_dir: str | Path) -> dict[str, Any] | None:
+    """The run record of ``out_dir``, or ``None`` when it has none.
+
+    Raises
+    ------
+    DniaError
+        When the record is unreadable, damaged or of another format.
+    """
+    path = record_path(out_dir)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DniaError(f"{path}: cannot read the run record ({exc})") from None
+    try:
+        data = json.loads(text)
+        if not isinstance(data, dict):
+            raise ValueError("not an object")
+        if data.get("format") != RECORD_FORMAT:
+            raise ValueError(f"format {data.get('format')!r}, expected {RECORD_FORMAT}")
+        for name in ("latest", "runs", "scorers"):
+            if name not in data:
+                raise ValueError(f"missing {name}")
+    except ValueError as exc:
+        raise DniaError(
+            f"{path}: not a valid run record ({exc}); move it away and re-run "
+            "'dnia eval' into this folder to write it again (nothing already scored is scored again)"
+        ) from None
+    return data
+
+
+def record_mode(
+    out_dir: str | Path,
+    run: RunInfo,
+    *,
+    scorer_key: str,
+    spec: str,
+    mode: str,
+    items: Mapping[str, str],
+) -> None:
+    """Record that ``run`` finished ``mode`` with scorer ``scorer_key``: ``items`` (clip -> item sha).
+
+    ``run`` becomes the folder's latest run; runs no longer referenced are dropped.
+    """
+    path = record_path(out_dir)
+    with _locked(path):
+        data = read_record(out_dir) or {
+            "format": RECORD_FORMAT,
+            "latest": None,
+            "runs": {},
+            "scorers": {},
+        }
+        data["runs"][run.run_id] = {"clips": run.clips, "root": run.root, "started": run.started}
+        data["latest"] = run.run_id
+        scorer = data["scorers"].setdefault(scorer_key, {"spec": spec, "modes": {}})
+        scorer["spec"] = spec
+        scorer["modes"][mode] = {"run": run.run_id, "items": dict(items)}
+        used = {m["run"] for s in data["scorers"].values() for m in s["modes"].values()}
+        data["runs"] = {k: v for k, v in data["runs"].items() if k in used}
+        from dnia.fsutil import atomic_write_text
+
+        text = json.dumps(data, ensure_ascii=False, separators=(",", ":"))
+        atomic_write_text(path, text + "\n")
+
+
+@dataclass(frozen=True)
+class CurrentRows:
+    """The current rows of a folder (see the module docstring) and what was left out.
+
+    Attributes
+    ----------
+    rows:
+        One row per scorer, mode and clip: scorers and modes in the order
+        they were first recorded, clips in the latest run's order.
+    ignored:
+        Rows of the results files that are not current (other clips, other
+        inputs, older items).
+    clips:
+        The latest run's clips.
+    """
+
+    rows: list[dict]
+    ignored: int
+    clips: list[str]
+
+
+def current_rows(out_dir: str | Path, rows: Iterable[Mapping[str, Any]]) -> CurrentRows:
+    """The rows of ``rows`` (read from ``out_dir``'s results) that are current.
+
+    Raises
+    ------
+    DniaError
+        When ``out_dir`` has results but no run record (an older folder, or
+        no run finished a mode): the message says to re-run.
+    """
+    index: dict[tuple[str, str, str, str], dict] = {}
+    for r in rows:
+        index[row_key(r)] = dict(r)
+    data = read_record(out_dir)
+    if data is None:
+        raise DniaError(
+            f"{record_path(out_dir)}: no run record, so which results are current is unknown "
+            "(a folder of an older dnia, or a run that finished no mode); re-run 'dnia eval "
+            f"ROOT --model SPEC --out {out_dir}' for each model: results already there are "
+            "not scored again"
+        )
+    latest = data["runs"].get(data["latest"], {}).get("clips", {})
+    chosen: list[dict] = []
+    for key, scorer in data["scorers"].items():
+        for mode, entry in scorer["modes"].items():
+            seen = data["runs"].get(entry["run"], {}).get("clips", {})
+            items = entry["items"]
+            for clip, fingerprint in latest.items():
+                if clip not in items or seen.get(clip) != fingerprint:
+                    continue
+                row = index.get((key, mode, clip, items[clip]))
+                if row is not None:
+                    chosen.append(row)
+    return CurrentRows(chosen, len(index) - len(chosen), list(latest))
