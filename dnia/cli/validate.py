@@ -21,7 +21,7 @@ from dnia.cli.common import handle_errors, jobs_option, root_argument
     "--manifest",
     "manifest_path",
     # Checked by validate_root: a missing or unreadable file is one line, exit 2.
-    type=click.Path(path_type=str),
+    type=click.Path(path_type=str, readable=False),
     help="Compare with this manifest instead of ROOT/data_manifest.csv "
     "(e.g. the release manifest, data_manifest.csv in the repository); "
     "a file that is missing or unreadable is a usage error (exit 2).",

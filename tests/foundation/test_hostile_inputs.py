@@ -21,7 +21,10 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -195,6 +198,36 @@ def test_validate_unreadable_manifest_is_a_usage_error(sample_copy: Path, tmp_pa
     code, out = _invoke("validate", sample_copy, "--manifest", folder, "--jobs", "1")
     assert code == 2, out
     assert len(out.strip().splitlines()) == 1 and str(folder) in out, out
+
+
+def test_validate_manifest_without_read_permission_is_a_usage_error(
+    sample_copy: Path, tmp_path: Path
+) -> None:
+    """A real process without the permission to read the file (as root: setpriv)."""
+    locked = tmp_path / "locked.csv"
+    locked.write_text("clip_id,audio_name\n", encoding="utf-8")
+    locked.chmod(0)
+    cmd = [
+        sys.executable,
+        "-m",
+        "dnia.cli",
+        "validate",
+        str(sample_copy),
+        "--manifest",
+        str(locked),
+    ]
+    if os.geteuid() == 0:
+        if shutil.which("setpriv") is None:
+            pytest.skip("running as root and setpriv is not installed to drop DAC override")
+        cmd = ["setpriv", "--bounding-set=-dac_override,-dac_read_search", "--", *cmd]
+    res = subprocess.run([*cmd, "-j", "1"], capture_output=True, text=True, timeout=120)
+    if res.returncode != 2 and "Operation not permitted" in res.stderr:
+        pytest.skip(f"setpriv cannot drop capabilities here: {res.stderr.strip()}")
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert res.stdout == ""
+    assert res.stderr.splitlines() == [
+        f"dnia: error: --manifest {locked}: cannot read (Permission denied)"
+    ], res.stderr
 
 
 # --------------------------------------------------------------------- MP3 named .wav
