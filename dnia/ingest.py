@@ -20,8 +20,25 @@ than :data:`DEFAULT_MAX_ENTRIES` entries, more than ``max_bytes`` (default
 ``max_ratio`` (default :data:`DEFAULT_MAX_RATIO`, for an entry or the whole
 archive once it holds more than :data:`RATIO_FLOOR_BYTES`); bytes are also
 counted while extracting, and an entry yielding more than it declared stops
-the run.  In a folder, symbolic links to files and folders are followed
-(their content is copied); special files are refused.
+the run.
+
+A folder is held to the same rules: a device file, FIFO or socket is refused,
+and so is every symbolic link by default, naming the link.  With
+``follow_links`` (``--follow-links``) a link whose target lies inside the
+folder is followed: a file's bytes are copied (the root holds a regular file,
+never a link), a folder is walked once (a link back to a folder already
+walked, a loop, is not walked again).  A link whose target lies outside the
+folder is always refused, naming the link and its target, and so is a broken
+link or a loop of links.  Each file is opened without following a link and
+must still be the file checked (device and inode), else the run stops.  (The
+SOURCE argument itself, and ``annotation=``, may be links: the user named
+them.)
+
+Modes are never widened: a copied file gets ``0o666 & ~umask`` narrowed to
+the mode of its source (the file in a folder, the link's target, the archive
+itself for its entries, the ``annotation=`` file), so a 0600 source gives a
+0600 (or narrower) copy.  The root folder and ``audio/`` get ``0o777 &
+~umask``, as ``mkdir`` gives.
 
 Only ``annotation.csv`` and audio files (``.wav .flac .ogg .aiff .aif``) are
 laid out; other entries (a README, ``__MACOSX/``, hidden files) are checked
@@ -40,17 +57,18 @@ removed after, together with a ``data_manifest.csv`` that described them.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import os
 import re
+import secrets
 import shutil
 import stat
 import sys
 import tarfile
-import tempfile
 import zipfile
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -74,6 +92,11 @@ DEFAULT_MAX_ENTRIES = 100_000
 
 TMP_PREFIX = ".dnia-ingest-"
 _COPY_BLOCK = 1 << 20
+#: Flags that make ``os.open`` refuse a symbolic link as the last component
+#: (0 where the platform has none) and keep binary data as is on Windows.
+_O_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_O_BINARY = getattr(os, "O_BINARY", 0)
+_O_NONBLOCK = getattr(os, "O_NONBLOCK", 0)
 
 
 class IngestError(DniaError):
@@ -97,7 +120,14 @@ class Entry:
     compressed:
         Compressed size in bytes (zip entries), else ``None``.
     ref:
-        What the source needs to open it (a ``ZipInfo``, a ``TarInfo``, a path).
+        What the source needs to open it (a ``ZipInfo``, a ``TarInfo``, a
+        :class:`_FileRef`).
+    mode:
+        The widest permission bits its copy may have (``0o666`` narrowed to
+        the source's mode); the umask narrows them further.
+    ident:
+        ``(st_dev, st_ino)`` of a folder's file (two names of one file, e.g. a
+        link and its target, are one clip), else ``None``.
     """
 
     name: str
@@ -106,6 +136,8 @@ class Entry:
     size: int
     compressed: int | None
     ref: Any = field(compare=False, repr=False)
+    mode: int = 0o666
+    ident: tuple[int, int] | None = None
 
     @property
     def path(self) -> str:
@@ -225,35 +257,107 @@ def _tar_entries(source: Path, tf: tarfile.TarFile) -> list[Entry]:
     return out
 
 
-def _folder_entries(source: Path) -> list[Entry]:
-    out = []
-    seen_dirs: set[tuple[int, int]] = set()
-    for dirpath, dirnames, filenames in os.walk(source, followlinks=True, onerror=None):
-        here = Path(dirpath)
+@dataclass(frozen=True)
+class _FileRef:
+    """A folder's file as checked: its real path (links resolved) and identity."""
+
+    path: Path
+    dev: int
+    ino: int
+
+
+def _refuse_entry(source: Path, rel: str, why: str) -> IngestError:
+    return IngestError(f"{source}: {rel!r} {why}; refused, nothing was written")
+
+
+def _follow(
+    source: Path, base: Path, rel: str, link: Path, follow_links: bool
+) -> tuple[Path, os.stat_result]:
+    """Where the link ``link`` (``rel`` in the source) leads, if it may be followed."""
+    try:
+        shown = os.readlink(link)
+    except OSError:
+        shown = "?"
+    try:
+        real = Path(os.path.realpath(link, strict=True))
+        st = os.stat(real)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            why = f"is a symbolic link loop (to {shown!r})"
+        elif exc.errno in (errno.ENOENT, errno.ENOTDIR):
+            why = f"is a broken symbolic link (to {shown!r})"
+        else:
+            why = f"is a symbolic link (to {shown!r}) that cannot be followed ({exc.strerror})"
+        raise _refuse_entry(source, rel, why) from None
+    if real != base and base not in real.parents:
+        raise _refuse_entry(
+            source,
+            rel,
+            f"is a symbolic link to {str(real)!r}, outside {source} (a link out of SOURCE is "
+            "never copied, even with --follow-links)",
+        )
+    if not follow_links:
+        raise _refuse_entry(
+            source,
+            rel,
+            f"is a symbolic link (to {shown!r}); pass --follow-links to copy links whose "
+            "target lies inside SOURCE",
+        )
+    return real, st
+
+
+def _folder_entries(source: Path, follow_links: bool = False) -> list[Entry]:
+    """Every file of the folder ``source``, checked (see the module docstring)."""
+    base = Path(os.path.realpath(source))
+    out: list[Entry] = []
+    walked: set[tuple[int, int]] = set()
+    stack: list[tuple[str, Path]] = [("", base)]  # (name in the source, real folder)
+    while stack:
+        rel_dir, real_dir = stack.pop()
         try:
-            st = here.stat()
-        except OSError:
-            continue
-        if (st.st_dev, st.st_ino) in seen_dirs:
-            dirnames[:] = []  # a symbolic link loop
-            continue
-        seen_dirs.add((st.st_dev, st.st_ino))
-        # Hidden files and folders (.git, .DS_Store) are neither checked nor laid out.
-        dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
-        for fname in sorted(f for f in filenames if not f.startswith(".")):
-            p = here / fname
-            rel = p.relative_to(source).as_posix()
+            st = os.stat(real_dir)
+            if (st.st_dev, st.st_ino) in walked:
+                continue  # reached again through a link (a loop, or a second name)
+            walked.add((st.st_dev, st.st_ino))
+            with os.scandir(real_dir) as it:
+                items = sorted(it, key=lambda d: d.name)
+        except OSError as exc:
+            raise _refuse_entry(
+                source, rel_dir or ".", f"cannot be listed ({exc.strerror or exc})"
+            ) from None
+        subdirs: list[tuple[str, Path]] = []
+        for d in items:
+            # Hidden files and folders (.git, .DS_Store) are neither checked nor laid out.
+            if d.name.startswith("."):
+                continue
+            rel = f"{rel_dir}/{d.name}" if rel_dir else d.name
+            path = Path(d.path)
             try:
-                st = p.stat()
+                st = d.stat(follow_symlinks=False)
             except OSError as exc:
-                what = "broken symbolic link" if p.is_symlink() else f"unreadable ({exc.strerror})"
-                raise IngestError(
-                    f"{source}: {rel!r} is a {what}; refused, nothing was written"
-                ) from None
-            if not stat.S_ISREG(st.st_mode):
+                raise _refuse_entry(source, rel, f"is unreadable ({exc.strerror})") from None
+            if stat.S_ISLNK(st.st_mode):
+                path, st = _follow(source, base, rel, path, follow_links)
+            if stat.S_ISDIR(st.st_mode):
+                subdirs.append((rel, path))
+            elif stat.S_ISREG(st.st_mode):
+                ref = _FileRef(path, st.st_dev, st.st_ino)
+                out.append(
+                    Entry(
+                        rel,
+                        tuple(rel.split("/")),
+                        False,
+                        st.st_size,
+                        None,
+                        ref,
+                        mode=stat.S_IMODE(st.st_mode) & 0o666,
+                        ident=(st.st_dev, st.st_ino),
+                    )
+                )
+            else:
                 kind = next((k for t, k in _ZIP_MODE_KINDS if t(st.st_mode)), "special file")
-                raise IngestError(f"{source}: {rel!r} is a {kind}; refused, nothing was written")
-            out.append(Entry(rel, tuple(rel.split("/")), False, st.st_size, None, p))
+                raise _refuse_entry(source, rel, f"is a {kind}")
+        stack.extend(reversed(subdirs))  # walked in name order, depth first
     return out
 
 
@@ -341,13 +445,13 @@ def _check_sizes(
 class _Source:
     """An opened source: its checked entries and a way to read one."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, follow_links: bool = False) -> None:
         self.path = path
         self._zip: zipfile.ZipFile | None = None
         self._tar: tarfile.TarFile | None = None
         if path.is_dir():
             self.kind = "folder"
-            self.entries = _folder_entries(path)
+            self.entries = _folder_entries(path, follow_links)
             self.bytes = 0
             return
         try:
@@ -355,17 +459,21 @@ class _Source:
                 magic = fh.read(4)
         except OSError as exc:
             raise IngestError(f"{path}: cannot read ({exc.strerror or exc})") from None
-        self.bytes = path.stat().st_size
+        st = path.stat()
+        self.bytes = st.st_size
+        # An archive's entries are as private as the archive: never wider than its mode.
+        mode = stat.S_IMODE(st.st_mode) & 0o666
         try:
             if magic[:2] == b"PK":
                 self.kind = "zip"
                 self._zip = zipfile.ZipFile(path)
-                self.entries = _zip_entries(path, self._zip)
+                entries = _zip_entries(path, self._zip)
             else:
                 self.kind = "tar"
                 # Open for the life of this object; close() closes it.
                 self._tar = tarfile.open(path, "r:*")  # noqa: SIM115
-                self.entries = _tar_entries(path, self._tar)
+                entries = _tar_entries(path, self._tar)
+            self.entries = [dataclasses.replace(e, mode=mode) for e in entries]
         except IngestError:
             self.close()
             raise
@@ -391,7 +499,26 @@ class _Source:
             with fh:
                 yield fh
         else:
-            with Path(entry.ref).open("rb") as fh:
+            ref: _FileRef = entry.ref
+            changed = IngestError(
+                f"{self.path}: {entry.name!r} changed since it was checked (it is no longer "
+                "the file checked); refused, nothing was written"
+            )
+            try:
+                fd = os.open(ref.path, os.O_RDONLY | _O_NOFOLLOW | _O_NONBLOCK | _O_BINARY)
+            except OSError as exc:
+                if exc.errno == errno.ELOOP:  # replaced by a link since it was checked
+                    raise changed from None
+                raise
+            try:
+                st = os.fstat(fd)
+                if not stat.S_ISREG(st.st_mode) or (st.st_dev, st.st_ino) != (ref.dev, ref.ino):
+                    raise changed
+                fh = os.fdopen(fd, "rb")
+            except BaseException:
+                os.close(fd)
+                raise
+            with fh:
                 yield fh
 
     def close(self) -> None:
@@ -413,10 +540,23 @@ class _Plan:
     notes: list[str]
 
 
+def _one_per_file(entries: Iterable[Entry]) -> list[Entry]:
+    """``entries`` less those that name a file already named (a folder's link and its target)."""
+    out: list[Entry] = []
+    seen: set[tuple[int, int]] = set()
+    for e in entries:
+        if e.ident is not None:
+            if e.ident in seen:
+                continue
+            seen.add(e.ident)
+        out.append(e)
+    return out
+
+
 def _plan(src: _Source, annotation: Path | None) -> _Plan:
     files = [e for e in src.entries if not e.is_dir]
     usable = [e for e in files if not _skipped(e)]
-    candidates = [e for e in usable if e.basename.casefold() == ANNOTATION]
+    candidates = _one_per_file(e for e in usable if e.basename.casefold() == ANNOTATION)
     notes = []
     chosen: Entry | Path
     if annotation is not None:
@@ -442,6 +582,8 @@ def _plan(src: _Source, annotation: Path | None) -> _Plan:
         if Path(e.basename).suffix.lower() not in AUDIO_EXTENSIONS:
             continue
         key = e.basename.casefold()
+        if key in by_name and e.ident is not None and e.ident == by_name[key].ident:
+            continue  # one file under two names (a link and its target): one clip
         if key in by_name:
             raise IngestError(
                 f"{src.path}: two audio files named {e.basename}: {by_name[key].name} and "
@@ -458,9 +600,11 @@ def _plan(src: _Source, annotation: Path | None) -> _Plan:
 # --- writing ---------------------------------------------------------------------------------
 
 
-def _copy(fin: BinaryIO, dst: Path, declared: int, what: str) -> int:
+def _copy(fin: BinaryIO, dst: Path, declared: int, what: str, mode: int = 0o666) -> int:
+    """Copy ``declared`` bytes to a new file ``dst`` of mode ``mode & ~umask``."""
     n = 0
-    with dst.open("wb") as out:
+    fd = os.open(dst, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | _O_NOFOLLOW | _O_BINARY, mode)
+    with os.fdopen(fd, "wb") as out:
         while block := fin.read(_COPY_BLOCK):
             n += len(block)
             if n > declared:
@@ -491,6 +635,31 @@ def _free_bytes(folder: Path) -> int | None:
         return None
 
 
+def _make_stage(parent: Path, prefix: str) -> Path:
+    """A new folder ``parent/prefix<random>`` of mode ``0o777 & ~umask``.
+
+    (:func:`tempfile.mkdtemp` makes 0700, which the root would keep.)
+    """
+    for _ in range(100):
+        path = parent / f"{prefix}{secrets.token_hex(4)}"
+        try:
+            os.mkdir(path, 0o777)
+        except FileExistsError:
+            continue
+        return path
+    raise FileExistsError(errno.EEXIST, "no unused temporary name", str(parent))
+
+
+def _missing_parents(folder: Path) -> list[Path]:
+    """``folder`` and its ancestors that do not exist yet, deepest first."""
+    missing = []
+    p = folder
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    return missing
+
+
 def _clean_leftovers(folder: Path, prefix: str) -> None:
     if folder.is_dir():
         for p in folder.glob(prefix + "*"):
@@ -507,6 +676,7 @@ def ingest(
     max_bytes: int = DEFAULT_MAX_BYTES,
     max_ratio: float = DEFAULT_MAX_RATIO,
     max_entries: int = DEFAULT_MAX_ENTRIES,
+    follow_links: bool = False,
     show_progress: bool | None = None,
 ) -> IngestResult:
     """Lay out the root ``to`` from ``source`` (see the module docstring for every rule).
@@ -528,6 +698,11 @@ def ingest(
         The highest compression ratio accepted (uncompressed / compressed).
     max_entries:
         The most entries an archive may hold.
+    follow_links:
+        In a folder, follow symbolic links whose target lies inside it (their
+        bytes are copied).  Without it every link is refused; a link out of
+        the folder, a broken link and a loop are refused always.  Archives
+        refuse links whatever this says.
     show_progress:
         A tqdm bar on stderr; default only when stderr is a terminal.
 
@@ -563,7 +738,7 @@ def ingest(
             "choose another ROOT"
         )
 
-    src = _Source(source)
+    src = _Source(source, follow_links=follow_links)
     try:
         _check_names(source, src.entries)
         _check_sizes(source, src.kind, src.entries, src.bytes, max_bytes, max_ratio, max_entries)
@@ -572,11 +747,13 @@ def ingest(
         exists = to.is_dir()
         stage_parent = to if exists else to.parent
         prefix = TMP_PREFIX if exists else f"{TMP_PREFIX}{to.name}-"
+        created = _missing_parents(stage_parent)
         try:
             stage_parent.mkdir(parents=True, exist_ok=True)
             _clean_leftovers(stage_parent, prefix)
-            stage = Path(tempfile.mkdtemp(prefix=prefix, dir=stage_parent))
+            stage = _make_stage(stage_parent, prefix)
         except OSError as exc:
+            _remove_empty(created)
             raise IngestError(
                 f"{stage_parent}: not writable ({exc.strerror or exc}); choose another ROOT"
             ) from None
@@ -595,7 +772,14 @@ def ingest(
                 annotation_from = f"{source.name}:{plan.annotation.name}"
             else:
                 with plan.annotation.open("rb") as fin:
-                    _copy(fin, stage / ANNOTATION, plan.annotation.stat().st_size, str(ann_path))
+                    st = os.fstat(fin.fileno())
+                    _copy(
+                        fin,
+                        stage / ANNOTATION,
+                        st.st_size,
+                        str(ann_path),
+                        stat.S_IMODE(st.st_mode) & 0o666,
+                    )
                 annotation_from = str(plan.annotation)
             if show_progress is None:
                 show_progress = sys.stderr.isatty()
@@ -609,6 +793,7 @@ def ingest(
             replaced = _commit(stage, to, exists)
         except BaseException:
             shutil.rmtree(stage, ignore_errors=True)
+            _remove_empty(created)
             raise
     finally:
         src.close()
@@ -623,11 +808,18 @@ def ingest(
     )
 
 
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove the folders this run created (deepest first) where they are still empty."""
+    for p in folders:
+        with contextlib.suppress(OSError):
+            p.rmdir()
+
+
 def _extract(src: _Source, e: Entry, dst: Path) -> None:
     what = f"{src.path}: entry {e.name!r}"
     try:
         with src.open(e) as fin:
-            _copy(fin, dst, e.size, what)
+            _copy(fin, dst, e.size, what, e.mode)
     except IngestError:
         raise
     except OSError as exc:

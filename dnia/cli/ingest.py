@@ -95,6 +95,13 @@ def print_outcome(
     show_default=True,
     help="Refuse an archive (or an entry over 4 MiB) compressed more than this ratio.",
 )
+@click.option(
+    "--follow-links",
+    is_flag=True,
+    help="For a folder SOURCE: copy the bytes of a symbolic link whose target lies inside "
+    "SOURCE (a linked folder is walked once).  Without it every link is refused; a link "
+    "out of SOURCE, a broken link or a loop is refused always, and archives' links too.",
+)
 @click.option("--strict", is_flag=True, help="Exit 1 when the validation finds errors.")
 @jobs_option
 @handle_errors
@@ -105,6 +112,7 @@ def ingest(
     force: bool,
     max_bytes: int,
     max_ratio: float,
+    follow_links: bool,
     strict: bool,
     jobs: int,
 ) -> None:
@@ -122,8 +130,12 @@ def ingest(
     refused, naming the entry, for absolute paths, '..', symbolic or hard
     links, device files, FIFOs, encrypted entries, and names that repeat
     (also differing only in case); and as a zip bomb beyond --max-bytes or
-    --max-ratio.  The root is assembled in a temporary folder and renamed
-    into place, so a failure leaves nothing half-written.
+    --max-ratio.  A folder's symbolic links are refused too, unless
+    --follow-links and the link's target lies inside SOURCE; one leading out
+    of SOURCE is refused always, naming the link and its target.  Copies are
+    never more readable than their source (the umask applies too), and the
+    root gets the umask's mode.  The root is assembled in a temporary folder
+    and renamed into place, so a failure leaves nothing half-written.
 
     Exit 0 when the root was laid out (validation findings are printed;
     --strict makes errors exit 1), 2 when SOURCE is refused or unreadable.
@@ -139,6 +151,7 @@ def ingest(
         force=force,
         max_bytes=max_bytes,
         max_ratio=max_ratio,
+        follow_links=follow_links,
     )
     click.echo(f"root        {root}" + (" (annotation.csv and audio/ replaced)" * result.replaced))
     click.echo(f"annotation  from {result.annotation_from}")

@@ -90,7 +90,25 @@ def test_the_real_early_release_folder(early_release, out):
     assert len(missing) == 3 and report.summary["layout"] == "early"
 
 
-def test_folder_symlinks_are_followed_and_copied(tmp_path, out, annotation_bytes):
+def test_folder_symlinks_inside_are_followed_only_when_asked(tmp_path, out, annotation_bytes):
+    src = tmp_path / "src"
+    store = src / "store"
+    store.mkdir(parents=True)
+    for name, data in clips(NAMES).items():
+        (store / name).write_bytes(data)
+    (src / "annotation.csv").write_bytes(annotation_bytes)
+    (src / "audio").symlink_to(store, target_is_directory=True)
+    (src / "loop").symlink_to(src, target_is_directory=True)  # a cycle must not hang
+    with pytest.raises(IngestError, match=r"'audio' is a symbolic link \(to "):
+        ingest(src, out)
+    assert not out.parent.exists()
+    ingest(src, out, follow_links=True)
+    for n in NAMES:
+        p = out / "audio" / n
+        assert not p.is_symlink() and p.read_bytes() == (store / n).read_bytes()
+
+
+def test_folder_symlinks_out_of_the_source_are_refused(tmp_path, out, annotation_bytes):
     store = tmp_path / "store"
     store.mkdir()
     for name, data in clips(NAMES).items():
@@ -99,11 +117,14 @@ def test_folder_symlinks_are_followed_and_copied(tmp_path, out, annotation_bytes
     src.mkdir()
     (src / "annotation.csv").write_bytes(annotation_bytes)
     (src / "audio").symlink_to(store, target_is_directory=True)
-    (src / "loop").symlink_to(src, target_is_directory=True)  # a cycle must not hang
-    ingest(src, out)
-    for n in NAMES:
-        p = out / "audio" / n
-        assert not p.is_symlink() and p.read_bytes() == (store / n).read_bytes()
+    for follow in (False, True):
+        with pytest.raises(IngestError) as err:
+            ingest(src, out, follow_links=follow)
+        assert str(err.value) == (
+            f"{src}: 'audio' is a symbolic link to {str(store)!r}, outside {src} (a link out "
+            "of SOURCE is never copied, even with --follow-links); refused, nothing was written"
+        )
+        assert not out.parent.exists()
 
 
 def test_annotation_given_separately(tmp_path, out, annotation_bytes):
