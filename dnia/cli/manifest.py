@@ -12,7 +12,7 @@ from dnia.cli.common import handle_errors, jobs_option, root_argument
 @click.option(
     "--out",
     type=click.Path(dir_okay=False),
-    help="Write here instead of ROOT/data_manifest.csv.",
+    help="Write here instead of ROOT/data_manifest.csv (never over another file ROOT holds).",
 )
 @jobs_option
 @handle_errors
@@ -26,12 +26,16 @@ def manifest(root: str, out: str | None, jobs: int) -> None:
     annotation and the audio; changes nothing else.
     """
     from dnia import manifest as m
+    from dnia.lock import lock_if_inside
+    from dnia.outputs import check_output
     from dnia.root import open_root
 
     r = open_root(root)
-    records = r.records()
-    rows = m.build(r, records, jobs=jobs)
     target = out or r.manifest_path
-    m.write(target, rows)
+    check_output(target, option="--out", roots=[r.path], allowed=[r.manifest_path])
+    with lock_if_inside(target, [r.path], "manifest"):
+        records = r.records()
+        rows = m.build(r, records, jobs=jobs)
+        m.write(target, rows)
     present = sum(1 for row in rows if row.sha256)
     click.echo(f"wrote {target}: {len(rows)} clips, {present} with audio")

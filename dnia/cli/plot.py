@@ -16,7 +16,7 @@ from dnia.cli.common import handle_errors, root_argument
     "output",
     required=True,
     type=click.Path(dir_okay=False, writable=True),
-    help="The PNG file to write.",
+    help="The PNG file to write (never over a file ROOT holds).",
 )
 @click.option("--dpi", type=click.IntRange(min=30, max=600), default=120, show_default=True)
 @handle_errors
@@ -35,6 +35,8 @@ def plot(root: str, clip_id: str, output: str, dpi: int) -> None:
     tables are stale for the clip's audio.
     """
     from dnia.cues.plot import plot_root_clip
+    from dnia.outputs import check_output
 
+    check_output(output, option="-o", roots=[root])
     path = plot_root_clip(root, clip_id, output, dpi=dpi)
     click.echo(f"wrote {path}")

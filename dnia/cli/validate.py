@@ -15,7 +15,8 @@ from dnia.cli.common import handle_errors, jobs_option, root_argument
     "--json",
     "json_path",
     type=click.Path(dir_okay=False, writable=True),
-    help="Also write the full report as JSON to this file.",
+    help="Also write the full report as JSON to this file (never over a file ROOT holds "
+    "or the --manifest).",
 )
 @click.option(
     "--manifest",
@@ -52,8 +53,11 @@ def validate(
     Exit 0 when clean (warnings allowed unless --strict), 1 when the data
     fails a check, 2 for a usage error or an unreadable root.
     """
+    from dnia.outputs import check_output
     from dnia.validate import render_summary, validate_root
 
+    if json_path:
+        check_output(json_path, option="--json", roots=[root], reads=[manifest_path])
     report = validate_root(root, manifest=manifest_path, strict=strict, jobs=jobs)
     click.echo(report.render(limit=limit))
     click.echo("")

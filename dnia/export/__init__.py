@@ -10,7 +10,7 @@
 
 Every format reads the tables :func:`dnia.loader.build_config` builds (the
 ones ``load_dataset`` returns) and writes its folder atomically
-(:mod:`dnia.export.common`).
+(:mod:`dnia.export.common`), never over anything the root holds.
 """
 
 from __future__ import annotations
@@ -40,4 +40,8 @@ def export(root: str | os.PathLike, fmt: str, out: str | os.PathLike, **options:
     if fmt not in FORMATS:
         raise DniaError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
     module, func = FORMATS[fmt]
-    return getattr(importlib.import_module(module), func)(root, out, **options)
+    from dnia.lock import lock_if_inside
+
+    # An export into a new folder inside the root writes into the root: hold its lock.
+    with lock_if_inside(out, [root], f"export --format {fmt}"):
+        return getattr(importlib.import_module(module), func)(root, out, **options)

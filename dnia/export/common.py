@@ -2,9 +2,10 @@
 
 An export is written into a temporary folder beside ``--out`` and renamed
 into place when complete, so an interrupted export leaves either nothing or
-the whole folder (DESIGN.md section 5).  An existing non-empty ``--out`` is
-replaced only with ``force``; the DNIA root itself (or a folder holding it)
-is never a valid ``--out``.
+the whole folder.  An existing non-empty ``--out`` is replaced only with
+``force`` and only when an earlier export wrote it (it holds the marker
+``.dnia-output.json``); the root, a folder holding it, and anything the
+root holds are never a valid ``--out`` (:mod:`dnia.outputs`).
 """
 
 from __future__ import annotations
@@ -20,34 +21,39 @@ from typing import Any
 
 import pyarrow as pa
 
-from dnia.errors import DniaError
 from dnia.fsutil import fsync_dir
+from dnia.outputs import check_output, check_replaceable, write_marker
 
 #: Prefix of the temporary folders an export stages its output in.
 STAGE_PREFIX = ".dnia-tmp-export-"
 
 
-def check_out(out: str | os.PathLike, root: str | os.PathLike, *, force: bool) -> Path:
+#: The command name in the marker of an export folder.
+MARKER_COMMAND = "export"
+
+
+def check_out(
+    out: str | os.PathLike,
+    root: str | os.PathLike,
+    *,
+    force: bool,
+    reads: Sequence[str | os.PathLike | None] = (),
+) -> Path:
     """Check that ``out`` may receive an export of ``root``; return it resolved.
+
+    ``out`` may not be, hold or lie inside the root's annotation, audio,
+    derived tables, originals, votes or manifest, nor any file in ``reads``
+    (a votes CSV); a new folder inside the root elsewhere is fine.  A
+    non-empty ``out`` is replaced only with ``force``, and only when an
+    earlier export wrote it (its marker, :data:`dnia.outputs.MARKER`).
 
     Raises
     ------
     DniaError
-        ``out`` is a file, is the root or holds it, or is a non-empty folder
-        and ``force`` is not set.
+        (:class:`~dnia.outputs.OutputRefused`) naming the path and why.
     """
-    out_p = Path(out).expanduser().resolve()
-    root_p = Path(root).expanduser().resolve()
-    if out_p.exists() and not out_p.is_dir():
-        raise DniaError(f"{out_p}: exists and is not a folder; expected a folder for the export")
-    if out_p == root_p or out_p in root_p.parents:
-        raise DniaError(
-            f"{out_p}: is the DNIA root or holds it; choose an --out folder outside {root_p}"
-        )
-    if out_p.is_dir() and any(out_p.iterdir()) and not force:
-        raise DniaError(
-            f"{out_p}: exists and is not empty; choose another --out or pass --force to replace it"
-        )
+    out_p = check_output(out, option="--out", roots=[root], reads=reads)
+    check_replaceable(out_p, option="--out", command=MARKER_COMMAND, force=force)
     return out_p
 
 
@@ -60,11 +66,22 @@ def staged_folder(out: Path) -> Iterator[Path]:
     """
     out = Path(out)
     parent = out.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{out.name}.", dir=parent))
     try:
-        yield tmp
-        _fsync_tree(tmp)
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{out.name}.", dir=parent))
+    except OSError as exc:  # name the folder asked for, not the temporary one
+        raise OSError(exc.errno, exc.strerror, str(out)) from None
+    try:
+        # mkdtemp makes 0700; the export gets the mode a plain mkdir would.
+        os.chmod(tmp, 0o777 & ~_umask())
+        try:
+            yield tmp
+            write_marker(tmp, MARKER_COMMAND)
+            _fsync_tree(tmp)
+        except OSError as exc:
+            if exc.filename is None:  # pyarrow and write() name no file: name the export
+                raise OSError(exc.errno, exc.strerror, str(out)) from exc
+            raise
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}old-{out.name}.", dir=parent))
             os.rmdir(old)
@@ -77,6 +94,12 @@ def staged_folder(out: Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _fsync_tree(folder: Path) -> None:

@@ -101,7 +101,7 @@ def export_csv(
     from dnia.root import open_root
 
     rootp = Path(open_root(root).path).resolve()
-    outp = check_out(out, rootp, force=force)
+    outp = check_out(out, rootp, force=force, reads=[votes_path])
     names = ["clips", *derived_available(rootp)]
     built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
     result = ExportResult(out=outp, format="csv")

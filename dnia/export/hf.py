@@ -87,7 +87,7 @@ def export_hf(
     from dnia.root import open_root
 
     rootp = Path(open_root(root).path).resolve()
-    outp = check_out(out, rootp, force=force)
+    outp = check_out(out, rootp, force=force, reads=[votes_path])
     names = ["clips", *derived_available(rootp)]
     if prompts_available():
         names.append("prompts")

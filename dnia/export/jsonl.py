@@ -110,7 +110,7 @@ def export_jsonl(
     if audio not in AUDIO_MODES:
         raise DniaError(f"--audio {audio!r}: expected one of {', '.join(AUDIO_MODES)}")
     rootp = Path(open_root(root).path).resolve()
-    outp = check_out(out, rootp, force=force)
+    outp = check_out(out, rootp, force=force, reads=[votes_path])
     built = load_built(rootp, ["clips"], votes_path=votes_path, jobs=jobs)["clips"]
     clips = concat_splits(built)
     rows = records(rootp, clips, audio)

@@ -86,7 +86,7 @@ def export_lhotse(
     from dnia.root import Root, open_root
 
     rootp = Path(open_root(root).path).resolve()
-    outp = check_out(out, rootp, force=force)
+    outp = check_out(out, rootp, force=force, reads=[votes_path])
     names = ["clips"] + (["words"] if "words" in derived_available(rootp) else [])
     built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
     result = ExportResult(out=outp, format="lhotse", notes=[t for _, t in built["clips"].messages])

@@ -164,7 +164,7 @@ def export_lmeval(
     from dnia.root import open_root
 
     rootp = Path(open_root(root).path).resolve()
-    outp = check_out(out, rootp, force=force)
+    outp = check_out(out, rootp, force=force, reads=[votes_path])
     built = load_built(rootp, ["prompts"], votes_path=votes_path, prompt_modes=modes, jobs=jobs)[
         "prompts"
     ]
