@@ -9,8 +9,10 @@ fsynced afterwards so the rename itself survives a power cut.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,6 +31,20 @@ def _read_umask() -> int:
 
 #: The process umask, read once at import (os.umask can only be read by setting it).
 _UMASK = _read_umask()
+
+#: Errors of writing that a user fixes (space, quota, permissions, a read-only mount).
+WRITE_ERRNOS = frozenset(
+    {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG, errno.EIO}
+)
+
+
+def name_write_error(exc: OSError, path: str | os.PathLike) -> OSError:
+    """``exc`` with ``filename`` set to ``path`` where the OS gave none (``write()`` gives none)."""
+    if exc.filename is None and exc.errno in WRITE_ERRNOS:
+        named = OSError(exc.errno, exc.strerror, str(path))
+        named.__cause__ = exc
+        return named
+    return exc
 
 
 def fsync_dir(path: str | Path) -> None:
@@ -56,8 +72,13 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs) -> Iterator[IO]:
     if mode not in ("wb", "w"):
         raise ValueError(f"atomic_open supports modes 'wb' and 'w', not {mode!r}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    except OSError as exc:
+        if exc.errno in WRITE_ERRNOS:  # name the file asked for, not the temporary one
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+        raise
     if mode == "w":
         kwargs.setdefault("encoding", "utf-8")
         kwargs.setdefault("newline", "")
@@ -74,6 +95,13 @@ def atomic_open(path: str | Path, mode: str = "wb", **kwargs) -> Iterator[IO]:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        named = name_write_error(exc, path)
+        if named is exc:
+            raise
+        raise named from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -122,3 +150,46 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
         while block := fh.read(chunk):
             h.update(block)
     return h.hexdigest()
+
+
+class NotARegularFile(OSError):
+    """A path names a FIFO, socket, device or folder where a regular file was expected."""
+
+
+def _kind(mode: int) -> str:
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    return "not a regular file"
+
+
+def read_regular(path: str | os.PathLike) -> bytes:
+    """The bytes of ``path``, refusing anything but a regular file without blocking on it.
+
+    The file is opened with ``O_NONBLOCK`` and checked with ``fstat`` before
+    a byte is read, so a FIFO named like a clip cannot hang the caller.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``path`` does not exist.
+    NotARegularFile
+        When it is a FIFO, socket, device or folder (``strerror`` says which).
+    """
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise NotARegularFile(
+                errno.EINVAL, f"{_kind(st.st_mode)}, not an audio file", str(path)
+            )
+        os.set_blocking(fd, True)
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            return fh.read()
+    finally:
+        os.close(fd)

@@ -7,16 +7,85 @@ tracebacks simple and costs no start-up; ``jobs=0`` means one per CPU core.
 
 from __future__ import annotations
 
+import ctypes
+import multiprocessing
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from typing import TypeVar
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, TypeVar
 
 from tqdm import tqdm
 
+from dnia.errors import DniaError
+
 T = TypeVar("T")
 R = TypeVar("R")
+
+
+class WorkerDied(DniaError):
+    """A worker process died (the OOM killer, a signal); names the item it was working on."""
+
+
+#: In a worker: the shared array where item ``i``'s slot holds the pid working on it,
+#: then -1 once its result is on the way back.
+_STATE: Any = None
+#: In a worker: the function and the items (set by the initializer).
+_FN: Any = None
+_ITEMS: Any = None
+
+
+def _init_worker(parent_pid: int, state: Any, fn: Callable, items: Sequence) -> None:
+    global _STATE, _FN, _ITEMS
+    _STATE, _FN, _ITEMS = state, fn, items
+    _die_with_parent(parent_pid)
+
+
+def _run_index(i: int) -> Any:
+    _STATE[i] = os.getpid()
+    result = _FN(_ITEMS[i])
+    _STATE[i] = -1
+    return result
+
+
+def _signal_name(code: int | None) -> str:
+    if code is None or code >= 0:
+        return f"exit status {code}"
+    try:
+        return f"signal {signal.Signals(-code).name}"
+    except ValueError:
+        return f"signal {-code}"
+
+
+def _died(
+    pool: ProcessPoolExecutor, state: Any, items: Sequence, done: int, label: Callable[[Any], str]
+) -> WorkerDied:
+    """Which item a dead worker held, from the pids the workers wrote and their exit codes."""
+    exits: dict[int, int | None] = {}
+    for p in list(getattr(pool, "_processes", {}).values()):
+        p.join(timeout=1)
+        exits[p.pid] = p.exitcode
+    running = [(i, state[i]) for i in range(done, len(items)) if state[i] > 0]
+    # Workers the pool itself stopped after the death end with SIGTERM; the dead one did not.
+    culprits = [(i, pid) for i, pid in running if exits.get(pid) != -signal.SIGTERM]
+    if len(culprits) == 1:
+        i, pid = culprits[0]
+        how = _signal_name(exits.get(pid))
+        where = f"the worker working on {label(items[i])} died ({how}"
+    elif running:
+        where = (
+            "a worker died while these were in progress: "
+            + ", ".join(label(items[i]) for i, _ in running)
+            + " ("
+        )
+    else:
+        where = "a worker process died ("
+    return WorkerDied(
+        f"{where}; out of memory? try fewer --jobs); the {done} items before it are done, "
+        "and running the same command again finishes the rest"
+    )
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -68,20 +137,40 @@ def map_ordered(
     jobs: int | None = 1,
     desc: str = "clips",
     show_progress: bool | None = None,
+    label: Callable[[T], str] | None = None,
 ) -> Iterator[R]:
     """Yield ``fn(item)`` for each item, in order, using ``jobs`` processes.
 
     ``fn`` must be a module-level function (it is pickled to the workers).
     Results are yielded as soon as they are ready in order, so a caller can
     write each one out (and resume later) without waiting for the rest.
+
+    Raises
+    ------
+    WorkerDied
+        When a worker process dies (killed by the OOM killer or a signal):
+        the message names the item it was working on (``label(item)``,
+        default ``str(item)``); every result before it has been yielded.
     """
     n = resolve_jobs(jobs)
     if n == 1 or len(items) <= 1:
         yield from progress(map(fn, items), total=len(items), desc=desc, enabled=show_progress)
         return
+    name = label or str
     chunk = max(1, min(8, len(items) // (n * 4) or 1))
+    ctx = multiprocessing.get_context()
+    state = ctx.Array(ctypes.c_long, len(items), lock=False)
+    done = 0
     with ProcessPoolExecutor(
-        max_workers=min(n, len(items)), initializer=_die_with_parent, initargs=(os.getpid(),)
+        max_workers=min(n, len(items)),
+        mp_context=ctx,
+        initializer=_init_worker,
+        initargs=(os.getpid(), state, fn, items),
     ) as pool:
-        results = pool.map(fn, items, chunksize=chunk)
-        yield from progress(results, total=len(items), desc=desc, enabled=show_progress)
+        results = pool.map(_run_index, range(len(items)), chunksize=chunk)
+        try:
+            for result in progress(results, total=len(items), desc=desc, enabled=show_progress):
+                done += 1
+                yield result
+        except BrokenProcessPool:
+            raise _died(pool, state, items, done, name) from None

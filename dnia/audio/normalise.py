@@ -12,8 +12,11 @@ written, crash-safely, by :mod:`dnia.audio.normalise_files`.
     a complete new root: ``audio/``, ``annotation.csv`` (the same bytes),
     a fresh ``data_manifest.csv`` and ``normalise_audit.csv`` (one row per
     file: peak before, gain, peak after, clipped samples, action).  ROOT is
-    only read.  A folder that is not empty must hold the same annotation (an
-    earlier, perhaps interrupted, run); a re-run rewrites only what differs.
+    only read.  A folder that is not empty must be an earlier (perhaps
+    interrupted) ``--out`` run from this same ROOT, recognised by the marker
+    ``.dnia-output.json`` that run left in it, never by its contents; a
+    re-run rewrites only what differs.  The output may not be, hold or lie
+    inside anything ROOT holds.
 ``in_place=True``
     each clip in ``ROOT/audio`` is replaced atomically; the original is kept
     first in ``ROOT/.originals/audio/`` (and a ``data_manifest.csv`` ROOT
@@ -21,11 +24,13 @@ written, crash-safely, by :mod:`dnia.audio.normalise_files`.
     manifest and the audit are written to ROOT.
 
 Re-running after a kill finishes the job and gives the same audio bytes as
-an uninterrupted run; two runs must not write to the same root at once.
+an uninterrupted run.  The root written (ROOT in place, OUT otherwise) is
+locked for the run (:mod:`dnia.lock`): a second run on it stops at once.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import errno
 import io
@@ -33,7 +38,7 @@ import math
 import os
 import stat
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -59,6 +64,8 @@ from dnia.audio.normalise_files import (
 from dnia.errors import DniaError, RootError
 from dnia.findings import Report
 from dnia.fsutil import TMP_PREFIX, atomic_copy, atomic_write_text, clean_temporaries
+from dnia.lock import LOCK_NAME, root_lock
+from dnia.outputs import MARKER, OutputRefused, check_output, read_marker, write_marker
 from dnia.parallel import map_ordered
 from dnia.root import Root, open_root
 from dnia.sources import ClipRecord
@@ -124,14 +131,49 @@ class NormaliseRun:
         return {a: c.get(a, 0) for a in ACTIONS}
 
 
-def render_audit(results: Sequence[ClipResult]) -> str:
-    """The audit CSV (LF line ends, :data:`AUDIT_COLUMNS`)."""
+def render_audit(
+    results: Sequence[ClipResult], earlier: Mapping[str, list[str]] | None = None
+) -> str:
+    """The audit CSV (LF line ends, :data:`AUDIT_COLUMNS`).
+
+    ``earlier`` maps ``audio_name`` to the row an earlier run wrote.  A file
+    this run left alone (not written, ``unchanged``) that is still the file
+    the earlier row describes (same ``sha256_after`` and peak kind) keeps
+    that row: the audit says how each file came to be, so a second run over
+    its own output changes no byte of it.
+    """
+    earlier = earlier or {}
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(AUDIT_COLUMNS)
+    i_sha, i_kind = AUDIT_COLUMNS.index("sha256_after"), AUDIT_COLUMNS.index("peak")
     for r in results:
-        w.writerow(r.audit_row())
+        row = r.audit_row()
+        prior = earlier.get(r.audio_name)
+        if (
+            prior is not None
+            and not r.written
+            and r.action == UNCHANGED
+            and r.sha256_after
+            and prior[i_sha] == r.sha256_after
+            and prior[i_kind] == row[i_kind]
+        ):
+            row = prior
+        w.writerow(row)
     return buf.getvalue()
+
+
+def _read_audit(path: Path) -> dict[str, list[str]]:
+    """The rows of an earlier audit by ``audio_name`` (empty when absent or of another layout)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return {}
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or tuple(rows[0]) != AUDIT_COLUMNS:
+        return {}
+    i_name = AUDIT_COLUMNS.index("audio_name")
+    return {r[i_name]: r for r in rows[1:] if len(r) == len(AUDIT_COLUMNS)}
 
 
 def render_plan(results: Sequence[ClipResult]) -> str:
@@ -162,38 +204,54 @@ def _check_target(target_db: float) -> None:
         )
 
 
+#: The command name in the marker of a ``--out`` folder.
+MARKER_COMMAND = "normalise"
+
+
 def _check_out(root: Root, out: Path) -> Path:
-    """Refuse an output folder that would overwrite or mix with ROOT's audio."""
-    src = root.path.resolve()
-    dst = out.resolve()
-    audio = root.audio_dir.resolve()
-    if dst == src:
-        raise DniaError(f"--out {out} is ROOT itself; use --in-place to replace ROOT's audio")
-    if dst == audio or audio in dst.parents:
-        raise DniaError(f"--out {out} is inside ROOT/audio; choose a folder outside {audio}")
-    if src == dst / "audio" or (dst / "audio") in src.parents:
-        raise DniaError(f"--out {out}: its audio/ folder would hold ROOT; choose another folder")
-    if dst.exists() and not dst.is_dir():
-        raise DniaError(f"--out {out}: exists and is not a folder")
-    return dst
+    """Refuse an output folder that is, holds or overlaps anything ROOT holds."""
+    if out.exists() and not out.is_dir():
+        raise OutputRefused(f"--out {out}: exists and is not a folder")
+    try:
+        return check_output(out, option="--out", roots=[root.path])
+    except OutputRefused as exc:
+        if out.resolve() == root.path.resolve():
+            raise OutputRefused(f"{exc}; use --in-place to replace ROOT's audio") from None
+        raise
 
 
 def _prepare_out(root: Root, out: Path) -> None:
-    """Create OUT (or accept an earlier run's OUT) and copy the annotation."""
-    ann = root.annotation_path.read_bytes()
-    out_ann = out / root.annotation_path.name
-    earlier = out_ann.is_file() and out_ann.read_bytes() == ann
-    others = [p for p in out.iterdir() if not p.name.startswith(TMP_PREFIX)] if out.is_dir() else []
-    if others and not earlier:
-        raise DniaError(
-            f"--out {out}: the folder is not empty and holds no copy of "
-            f"{root.annotation_path} (so it is not an earlier 'dnia normalise' output of "
-            "ROOT); choose a new or empty folder"
-        )
+    """Create OUT (or accept an earlier run's OUT for this ROOT) and copy the annotation.
+
+    A folder that is not empty is accepted only when it holds the marker an
+    earlier ``dnia normalise --out`` of this same ROOT left in it: a folder
+    holding the same ``annotation.csv`` is not enough (it may be another
+    copy of the release, with other recordings).
+    """
+    source = str(root.path.resolve())
+    ignored = (TMP_PREFIX, LOCK_NAME)
+    others = [p for p in out.iterdir() if not p.name.startswith(ignored)] if out.is_dir() else []
+    if others:
+        marker = read_marker(out)
+        if marker is None or marker.get("command") != MARKER_COMMAND:
+            raise OutputRefused(
+                f"--out {out}: the folder is not empty and is no output of 'dnia normalise' "
+                f"(it holds no {MARKER}); it may be a root of its own, so nothing in it is "
+                "replaced; choose a new or empty folder"
+            )
+        if marker.get("source") != source:
+            raise OutputRefused(
+                f"--out {out}: written by 'dnia normalise' from another root "
+                f"({marker.get('source')}), not from {source}; choose a new or empty folder"
+            )
+    out.mkdir(parents=True, exist_ok=True)
+    if not others:
+        write_marker(out, MARKER_COMMAND, source=source)
     clean_temporaries(out)
     clean_temporaries(out / "audio")
     (out / "audio").mkdir(parents=True, exist_ok=True)
-    if not earlier:
+    out_ann = out / root.annotation_path.name
+    if not (out_ann.is_file() and out_ann.read_bytes() == root.annotation_path.read_bytes()):
         atomic_copy(root.annotation_path, out_ann)
         os.chmod(out_ann, default_mode())
 
@@ -307,6 +365,49 @@ def normalise_root(
         raise RootError(f"{root.path}: no {root.audio_dir.name}/ folder; nothing to normalise")
     mode = "in-place" if in_place else ("out" if out is not None else "plan")
     out_root = _check_out(root, Path(out)) if out is not None else None
+    with contextlib.ExitStack() as stack:
+        if not dry_run:
+            if mode == "in-place":
+                stack.enter_context(root_lock(root.path, "normalise --in-place"))
+            elif out_root is not None:
+                try:
+                    out_root.mkdir(parents=True, exist_ok=True)
+                except OSError as exc:
+                    _raise_write_error(exc)
+                stack.enter_context(root_lock(out_root, "normalise --out"))
+        return _normalise_locked(
+            root,
+            records,
+            mode=mode,
+            out_root=out_root,
+            target_db=target_db,
+            true_peak=true_peak,
+            backup=backup,
+            dry_run=dry_run,
+            jobs=jobs,
+            strict=strict,
+            tolerance_db=tolerance_db,
+            show_progress=show_progress,
+        )
+    raise AssertionError("unreachable")  # pragma: no cover - the with block returns
+
+
+def _normalise_locked(
+    root: Root,
+    records: Sequence[ClipRecord],
+    *,
+    mode: str,
+    out_root: Path | None,
+    target_db: float,
+    true_peak: bool,
+    backup: bool,
+    dry_run: bool,
+    jobs: int | None,
+    strict: bool,
+    tolerance_db: float,
+    show_progress: bool | None,
+) -> NormaliseRun:
+    """:func:`normalise_root` once the output is checked and (unless a dry run) locked."""
     try:
         if out_root is not None and not dry_run:
             _prepare_out(root, out_root)
@@ -328,7 +429,14 @@ def normalise_root(
         tolerance_db=tolerance_db,
     )
     results = list(
-        map_ordered(process_clip, tasks, jobs=jobs, desc="normalising", show_progress=show_progress)
+        map_ordered(
+            process_clip,
+            tasks,
+            jobs=jobs,
+            desc="normalising",
+            show_progress=show_progress,
+            label=lambda t: f"{t.clip_id} ({t.rel})",
+        )
     )
 
     report = Report(strict=strict)
@@ -417,6 +525,7 @@ def _write_root_files(
             atomic_copy(manifest_path, kept)
             os.chmod(kept, stat.S_IMODE(manifest_path.stat().st_mode))
     audit_path = target / AUDIT_NAME
-    for p, t in ((manifest_path, text), (audit_path, render_audit(run.results))):
+    audit = render_audit(run.results, earlier=_read_audit(audit_path))
+    for p, t in ((manifest_path, text), (audit_path, audit)):
         if _write_text_if_changed(p, t):
             run.written.append(p)

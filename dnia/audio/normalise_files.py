@@ -35,7 +35,7 @@ from dnia.audio.normalise_clip import (
     skipped_outcome,
 )
 from dnia.findings import ERROR, WARNING
-from dnia.fsutil import atomic_write_bytes
+from dnia.fsutil import atomic_write_bytes, read_regular
 
 #: Where ``--in-place`` keeps the originals, relative to ROOT.
 BACKUP_DIR = ".originals"
@@ -147,9 +147,13 @@ def _result(task: ClipTask, outcome: ClipOutcome, **extra: Any) -> ClipResult:
 
 
 def _read(path: Path) -> bytes | None:
-    """The file's bytes, ``None`` when it does not exist (other OS errors propagate)."""
+    """The file's bytes, ``None`` when it does not exist (other OS errors propagate).
+
+    Only a regular file is read: a FIFO, socket or device named like a clip
+    raises :class:`~dnia.fsutil.NotARegularFile` at once instead of blocking.
+    """
     try:
-        return path.read_bytes()
+        return read_regular(path)
     except FileNotFoundError:
         return None
 

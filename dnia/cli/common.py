@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 from collections.abc import Callable
@@ -20,8 +21,26 @@ def fail(message: str, code: int = EXIT_USAGE) -> None:
     sys.exit(code)
 
 
+def os_error_message(exc: OSError) -> str | None:
+    """One line for an OS error a user fixes (no space, no permission, read-only), else ``None``.
+
+    The line names the file where the error carries one; :mod:`dnia.fsutil`
+    attaches it to errors of ``write()``, which carry none of their own.
+    """
+    where = exc.filename or "the output"
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"no space left on the device writing {where}"
+    if exc.errno == errno.EROFS:
+        return f"cannot write {where}: the file system is read-only"
+    if exc.errno in (errno.EACCES, errno.EPERM):
+        return f"{where}: permission denied"
+    if exc.errno == errno.EFBIG:
+        return f"cannot write {where}: file too large for the file system"
+    return None
+
+
 def handle_errors(fn: F) -> F:
-    """Turn :class:`DniaError` (and a full disk) into a one-line message and its exit code."""
+    """Turn :class:`DniaError` and OS errors a user fixes into one line and exit code 2."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -30,9 +49,10 @@ def handle_errors(fn: F) -> F:
         except DniaError as exc:
             fail(str(exc), exc.exit_code)
         except OSError as exc:
-            if exc.errno == 28:  # ENOSPC
-                fail(f"no space left on the device writing {exc.filename or 'output'}")
-            raise
+            message = os_error_message(exc)
+            if message is None:
+                raise
+            fail(message)
         except KeyboardInterrupt:
             fail("interrupted", 130)
 

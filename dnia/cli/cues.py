@@ -96,20 +96,24 @@ def precompute_cues(
         elif outcome.status in ("no-audio", "kept"):
             click.echo(f"dnia: {outcome.clip_id}: skipped: {outcome.detail}", err=True)
 
-    report = precompute(
-        root,
-        aligner=aligner,
-        aligner_options={
-            "model": model,
-            "align_model": align_model,
-            "device": device,
-            "compute_type": compute_type,
-        },
-        settings=settings,
-        jobs=jobs,
-        force=force,
-        on_outcome=show,
-    )
+    from dnia.lock import root_lock
+    from dnia.root import open_root
+
+    with root_lock(open_root(root).path, "precompute-cues"):
+        report = precompute(
+            root,
+            aligner=aligner,
+            aligner_options={
+                "model": model,
+                "align_model": align_model,
+                "device": device,
+                "compute_type": compute_type,
+            },
+            settings=settings,
+            jobs=jobs,
+            force=force,
+            on_outcome=show,
+        )
     for note in report.notes:
         click.echo(f"dnia: {note}", err=True)
     click.echo(report.summary())

@@ -39,7 +39,8 @@ from dnia.cli.common import handle_errors, jobs_option, root_argument
     "--json",
     "json_path",
     type=click.Path(dir_okay=False, writable=True),
-    help="Also write the findings as a JSON report to this file.",
+    help="Also write the findings as a JSON report to this file (the one file a "
+    "--dry-run writes; never over a file ROOT or --out holds).",
 )
 @click.option("--strict", is_flag=True, help="Warnings (clipped sources, missing audio) fail too.")
 @click.option(
@@ -104,7 +105,12 @@ def normalise(
     --strict), 1 when a clip failed, 2 for a usage error.
     """
     from dnia.audio.normalise import normalise_root, render_plan
+    from dnia.outputs import check_output
 
+    if json_path:
+        # Checked before anything runs: the report may not land on anything ROOT
+        # (or OUT) holds, not even in a dry run.
+        check_output(json_path, option="--json", roots=[root, *([out] if out else [])])
     run = normalise_root(
         root,
         out=out,

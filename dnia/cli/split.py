@@ -77,7 +77,11 @@ def split(
         stratify=parse_columns(stratify),
         group_by=group_by,
     )
-    result = split_root(root, spec)
+    from dnia.lock import root_lock
+    from dnia.root import open_root
+
+    with root_lock(open_root(root).path, "split"):
+        result = split_root(root, spec)
     strat = ", ".join(spec.stratify) or "nothing"
     group = f", groups by {spec.group_by}" if spec.group_by else ""
     click.echo(

@@ -192,15 +192,16 @@ def test_in_place_keeps_originals_and_a_second_run_changes_nothing(mixed_root):
     assert headroom(mixed_root) == []
     assert not [f for f in validate_root(mixed_root, jobs=1).findings if "manifest" in f.check]
     after = tree_bytes(mixed_root)
+    first = audit(mixed_root)
     again = run_cli(str(mixed_root), "--in-place", "--jobs", "1")
     assert again.exit_code == 0, again.output
-    # Audio, backups and manifest unchanged; only the audit reports the new (empty) run.
-    now = tree_bytes(mixed_root)
-    assert now.pop("normalise_audit.csv") != after.pop("normalise_audit.csv")
-    assert now == after
-    for cid, r in audit(mixed_root).items():
-        if r["action"] != "missing":
-            assert r["action"] == "unchanged" and r["gain_db"] == "0.000", cid
+    assert "0 normalised" in again.output
+    # A second run changes no byte: audio, backups, manifest and the audit, which
+    # still says how each file came to be (the first run's gains).
+    assert tree_bytes(mixed_root) == after
+    assert audit(mixed_root) == first
+    assert first["LU_001"]["action"] == "normalised"
+    assert abs(float(first["LU_001"]["gain_db"]) - 10.0) < 0.01
 
 
 def test_in_place_keeps_an_earlier_manifest(mixed_root):
@@ -282,9 +283,9 @@ def test_extra_audio_files_are_reported_not_copied(mixed_root, tmp_path):
     [
         (["--in-place", "--out", "OUT"], "not both"),
         ([], "--in-place"),
-        (["--out", "ROOT"], "ROOT itself"),
-        (["--out", "ROOT/audio"], "inside ROOT/audio"),
-        (["--out", "ROOT/audio/sub"], "inside ROOT/audio"),
+        (["--out", "ROOT"], "is the DNIA root"),
+        (["--out", "ROOT/audio"], "is /"),
+        (["--out", "ROOT/audio/sub"], "lies inside"),
         (["--out", "OUT", "--target-db", "0"], "dBFS"),
         (["--out", "OUT", "--target-db", "nan"], "dBFS"),
         (["--out", "FOREIGN"], "not empty"),
