@@ -95,14 +95,18 @@ def test_existing_output_needs_force_and_root_is_protected(tmp_path: Path) -> No
     assert proc.returncode == 0, proc.stderr
     proc = _dnia("export", str(root), "--format", "csv", "--out", str(ours), cwd=tmp_path)
     _assert_one_line_error(proc, "--force")
-    proc = _dnia("export", str(root), "--format", "csv", "--out", str(ours), "--force", cwd=tmp_path)
+    proc = _dnia(
+        "export", str(root), "--format", "csv", "--out", str(ours), "--force", cwd=tmp_path
+    )
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in ours.iterdir()) == [".dnia-output.json", "clips.csv"]
     for target in (root, tmp_path):
         proc = _dnia(
             "export", str(root), "--format", "csv", "--out", str(target), "--force", cwd=tmp_path
         )
-        _assert_one_line_error(proc, "holds the DNIA root" if target != root else "is the DNIA root")
+        _assert_one_line_error(
+            proc, "holds the DNIA root" if target != root else "is the DNIA root"
+        )
     assert (root / "annotation.csv").is_file() and (root / "audio" / "LU_001.wav").is_file()
 
 
