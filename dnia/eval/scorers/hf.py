@@ -396,6 +396,10 @@ class HfScorer(_LazyWeights, Scorer):
         The most items per forward pass.
     verify:
         Check the fast path against a plain forward pass on the first item.
+    attn_implementation:
+        The attention kernel the weights were loaded with, where one was
+        asked for (it can move the scores in the last digits, so it is part
+        of the identity).
     loader, config:
         Instead of ``model`` (``None``): a zero-argument function returning
         the model, called on the first prompt to score, and the model's
@@ -412,6 +416,7 @@ class HfScorer(_LazyWeights, Scorer):
         dtype: str | None = None,
         batch_size: int = 8,
         verify: bool = True,
+        attn_implementation: str | None = None,
         loader: Any = None,
         config: Any = None,
     ) -> None:
@@ -419,6 +424,7 @@ class HfScorer(_LazyWeights, Scorer):
         self.name = name
         self.spec = f"hf:{name}"
         self.revision = revision
+        self.attn_implementation = attn_implementation
         self.batch_size = _check_batch_size(batch_size)
         self.letter_ids = letter_token_ids(tokenizer, name)
         self.verify = bool(verify)
@@ -467,19 +473,24 @@ class HfScorer(_LazyWeights, Scorer):
             dtype=dtype,
             batch_size=batch_size,
             verify=verify,
+            attn_implementation=attn_implementation,
             loader=loader,
             config=config,
         )
 
     def identity(self) -> dict[str, Any]:
-        """Backend, model, revision of the weights, dtype and the letter token ids."""
-        return {
+        """Backend, model, revision of the weights, dtype, the letter token ids and the
+        attention kernel where one was asked for."""
+        ident: dict[str, Any] = {
             "backend": "hf",
             "model": self.name,
             "revision": self.revision,
             "dtype": self.dtype,
             "letter_token_ids": list(self.letter_ids),
         }
+        if self.attn_implementation:
+            ident["attn_implementation"] = self.attn_implementation
+        return ident
 
     # -- tokenization -------------------------------------------------------------------------
 
