@@ -143,10 +143,25 @@ def _scorer_options(kw: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]
 
 
 def _run(root: str, modes: Any, kw: dict[str, Any]) -> None:
+    """Check the outputs, lock the root where DIR lies inside it, run, report."""
+    from dnia.lock import lock_if_inside
+    from dnia.outputs import check_output
+
+    check_output(kw["out"], option="--out", roots=[root], reads=[kw.get("votes")])
+    if kw.get("cache_dir"):
+        check_output(kw["cache_dir"], option="--cache-dir", roots=[root], reads=[kw.get("votes")])
+    scorer_opts, gen_opts = _scorer_options(kw)
+    with lock_if_inside(kw["out"], [root], "eval"):
+        _run_locked(root, modes, kw, scorer_opts, gen_opts)
+
+
+def _run_locked(
+    root: str, modes: Any, kw: dict[str, Any], scorer_opts: dict, gen_opts: dict
+) -> None:
+    """The evaluation itself, its report and the summary printed."""
     from dnia.eval.report import write_report
     from dnia.eval.runner import run_eval
 
-    scorer_opts, gen_opts = _scorer_options(kw)
     outcome = run_eval(
         root,
         kw["model"],
