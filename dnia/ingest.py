@@ -59,6 +59,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import functools
 import os
 import re
 import secrets
@@ -75,6 +76,7 @@ from typing import Any, BinaryIO
 
 from dnia.errors import DniaError
 from dnia.fsutil import fsync_dir
+from dnia.lock import root_lock
 from dnia.root import ANNOTATION, AUDIO_DIR, AUDIO_EXTENSIONS, MANIFEST
 
 #: Refuse an archive that declares more than this many bytes in all (8 GiB;
@@ -667,6 +669,21 @@ def _clean_leftovers(folder: Path, prefix: str) -> None:
                 shutil.rmtree(p, ignore_errors=True)
 
 
+def _locking_existing_root(fn: Any) -> Any:
+    """Hold the lock of ``to`` while ``fn`` writes into it, when it is an existing folder."""
+
+    @functools.wraps(fn)
+    def wrapper(source: str | os.PathLike, to: str | os.PathLike, *args: Any, **kwargs: Any):
+        target = Path(to).expanduser()
+        if not target.is_dir():
+            return fn(source, to, *args, **kwargs)
+        with root_lock(target, "ingest"):
+            return fn(source, to, *args, **kwargs)
+
+    return wrapper
+
+
+@_locking_existing_root
 def ingest(
     source: str | Path,
     to: str | Path,
