@@ -115,6 +115,28 @@ def _locked(path: Path) -> Iterator[None]:
         os.close(fd)
 
 
+def _check_shape(data: Mapping[str, Any]) -> None:
+    """Raise ValueError where the record is not what :func:`record_mode` writes."""
+
+    def mapping(value: Any, what: str) -> Mapping[str, Any]:
+        if not isinstance(value, dict):
+            raise ValueError(f"{what} is not an object")
+        return value
+
+    for name in ("latest", "runs", "scorers"):
+        if name not in data:
+            raise ValueError(f"missing {name}")
+    for run_id, run in mapping(data["runs"], "runs").items():
+        mapping(mapping(run, f"run {run_id}").get("clips"), f"the clips of run {run_id}")
+    for key, scorer in mapping(data["scorers"], "scorers").items():
+        modes = mapping(mapping(scorer, f"scorer {key[:10]}").get("modes"), f"scorer {key[:10]}")
+        for mode, entry in modes.items():
+            entry = mapping(entry, f"mode {mode}")
+            mapping(entry.get("items"), f"the items of mode {mode}")
+            if not isinstance(entry.get("run"), str):
+                raise ValueError(f"mode {mode} names no run")
+
+
 def read_record(out_dir: str | Path) -> dict[str, Any] | None:
     """The run record of ``out_dir``, or ``None`` when it has none.
 
@@ -136,9 +158,7 @@ def read_record(out_dir: str | Path) -> dict[str, Any] | None:
             raise ValueError("not an object")
         if data.get("format") != RECORD_FORMAT:
             raise ValueError(f"format {data.get('format')!r}, expected {RECORD_FORMAT}")
-        for name in ("latest", "runs", "scorers"):
-            if name not in data:
-                raise ValueError(f"missing {name}")
+        _check_shape(data)
     except ValueError as exc:
         raise DniaError(
             f"{path}: not a valid run record ({exc}); move it away and re-run "

@@ -353,7 +353,7 @@ def run_eval(
     """
     from dnia.eval import attack as attack_mod
     from dnia.eval import reasoning as reasoning_mod
-    from dnia.eval.current import RunInfo, clip_fingerprint, record_mode
+    from dnia.eval.current import RunInfo, clip_fingerprint, read_record, record_mode
     from dnia.eval.prompts import build_prompts, cue_block_for, prompt_sha256
     from dnia.eval.results import (
         ResultsFile,
@@ -376,6 +376,7 @@ def run_eval(
     labels = _label_rows(records, votes)  # all rows: a votes CSV may name clips past --limit
     if limit is not None:
         records = records[:limit]
+    read_record(out)  # a damaged run record stops the run before anything is loaded or scored
 
     cue_texts: dict[str, str] | None = None
     if any(m.has_cues for m in parsed):

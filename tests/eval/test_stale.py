@@ -243,6 +243,15 @@ def test_a_damaged_record_is_one_line_exit_2(tmp_path):
     assert result.exit_code == 2
     (line,) = result.output.strip().splitlines()
     assert "current.json: not a valid run record (format 99, expected 1)" in line
+    # a run into the folder stops before scoring anything, with the same line
+    (path,) = results_files(out)
+    before = path.read_bytes()
+    run = CliRunner().invoke(main, ["eval", str(root), "-m", "baseline:always-A", "-o", str(out)])
+    assert run.exit_code == 2 and "not a valid run record" in run.output.strip().splitlines()[-1]
+    assert results_files(out) == [path] and path.read_bytes() == before
+    record_path(out).write_text('{"format": 1, "latest": "x", "runs": {}, "scorers": {"k": 3}}')
+    result = CliRunner().invoke(main, ["eval", "report", str(out)])
+    assert result.exit_code == 2 and "scorer k is not an object" in result.output
 
 
 def test_random_scores_are_never_copied_to_another_mode(tmp_path):
