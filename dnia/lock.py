@@ -119,14 +119,18 @@ def root_lock(root: str | os.PathLike, command: str) -> Iterator[None]:
     path = key / LOCK_NAME
     try:
         fd = _acquire(path, command)
-    except PermissionError as exc:
-        raise DniaError(f"{path}: cannot create the root's lock file ({exc.strerror})") from None
     except OSError as exc:
-        if exc.errno in (errno.EROFS, errno.ENOSPC):
-            raise DniaError(
-                f"{path}: cannot create the root's lock file ({exc.strerror})"
-            ) from None
-        raise
+        why = {
+            errno.EACCES: "permission denied",
+            errno.EPERM: "permission denied",
+            errno.EROFS: "the file system is read-only",
+            errno.ENOSPC: "no space left on the device",
+        }.get(exc.errno or 0)
+        if why is None:
+            raise
+        raise DniaError(
+            f"{key}: cannot write into this root: {why} (creating its lock file {LOCK_NAME})"
+        ) from None
     _HELD[key] = [fd, 1]
     try:
         yield
