@@ -63,6 +63,15 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+def enclosing_roots(path: Path) -> list[Path]:
+    """The DNIA roots (folders holding ``annotation.csv``) that ``path`` is or lies inside."""
+    found = []
+    for folder in (path, *path.parents):
+        if (folder / "annotation.csv").is_file() and folder.is_dir():
+            found.append(folder)
+    return found
+
+
 def guarded_paths(
     roots: Iterable[str | os.PathLike] = (), reads: Iterable[str | os.PathLike | None] = ()
 ) -> list[Path]:
@@ -82,6 +91,7 @@ def check_output(
     roots: Iterable[str | os.PathLike] = (),
     reads: Iterable[str | os.PathLike | None] = (),
     allowed: Iterable[str | os.PathLike] = (),
+    output_is_root: bool = False,
 ) -> Path:
     """Check that ``path`` may be written by a command; return it resolved.
 
@@ -93,12 +103,16 @@ def check_output(
         How the user named it (``--out``, ``--json``), for the message.
     roots:
         The DNIA roots the command reads or writes: ``path`` may not be one
-        of them, hold one, or overlap their :data:`ROOT_CONTENTS`.
+        of them, hold one, or overlap their :data:`ROOT_CONTENTS`.  Any
+        other root ``path`` lies inside (:func:`enclosing_roots`) counts too.
     reads:
         Further files or folders the command reads (``--manifest``, ``--votes``).
     allowed:
         Documented destinations of this command: a ``path`` inside one of
         them is accepted without further checks.
+    output_is_root:
+        The output is itself a root the command writes (``normalise --out``):
+        its own ``annotation.csv`` does not make it a root to guard.
 
     Raises
     ------
@@ -111,6 +125,10 @@ def check_output(
     for a in allowed:
         if _inside(out, resolved(a)):
             return out
+    # Any other DNIA root the output lies in (a copy beside, the root of a command
+    # that names none, such as 'eval report') is guarded the same way.
+    found = enclosing_roots(out.parent if output_is_root else out)
+    roots += [a for a in found if a not in roots]
     for r in roots:
         if _inside(r, out):
             what = "is the DNIA root" if r == out else "holds the DNIA root"

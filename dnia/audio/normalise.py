@@ -213,7 +213,7 @@ def _check_out(root: Root, out: Path) -> Path:
     if out.exists() and not out.is_dir():
         raise OutputRefused(f"--out {out}: exists and is not a folder")
     try:
-        return check_output(out, option="--out", roots=[root.path])
+        return check_output(out, option="--out", roots=[root.path], output_is_root=True)
     except OutputRefused as exc:
         if out.resolve() == root.path.resolve():
             raise OutputRefused(f"{exc}; use --in-place to replace ROOT's audio") from None

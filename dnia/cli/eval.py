@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 import click
@@ -372,7 +373,10 @@ def report(out_dir: str, dest: str | None, seed: int, resamples: int, no_plots: 
     PNG plots into DIR/report/ (or --out).
     """
     from dnia.eval.report import write_report
+    from dnia.outputs import check_output
 
+    if dest:
+        check_output(dest, option="--out", reads=[Path(out_dir) / "results"])
     written = write_report(out_dir, dest=dest, seed=seed, resamples=resamples, plots=not no_plots)
     for path in written.files:
         click.echo(str(path))

@@ -238,3 +238,25 @@ def test_no_command_changes_a_byte_the_root_held(spot: str, via: str, command) -
         assert tree(work / "OUTSIDE").items() >= outside.items(), (argv, result.output)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def test_another_root_and_folders_of_the_user_are_guarded_too(full_root: Path, tmp_path: Path):
+    # A second copy of the release beside the first: an export may not land in its audio,
+    # and a demo may not overwrite a folder of the user's that holds a root named 'sample'.
+    other = copy_sample(tmp_path / "OTHER")
+    mine = tmp_path / "mine"
+    copy_sample(mine / "sample")
+    before = tree(other), tree(mine)
+    one_line_error(
+        dnia("export", str(full_root), "--format", "csv", "--out", str(other / "audio" / "x")),
+        "lies inside",
+    )
+    one_line_error(dnia("demo", "--out", str(mine), "--no-model"), "no 'dnia demo' folder")
+    ev = tmp_path / "ev"
+    proc = dnia("eval", str(full_root), "--model", "baseline:always-A", "--out", str(ev))
+    assert proc.returncode == 0, proc.stderr
+    one_line_error(
+        dnia("eval", "report", str(ev), "--out", str(other / "derived" / "r")), "lies inside"
+    )
+    one_line_error(dnia("eval", "report", str(ev), "--out", str(ev / "results")), "is ")
+    assert (tree(other), tree(mine)) == before
