@@ -290,3 +290,22 @@ def test_field_limit_is_restored() -> None:
     before = csv.field_size_limit()
     parse_annotation_text("audio_name,type,transcription,choices,annotation\n" + "x" * 300000)
     assert csv.field_size_limit() == before
+
+
+# --------------------------------------------------------------------- decoding a clip
+
+
+def test_decoding_an_empty_or_foreign_clip_names_the_file(tmp_path: Path) -> None:
+    from dnia.audio.decode import decode_audio_value
+    from dnia.errors import AudioError
+
+    empty = tmp_path / "LU_001.wav"
+    empty.write_bytes(b"")
+    with pytest.raises(AudioError) as info:
+        decode_audio_value({"bytes": None, "path": str(empty)})
+    assert str(info.value) == f"{empty}: the audio file is empty (0 bytes)"
+    junk = tmp_path / "LU_002.wav"
+    junk.write_bytes(b"not audio at all, just text")
+    with pytest.raises(AudioError, match=r"LU_002\.wav: cannot decode audio") as info:
+        decode_audio_value({"bytes": None, "path": str(junk)})
+    assert "BytesIO" not in str(info.value) and "object at 0x" not in str(info.value)
