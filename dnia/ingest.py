@@ -77,6 +77,7 @@ from typing import Any, BinaryIO
 from dnia.errors import DniaError
 from dnia.fsutil import fsync_dir
 from dnia.lock import root_lock
+from dnia.outputs import MARKER, check_output, write_marker, written_by
 from dnia.root import ANNOTATION, AUDIO_DIR, AUDIO_EXTENSIONS, MANIFEST
 
 #: Refuse an archive that declares more than this many bytes in all (8 GiB;
@@ -669,6 +670,17 @@ def _clean_leftovers(folder: Path, prefix: str) -> None:
                 shutil.rmtree(p, ignore_errors=True)
 
 
+#: The command name in the marker of a root ingest laid out.
+MARKER_COMMAND = "ingest"
+
+
+def laid_out_by_dnia(root: Path) -> bool:
+    """Whether ``dnia ingest`` (its marker) or ``dnia download`` (its record) laid out ``root``."""
+    from dnia.download.names import RECORD_NAME
+
+    return written_by(root, MARKER_COMMAND) or (root / RECORD_NAME).is_file()
+
+
 def _locking_existing_root(fn: Any) -> Any:
     """Hold the lock of ``to`` while ``fn`` writes into it, when it is an existing folder."""
 
@@ -748,11 +760,18 @@ def ingest(
         )
     if to.exists() and not to.is_dir():
         raise IngestError(f"{to}: exists and is not a folder; expected a folder for the root")
+    check_output(to, option="--to", output_is_root=True)
     existing = [n for n in (ANNOTATION, AUDIO_DIR) if (to / n).exists()]
     if existing and not force:
         raise IngestError(
             f"{to}: already holds {' and '.join(existing)}; pass --force to replace them, or "
             "choose another ROOT"
+        )
+    if existing and not laid_out_by_dnia(to):
+        raise IngestError(
+            f"{to}: holds {' and '.join(existing)} that neither 'dnia ingest' nor 'dnia download' "
+            f"laid out (no {MARKER}); --force replaces only a root dnia laid out, so nothing "
+            "was written; move them away or choose another ROOT"
         )
 
     src = _Source(source, follow_links=follow_links)
@@ -807,7 +826,11 @@ def ingest(
                 _extract(src, e, stage / AUDIO_DIR / e.basename)
             fsync_dir(stage / AUDIO_DIR)
             fsync_dir(stage)
+            if not exists:
+                write_marker(stage, MARKER_COMMAND)
             replaced = _commit(stage, to, exists)
+            if exists and not written_by(to, MARKER_COMMAND):
+                write_marker(to, MARKER_COMMAND)
         except BaseException:
             shutil.rmtree(stage, ignore_errors=True)
             _remove_empty(created)

@@ -165,18 +165,31 @@ def download_release(
     installed = root / ingest_mod.ANNOTATION
     audio_dir = root / ingest_mod.AUDIO_DIR
     have_release_annotation = installed.is_file() and sha256_file(installed) == ANNOTATION_SHA256
-    if not force:
+    if force:
+        # --force replaces only what dnia laid out: never a copy of the user's own.
+        theirs = [p for p in (installed, audio_dir) if p.exists()]
+        if theirs and not ingest_mod.laid_out_by_dnia(root):
+            raise DownloadError(
+                f"{root}: holds {' and '.join(p.name for p in theirs)} that neither 'dnia "
+                "download' nor 'dnia ingest' laid out; --force replaces only what dnia laid "
+                "out, so nothing was written; move them away or choose another folder with --to"
+            )
+    else:
         # Never replace what the user put there without being asked.
+        how = (
+            "pass --force to replace it, or choose another folder with --to"
+            if ingest_mod.laid_out_by_dnia(root)
+            else "move it away or choose another folder with --to"
+        )
         if installed.is_file() and not have_release_annotation:
             raise DownloadError(
                 f"{installed}: not the release's annotation (its sha256 differs from the pinned "
-                "one); pass --force to replace it, or choose another folder with --to"
+                f"one); {how}"
             )
         laid_out = record.get("audio_archive", {}).get("ingested_at")
         if not annotation_only and not laid_out and audio_dir.is_dir() and any(audio_dir.iterdir()):
             raise DownloadError(
-                f"{audio_dir}: holds audio that 'dnia download' did not lay out; pass --force to "
-                "replace it, or choose another folder with --to"
+                f"{audio_dir}: holds audio that 'dnia download' did not lay out; {how}"
             )
     try:
         a_url = annotation_url(github_base)

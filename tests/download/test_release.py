@@ -66,8 +66,9 @@ def test_download_end_to_end(server, tmp_path, shared_dnia, release_zip, release
     assert "sha256 recorded in" in out
     assert f"DNIA_DATA_DIR={root}" in out
 
-    # The root of DESIGN.md section 3, and nothing else left behind.
+    # A DNIA root (with the marker of the ingest that laid it out), and nothing else left behind.
     assert sorted(p.name for p in root.iterdir()) == [
+        ".dnia-output.json",
         "annotation.csv",
         "audio",
         "data_manifest.csv",
@@ -223,7 +224,12 @@ def test_someone_elses_annotation_is_not_replaced(server, tmp_path, shared_dnia,
     (root / "annotation.csv").write_bytes(annotation_csv([row("LU_001")]))
     res = _run(server, "--to", str(root))
     assert res.exit_code == 2 and "not the release's annotation" in res.stderr
-    assert "pass --force to replace it" in res.stderr and server.seen == []
+    assert "move it away" in res.stderr and server.seen == []
+    # Not laid out by dnia: --force does not replace it either.
+    res = _run(server, "--to", str(root), "--force")
+    assert res.exit_code == 2 and "neither 'dnia download' nor 'dnia ingest'" in res.stderr
+    assert server.seen == []
+    assert (root / "annotation.csv").read_bytes() == annotation_csv([row("LU_001")])
 
 
 def test_env_chooses_hosts_and_target(server, tmp_path, shared_dnia, release_zip, monkeypatch):

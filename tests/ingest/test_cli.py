@@ -35,6 +35,7 @@ def test_ingest_lays_out_validates_and_says_how_to_use_it(tmp_path, annotation_b
         in lines
     )
     assert sorted(p.name for p in root.iterdir()) == [
+        ".dnia-output.json",
         "annotation.csv",
         "audio",
         "data_manifest.csv",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,13 @@ def _no_leftovers(tmp_path: Path) -> None:
     assert not [p for p in tmp_path.rglob(".dnia-ingest-*")]
 
 
+def _laid_out(root) -> dict:
+    """The root's files, less the marker of the ingest that laid it out (checked here)."""
+    tree = _tree(root)
+    assert json.loads(tree.pop(".dnia-output.json"))["command"] == "ingest"
+    return tree
+
+
 def test_github_style_zip_with_nested_audio(tmp_path, out, annotation_bytes):
     files = {
         "DNIA-dataset-main/README.md": b"# DNIA\n",
@@ -31,7 +39,7 @@ def test_github_style_zip_with_nested_audio(tmp_path, out, annotation_bytes):
     assert res.annotation_from == "repo.zip:DNIA-dataset-main/DNIA/annotation.csv"
     expected = {"annotation.csv": annotation_bytes}
     expected |= {f"audio/{n}": files[f"DNIA-dataset-main/DNIA/audio/{n}"] for n in NAMES}
-    assert _tree(out) == expected
+    assert _laid_out(out) == expected
     report, written = finish_root(out, jobs=1)
     assert written == 3 and (out / "data_manifest.csv").is_file()
     assert report.ok and not report.findings, report.render()
@@ -44,7 +52,7 @@ def test_tar_with_audio_beside_the_csv(tmp_path, out, annotation_bytes, mode):
     src = make_tar(tmp_path / "dnia.tar", files, mode=mode)
     res = ingest(src, out)
     assert res.kind == "tar" and res.audio_files == 3
-    assert _tree(out) == {"annotation.csv": annotation_bytes} | {
+    assert _laid_out(out) == {"annotation.csv": annotation_bytes} | {
         f"audio/{n}": files[n] for n in NAMES
     }
 
@@ -190,7 +198,12 @@ def test_existing_root_needs_force_and_keeps_derived(tmp_path, out, annotation_b
     assert sorted(p.name for p in (out / "audio").iterdir()) == NAMES[:2]
     assert not (out / "data_manifest.csv").exists()  # it described the old copy
     assert (out / "derived" / "words.parquet").read_bytes() == b"PAR1"
-    assert sorted(p.name for p in out.iterdir()) == ["annotation.csv", "audio", "derived"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".dnia-output.json",
+        "annotation.csv",
+        "audio",
+        "derived",
+    ]
 
 
 def test_failed_replacement_leaves_the_old_root(tmp_path, out, annotation_bytes):

@@ -260,3 +260,16 @@ def test_another_root_and_folders_of_the_user_are_guarded_too(full_root: Path, t
     )
     one_line_error(dnia("eval", "report", str(ev), "--out", str(ev / "results")), "is ")
     assert (tree(other), tree(mine)) == before
+
+
+def test_ingest_force_replaces_only_a_root_dnia_laid_out(root: Path, tmp_path: Path) -> None:
+    src = copy_sample(tmp_path / "SRC", clips=3)
+    before = tree(root)
+    line = one_line_error(dnia("ingest", str(src), "--to", str(root), "--force"))
+    assert "neither 'dnia ingest' nor 'dnia download'" in line
+    one_line_error(dnia("ingest", str(src), "--to", str(root / "audio" / "new")), "lies inside")
+    assert tree(root) == before
+    new = tmp_path / "NEW"
+    assert dnia("ingest", str(src), "--to", str(new)).returncode == 0
+    again = dnia("ingest", str(src), "--to", str(new), "--force")
+    assert again.returncode == 0, again.stderr
