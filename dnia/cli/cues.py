@@ -75,7 +75,9 @@ def precompute_cues(
     unchanged is not aligned again, nor measured again; new thresholds only
     recompute the cues.  --force recomputes all.  An interrupted run resumes.
     A clip that fails is reported with its reason and the others go on;
-    clips without audio are reported and skipped.
+    clips without audio are reported and skipped; a truncated or all-silent
+    clip gets its cues and a warning.  ROOT is locked while the run lasts
+    (a second writer into ROOT stops at once).
 
     Exit 0 when every clip with audio has its cues, 1 when any failed,
     2 for a usage error or an unreadable root.

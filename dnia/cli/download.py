@@ -36,8 +36,9 @@ from dnia.download import (
 @click.option(
     "--force",
     is_flag=True,
-    help="Download again what is present and verified (a partial download is discarded), "
-    "and replace an annotation.csv or audio/ the toolkit did not put there.",
+    help="Download again what is present and verified (a partial download is discarded); "
+    "replaces only a root 'dnia download' or 'dnia ingest' laid out, never an annotation.csv "
+    "or audio/ of your own.",
 )
 @click.option(
     "--keep-archive",

@@ -25,9 +25,14 @@ _FORMATS = ("hf", "jsonl", "lm-eval", "lhotse", "csv")
     "out",
     type=click.Path(path_type=str),
     required=True,
-    help="Folder to write; created, or replaced with --force.",
+    help="Folder to write: new, empty, or an earlier export's (then --force replaces it); "
+    "never the root or anything it holds.",
 )
-@click.option("--force", is_flag=True, help="Replace --out if it exists and is not empty.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Replace --out when an earlier 'dnia export' wrote it (it holds .dnia-output.json).",
+)
 @click.option(
     "--audio",
     type=click.Choice(("path", "base64", "none")),
@@ -74,7 +79,10 @@ def export(
     remembered in the dnia cache) and the tables in ROOT/derived/ where they
     exist (stale ones are refused); changes nothing in ROOT.  The output is
     written to a temporary folder beside --out and renamed into place when
-    complete.
+    complete, with the marker .dnia-output.json; --out may be a new folder
+    inside ROOT (ROOT/exports/hf) but never ROOT, a folder holding it, or
+    anything it holds (annotation.csv, audio/, .originals/, derived/, votes/,
+    data_manifest.csv), nor the --votes file.
 
     \b
     hf       README.md dataset card (YAML configs:, figures from the data) and

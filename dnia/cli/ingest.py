@@ -79,7 +79,8 @@ def print_outcome(
 @click.option(
     "--force",
     is_flag=True,
-    help="Replace the annotation.csv and audio/ of an existing root (and its manifest).",
+    help="Replace the annotation.csv and audio/ (and manifest) of an existing root that "
+    "'dnia ingest' or 'dnia download' laid out; a copy of your own is never replaced.",
 )
 @click.option(
     "--max-bytes",

@@ -86,7 +86,10 @@ def normalise(
     With --out DIR: writes DIR/audio/, DIR/annotation.csv (the same bytes),
     a fresh DIR/data_manifest.csv and DIR/normalise_audit.csv (per clip: peak
     before, gain, peak after, clipped samples found, action); ROOT is only
-    read.  DIR must be new, empty, or an earlier run's output for ROOT.
+    read.  DIR must be new, empty, or an earlier --out run's output for the
+    same ROOT (recognised by the marker .dnia-output.json it left, never by
+    its contents), and never ROOT or anything it holds.  The root written
+    (ROOT in place, DIR otherwise) is locked while the run lasts.
 
     With --in-place: replaces each clip in ROOT/audio/ atomically, keeping
     the original first in ROOT/.originals/audio/ (and ROOT's old

@@ -43,11 +43,13 @@ def validate(
     """Check the DNIA root ROOT and report every problem at once; change nothing.
 
     Reads ROOT/annotation.csv, every clip in ROOT/audio/ (decoded to the end)
-    and ROOT/data_manifest.csv where it exists.  Checks the annotation (ids,
-    LU/VU against the file name, five options with E the ask-another-person
-    fallback, labels A-E, transcriptions), the audio (present, decodable,
-    mono, one sample rate, 10-30 s, peak at -2.0 +- 0.1 dBFS as the release
-    claims, clipping, silence, NaN/Inf), the manifest (missing and extra
+    and ROOT/data_manifest.csv where it exists.  Checks the annotation (at
+    least one clip, unique ids, fields under 128 KiB, LU/VU against the file
+    name, five options with E the ask-another-person fallback, labels A-E,
+    transcriptions), the audio (present, not empty, the container its
+    extension names, decodable, truncation, mono, one sample rate, 10-30 s,
+    peak at -2.0 +- 0.1 dBFS as the release claims, clipping, silence,
+    NaN/Inf), the manifest (missing and extra
     clips, checksums) and, for a 500-clip root, the paper's counts.
 
     Exit 0 when clean (warnings allowed unless --strict), 1 when the data
