@@ -3,7 +3,7 @@
 Every error a user can cause (a bad path, a malformed annotation row, a model
 that is not installed) is raised as a :class:`DniaError` subclass.  The CLI
 prints ``str(error)`` on one line and exits with ``error.exit_code``; it never
-shows a traceback for these.  Exit codes follow DESIGN.md section 5:
+shows a traceback for these.  Exit codes (docs/commands.md):
 0 clean, 1 the data failed a check, 2 usage or input error.
 """
 
@@ -25,7 +25,7 @@ class DniaError(Exception):
 
 
 class RootError(DniaError):
-    """A DNIA root is missing, unreadable or not laid out as DESIGN.md section 3 says."""
+    """A DNIA root is missing, unreadable or not laid out as docs/architecture.md says."""
 
 
 class AnnotationError(DniaError):

@@ -1,7 +1,7 @@
-"""Crash-safe file writing: a temporary file in the same folder, fsync, rename.
+"""Crash-safe file writing (a temporary file in the same folder, fsync, rename), regular reads.
 
-An interrupted run leaves every file either as it was or complete (DESIGN.md
-section 5).  The temporary file lives beside the target so the final
+An interrupted run leaves every file either as it was or complete
+(docs/architecture.md).  The temporary file lives beside the target so the final
 ``os.replace`` is an atomic rename on the same file system; the folder is
 fsynced afterwards so the rename itself survives a power cut.
 """

@@ -3,8 +3,8 @@
 ``ingest(SOURCE, ROOT)`` takes a zip, a tar (any compression :mod:`tarfile`
 reads: gzip, bzip2, xz) or a folder, finds ``annotation.csv`` and the clips
 wherever they lie in it (a top-level folder, ``DNIA/audio/``, audio beside
-the CSV, clips split over several folders), and writes the root of DESIGN.md
-section 3::
+the CSV, clips split over several folders), and writes a root
+(docs/architecture.md)::
 
     ROOT/annotation.csv
     ROOT/audio/<clip>.wav

@@ -1,4 +1,4 @@
-"""A DNIA root on disk (DESIGN.md section 3) and where its pieces live.
+"""A DNIA root on disk (docs/architecture.md) and where its pieces live.
 
 ::
 

@@ -1,4 +1,4 @@
-"""The Arrow schemas of every DNIA table, declared once (DESIGN.md section 4).
+"""The Arrow schemas of every DNIA table, declared once (docs/tables.md).
 
 Every writer builds its table with :func:`table_from_rows` (or checks it with
 :func:`conform`) and every reader checks what it reads against the same
@@ -193,7 +193,7 @@ def hf_features(name: str, *, with_audio: bool = False, decode_audio: bool = Fal
     ``uncertainty`` becomes ``ClassLabel(names=["LU", "VU"])`` so a model sees
     0/1; with ``with_audio`` an ``audio`` column of ``datasets.Audio`` is
     appended (``decode=False`` unless ``decode_audio``: decoding needs
-    torchcodec and FFmpeg, DESIGN.md section 7).
+    torchcodec and FFmpeg, docs/architecture.md).
     """
     import datasets
 

@@ -1,4 +1,4 @@
-"""Build the ``clips`` table (DESIGN.md section 4) from a DNIA root.
+"""Build the ``clips`` table (docs/tables.md) from a DNIA root.
 
 One row per annotation record: its LU/VU tag, transcription, five choices,
 answer letter and label index, the human label distribution rho* with its

@@ -1,4 +1,4 @@
-"""Word alignment of the release transcription to the audio (DESIGN.md sections 2 and 4).
+"""Word alignment of the release transcription to the audio (docs/architecture.md, docs/tables.md).
 
 ::
 

@@ -26,7 +26,7 @@ def check_audio(audio: np.ndarray, sample_rate: int) -> np.ndarray:
     ----------
     audio:
         Samples in [-1, 1), shape (frames,).  A multi-channel array is refused
-        rather than downmixed silently (DESIGN.md section 7): pass one channel.
+        rather than downmixed silently (docs/architecture.md): pass one channel.
     sample_rate:
         Hz, a positive integer.
 

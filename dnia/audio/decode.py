@@ -1,7 +1,7 @@
 """Decode a clip's audio to float32 with soundfile, never downmixing.
 
 ``datasets`` decodes ``Audio`` columns through torchcodec and FFmpeg
-(DESIGN.md section 7).  DNIA keeps the column undecoded (``bytes`` and
+(docs/architecture.md).  DNIA keeps the column undecoded (``bytes`` and
 ``path``) and decodes here instead, which needs neither.
 """
 

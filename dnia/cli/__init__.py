@@ -4,7 +4,7 @@ Each command lives in its own module of this package and is imported only
 when it runs, so ``dnia --help`` and ``dnia validate`` start fast and work
 without the optional extras (whisperx, torch, transformers).  Errors the user
 can fix are printed on one line and exit 2; a check that finds problems in
-the data exits 1 (DESIGN.md section 5).
+the data exits 1 (docs/commands.md).
 """
 
 from __future__ import annotations

@@ -115,7 +115,7 @@ def download_release(
     show_progress: bool | None = None,
     log: Callable[[str], None] | None = None,
 ) -> DownloadResult:
-    """Download the release into the root ``target`` and lay it out (DESIGN.md section 3).
+    """Download the release into the root ``target`` and lay it out (docs/architecture.md).
 
     Steps: the pinned annotation (verified against :data:`ANNOTATION_SHA256`),
     then the audio archive from Google Drive (verified against

@@ -116,7 +116,7 @@ SHAPES: dict[str, tuple[str, ...]] = {
     ),
 }
 
-#: The prefixes of the cue block's lines, per cue (DESIGN.md section 6).
+#: The prefixes of the cue block's lines, per cue (the paper's appendix).
 CUE_LINE_PREFIXES: dict[str, str] = {
     "loudness": "Large loudness",
     "pitch": "Large pitch",

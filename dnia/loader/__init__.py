@@ -9,7 +9,7 @@ The call shape is the ``datasets`` library's::
 
 Configs (:func:`list_configs`): ``clips`` (the default: one row per clip),
 ``words``, ``segments``, ``frames``, ``cues`` (the derived tables of
-DESIGN.md section 4) and ``prompts`` (one row per clip and prompt mode).
+docs/tables.md) and ``prompts`` (one row per clip and prompt mode).
 
 Where the data comes from: ``path`` when it is a folder, else ``data_dir``,
 else the environment variable ``DNIA_DATA_DIR``, else the folder
