@@ -273,3 +273,23 @@ def test_ingest_force_replaces_only_a_root_dnia_laid_out(root: Path, tmp_path: P
     assert dnia("ingest", str(src), "--to", str(new)).returncode == 0
     again = dnia("ingest", str(src), "--to", str(new), "--force")
     assert again.returncode == 0, again.stderr
+
+
+@pytest.mark.parametrize(
+    "umask,folder_mode,file_mode", [(0o022, 0o755, 0o644), (0o077, 0o700, 0o600)]
+)
+def test_export_folders_get_the_users_umask(root, tmp_path, umask, folder_mode, file_mode):
+    out = tmp_path / "hf"
+    proc = dnia(
+        "export",
+        str(root),
+        "--format",
+        "csv",
+        "--out",
+        str(out),
+        preexec_fn=lambda: os.umask(umask),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert out.stat().st_mode & 0o777 == folder_mode
+    for p in out.iterdir():
+        assert p.stat().st_mode & 0o777 == file_mode, p
