@@ -69,7 +69,15 @@ def _options(fn):
         click.option(
             "--limit",
             type=click.IntRange(min=1),
-            help="Evaluate only the first N clips of the annotation.",
+            metavar="N",
+            help="Evaluate only the first N clips of each LU/VU group (annotation order): the "
+            "items lm-eval's --limit N takes from the 'dnia export --format lm-eval' tasks.",
+        ),
+        click.option(
+            "--limit-total",
+            type=click.IntRange(min=1),
+            metavar="N",
+            help="Evaluate only the first N clips of the annotation, whatever their group.",
         ),
         click.option(
             "--dtype",
@@ -170,6 +178,7 @@ def _run_locked(
         out=kw["out"],
         generator=kw.get("generator"),
         limit=kw.get("limit"),
+        limit_total=kw.get("limit_total"),
         scorer_options=scorer_opts,
         generator_options=gen_opts,
         max_new_tokens=kw.get("max_new_tokens"),
@@ -247,6 +256,19 @@ def eval_group() -> None:
     DIR/report/ (report.md, CSV tables, PNG plots) from the current results
     only (see 'dnia eval report --help').  See 'dnia eval run --help' for the
     options.
+
+    \b
+    Where dnia departs from the paper:
+    - one in-context example: the reasoning prompt carries the one example
+      the paper's appendix prints (the "toilet" request); the paper's text
+      says three (LU only, VU only, both), which it never shows;
+    - the release's choices: every prompt, in every mode, offers the five
+      choices of ROOT/annotation.csv; the paper's first stage had GPT-4
+      generate the choices with the reasoning, and the --generator here
+      writes the reasoning only;
+    - one token: openai: scoring asks for max_tokens=1 and reads that
+      token's log-probabilities (hf: reads the next-token distribution);
+      the paper set max_token 100 (with echo) for gpt-3.5-turbo-instruct.
     """
 
 

@@ -3,7 +3,8 @@
 :func:`run_eval` is what ``dnia eval ROOT --model SPEC --out DIR`` does:
 
 1. read ``ROOT/annotation.csv`` (strictly; ``--limit N`` keeps the first N
-   rows), and the human label distributions rho* (:mod:`dnia.tables`,
+   clips of each LU/VU group, ``--limit-total N`` the first N clips:
+   :mod:`dnia.eval.selection`), and the human label distributions rho* (:mod:`dnia.tables`,
    :mod:`dnia.labels`; a votes CSV if given);
 2. for cue modes, read ``ROOT/derived/cues.parquet`` (checked fresh against
    the audio present), and for threshold modes ``ROOT/derived/frames.parquet``
@@ -301,6 +302,7 @@ def run_eval(
     out: str | Path,
     generator: str | Any | None = None,
     limit: int | None = None,
+    limit_total: int | None = None,
     scorer_options: Mapping[str, Any] | None = None,
     generator_options: Mapping[str, Any] | None = None,
     max_new_tokens: int | None = None,
@@ -326,7 +328,12 @@ def run_eval(
         A generator spec or object for modes with reasoning and the LLM
         attack; default the model's spec (a baseline cannot generate).
     limit:
-        Keep the first ``limit`` clips of the annotation.
+        Keep the first ``limit`` clips of each LU/VU group, in annotation
+        order (the clips lm-eval's ``--limit`` takes from the tasks of
+        ``dnia export --format lm-eval``).
+    limit_total:
+        Keep the first ``limit_total`` clips of the annotation (exclusive
+        with ``limit``).
     scorer_options, generator_options:
         Options for :func:`dnia.eval.scorers.load_scorer` /
         :func:`~dnia.eval.scorers.load_generator` (``dtype``, ``device``,
@@ -362,10 +369,10 @@ def run_eval(
         iter_batches,
         results_path,
     )
+    from dnia.eval.selection import select_clips
     from dnia.root import open_root
 
-    if limit is not None and limit < 1:
-        raise DniaError(f"--limit must be at least 1, got {limit}")
+    select_clips([], limit=limit, limit_total=limit_total)  # bad limits fail before any reading
     if chunk_size < 1:
         raise DniaError(f"chunk size must be positive, got {chunk_size}")
     parsed = parse_modes(modes)
@@ -374,8 +381,7 @@ def run_eval(
     if not records:
         raise DniaError(f"{r.annotation_path}: no clips to evaluate")
     labels = _label_rows(records, votes)  # all rows: a votes CSV may name clips past --limit
-    if limit is not None:
-        records = records[:limit]
+    records = select_clips(records, limit=limit, limit_total=limit_total)
     read_record(out)  # a damaged run record stops the run before anything is loaded or scored
 
     cue_texts: dict[str, str] | None = None
