@@ -103,7 +103,7 @@ def dnia_pass(ds) -> tuple[float, int]:
     t0 = time.perf_counter()
     frames = 0
     for row in ds:
-        frames += decode(row)["audio"]["array"].shape[-1]
+        frames += decode(row)["array"].shape[-1]
     return time.perf_counter() - t0, frames
 
 

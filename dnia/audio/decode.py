@@ -2,7 +2,9 @@
 
 ``datasets`` decodes ``Audio`` columns through torchcodec and FFmpeg
 (docs/architecture.md).  DNIA keeps the column undecoded (``bytes`` and
-``path``) and decodes here instead, which needs neither.
+``path``) and decodes here instead, which needs neither:
+``ds.map(dnia.audio.decode)`` adds ``array`` (float32) and ``sampling_rate``
+columns and leaves ``audio`` as it is.
 """
 
 from __future__ import annotations
@@ -66,20 +68,69 @@ def decode_audio_value(value: Mapping[str, Any] | None) -> dict[str, Any] | None
     return {"array": array, "sampling_rate": int(sr), "path": path}
 
 
-def decode(example: Mapping[str, Any], column: str = "audio") -> dict[str, Any]:
-    """Return ``example`` with its audio column decoded (see :func:`decode_audio_value`).
+ARRAY_COLUMN = "array"
+"""The column :func:`decode` writes the samples into."""
+RATE_COLUMN = "sampling_rate"
+"""The column :func:`decode` writes the sampling rate (Hz) into."""
 
-    Use on one row (``decode(ds[0])``) or as a batched ``with_transform``
-    via :func:`decode_batch`.
+
+def decode(example: Mapping[str, Any], column: str = "audio") -> dict[str, Any]:
+    """Decode ``example``'s audio into new ``array`` and ``sampling_rate`` columns.
+
+    Works on one row and on a batch alike, so it is the function to hand to
+    ``datasets``::
+
+        ds = ds.map(dnia.audio.decode)                       # one row at a time
+        ds = ds.map(dnia.audio.decode, batched=True, num_proc=2)
+        ds = ds.with_transform(dnia.audio.decode)            # decoded on access
+        row = dnia.audio.decode(ds[0])                       # a single row
+
+    The ``audio`` column is returned as it came (``{"bytes", "path"}``), so
+    ``datasets`` never has to encode audio, which would need torchcodec and
+    FFmpeg.  Decoding is soundfile's (see :func:`decode_audio_value`).
+
+    Parameters
+    ----------
+    example:
+        A row (``column`` holds one ``{"bytes", "path"}`` struct or ``None``)
+        or a batch (``column`` holds a list of them), as ``map`` and
+        ``with_transform`` pass it.
+    column:
+        The audio column to read.
+
+    Returns
+    -------
+    dict
+        ``example`` plus ``array`` (float32 samples in [-1, 1) full scale,
+        shape (frames,) for mono, (channels, frames) otherwise; ``None`` for
+        a clip without audio) and ``sampling_rate`` (Hz, int; ``None``
+        without audio); in a batch each is a list with one entry per row.
+        After ``map`` the arrays are stored as lists of float32; read them
+        back as arrays with ``ds.with_format("numpy", columns=["array"])``.
+
+    Raises
+    ------
+    AudioError
+        When ``column`` is absent, or a clip cannot be read or decoded (the
+        message names the file).
     """
+    if column not in example:
+        raise AudioError(
+            f"no {column!r} column to decode (columns: {', '.join(map(str, example)) or 'none'})"
+        )
+    value = example[column]
     out = dict(example)
-    out[column] = decode_audio_value(example.get(column))
+    if isinstance(value, list):  # a batch: map(batched=True) or with_transform
+        decoded = [decode_audio_value(v) for v in value]
+        out[ARRAY_COLUMN] = [d["array"] if d else None for d in decoded]
+        out[RATE_COLUMN] = [d["sampling_rate"] if d else None for d in decoded]
+    else:
+        one = decode_audio_value(value)
+        out[ARRAY_COLUMN] = one["array"] if one else None
+        out[RATE_COLUMN] = one["sampling_rate"] if one else None
     return out
 
 
 def decode_batch(batch: Mapping[str, list[Any]], column: str = "audio") -> dict[str, list[Any]]:
-    """Batched form for ``Dataset.with_transform(decode_batch)``."""
-    out = dict(batch)
-    if column in batch:
-        out[column] = [decode_audio_value(v) for v in batch[column]]
-    return out
+    """The batched form of :func:`decode` (which handles batches itself)."""
+    return decode(batch, column)

@@ -62,7 +62,7 @@ def test_early_release_audio_paths_decode_without_downmix(early_copy: Path) -> N
         assert path == (early_copy / "audio" / row["audio_name"]).resolve()
         assert row["audio"]["bytes"] is None
         assert row["audio_sha256"] == sha256_file(path)
-        out = decode(row)["audio"]
+        out = decode(row)
         ref, sr = sf.read(str(path), dtype="float32")
         assert out["sampling_rate"] == sr == row["sample_rate"] == 48000
         assert out["array"].dtype == np.float32
@@ -80,7 +80,7 @@ def test_embed_audio_stores_the_files_bytes(early_copy: Path) -> None:
         assert row["audio"]["bytes"] == data
         assert row["audio"]["path"] == row["audio_name"]
         samples, _ = sf.read(io.BytesIO(row["audio"]["bytes"]), dtype="float32")
-        np.testing.assert_array_equal(decode(row)["audio"]["array"], samples)
+        np.testing.assert_array_equal(decode(row)["array"], samples)
 
 
 def test_no_derived_tables_says_how_to_compute_them(early_copy: Path) -> None:
@@ -98,7 +98,7 @@ def test_loading_and_decoding_need_no_torch(early_copy: Path, tmp_path: Path) ->
         "import sys, warnings; warnings.simplefilter('ignore')\n"
         "from dnia import load_dataset\nfrom dnia.audio import decode\n"
         f"ds = load_dataset({str(early_copy)!r}, split='train')\n"
-        "assert decode(ds[0])['audio']['array'].size > 0\n"
+        "assert decode(ds[0])['array'].size > 0\n"
         "heavy = [m for m in ('torch', 'torchcodec', 'transformers', 'lhotse') if m in sys.modules]\n"
         "print(','.join(heavy))\n"
     )
