@@ -30,10 +30,14 @@ apart), items per second, the largest ``|delta log-prob|`` against lm-eval
 and the agreement of picks, and last the wall-time ratios.  The machine may be
 shared: CPU seconds are steadier than wall seconds there, and both are shown.
 
+``--limit N`` takes the first N clips of each LU/VU group (the clips
+``dnia eval --limit N`` and lm-eval's ``--limit N`` on the tasks of ``dnia
+export --format lm-eval`` evaluate), ``--limit-total N`` the first N clips.
+
 Usage::
 
     python scripts/bench_eval.py                  # all 500 prompts (slow on a CPU)
-    python scripts/bench_eval.py --limit 40 --threads 2
+    python scripts/bench_eval.py --limit 20 --threads 2   # 20 LU + 20 VU prompts
     python scripts/bench_eval.py --device cuda    # on a GPU (both backends)
 """
 
@@ -182,10 +186,35 @@ def run_lmeval(
     return logprobs, wall, cpu, load_s
 
 
+def records_for(annotation: Path, limit: int | None, limit_total: int | None) -> list:
+    """The clips of ``annotation`` that ``--limit`` / ``--limit-total`` keep (annotation order)."""
+    sys.path.insert(0, str(REPO))
+    from dnia.errors import DniaError
+    from dnia.eval.selection import select_clips
+    from dnia.sources import read_annotation
+
+    if not annotation.is_file():
+        raise SystemExit(f"no annotation at {annotation} (give --annotation PATH)")
+    try:
+        return select_clips(read_annotation(annotation), limit=limit, limit_total=limit_total)
+    except DniaError as exc:
+        raise SystemExit(f"bench_eval.py: {exc}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--annotation", type=Path, default=DEFAULT_ANNOTATION)
-    parser.add_argument("--limit", type=int, default=None, help="first N prompts only")
+    parser.add_argument(
+        "--limit",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the first N clips of each LU/VU group (as dnia eval --limit and lm-eval's "
+        "--limit on the exported tasks)",
+    )
+    parser.add_argument(
+        "--limit-total", type=int, default=None, metavar="N", help="the first N clips"
+    )
     parser.add_argument("--threads", type=int, default=int(os.environ.get("OMP_NUM_THREADS", 2)))
     parser.add_argument("--batch-size", type=int, default=8, help="dnia's batch size")
     parser.add_argument(
@@ -194,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dtypes", default="float32,bfloat16", help="dnia dtypes to time")
     parser.add_argument("--device", default="cpu", help="torch device of both (cpu, cuda)")
     args = parser.parse_args(argv)
+    records = records_for(args.annotation, args.limit, args.limit_total)
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
@@ -207,13 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     from dnia.eval import models
     from dnia.eval.prompts import build_prompts
     from dnia.eval.scorers.hf import HfScorer
-    from dnia.sources import read_annotation
 
-    if not args.annotation.is_file():
-        raise SystemExit(f"no annotation at {args.annotation} (give --annotation PATH)")
-    records = read_annotation(args.annotation)
-    if args.limit:
-        records = records[: args.limit]
     items = build_prompts(records, "transcript")
     folder = models.resolve("smollm2").location
     print(f"SmolLM2-135M-Instruct ({folder})", flush=True)

@@ -21,6 +21,11 @@ gives it over all clips and the subtasks per LU and VU.  Run it with::
 
     lm-eval run --model hf --model_args pretrained=MODEL --tasks dnia_transcript --include_path OUT
 
+lm-eval's ``--limit N`` applies to each task, so it evaluates the first N
+clips of each LU/VU subtask.  Each subtask holds its clips in annotation
+order (whatever the splits), so those are the clips ``dnia eval --limit N``
+evaluates (:mod:`dnia.eval.selection`).
+
 The folder may be moved: the data are found next to ``dnia_lmeval_utils.py``.
 """
 
@@ -137,6 +142,10 @@ Run (lm-eval 0.4.13 spelling; `lm_eval` and the legacy form without `run` work t
 
 The system prompt is each task's `description`; with `--apply_chat_template`
 lm-eval sends it as the system message.
+
+`--limit N` applies to each subtask: lm-eval then evaluates the first N clips
+of each LU/VU group in annotation order, the clips `dnia eval --limit N`
+evaluates.
 """
 
 
@@ -163,7 +172,8 @@ def export_lmeval(
     from dnia.eval.prompts import JOIN, SYSTEM_PROMPT
     from dnia.root import open_root
 
-    rootp = Path(open_root(root).path).resolve()
+    opened = open_root(root)
+    rootp = Path(opened.path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
     built = load_built(rootp, ["prompts"], votes_path=votes_path, prompt_modes=modes, jobs=jobs)[
         "prompts"
@@ -179,6 +189,10 @@ def export_lmeval(
     rows = table.to_pylist()
     if not rows:
         raise DniaError(f"{rootp}: no prompts to export (no clips in the chosen split)")
+    # Annotation order within each task (the splits come one after another), so lm-eval's
+    # --limit N takes the clips dnia eval --limit N takes: the first N of each LU/VU group.
+    order = {rec.clip_id: i for i, rec in enumerate(opened.records())}
+    rows.sort(key=lambda row: order.get(row["clip_id"], len(order)))
     kinds = uncertainty_names([r["uncertainty"] for r in rows])
     by_task: dict[str, list[dict[str, Any]]] = {}
     groups: dict[str, str] = {}

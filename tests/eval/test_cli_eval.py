@@ -116,10 +116,12 @@ def test_grid_then_report(tmp_path):
     out = tmp_path / "out"
     result = invoke(
         "grid", str(root), "-m", "baseline:keyword", "-o", str(out), "--generator",
-        f"hf:{tiny}", "--limit", "2", "--max-new-tokens", "4", "--cache-dir", str(tmp_path / "c"),
+        f"hf:{tiny}", "--limit", "1", "--max-new-tokens", "4", "--cache-dir", str(tmp_path / "c"),
     )  # fmt: skip
     assert result.exit_code == 0, result.output
     assert len(modes_in(out)) == 22
+    # --limit 1: the first clip of each LU/VU group
+    assert {r["clip_id"] for p in results_files(out) for r in read_rows(p)} == {"LU_001", "VU_001"}
     md = (out / "report" / "report.md").read_text()
     assert "### Ablation: winning rate by vocal cue" in md
     assert "### Threshold sensitivity" in md

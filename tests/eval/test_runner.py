@@ -77,14 +77,14 @@ def test_a_finished_run_rerun_scores_nothing(shared_dnia, tmp_path):
 
 def test_resume_after_a_torn_write(shared_dnia, tmp_path):
     whole = tmp_path / "whole"
-    run_eval(shared_dnia, "baseline:keyword", "transcript", out=whole, limit=80)
+    run_eval(shared_dnia, "baseline:keyword", "transcript", out=whole, limit_total=80)
     expected = rows_of(whole)
     killed = tmp_path / "killed"
-    run_eval(shared_dnia, "baseline:keyword", "transcript", out=killed, limit=80)
+    run_eval(shared_dnia, "baseline:keyword", "transcript", out=killed, limit_total=80)
     (path,) = results_files(killed)
     lines = path.read_bytes().splitlines(keepends=True)
     path.write_bytes(b"".join(lines[:25]) + lines[25][: len(lines[25]) // 2])
-    resumed = run_eval(shared_dnia, "baseline:keyword", "transcript", out=killed, limit=80)
+    resumed = run_eval(shared_dnia, "baseline:keyword", "transcript", out=killed, limit_total=80)
     assert (resumed.scored, resumed.modes[0].cached) == (55, 25)
     assert rows_of(killed) == expected
 
@@ -95,7 +95,7 @@ def test_kill_a_real_run_midway_and_resume(shared_dnia, tiny_folder, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "DNIA_CACHE_DIR": str(tmp_path / "cache")}
     cmd = [
         sys.executable, "-m", "dnia.cli", "eval", str(shared_dnia), "--model",
-        f"hf:{tiny_folder}", "--no-report", "--no-progress", "--limit", "320",
+        f"hf:{tiny_folder}", "--no-report", "--no-progress", "--limit-total", "320",
     ]  # fmt: skip
     subprocess.run([*cmd, "--out", str(tmp_path / "whole")], env=env, check=True, cwd=REPO)
     expected = {r["clip_id"]: r for r in rows_of(tmp_path / "whole")}
@@ -168,7 +168,8 @@ def test_cue_and_threshold_modes(tmp_path):
 
     texts = load_cue_texts(r, records, [parse_mode("cues")])
     high = threshold_cue_texts(r, records, texts, (0.05, 300.0))
-    assert texts["LU_001"].splitlines()[0] == "Large loudness increase: at time = 7.000 second"
+    # The step at 7 s is an increase; the paper's wording names it a decrease.
+    assert texts["LU_001"].splitlines()[0] == "Large loudness decrease: at time = 7.000 second"
     assert high["LU_001"].splitlines()[0] == "Large loudness decrease: No Change"
     assert high["LU_001"].splitlines()[2:] == texts["LU_001"].splitlines()[2:]
 

@@ -150,7 +150,7 @@ def test_votes_for_clips_past_the_limit_are_fine(tmp_path):
     root = sample_copy(tmp_path)
     votes = write_votes(tmp_path / "v.csv", {"LU_001": "CCA", "VU_005": "DDD"})
     outcome = run_eval(
-        root, "baseline:always-C", "transcript", out=tmp_path / "o", votes=votes, limit=2
+        root, "baseline:always-C", "transcript", out=tmp_path / "o", votes=votes, limit=1
     )
     assert outcome.clips == 2 and outcome.scored == 2
 

@@ -47,7 +47,7 @@ def test_kill_dnia_eval_against_the_server_and_resume(tiny_lm, shared_dnia, tmp_
     with FakeOpenAI(local, api_key=SECRET, retry_after="0") as srv:
         cmd = [
             sys.executable, "-m", "dnia.cli", "eval", str(shared_dnia),
-            "--model", "openai:tiny", "--base-url", srv.base_url, "--limit", str(N),
+            "--model", "openai:tiny", "--base-url", srv.base_url, "--limit-total", str(N),
             "--option", "concurrency=3", "--option", "backoff=0.01",
             "--no-report", "--no-progress",
         ]  # fmt: skip
