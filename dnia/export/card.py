@@ -1,18 +1,56 @@
 """The dataset card (``README.md``) of an ``hf`` export, filled from the data.
 
-The template is ``cards/dataset_card.md`` (stdlib :class:`string.Template`,
-``$name`` placeholders).  Every figure in it (counts per LU/VU and label,
-durations, levels, cue statistics, rows per config and split) is computed here
-from the tables being exported; the YAML front matter carries the ``configs:``
-block ``datasets`` reads (``data_files`` per split, default config ``clips``)
-and no ``dataset_info`` (a partial one fails to load).
+What the export holds decides what the card says about it, and that is told
+from the data, never from a marker a copy could lose or keep wrongly
+(:func:`identify`):
+
+``release``
+    Every clip's annotation row matches the pinned DNIA release row by row
+    (the ``annotation_sha256`` column of the release manifest that ships with
+    the toolkit, ``data_manifest.csv``; the hash is
+    :meth:`dnia.sources.ClipRecord.content_sha256`) and no clip's audio is the
+    embedded sample's synthetic speech.  Only then does the card describe the
+    real DNIA (its speakers, consent, curators).
+``sample``
+    Every clip's annotation row matches the embedded sample's own
+    (``dnia/sample/``, synthetic espeak-ng speech).  The card says so from the
+    title on, and takes the synthesis facts (espeak-ng version, voices, the
+    cues put in and their times) from the sample's ``ground_truth.csv``.
+``other``
+    Anything else (an early or edited release, a mix, a user's own
+    recordings): "a dataset in the DNIA layout", described neutrally with its
+    counts and how many rows match either, ``license: unknown``, and a request
+    to fill in source, speakers, consent and licence.  A clip whose audio
+    bytes are the sample's is named as synthetic.
+
+Templates: ``cards/dataset_card.md`` is the card's skeleton (the shared
+sections) and ``cards/origin_<kind>.md`` holds each origin's own sections
+(title, intro, description, uses, creation, bias, privacy, licence) between
+``<!-- section: NAME -->`` lines; both are :class:`string.Template` text with
+``$name`` placeholders.  Every figure (counts per LU/VU and label, durations,
+levels, cue statistics, rows per config and split) is computed here from the
+tables being exported.
+
+The YAML front matter carries what the Hub's own cards carry
+(:func:`metadata`): ``pretty_name``, ``license``, ``language``, the creators,
+``multilinguality``, ``size_categories``, ``source_datasets``, the task
+categories and ids, the ``configs:`` block ``datasets`` reads (``data_files``
+per split, default config ``clips``) and a complete ``dataset_info`` per
+config: the features read from the exported tables' schemas (so they follow
+:func:`dnia.schema.hf_features`), the rows and in-memory bytes per split,
+the Parquet bytes (``download_size``) and ``dataset_size``.  ``datasets``
+checks the rows per split against the data when it loads the folder.
 """
 
 from __future__ import annotations
 
+import csv
+import re
 import statistics
-from collections import Counter
+from collections import Counter, defaultdict
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from string import Template
@@ -27,57 +65,386 @@ from dnia.schema import LETTERS
 
 TEMPLATE_NAME = "dataset_card.md"
 
+#: The origins an export can have (:func:`identify`), each with ``cards/origin_<kind>.md``.
+RELEASE, SAMPLE, OTHER = "release", "sample", "other"
+ORIGINS: tuple[str, ...] = (RELEASE, SAMPLE, OTHER)
 
-def template_path() -> Path:
-    """The card template: ``dnia/cards/`` in a wheel, ``cards/`` in a source checkout."""
-    packaged = Path(str(resources.files("dnia") / "cards" / TEMPLATE_NAME))
+#: The sections every ``cards/origin_<kind>.md`` must hold.
+SECTIONS: tuple[str, ...] = (
+    "title",
+    "intro",
+    "description",
+    "uses",
+    "answer_meaning",
+    "creation",
+    "bias",
+    "privacy",
+    "citation_note",
+    "license",
+)
+
+_SECTION_LINE = re.compile(r"^<!-- section: ([a-z_]+) -->[ \t]*\n", re.MULTILINE)
+
+#: The YAML metadata that differs by origin (the Hub's vocabulary for each field).
+ORIGIN_META: dict[str, dict[str, Any]] = {
+    RELEASE: {
+        "pretty_name": "DNIA: Disfluent Navigational Instruction Audio",
+        "license": "apache-2.0",
+        # LU/VU tags by the authors, the answers by a listening study.
+        "annotations_creators": ["expert-generated", "crowdsourced"],
+        # Instructions spoken by volunteers, options written by an LLM.
+        "language_creators": ["crowdsourced", "machine-generated"],
+        "source_datasets": ["original"],
+        "tags": [],
+    },
+    SAMPLE: {
+        "pretty_name": "DNIA sample: synthetic espeak-ng speech in the DNIA layout",
+        "license": "apache-2.0",
+        # Options and answers written by the toolkit's authors.
+        "annotations_creators": ["expert-generated"],
+        # Text written by the toolkit's authors, speech synthesised by espeak-ng.
+        "language_creators": ["expert-generated", "machine-generated"],
+        "source_datasets": ["original"],
+        "tags": ["synthetic", "espeak-ng"],
+    },
+    OTHER: {
+        "pretty_name": "A dataset in the DNIA layout",
+        "license": "unknown",
+        "annotations_creators": ["other"],
+        "language_creators": ["other"],
+        "source_datasets": ["original"],
+        "tags": [],
+    },
+}
+
+#: The YAML metadata every export carries.
+COMMON_META: dict[str, Any] = {
+    "language": ["en"],
+    "multilinguality": ["monolingual"],
+    "task_categories": ["multiple-choice", "audio-classification"],
+    "task_ids": ["multiple-choice-qa", "audio-intent-classification"],
+    "tags": [
+        "speech",
+        "disfluency",
+        "uncertainty",
+        "prosody",
+        "robot-navigation",
+        "human-robot-interaction",
+    ],
+}
+
+#: What each cue kind of the sample's ground truth is, in words.
+CUE_WORDS: dict[str, str] = {
+    "loudness": "a loudness drop",
+    "pitch": "a pitch rise",
+    "duration": "a slowed phrase",
+}
+
+
+def template_path(name: str = TEMPLATE_NAME) -> Path:
+    """A card template: ``dnia/cards/`` in a wheel, ``cards/`` in a source checkout."""
+    packaged = Path(str(resources.files("dnia") / "cards" / name))
     if packaged.is_file():
         return packaged
-    here = Path(__file__).resolve().parent.parent.parent / "cards" / TEMPLATE_NAME
+    here = Path(__file__).resolve().parent.parent.parent / "cards" / name
     if here.is_file():
         return here
     raise DniaError(
-        f"the dataset card template {TEMPLATE_NAME} is not installed (looked in {packaged} "
+        f"the dataset card template {name} is not installed (looked in {packaged} "
         f"and {here}); reinstall dnia"
     )
 
 
-def front_matter(data_files: Mapping[str, Mapping[str, str]], n_clips: int) -> str:
-    """The card's YAML metadata (without the ``---`` fences).
+def origin_template(kind: str) -> Path:
+    """The template of an origin's own sections, ``cards/origin_<kind>.md``."""
+    if kind not in ORIGINS:
+        raise DniaError(f"unknown card origin {kind!r}; expected one of {', '.join(ORIGINS)}")
+    return template_path(f"origin_{kind}.md")
 
-    Parameters
-    ----------
-    data_files:
-        Config -> split -> path pattern relative to the export folder.
-    n_clips:
-        Number of clips (for ``size_categories``).
+
+def read_sections(path: Path) -> dict[str, str]:
+    """The ``<!-- section: NAME -->`` sections of an origin template, by name.
+
+    Text before the first section line is the file's own note and is dropped;
+    each section runs to the next section line, surrounding blank lines removed.
+
+    Raises
+    ------
+    DniaError
+        When a section of :data:`SECTIONS` is missing, doubled or unknown.
     """
-    import yaml
+    parts = _SECTION_LINE.split(path.read_text(encoding="utf-8"))
+    sections: dict[str, str] = {}
+    for name, text in zip(parts[1::2], parts[2::2]):
+        if name not in SECTIONS:
+            raise DniaError(f"{path}: unknown section {name!r}; the sections are {SECTIONS}")
+        if name in sections:
+            raise DniaError(f"{path}: section {name!r} appears twice")
+        sections[name] = text.strip()
+    missing = [s for s in SECTIONS if s not in sections]
+    if missing:
+        raise DniaError(f"{path}: lacks the section(s) {', '.join(missing)}")
+    return sections
 
-    configs = []
-    for name, splits in data_files.items():
-        entry: dict[str, Any] = {"config_name": name}
-        if name == "clips":
-            entry["default"] = True
-        entry["data_files"] = [{"split": s, "path": p} for s, p in splits.items()]
-        configs.append(entry)
-    meta = {
-        "license": "apache-2.0",
-        "language": ["en"],
-        "pretty_name": "DNIA: Disfluent Navigational Instruction Audio",
-        "size_categories": [_size_category(n_clips)],
-        "task_categories": ["multiple-choice", "audio-classification"],
-        "tags": [
-            "speech",
-            "disfluency",
-            "uncertainty",
-            "prosody",
-            "robot-navigation",
-            "human-robot-interaction",
-        ],
-        "configs": configs,
+
+# --- where the export comes from -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Origin:
+    """What an export holds, told from its clips (:func:`identify`).
+
+    Attributes
+    ----------
+    kind:
+        :data:`RELEASE`, :data:`SAMPLE` or :data:`OTHER`.
+    n_clips:
+        Clips in the export.
+    release_rows:
+        Clips whose annotation row matches the pinned release's row of that clip.
+    release_total:
+        Rows of the pinned release annotation (0 where its manifest is missing).
+    sample_rows:
+        Clips whose annotation row matches the embedded sample's row of that clip.
+    sample_total:
+        Clips of the embedded sample.
+    synthetic_audio:
+        Clip ids whose audio bytes (sha256) are one of the embedded sample's
+        synthetic clips.
+    """
+
+    kind: str
+    n_clips: int
+    release_rows: int
+    release_total: int
+    sample_rows: int
+    sample_total: int
+    synthetic_audio: tuple[str, ...] = field(default=())
+
+
+def row_sha256(clips: pa.Table) -> dict[str, str]:
+    """Clip id -> the checksum of its annotation row, from a ``clips`` table.
+
+    The same checksum as :meth:`dnia.sources.ClipRecord.content_sha256` of the
+    annotation row the clip was read from (the release manifest's
+    ``annotation_sha256``).
+    """
+    from dnia.sources import ClipRecord
+
+    kinds = uncertainty_names(clips.column("uncertainty").to_pylist())
+    out = {}
+    for i, row in enumerate(
+        clips.select(["clip_id", "audio_name", "transcription", "choices", "answer"]).to_pylist()
+    ):
+        record = ClipRecord(
+            clip_id=row["clip_id"],
+            audio_name=row["audio_name"],
+            uncertainty=kinds[i] or "",
+            transcription=row["transcription"] or "",
+            choices=tuple(row["choices"]),
+            answer=row["answer"] or "",
+            row=0,
+        )
+        out[row["clip_id"]] = record.content_sha256()
+    return out
+
+
+@lru_cache(maxsize=1)
+def _release_manifest() -> tuple[dict[str, str], dict[str, str]]:
+    """The pinned release's annotation row checksums and audio sha256 (where known), by clip id.
+
+    Both are empty where the release manifest is not installed.
+    """
+    from dnia.manifest import read, release_manifest_path
+
+    path = release_manifest_path()
+    if not path.is_file():
+        return {}, {}
+    rows = read(path)
+    return (
+        {cid: m.annotation_sha256 for cid, m in rows.items() if m.annotation_sha256},
+        {cid: m.sha256 for cid, m in rows.items() if m.sha256},
+    )
+
+
+@lru_cache(maxsize=1)
+def _sample_facts() -> tuple[dict[str, str], dict[str, str]]:
+    """The embedded sample's row checksums and audio sha256, by clip id."""
+    from dnia.fsutil import sha256_file
+    from dnia.paths import sample_root
+    from dnia.root import open_root
+
+    root = open_root(sample_root())
+    rows, audio = {}, {}
+    for rec in root.records():
+        rows[rec.clip_id] = rec.content_sha256()
+        path = root.audio_path(rec)
+        if path.is_file():
+            audio[rec.clip_id] = sha256_file(path)
+    return rows, audio
+
+
+def identify(clips: pa.Table) -> Origin:
+    """Where the clips of an export come from (see the module docstring)."""
+    mine = row_sha256(clips)
+    release, _ = _release_manifest()
+    sample_rows, sample_audio = _sample_facts()
+    n = len(mine)
+    in_release = sum(1 for c, h in mine.items() if release.get(c) == h)
+    in_sample = sum(1 for c, h in mine.items() if sample_rows.get(c) == h)
+    synthetic_shas = set(sample_audio.values())
+    synthetic = tuple(
+        c
+        for c, sha in zip(
+            clips.column("clip_id").to_pylist(), clips.column("audio_sha256").to_pylist()
+        )
+        if sha is not None and sha in synthetic_shas
+    )
+    if n and in_sample == n:
+        kind = SAMPLE
+    elif n and in_release == n and not synthetic:
+        kind = RELEASE
+    else:
+        kind = OTHER
+    return Origin(
+        kind=kind,
+        n_clips=n,
+        release_rows=in_release,
+        release_total=len(release),
+        sample_rows=in_sample,
+        sample_total=len(sample_rows),
+        synthetic_audio=synthetic,
+    )
+
+
+def sample_ground_truth(clip_ids: Sequence[str]) -> list[dict[str, str]]:
+    """The rows of the embedded sample's ``ground_truth.csv`` of ``clip_ids``, in file order."""
+    from dnia.paths import sample_root
+
+    path = sample_root() / "ground_truth.csv"
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise DniaError(f"{path}: cannot read the sample's ground truth ({exc})") from None
+    wanted = set(clip_ids)
+    return [r for r in rows if r.get("clip_id") in wanted]
+
+
+def origin_values(origin: Origin, clips: pa.Table) -> dict[str, str]:
+    """The placeholders of the origin templates, computed from ``origin`` and the clips."""
+    from dnia.download.names import ANNOTATION_COMMIT, ANNOTATION_PATH, ANNOTATION_REPO
+
+    ids = clips.column("clip_id").to_pylist()
+    n_audio = sum(1 for s in clips.column("audio_sha256").to_pylist() if s is not None)
+    values = {
+        "release_repo": ANNOTATION_REPO,
+        "release_commit": ANNOTATION_COMMIT,
+        "release_path": ANNOTATION_PATH,
+        "release_total": str(origin.release_total),
+        "levels_text": levels_text(clips),
+        "votes_text": votes_text(clips),
+        "match_text": match_text(origin),
+        "audio_origin_text": release_audio_text(clips),
     }
-    return yaml.safe_dump(meta, sort_keys=False, allow_unicode=True, width=100).strip()
+    truth = sample_ground_truth(ids) if origin.kind == SAMPLE else []
+    values["espeak_versions"] = _join_words(sorted({r["espeak_ng"] for r in truth})) or "(unknown)"
+    values["voices"] = (
+        _join_words([f"`{v}`" for v in sorted({r["voice"] for r in truth})]) or "(unknown)"
+    )
+    values["cue_list"] = cue_list(truth)
+    synthetic = len(origin.synthetic_audio)
+    if not n_audio:
+        values["sample_audio_text"] = "No clip has audio in this export."
+    elif synthetic == n_audio:
+        values["sample_audio_text"] = (
+            f"All {synthetic} clips with audio are byte-identical to the synthetic clips "
+            "the toolkit ships."
+        )
+    else:
+        values["sample_audio_text"] = (
+            f"{synthetic} of the {n_audio} clips with audio are byte-identical to the "
+            f"synthetic clips the toolkit ships; the audio of the other {n_audio - synthetic} "
+            "was changed or replaced after synthesis (dnia cannot tell how)."
+        )
+    return values
+
+
+def release_audio_text(clips: pa.Table) -> str:
+    """What the audio of a release export is, checked against the release manifest's sha256."""
+    _, known = _release_manifest()
+    shas = dict(zip(clips.column("clip_id").to_pylist(), clips.column("audio_sha256").to_pylist()))
+    present = {c: s for c, s in shas.items() if s is not None}
+    checked = [c for c in present if c in known]
+    if not checked:
+        return (
+            f"{len(present)} of them have audio, the WAV files the root held (the release "
+            "manifest records no audio checksum for them, so dnia cannot check them against "
+            "the release)."
+        )
+    same = sum(1 for c in checked if present[c] == known[c])
+    return (
+        f"{len(present)} of them have audio; of the {len(checked)} whose release checksum is "
+        f"known, {same} are byte-identical to the release's files and {len(checked) - same} "
+        "differ (changed after download, by dnia normalise or otherwise)."
+    )
+
+
+def match_text(origin: Origin) -> str:
+    """How many rows match the release and the sample, and which audio is synthetic."""
+    n = origin.n_clips
+    text = (
+        f"{origin.release_rows} of its {n} annotation rows match the pinned DNIA release's "
+        f"and {origin.sample_rows} the synthetic sample's"
+    )
+    if origin.synthetic_audio:
+        ids = origin.synthetic_audio
+        shown = ", ".join(ids[:5]) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
+        clips_word = "clip" if len(ids) == 1 else "clips"
+        text += (
+            f"; the audio of {len(ids)} {clips_word} ({shown}) is the sample's synthetic "
+            "espeak-ng speech, not human recordings"
+        )
+    return text
+
+
+def cue_list(truth: Sequence[Mapping[str, str]]) -> str:
+    """The vocal cues put into the sample, by kind, with each phrase's span in seconds."""
+    by_kind: dict[str, list[str]] = defaultdict(list)
+    for r in truth:
+        cue = r.get("cue", "none")
+        if cue and cue != "none":
+            by_kind[cue].append(
+                f"{r['clip_id']} ({float(r['start_s']):.2f}-{float(r['end_s']):.2f} s)"
+            )
+    if not by_kind:
+        return "none in these clips"
+    return "; ".join(
+        f"{CUE_WORDS.get(kind, kind)} in {', '.join(spans)}" for kind, spans in by_kind.items()
+    )
+
+
+def votes_text(clips: pa.Table) -> str:
+    """Which rows carry vote counts (a listening study's) and which do not."""
+    votes = clips.column("votes").to_pylist()
+    n = len(votes)
+    have = sum(1 for v in votes if v is not None)
+    if not have:
+        return f"`votes` is null on all {n} rows, and the answers were chosen by no listener"
+    return (
+        f"`votes` holds counts on {have} of {n} rows, from the votes file given to the "
+        "export, not from a DNIA listening study"
+    )
+
+
+def _join_words(items: Sequence[str]) -> str:
+    items = list(items)
+    if len(items) <= 1:
+        return "".join(items)
+    return ", ".join(items[:-1]) + " and " + items[-1]
+
+
+# --- the YAML front matter -------------------------------------------------------------------
 
 
 def _size_category(n: int) -> str:
@@ -86,6 +453,133 @@ def _size_category(n: int) -> str:
     if n < 10_000:
         return "1K<n<10K"
     return "10K<n<100K"
+
+
+def _parquet_bytes(table: pa.Table) -> int:
+    """Bytes of the Parquet shards :mod:`dnia.export.hf` writes for ``table`` (not written)."""
+    import pyarrow.parquet as pq
+
+    from dnia.export.hf import AUDIO_ROW_GROUP, shards
+
+    group = AUDIO_ROW_GROUP if "audio" in table.column_names else None
+    total = 0
+    for part in shards(table):
+        sink = pa.MockOutputStream()
+        pq.write_table(part, sink, row_group_size=group)
+        total += sink.size()
+    return total
+
+
+def dataset_infos(
+    built: Mapping[str, Any],
+    data_files: Mapping[str, Mapping[str, str]],
+    folder: Path | None = None,
+) -> Any:
+    """A ``datasets.DatasetInfosDict``: per config its features, splits and sizes.
+
+    Features come from the Parquet files' schemas where ``folder`` (the export
+    folder being written) is given, else from the tables being exported (the
+    same schema).  ``num_bytes`` of a split is its Arrow size in memory (as
+    ``push_to_hub`` records it), ``download_size`` the Parquet files' bytes
+    (measured in ``folder``, else by serialising the shards without writing
+    them), ``dataset_size`` the sum of ``num_bytes``.
+
+    Raises
+    ------
+    DniaError
+        When ``folder`` lacks a split's Parquet files.
+    """
+    import datasets
+    import pyarrow.parquet as pq
+    from datasets.info import DatasetInfosDict
+
+    infos = {}
+    for name, b in built.items():
+        splits = datasets.SplitDict()
+        download = 0
+        schema = next(iter(b.splits.values())).schema
+        for split, table in b.splits.items():
+            splits.add(
+                datasets.SplitInfo(name=split, num_bytes=table.nbytes, num_examples=table.num_rows)
+            )
+            if folder is None:
+                download += _parquet_bytes(table)
+                continue
+            files = sorted(Path(folder).glob(data_files[name][split]))
+            if not files:
+                raise DniaError(
+                    f"{folder}: no Parquet file matches {data_files[name][split]} "
+                    f"(config {name}, split {split})"
+                )
+            download += sum(f.stat().st_size for f in files)
+            schema = pq.read_schema(files[0])
+        infos[name] = datasets.DatasetInfo(
+            features=datasets.Features.from_arrow_schema(schema),
+            splits=splits,
+            download_size=download,
+            dataset_size=sum(s.num_bytes for s in splits.values()),
+        )
+    return DatasetInfosDict(infos)
+
+
+def metadata(
+    built: Mapping[str, Any],
+    data_files: Mapping[str, Mapping[str, str]],
+    origin: Origin,
+    folder: Path | None = None,
+) -> Any:
+    """The card's metadata as a ``huggingface_hub.DatasetCardData``.
+
+    Parameters
+    ----------
+    built:
+        Config name -> the built config being exported (its splits' tables).
+    data_files:
+        Config -> split -> path pattern relative to the export folder.
+    origin:
+        Where the clips come from (:func:`identify`).
+    folder:
+        The export folder holding the Parquet files, where already written.
+    """
+    from huggingface_hub import DatasetCardData
+
+    own = ORIGIN_META[origin.kind]
+    configs = []
+    for name, splits in data_files.items():
+        entry: dict[str, Any] = {"config_name": name}
+        if name == "clips":
+            entry["default"] = True
+        entry["data_files"] = [{"split": s, "path": p} for s, p in splits.items()]
+        configs.append(entry)
+    data = DatasetCardData(
+        pretty_name=own["pretty_name"],
+        license=own["license"],
+        language=COMMON_META["language"],
+        annotations_creators=own["annotations_creators"],
+        language_creators=own["language_creators"],
+        multilinguality=COMMON_META["multilinguality"],
+        size_categories=[_size_category(origin.n_clips)],
+        source_datasets=own["source_datasets"],
+        task_categories=COMMON_META["task_categories"],
+        task_ids=COMMON_META["task_ids"],
+        tags=[*COMMON_META["tags"], *own["tags"]],
+        configs=configs,
+    )
+    dataset_infos(built, data_files, folder).to_dataset_card_data(data)
+    return data
+
+
+def front_matter(
+    built: Mapping[str, Any],
+    data_files: Mapping[str, Mapping[str, str]],
+    origin: Origin,
+    folder: Path | None = None,
+) -> str:
+    """The card's YAML metadata (without the ``---`` fences), see :func:`metadata`."""
+    return metadata(built, data_files, origin, folder).to_yaml()
+
+
+# --- the figures -----------------------------------------------------------------------------
 
 
 def label_table(clips: pa.Table) -> str:
@@ -190,13 +684,57 @@ def _join(values: Sequence[Any]) -> str:
 
 
 def configs_table(built: Mapping[str, Any]) -> str:
-    """Rows per config and split, and the columns of each config."""
-    lines = ["| config | rows per split | columns |", "| --- | --- | --- |"]
+    """Rows per config and split, and how many columns each config has."""
+    lines = ["| config | rows per split | columns |", "| --- | --- | ---: |"]
     for name, b in built.items():
         rows = ", ".join(f"{s}: {t.num_rows}" for s, t in b.splits.items())
-        cols = ", ".join(f"`{c}`" for c in next(iter(b.splits.values())).column_names)
+        cols = next(iter(b.splits.values())).num_columns
         lines.append(f"| {name}{' (default)' if name == 'clips' else ''} | {rows} | {cols} |")
     return "\n".join(lines)
+
+
+def feature_text(feature: Any) -> str:
+    """A ``datasets`` feature in a few words (``class label: LU, VU``, ``list of float64``)."""
+    import datasets
+
+    if isinstance(feature, datasets.ClassLabel):
+        return "class label: " + ", ".join(f"{i} = {n}" for i, n in enumerate(feature.names))
+    if isinstance(feature, datasets.Audio):
+        return "audio" + (", not decoded" if not feature.decode else "")
+    if isinstance(feature, datasets.Value):
+        return feature.dtype
+    inner = getattr(feature, "feature", None)
+    if inner is not None:
+        return f"list of {feature_text(inner)}"
+    if isinstance(feature, list | tuple) and feature:
+        return f"list of {feature_text(feature[0])}"
+    if isinstance(feature, dict):
+        return "struct"
+    return type(feature).__name__
+
+
+def columns_text(built: Mapping[str, Any]) -> str:
+    """Every config's columns: feature and description (with unit) from the tables' schemas.
+
+    The descriptions are the Arrow field metadata (``description``, ``unit``)
+    the toolkit's tables carry (:mod:`dnia.schema`); a column without one is
+    listed with its feature only.
+    """
+    blocks = []
+    for name, b in built.items():
+        schema = next(iter(b.splits.values())).schema
+        features = b.features
+        lines = [f"**{name}**", "", "| column | feature | description |", "| --- | --- | --- |"]
+        for f in schema:
+            meta = f.metadata or {}
+            desc = meta.get(b"description", b"").decode("utf-8")
+            unit = meta.get(b"unit", b"").decode("utf-8")
+            if unit:
+                desc = f"{desc} Unit: {unit}." if desc else f"Unit: {unit}."
+            desc = desc.replace("|", "\\|")
+            lines.append(f"| `{f.name}` | {feature_text(features[f.name])} | {desc} |")
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks)
 
 
 def splits_text(clips_built: Any) -> str:
@@ -226,41 +764,80 @@ def label_source_text(clips: pa.Table) -> str:
     )
 
 
+def levels_text(clips: pa.Table) -> str:
+    """The clips' sample peaks (dBFS), and how many are at full scale."""
+    peaks = [p for p in clips.column("peak_dbfs").to_pylist() if p is not None]
+    if not peaks:
+        return "this export holds no audio."
+    full = sum(1 for p in peaks if p >= -0.1)
+    return (
+        f"the clips' sample peaks range from {min(peaks):.1f} to {max(peaks):.1f} dBFS, "
+        f"{full} of {len(peaks)} within 0.1 dB of full scale; check `peak_dbfs` before "
+        "relying on levels."
+    )
+
+
 def render(
     built: Mapping[str, Any],
     data_files: Mapping[str, Mapping[str, str]],
     *,
     load_path: str = "dnia",
+    folder: str | Path | None = None,
 ) -> str:
-    """The card's Markdown for the configs in ``built`` written to ``data_files``."""
+    """The card's Markdown for the configs in ``built`` written to ``data_files``.
+
+    Parameters
+    ----------
+    built:
+        Config name -> the built config being exported.
+    data_files:
+        Config -> split -> path pattern relative to the export folder.
+    load_path:
+        The name the card's examples load the folder by.
+    folder:
+        The (staged) export folder, where its Parquet files are already
+        written: ``dataset_info`` then reads their schemas and sizes.
+
+    Raises
+    ------
+    DniaError
+        When a template is missing or holds a bad placeholder or section.
+    """
     from dnia.loader import CITATION
 
     clips = concat_splits(built["clips"])
+    origin = identify(clips)
     kinds = Counter(uncertainty_names(clips.column("uncertainty").to_pylist()))
-    extra = (
-        ", `cue_text` (the cue block the prompts embed)" if "cue_text" in clips.column_names else ""
-    )
-    values = {
-        "front_matter": front_matter(data_files, clips.num_rows),
+    values: dict[str, Any] = {
         "toolkit_version": __version__,
         "n_clips": clips.num_rows,
         "n_lu": kinds.get("LU", 0),
         "n_vu": kinds.get("VU", 0),
+        "n_audio": sum(1 for s in clips.column("audio_sha256").to_pylist() if s is not None),
         "load_path": load_path,
         "configs_table": configs_table(built),
+        "columns_text": columns_text(built),
         "splits_text": splits_text(built["clips"]),
-        "clips_extra": extra,
         "label_table": label_table(clips),
         "audio_text": audio_text(clips),
         "peak_text": peak_text(clips),
         "cue_text": cue_text(built),
         "label_source_text": label_source_text(clips),
         "citation": CITATION,
+        **origin_values(origin, clips),
     }
-    text = template_path().read_text(encoding="utf-8")
+    own = origin_template(origin.kind)
+    for name, text in read_sections(own).items():
+        values[name] = _substitute(own, text, values)
+    values["front_matter"] = front_matter(
+        built, data_files, origin, Path(folder) if folder is not None else None
+    )
+    skeleton = template_path()
+    return _substitute(skeleton, skeleton.read_text(encoding="utf-8"), values)
+
+
+def _substitute(path: Path, text: str, values: Mapping[str, Any]) -> str:
     try:
         return Template(text).substitute(values)
     except (KeyError, ValueError) as exc:
-        raise DniaError(
-            f"{template_path()}: bad placeholder in the card template ({exc})"
-        ) from None
+        raise DniaError(f"{path}: bad placeholder in the card template ({exc})") from None

@@ -126,7 +126,12 @@ def test_card_front_matter_and_figures(shared_dnia: Path, tmp_path: Path) -> Non
     assert text.startswith("---\n")
     meta = yaml.safe_load(text.split("---\n")[1])
     assert meta["license"] == "apache-2.0"
-    assert "dataset_info" not in meta
+    # dataset_info: every config's features and rows, what datasets checks on load.
+    infos = {i["config_name"]: i for i in meta["dataset_info"]}
+    assert set(infos) == {c["config_name"] for c in meta["configs"]}
+    assert infos["clips"]["splits"] == [
+        {"name": "train", "num_bytes": infos["clips"]["dataset_size"], "num_examples": 500}
+    ]
     configs = {c["config_name"]: c for c in meta["configs"]}
     assert configs["clips"]["default"] is True
     assert configs["clips"]["data_files"] == [
