@@ -4,7 +4,8 @@ Every error a user can cause (a bad path, a malformed annotation row, a model
 that is not installed) is raised as a :class:`DniaError` subclass.  The CLI
 prints ``str(error)`` on one line and exits with ``error.exit_code``; it never
 shows a traceback for these.  Exit codes (docs/commands.md):
-0 clean, 1 the data failed a check, 2 usage or input error.
+0 clean, 1 the data failed a check or there is nothing to do, 2 usage or
+input error.
 """
 
 from __future__ import annotations
@@ -55,3 +56,9 @@ class DependencyError(DniaError):
 
 class StaleTableError(DniaError):
     """A derived table was computed from audio that has changed since."""
+
+
+class NothingToDoError(DniaError):
+    """The command found nothing to work on (no clip has audio); it wrote nothing."""
+
+    exit_code: int = EXIT_FINDINGS

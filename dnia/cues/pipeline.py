@@ -47,7 +47,7 @@ from typing import Any
 from dnia.audio.facts import SILENT_BELOW_DBFS, soundfile_reason, wav_damage
 from dnia.cues.clip import CueSettings, clip_cues, series_from_rows, series_rows
 from dnia.cues.features import PITCH_TRACKER, measure
-from dnia.errors import DependencyError, DniaError
+from dnia.errors import DependencyError, DniaError, NothingToDoError
 from dnia.fsutil import clean_temporaries, sha256_file
 from dnia.parallel import WorkerDied, map_ordered, resolve_jobs
 from dnia.root import Root, open_root
@@ -348,6 +348,9 @@ def precompute(
     ------
     RootError, AnnotationError
         The root or its annotation cannot be read.
+    NothingToDoError
+        No clip has audio and none has rows computed earlier to keep
+        (exit 1); no table is written.
     """
     settings = settings or CueSettings()
     root = root if isinstance(root, Root) else open_root(root)
@@ -365,6 +368,8 @@ def precompute(
     clean_temporaries(root.derived_dir)
     prev = {name: (_Stage() if force else _load(root, name, notes)) for name in TABLES}
     pw, pf = prev["words"], prev["frames"]
+    if not pw.rows and not pf.rows and not any(root.audio_path(r).is_file() for r in records):
+        raise _nothing_to_compute(root, records)
     words_ok = pw.key("align") == request
     frames_ok = pf.key("features") == features_key
     prev_text = pw.provenance.get("text_sha256") or {}
@@ -448,6 +453,9 @@ def precompute(
                 pf.rows[cid] if reuse_f else [],
             )
 
+    if not tasks and not done and all(o.status == "no-audio" for o in outcomes.values()):
+        # Every clip is without audio and has no rows to keep.
+        raise _nothing_to_compute(root, records)
     by_id = {r.clip_id: r for r in records}
     # The aligner's own provenance: from this run's first aligned clip, else the old table's.
     aligner_prov = aligner_prov_fields(pw.provenance) if words_ok else {}
@@ -535,6 +543,14 @@ def precompute(
             notes.extend(f"{cid}: warning: {root.audio_path(d.record)}: {w}" for w in d.warnings)
     return PrecomputeReport(
         root.path, [outcomes[c] for c in order if c in outcomes], notes, written
+    )
+
+
+def _nothing_to_compute(root: Root, records: Sequence[ClipRecord]) -> NothingToDoError:
+    return NothingToDoError(
+        f"{root.audio_dir}: nothing to compute: no clip has audio (none of the {len(records)} "
+        f"clips of {root.annotation_path} has its file there); no table was written; copy the "
+        "release's WAV files there or run 'dnia download'"
     )
 
 

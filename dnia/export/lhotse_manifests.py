@@ -16,7 +16,9 @@ speaker (DNIA's speakers must not be identified), ``custom`` holds
 word alignment of the ``words`` table (``[word, start, duration, score]``,
 seconds): words without times (``status`` missing) are left out and counted
 in ``custom["words_without_times"]``.  Clips without audio have no recording
-and are left out of both manifests.
+and are left out of both manifests; when no clip has audio there is nothing
+to export (:class:`~dnia.errors.NothingToDoError`, exit 1) and nothing is
+written.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from dnia.errors import NothingToDoError
 from dnia.export.common import (
     ExportResult,
     check_out,
@@ -100,6 +103,14 @@ def export_lhotse(
             f"compute it with 'dnia precompute-cues {rootp}'"
         )
     audio_dir = Root(rootp).audio_dir
+    clips = built["clips"].splits.values()
+    if not any(a is not None for table in clips for a in table.column("audio").to_pylist()):
+        n = sum(table.num_rows for table in clips)
+        raise NothingToDoError(
+            f"{audio_dir}: nothing to export: no clip has audio (none of the {n} clips of "
+            f"{Root(rootp).annotation_path} has its file there); lhotse manifests list "
+            "recordings, so copy the release's WAV files there or run 'dnia download'"
+        )
     skipped = 0
     untimed_total = 0
     with staged_folder(outp) as tmp:
