@@ -204,7 +204,8 @@ def test_missing_models_are_one_line_errors(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(DniaError, match=r"has no config\.json"):
         load_scorer(f"hf:{tmp_path / 'empty'}")
-    with pytest.raises(DniaError, match="cannot load the model") as info:
+    # HF_HUB_OFFLINE=1 (tests/conftest.py): the Hub is not asked (tests/eval/scorers/test_hub_name.py)
+    with pytest.raises(DniaError, match=r"no model folder .* is not in the local cache") as info:
         load_scorer("hf:nobody/no-such-model-here")
     assert "\n" not in str(info.value)
 
