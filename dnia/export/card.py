@@ -2,7 +2,7 @@
 
 What the export holds decides what the card says about it, and that is told
 from the data, never from a marker a copy could lose or keep wrongly
-(:func:`identify`):
+(:func:`dnia.export.card_origin.identify`):
 
 ``release``
     Every clip's annotation row matches the pinned DNIA release row by row
@@ -29,10 +29,12 @@ sections) and ``cards/origin_<kind>.md`` holds each origin's own sections
 ``<!-- section: NAME -->`` lines; both are :class:`string.Template` text with
 ``$name`` placeholders.  Every figure (counts per LU/VU and label, durations,
 levels, cue statistics, rows per config and split) is computed here from the
-tables being exported.
+tables being exported, and each config's columns are listed with their
+feature and the description and unit their Arrow field metadata carries
+(:mod:`dnia.schema`).
 
-The YAML front matter carries what the Hub's own cards carry
-(:func:`metadata`): ``pretty_name``, ``license``, ``language``, the creators,
+The YAML front matter (:mod:`dnia.export.card_meta`) carries what the Hub's own
+cards carry: ``pretty_name``, ``license``, ``language``, the creators,
 ``multilinguality``, ``size_categories``, ``source_datasets``, the task
 categories and ids, the ``configs:`` block ``datasets`` reads (``data_files``
 per split, default config ``clips``) and a complete ``dataset_info`` per
@@ -44,13 +46,10 @@ checks the rows per split against the data when it loads the folder.
 
 from __future__ import annotations
 
-import csv
 import re
 import statistics
-from collections import Counter, defaultdict
+from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from string import Template
@@ -60,14 +59,39 @@ import pyarrow as pa
 
 from dnia import __version__
 from dnia.errors import DniaError
+from dnia.export.card_meta import dataset_infos, front_matter, metadata
+from dnia.export.card_origin import (
+    ORIGINS,
+    OTHER,
+    RELEASE,
+    SAMPLE,
+    Origin,
+    cue_list,
+    identify,
+    join_words,
+    match_text,
+    release_audio_text,
+    sample_ground_truth,
+    votes_text,
+)
 from dnia.export.common import concat_splits, uncertainty_names
 from dnia.schema import LETTERS
 
-TEMPLATE_NAME = "dataset_card.md"
+__all__ = [
+    "ORIGINS",
+    "OTHER",
+    "RELEASE",
+    "SAMPLE",
+    "Origin",
+    "dataset_infos",
+    "front_matter",
+    "identify",
+    "metadata",
+    "read_sections",
+    "render",
+]
 
-#: The origins an export can have (:func:`identify`), each with ``cards/origin_<kind>.md``.
-RELEASE, SAMPLE, OTHER = "release", "sample", "other"
-ORIGINS: tuple[str, ...] = (RELEASE, SAMPLE, OTHER)
+TEMPLATE_NAME = "dataset_card.md"
 
 #: The sections every ``cards/origin_<kind>.md`` must hold.
 SECTIONS: tuple[str, ...] = (
@@ -84,61 +108,6 @@ SECTIONS: tuple[str, ...] = (
 )
 
 _SECTION_LINE = re.compile(r"^<!-- section: ([a-z_]+) -->[ \t]*\n", re.MULTILINE)
-
-#: The YAML metadata that differs by origin (the Hub's vocabulary for each field).
-ORIGIN_META: dict[str, dict[str, Any]] = {
-    RELEASE: {
-        "pretty_name": "DNIA: Disfluent Navigational Instruction Audio",
-        "license": "apache-2.0",
-        # LU/VU tags by the authors, the answers by a listening study.
-        "annotations_creators": ["expert-generated", "crowdsourced"],
-        # Instructions spoken by volunteers, options written by an LLM.
-        "language_creators": ["crowdsourced", "machine-generated"],
-        "source_datasets": ["original"],
-        "tags": [],
-    },
-    SAMPLE: {
-        "pretty_name": "DNIA sample: synthetic espeak-ng speech in the DNIA layout",
-        "license": "apache-2.0",
-        # Options and answers written by the toolkit's authors.
-        "annotations_creators": ["expert-generated"],
-        # Text written by the toolkit's authors, speech synthesised by espeak-ng.
-        "language_creators": ["expert-generated", "machine-generated"],
-        "source_datasets": ["original"],
-        "tags": ["synthetic", "espeak-ng"],
-    },
-    OTHER: {
-        "pretty_name": "A dataset in the DNIA layout",
-        "license": "unknown",
-        "annotations_creators": ["other"],
-        "language_creators": ["other"],
-        "source_datasets": ["original"],
-        "tags": [],
-    },
-}
-
-#: The YAML metadata every export carries.
-COMMON_META: dict[str, Any] = {
-    "language": ["en"],
-    "multilinguality": ["monolingual"],
-    "task_categories": ["multiple-choice", "audio-classification"],
-    "task_ids": ["multiple-choice-qa", "audio-intent-classification"],
-    "tags": [
-        "speech",
-        "disfluency",
-        "uncertainty",
-        "prosody",
-        "robot-navigation",
-        "human-robot-interaction",
-    ],
-}
-
-#: What each cue kind of the sample's ground truth is, in words.
-CUE_WORDS: dict[str, str] = {
-    "loudness": "a loudness drop",
-    "pitch": "a pitch rise",
-    "duration": "a slowed phrase",
-}
 
 
 def template_path(name: str = TEMPLATE_NAME) -> Path:
@@ -187,150 +156,6 @@ def read_sections(path: Path) -> dict[str, str]:
     return sections
 
 
-# --- where the export comes from -------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Origin:
-    """What an export holds, told from its clips (:func:`identify`).
-
-    Attributes
-    ----------
-    kind:
-        :data:`RELEASE`, :data:`SAMPLE` or :data:`OTHER`.
-    n_clips:
-        Clips in the export.
-    release_rows:
-        Clips whose annotation row matches the pinned release's row of that clip.
-    release_total:
-        Rows of the pinned release annotation (0 where its manifest is missing).
-    sample_rows:
-        Clips whose annotation row matches the embedded sample's row of that clip.
-    sample_total:
-        Clips of the embedded sample.
-    synthetic_audio:
-        Clip ids whose audio bytes (sha256) are one of the embedded sample's
-        synthetic clips.
-    """
-
-    kind: str
-    n_clips: int
-    release_rows: int
-    release_total: int
-    sample_rows: int
-    sample_total: int
-    synthetic_audio: tuple[str, ...] = field(default=())
-
-
-def row_sha256(clips: pa.Table) -> dict[str, str]:
-    """Clip id -> the checksum of its annotation row, from a ``clips`` table.
-
-    The same checksum as :meth:`dnia.sources.ClipRecord.content_sha256` of the
-    annotation row the clip was read from (the release manifest's
-    ``annotation_sha256``).
-    """
-    from dnia.sources import ClipRecord
-
-    kinds = uncertainty_names(clips.column("uncertainty").to_pylist())
-    out = {}
-    for i, row in enumerate(
-        clips.select(["clip_id", "audio_name", "transcription", "choices", "answer"]).to_pylist()
-    ):
-        record = ClipRecord(
-            clip_id=row["clip_id"],
-            audio_name=row["audio_name"],
-            uncertainty=kinds[i] or "",
-            transcription=row["transcription"] or "",
-            choices=tuple(row["choices"]),
-            answer=row["answer"] or "",
-            row=0,
-        )
-        out[row["clip_id"]] = record.content_sha256()
-    return out
-
-
-@lru_cache(maxsize=1)
-def _release_manifest() -> tuple[dict[str, str], dict[str, str]]:
-    """The pinned release's annotation row checksums and audio sha256 (where known), by clip id.
-
-    Both are empty where the release manifest is not installed.
-    """
-    from dnia.manifest import read, release_manifest_path
-
-    path = release_manifest_path()
-    if not path.is_file():
-        return {}, {}
-    rows = read(path)
-    return (
-        {cid: m.annotation_sha256 for cid, m in rows.items() if m.annotation_sha256},
-        {cid: m.sha256 for cid, m in rows.items() if m.sha256},
-    )
-
-
-@lru_cache(maxsize=1)
-def _sample_facts() -> tuple[dict[str, str], dict[str, str]]:
-    """The embedded sample's row checksums and audio sha256, by clip id."""
-    from dnia.fsutil import sha256_file
-    from dnia.paths import sample_root
-    from dnia.root import open_root
-
-    root = open_root(sample_root())
-    rows, audio = {}, {}
-    for rec in root.records():
-        rows[rec.clip_id] = rec.content_sha256()
-        path = root.audio_path(rec)
-        if path.is_file():
-            audio[rec.clip_id] = sha256_file(path)
-    return rows, audio
-
-
-def identify(clips: pa.Table) -> Origin:
-    """Where the clips of an export come from (see the module docstring)."""
-    mine = row_sha256(clips)
-    release, _ = _release_manifest()
-    sample_rows, sample_audio = _sample_facts()
-    n = len(mine)
-    in_release = sum(1 for c, h in mine.items() if release.get(c) == h)
-    in_sample = sum(1 for c, h in mine.items() if sample_rows.get(c) == h)
-    synthetic_shas = set(sample_audio.values())
-    synthetic = tuple(
-        c
-        for c, sha in zip(
-            clips.column("clip_id").to_pylist(), clips.column("audio_sha256").to_pylist()
-        )
-        if sha is not None and sha in synthetic_shas
-    )
-    if n and in_sample == n:
-        kind = SAMPLE
-    elif n and in_release == n and not synthetic:
-        kind = RELEASE
-    else:
-        kind = OTHER
-    return Origin(
-        kind=kind,
-        n_clips=n,
-        release_rows=in_release,
-        release_total=len(release),
-        sample_rows=in_sample,
-        sample_total=len(sample_rows),
-        synthetic_audio=synthetic,
-    )
-
-
-def sample_ground_truth(clip_ids: Sequence[str]) -> list[dict[str, str]]:
-    """The rows of the embedded sample's ``ground_truth.csv`` of ``clip_ids``, in file order."""
-    from dnia.paths import sample_root
-
-    path = sample_root() / "ground_truth.csv"
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-    except OSError as exc:
-        raise DniaError(f"{path}: cannot read the sample's ground truth ({exc})") from None
-    wanted = set(clip_ids)
-    return [r for r in rows if r.get("clip_id") in wanted]
-
-
 def origin_values(origin: Origin, clips: pa.Table) -> dict[str, str]:
     """The placeholders of the origin templates, computed from ``origin`` and the clips."""
     from dnia.download.names import ANNOTATION_COMMIT, ANNOTATION_PATH, ANNOTATION_REPO
@@ -348,9 +173,9 @@ def origin_values(origin: Origin, clips: pa.Table) -> dict[str, str]:
         "audio_origin_text": release_audio_text(clips),
     }
     truth = sample_ground_truth(ids) if origin.kind == SAMPLE else []
-    values["espeak_versions"] = _join_words(sorted({r["espeak_ng"] for r in truth})) or "(unknown)"
+    values["espeak_versions"] = join_words(sorted({r["espeak_ng"] for r in truth})) or "(unknown)"
     values["voices"] = (
-        _join_words([f"`{v}`" for v in sorted({r["voice"] for r in truth})]) or "(unknown)"
+        join_words([f"`{v}`" for v in sorted({r["voice"] for r in truth})]) or "(unknown)"
     )
     values["cue_list"] = cue_list(truth)
     synthetic = len(origin.synthetic_audio)
@@ -368,218 +193,6 @@ def origin_values(origin: Origin, clips: pa.Table) -> dict[str, str]:
             "was changed or replaced after synthesis (dnia cannot tell how)."
         )
     return values
-
-
-def release_audio_text(clips: pa.Table) -> str:
-    """What the audio of a release export is, checked against the release manifest's sha256."""
-    _, known = _release_manifest()
-    shas = dict(zip(clips.column("clip_id").to_pylist(), clips.column("audio_sha256").to_pylist()))
-    present = {c: s for c, s in shas.items() if s is not None}
-    checked = [c for c in present if c in known]
-    if not checked:
-        return (
-            f"{len(present)} of them have audio, the WAV files the root held (the release "
-            "manifest records no audio checksum for them, so dnia cannot check them against "
-            "the release)."
-        )
-    same = sum(1 for c in checked if present[c] == known[c])
-    return (
-        f"{len(present)} of them have audio; of the {len(checked)} whose release checksum is "
-        f"known, {same} are byte-identical to the release's files and {len(checked) - same} "
-        "differ (changed after download, by dnia normalise or otherwise)."
-    )
-
-
-def match_text(origin: Origin) -> str:
-    """How many rows match the release and the sample, and which audio is synthetic."""
-    n = origin.n_clips
-    text = (
-        f"{origin.release_rows} of its {n} annotation rows match the pinned DNIA release's "
-        f"and {origin.sample_rows} the synthetic sample's"
-    )
-    if origin.synthetic_audio:
-        ids = origin.synthetic_audio
-        shown = ", ".join(ids[:5]) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
-        clips_word = "clip" if len(ids) == 1 else "clips"
-        text += (
-            f"; the audio of {len(ids)} {clips_word} ({shown}) is the sample's synthetic "
-            "espeak-ng speech, not human recordings"
-        )
-    return text
-
-
-def cue_list(truth: Sequence[Mapping[str, str]]) -> str:
-    """The vocal cues put into the sample, by kind, with each phrase's span in seconds."""
-    by_kind: dict[str, list[str]] = defaultdict(list)
-    for r in truth:
-        cue = r.get("cue", "none")
-        if cue and cue != "none":
-            by_kind[cue].append(
-                f"{r['clip_id']} ({float(r['start_s']):.2f}-{float(r['end_s']):.2f} s)"
-            )
-    if not by_kind:
-        return "none in these clips"
-    return "; ".join(
-        f"{CUE_WORDS.get(kind, kind)} in {', '.join(spans)}" for kind, spans in by_kind.items()
-    )
-
-
-def votes_text(clips: pa.Table) -> str:
-    """Which rows carry vote counts (a listening study's) and which do not."""
-    votes = clips.column("votes").to_pylist()
-    n = len(votes)
-    have = sum(1 for v in votes if v is not None)
-    if not have:
-        return f"`votes` is null on all {n} rows, and the answers were chosen by no listener"
-    return (
-        f"`votes` holds counts on {have} of {n} rows, from the votes file given to the "
-        "export, not from a DNIA listening study"
-    )
-
-
-def _join_words(items: Sequence[str]) -> str:
-    items = list(items)
-    if len(items) <= 1:
-        return "".join(items)
-    return ", ".join(items[:-1]) + " and " + items[-1]
-
-
-# --- the YAML front matter -------------------------------------------------------------------
-
-
-def _size_category(n: int) -> str:
-    if n < 1000:
-        return "n<1K"
-    if n < 10_000:
-        return "1K<n<10K"
-    return "10K<n<100K"
-
-
-def _parquet_bytes(table: pa.Table) -> int:
-    """Bytes of the Parquet shards :mod:`dnia.export.hf` writes for ``table`` (not written)."""
-    import pyarrow.parquet as pq
-
-    from dnia.export.hf import AUDIO_ROW_GROUP, shards
-
-    group = AUDIO_ROW_GROUP if "audio" in table.column_names else None
-    total = 0
-    for part in shards(table):
-        sink = pa.MockOutputStream()
-        pq.write_table(part, sink, row_group_size=group)
-        total += sink.size()
-    return total
-
-
-def dataset_infos(
-    built: Mapping[str, Any],
-    data_files: Mapping[str, Mapping[str, str]],
-    folder: Path | None = None,
-) -> Any:
-    """A ``datasets.DatasetInfosDict``: per config its features, splits and sizes.
-
-    Features come from the Parquet files' schemas where ``folder`` (the export
-    folder being written) is given, else from the tables being exported (the
-    same schema).  ``num_bytes`` of a split is its Arrow size in memory (as
-    ``push_to_hub`` records it), ``download_size`` the Parquet files' bytes
-    (measured in ``folder``, else by serialising the shards without writing
-    them), ``dataset_size`` the sum of ``num_bytes``.
-
-    Raises
-    ------
-    DniaError
-        When ``folder`` lacks a split's Parquet files.
-    """
-    import datasets
-    import pyarrow.parquet as pq
-    from datasets.info import DatasetInfosDict
-
-    infos = {}
-    for name, b in built.items():
-        splits = datasets.SplitDict()
-        download = 0
-        schema = next(iter(b.splits.values())).schema
-        for split, table in b.splits.items():
-            splits.add(
-                datasets.SplitInfo(name=split, num_bytes=table.nbytes, num_examples=table.num_rows)
-            )
-            if folder is None:
-                download += _parquet_bytes(table)
-                continue
-            files = sorted(Path(folder).glob(data_files[name][split]))
-            if not files:
-                raise DniaError(
-                    f"{folder}: no Parquet file matches {data_files[name][split]} "
-                    f"(config {name}, split {split})"
-                )
-            download += sum(f.stat().st_size for f in files)
-            schema = pq.read_schema(files[0])
-        infos[name] = datasets.DatasetInfo(
-            features=datasets.Features.from_arrow_schema(schema),
-            splits=splits,
-            download_size=download,
-            dataset_size=sum(s.num_bytes for s in splits.values()),
-        )
-    return DatasetInfosDict(infos)
-
-
-def metadata(
-    built: Mapping[str, Any],
-    data_files: Mapping[str, Mapping[str, str]],
-    origin: Origin,
-    folder: Path | None = None,
-) -> Any:
-    """The card's metadata as a ``huggingface_hub.DatasetCardData``.
-
-    Parameters
-    ----------
-    built:
-        Config name -> the built config being exported (its splits' tables).
-    data_files:
-        Config -> split -> path pattern relative to the export folder.
-    origin:
-        Where the clips come from (:func:`identify`).
-    folder:
-        The export folder holding the Parquet files, where already written.
-    """
-    from huggingface_hub import DatasetCardData
-
-    own = ORIGIN_META[origin.kind]
-    configs = []
-    for name, splits in data_files.items():
-        entry: dict[str, Any] = {"config_name": name}
-        if name == "clips":
-            entry["default"] = True
-        entry["data_files"] = [{"split": s, "path": p} for s, p in splits.items()]
-        configs.append(entry)
-    data = DatasetCardData(
-        pretty_name=own["pretty_name"],
-        license=own["license"],
-        language=COMMON_META["language"],
-        annotations_creators=own["annotations_creators"],
-        language_creators=own["language_creators"],
-        multilinguality=COMMON_META["multilinguality"],
-        size_categories=[_size_category(origin.n_clips)],
-        source_datasets=own["source_datasets"],
-        task_categories=COMMON_META["task_categories"],
-        task_ids=COMMON_META["task_ids"],
-        tags=[*COMMON_META["tags"], *own["tags"]],
-        configs=configs,
-    )
-    dataset_infos(built, data_files, folder).to_dataset_card_data(data)
-    return data
-
-
-def front_matter(
-    built: Mapping[str, Any],
-    data_files: Mapping[str, Mapping[str, str]],
-    origin: Origin,
-    folder: Path | None = None,
-) -> str:
-    """The card's YAML metadata (without the ``---`` fences), see :func:`metadata`."""
-    return metadata(built, data_files, origin, folder).to_yaml()
-
-
-# --- the figures -----------------------------------------------------------------------------
 
 
 def label_table(clips: pa.Table) -> str:
