@@ -180,6 +180,8 @@ def release_audio_text(clips: pa.Table) -> str:
     shas = dict(zip(clips.column("clip_id").to_pylist(), clips.column("audio_sha256").to_pylist()))
     present = {c: s for c, s in shas.items() if s is not None}
     checked = [c for c in present if c in known]
+    if not present:
+        return "None of them has audio in this export."
     if not checked:
         return (
             f"{len(present)} of them have audio, the WAV files the root held (the release "
