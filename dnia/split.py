@@ -6,13 +6,17 @@ number generator: clips are ordered by ``sha256(f"{seed}:{clip_id}")``, so
 the same inputs give the same split on any machine and any Python or numpy
 version, and a cited seed reproduces the split.
 
-Stratified (the default: LU/VU crossed with the human label): every stratum
-of ``n`` clips gives split ``s`` either ``floor(n * r_s)`` or
-``ceil(n * r_s)`` clips, so each split's count per stratum is within one clip
-of the ideal; the rounding of each stratum goes to the splits furthest
-behind their overall ideal, which keeps the split sizes close to the ratios
-too.  A stratum too small to put a clip in every split is an error naming
-it.  K folds are the same with K equal ratios (splits ``fold_0`` ..).
+Stratified: every stratum of ``n`` clips gives split ``s`` either
+``floor(n * r_s)`` or ``ceil(n * r_s)`` clips, so each split's count per
+stratum is within one clip of the ideal; the rounding of each stratum goes to
+the splits furthest behind their overall ideal, which keeps the split sizes
+close to the ratios too.  A stratum needs at least ``ceil(1 / min(ratios))``
+clips so that every split gets one (10 for 0.8/0.1/0.1).  By default the
+stratification is the finest the data allows (:data:`AUTO_STRATIFY`): LU/VU
+crossed with the human label, else LU/VU alone, else none; the result says
+which and why (:attr:`SplitResult.stratify_note`).  Stratification asked for
+explicitly that the data cannot satisfy is an error naming the smallest
+stratum.  K folds are the same with K equal ratios (splits ``fold_0`` ..).
 
 Grouped (``group_by``): clips sharing a value of that annotation column
 stay in one split.  The public release has no speaker ids; where a user's
@@ -31,7 +35,7 @@ import math
 import os
 from collections import Counter, defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +48,8 @@ from dnia.store import make_provenance, write_table
 
 DEFAULT_RATIOS: tuple[float, ...] = (0.8, 0.1, 0.1)
 DEFAULT_STRATIFY: tuple[str, ...] = ("uncertainty", "label")
+#: What the default stratification tries, finest first: the first the data allows is used.
+AUTO_STRATIFY: tuple[tuple[str, ...], ...] = (DEFAULT_STRATIFY, ("uncertainty",), ())
 #: Split names by the number of ratios.
 SPLIT_NAMES: dict[int, tuple[str, ...]] = {2: ("train", "test"), 3: ("train", "validation", "test")}
 TABLE_NAME = "splits"
@@ -76,7 +82,8 @@ class SplitSpec:
     stratify:
         Columns whose combinations are kept in proportion: ``uncertainty``
         (LU/VU), ``label`` (the human answer A-E) or any further column of
-        the annotation; empty for none.
+        the annotation; empty for none.  ``None`` (the default): the finest
+        of :data:`AUTO_STRATIFY` the data allows (:func:`resolve_spec`).
     group_by:
         An annotation column whose values must not straddle splits.
     """
@@ -84,7 +91,7 @@ class SplitSpec:
     seed: int = 0
     ratios: tuple[float, ...] = DEFAULT_RATIOS
     folds: int | None = None
-    stratify: tuple[str, ...] = DEFAULT_STRATIFY
+    stratify: tuple[str, ...] | None = None
     group_by: str | None = None
 
     def __post_init__(self) -> None:
@@ -103,9 +110,10 @@ class SplitSpec:
                 raise DniaError(
                     f"ratios {_fmt(self.ratios)} sum to {sum(self.ratios):g}; expected 1"
                 )
-        object.__setattr__(self, "stratify", tuple(_column(c) for c in self.stratify))
-        if len(set(self.stratify)) != len(self.stratify):
-            raise DniaError(f"--stratify {','.join(self.stratify)}: a column appears twice")
+        if self.stratify is not None:
+            object.__setattr__(self, "stratify", tuple(_column(c) for c in self.stratify))
+            if len(set(self.stratify)) != len(self.stratify):
+                raise DniaError(f"--stratify {','.join(self.stratify)}: a column appears twice")
         if self.group_by is not None:
             object.__setattr__(self, "group_by", _column(self.group_by))
 
@@ -127,7 +135,11 @@ class SplitSpec:
     def strategy(self) -> str:
         """A compact description stored in every row, e.g. ``ratios=0.8,0.1,0.1;stratify=...``."""
         parts = [f"folds={self.folds}" if self.folds is not None else f"ratios={_fmt(self.ratios)}"]
-        parts.append(f"stratify={','.join(self.stratify) or 'none'}")
+        parts.append(
+            "stratify=auto"
+            if self.stratify is None
+            else f"stratify={','.join(self.stratify) or 'none'}"
+        )
         if self.group_by:
             parts.append(f"group_by={self.group_by}")
         return ";".join(parts)
@@ -171,7 +183,7 @@ def column_value(record: ClipRecord, column: str) -> str | None:
 
 
 def _check_columns(records: Sequence[ClipRecord], spec: SplitSpec, file: str) -> None:
-    wanted = list(spec.stratify) + ([spec.group_by] if spec.group_by else [])
+    wanted = list(spec.stratify or ()) + ([spec.group_by] if spec.group_by else [])
     available = sorted({k for r in records for k in r.extra})
     for col in wanted:
         if col in ("uncertainty", "label"):
@@ -201,6 +213,83 @@ def _stratum_name(spec: SplitSpec, key: tuple[str, ...]) -> str:
     if not spec.stratify:
         return "all clips"
     return ", ".join(f"{c}={v}" for c, v in zip(spec.stratify, key))
+
+
+def _min_per_stratum(spec: SplitSpec) -> int:
+    """Clips a stratum needs so that every split gets one: ``ceil(1 / min(fractions))``."""
+    return math.ceil(1.0 / min(spec.fractions) - _EPS)
+
+
+def _how(spec: SplitSpec) -> str:
+    return f"{spec.folds} folds" if spec.folds else f"ratios {_fmt(spec.ratios)}"
+
+
+def _strata(
+    records: Sequence[ClipRecord], spec: SplitSpec
+) -> dict[tuple[str, ...], list[ClipRecord]]:
+    strata: dict[tuple[str, ...], list[ClipRecord]] = defaultdict(list)
+    for r in records:
+        strata[tuple(column_value(r, c) or "" for c in spec.stratify or ())].append(r)
+    return strata
+
+
+def _too_small(records: Sequence[ClipRecord], spec: SplitSpec) -> str | None:
+    """Why ``spec``'s strata cannot give every split a clip (naming the smallest), or ``None``."""
+    need = _min_per_stratum(spec)
+    small = sorted((len(m), k) for k, m in _strata(records, spec).items() if len(m) < need)
+    if not small:
+        return None
+    n, key = small[0]
+    others = len(small) - 1
+    more = f" (and {others} more {'stratum' if others == 1 else 'strata'})" if others else ""
+    return (
+        f"stratum {_stratum_name(spec, key)} has {n} clip{'s' * (n != 1)}; "
+        f"{_how(spec)} need at least {need} per stratum so that every split gets one{more}"
+    )
+
+
+def _by(columns: Sequence[str]) -> str:
+    return ", ".join(columns) or "nothing"
+
+
+def resolve_spec(
+    records: Sequence[ClipRecord], spec: SplitSpec, file: str = "annotation.csv"
+) -> tuple[SplitSpec, str]:
+    """``spec`` with its stratification chosen, and a sentence saying which and why.
+
+    An explicit ``stratify`` is kept.  ``None`` takes the first of
+    :data:`AUTO_STRATIFY` whose every stratum has enough clips for every
+    split (grouped splits, which place whole groups, take the finest); the
+    sentence then names the stratum that ruled out the next finer one.
+
+    Raises
+    ------
+    DniaError
+        When even unstratified the clips are too few for the splits.
+    """
+    if spec.stratify is not None:
+        return spec, f"stratified by {_by(spec.stratify)} (--stratify)"
+    if spec.group_by is not None:
+        return replace(spec, stratify=AUTO_STRATIFY[0]), f"stratified by {_by(AUTO_STRATIFY[0])}"
+    finer: tuple[tuple[str, ...], str] | None = None
+    for cols in AUTO_STRATIFY:
+        candidate = replace(spec, stratify=cols)
+        problem = _too_small(records, candidate)
+        if problem is not None:
+            finer = (cols, problem)
+            continue
+        if finer is None:
+            return candidate, f"stratified by {_by(cols)}"
+        return candidate, (
+            f"stratified by {_by(cols)}, the finest the data allows "
+            f"(not by {_by(finer[0])}: {finer[1]})"
+        )
+    n = len(records)
+    raise DniaError(
+        f"{file}: {n} clip{'s' * (n != 1)}; {_how(spec)} need at least "
+        f"{_min_per_stratum(spec)} clips so that every split gets one, even unstratified; "
+        "choose other ratios or fewer folds"
+    )
 
 
 def _allocate(strata: dict[tuple[str, ...], list[ClipRecord]], spec: SplitSpec) -> dict[str, str]:
@@ -272,6 +361,8 @@ def _allocate_groups(
 def assign_splits(records: Sequence[ClipRecord], spec: SplitSpec, file: str = "annotation.csv"):
     """The split name of every record, in record order.
 
+    ``spec.stratify`` ``None`` is resolved first (:func:`resolve_spec`).
+
     Raises
     ------
     DniaError
@@ -290,24 +381,20 @@ def assign_splits(records: Sequence[ClipRecord], spec: SplitSpec, file: str = "a
             )
         seen[r.clip_id] = r.row
     _check_columns(records, spec, file)
-    names, fr = spec.names, spec.fractions
-    strata_of = {r.clip_id: tuple(column_value(r, c) or "" for c in spec.stratify) for r in records}
+    if spec.stratify is None:
+        spec = resolve_spec(records, spec, file)[0]
+    names = spec.names
+    strata_of = {
+        r.clip_id: tuple(column_value(r, c) or "" for c in spec.stratify or ()) for r in records
+    }
     if spec.group_by is None:
-        strata: dict[tuple[str, ...], list[ClipRecord]] = defaultdict(list)
-        for r in records:
-            strata[strata_of[r.clip_id]].append(r)
-        need = math.ceil(1.0 / min(fr) - _EPS)
-        how = f"{spec.folds} folds" if spec.folds else f"ratios {_fmt(spec.ratios)}"
-        small = sorted((len(m), k) for k, m in strata.items() if len(m) < need)
-        if small:
-            n, key = small[0]
-            more = f" (and {len(small) - 1} more strata)" if len(small) > 1 else ""
+        problem = _too_small(records, spec)
+        if problem:
             raise DniaError(
-                f"{file}: stratum {_stratum_name(spec, key)} has {n} clip{'s' * (n != 1)}; "
-                f"{how} need at least {need} per stratum so that every split gets one{more}; "
-                "stratify by fewer columns (--stratify), or choose other ratios or fewer folds"
+                f"{file}: {problem}; stratify by fewer columns (--stratify, or leave it out for the "
+                "finest the data allows), or choose other ratios or fewer folds"
             )
-        assignment = _allocate(strata, spec)
+        assignment = _allocate(_strata(records, spec), spec)
     else:
         groups: dict[str, list[ClipRecord]] = defaultdict(list)
         for r in records:
@@ -377,6 +464,8 @@ class SplitResult:
     splits: list[str]
     spec: SplitSpec
     provenance: dict[str, Any] = field(default_factory=dict)
+    #: Which stratification was used and why, e.g. "stratified by uncertainty, the finest ...".
+    stratify_note: str = ""
 
     def render(self) -> str:
         return render_counts(self.records, self.splits, self.spec.names)
@@ -398,8 +487,10 @@ def split_root(path: str | Path, spec: SplitSpec | None = None) -> SplitResult:
     Reads only ``ROOT/annotation.csv`` (no audio).  Both files are written
     atomically and deterministically: the same annotation and spec give the
     same bytes.  The provenance (schema metadata ``dnia``) records the seed,
-    ratios or folds, the strategy, the stratify and group columns, the
-    split names, the counts and the annotation's sha256.
+    ratios or folds, the strategy, the stratify and group columns (and
+    ``stratify_chosen``: ``"auto"`` or ``"explicit"``, with
+    ``stratify_note`` saying why), the split names, the counts and the
+    annotation's sha256.
 
     Raises
     ------
@@ -409,7 +500,10 @@ def split_root(path: str | Path, spec: SplitSpec | None = None) -> SplitResult:
     spec = spec or SplitSpec()
     root = open_root(path)
     records = root.records()
-    splits = assign_splits(records, spec, str(root.annotation_path))
+    file = str(root.annotation_path)
+    chosen = "auto" if spec.stratify is None else "explicit"
+    spec, note = resolve_spec(records, spec, file) if records else (spec, "")
+    splits = assign_splits(records, spec, file)
     rows = [
         {"clip_id": r.clip_id, "split": s, "seed": spec.seed, "strategy": spec.strategy}
         for r, s in zip(records, splits)
@@ -423,7 +517,9 @@ def split_root(path: str | Path, spec: SplitSpec | None = None) -> SplitResult:
         ratios=None if spec.folds is not None else list(spec.ratios),
         folds=spec.folds,
         split_names=list(spec.names),
-        stratify=list(spec.stratify),
+        stratify=list(spec.stratify or ()),
+        stratify_chosen=chosen,
+        stratify_note=note,
         group_by=spec.group_by,
         order="sha256(seed:clip_id) within each stratum",
         clips=len(records),
@@ -437,4 +533,4 @@ def split_root(path: str | Path, spec: SplitSpec | None = None) -> SplitResult:
     atomic_write_text(csv_path, render_csv(records, splits, spec))
     for p in (out, csv_path):  # the temporary files are created 0600
         os.chmod(p, _umask_mode())
-    return SplitResult(out, csv_path, records, splits, spec, provenance)
+    return SplitResult(out, csv_path, records, splits, spec, provenance, note)

@@ -22,10 +22,10 @@ from dnia.cli.common import handle_errors, root_argument
 )
 @click.option(
     "--stratify",
-    default="uncertainty,label",
-    show_default=True,
+    default=None,
     help="Columns kept in proportion in every split: uncertainty (LU/VU), label (the human "
-    "answer A-E) or further annotation columns, comma-separated; 'none' for none.",
+    "answer A-E) or further annotation columns, comma-separated; 'none' for none.  "
+    "[default: the finest the data allows: uncertainty,label, else uncertainty, else none]",
 )
 @click.option(
     "--group-by",
@@ -39,7 +39,7 @@ def split(
     seed: int,
     ratios: str | None,
     folds: int | None,
-    stratify: str,
+    stratify: str | None,
     group_by: str | None,
 ) -> None:
     """Write reproducible splits of ROOT's clips to ROOT/derived/splits.parquet.
@@ -52,10 +52,15 @@ def split(
 
     Deterministic to the byte: clips are ordered by sha256 of the seed and
     the clip id, so the same annotation and options give the same files on
-    any machine.  Stratified by default on LU/VU crossed with the human
-    label: each split's count per stratum is within one clip of the ideal.
-    A stratum too small to give every split a clip is an error naming it
-    (exit 2).
+    any machine.  Each split's count per stratum is within one clip of the
+    ideal; a stratum needs ceil(1 / smallest ratio) clips (10 for
+    0.8,0.1,0.1) so that every split gets one.  By default the
+    stratification is the finest the data allows: LU/VU crossed with the
+    human label, else LU/VU alone, else none; the command says which it used
+    and why, and the provenance records it (stratify, stratify_chosen,
+    stratify_note).  An explicit --stratify whose smallest stratum is too
+    small is an error naming it (exit 2), as are clips too few to split at
+    all.
 
     --group-by COLUMN keeps clips sharing a value together.  The public
     release has no speaker ids, so speaker-disjoint splits are impossible
@@ -74,7 +79,7 @@ def split(
         seed=seed,
         ratios=parse_ratios(ratios) if ratios is not None else DEFAULT_RATIOS,
         folds=folds,
-        stratify=parse_columns(stratify),
+        stratify=None if stratify is None else parse_columns(stratify),
         group_by=group_by,
     )
     from dnia.lock import root_lock
@@ -82,10 +87,10 @@ def split(
 
     with root_lock(open_root(root).path, "split"):
         result = split_root(root, spec)
-    strat = ", ".join(spec.stratify) or "nothing"
-    group = f", groups by {spec.group_by}" if spec.group_by else ""
+    used = result.spec
+    group = f", groups by {used.group_by}" if used.group_by else ""
     click.echo(
         f"wrote {result.path} and {result.csv_path.name}: {len(result.records)} clips, "
-        f"seed {spec.seed}, {spec.strategy.split(';')[0]}, stratified by {strat}{group}"
+        f"seed {used.seed}, {used.strategy.split(';')[0]}, {result.stratify_note}{group}"
     )
     click.echo(result.render())

@@ -69,6 +69,9 @@ def test_default_split_of_the_release_is_stratified_and_written(full_root):
     assert prov["seed"] == 0 and prov["ratios"] == [0.8, 0.1, 0.1]
     assert prov["stratify"] == ["uncertainty", "label"]
     assert prov["strategy"] == "ratios=0.8,0.1,0.1;stratify=uncertainty,label"
+    assert prov["stratify_chosen"] == "auto"
+    assert prov["stratify_note"] == "stratified by uncertainty, label"
+    assert "seed 0, ratios=0.8,0.1,0.1, stratified by uncertainty, label\n" in result.output
     assert set(table.column("strategy").to_pylist()) == {prov["strategy"]}
     # The printed table: one row per LU/VU x label with the counts per split, and totals.
     lines = result.output.splitlines()
@@ -136,7 +139,7 @@ def test_too_small_stratum_is_a_clear_error(tmp_path):
     rows = [row(f"LU_{i:03d}", annotation="B") for i in range(30)]
     rows += [row(f"VU_{i:03d}", annotation="E") for i in range(4)]
     (root / "annotation.csv").write_bytes(annotation_csv(rows))
-    result = split_cli(str(root))
+    result = split_cli(str(root), "--stratify", "uncertainty,label")
     assert result.exit_code == 2
     assert "stratum uncertainty=VU, label=E has 4 clips" in result.output
     assert "at least 10" in result.output
@@ -152,7 +155,12 @@ def test_early_release_is_too_small_for_the_default(early_release, tmp_path):
     shutil.copy(early_release / "annotation.csv", root / "annotation.csv")
     result = split_cli(str(root))
     assert result.exit_code == 2
-    assert "stratum" in result.output and "has 1 clip;" in result.output
+    assert "annotation.csv: 6 clips; ratios 0.8,0.1,0.1 need at least 10 clips" in result.output
+    assert "even unstratified" in result.output
+    assert not (root / "derived").exists()
+    explicit = split_cli(str(root), "--stratify", "uncertainty,label")
+    assert explicit.exit_code == 2
+    assert "stratum" in explicit.output and "has 1 clip;" in explicit.output
 
 
 def write_with_speakers(shared_dnia: Path, root: Path, speakers: int = 20) -> dict[str, str]:
