@@ -358,6 +358,21 @@ def _allocate_groups(
     return out
 
 
+def _validate(records: Sequence[ClipRecord], spec: SplitSpec, file: str) -> None:
+    """Clips to split, unique clip ids, and the columns ``spec`` names present and filled."""
+    if not records:
+        raise DniaError(f"{file}: no clips to split")
+    seen: dict[str, int] = {}
+    for r in records:
+        if r.clip_id in seen:
+            raise DniaError(
+                f"{file} row {r.row}: clip id {r.clip_id} already used in row {seen[r.clip_id]}; "
+                "a split needs unique clip ids"
+            )
+        seen[r.clip_id] = r.row
+    _check_columns(records, spec, file)
+
+
 def assign_splits(records: Sequence[ClipRecord], spec: SplitSpec, file: str = "annotation.csv"):
     """The split name of every record, in record order.
 
@@ -370,17 +385,7 @@ def assign_splits(records: Sequence[ClipRecord], spec: SplitSpec, file: str = "a
         small for the ratios (named), or groups too few or too large to fill
         every split.
     """
-    if not records:
-        raise DniaError(f"{file}: no clips to split")
-    seen: dict[str, int] = {}
-    for r in records:
-        if r.clip_id in seen:
-            raise DniaError(
-                f"{file} row {r.row}: clip id {r.clip_id} already used in row {seen[r.clip_id]}; "
-                "a split needs unique clip ids"
-            )
-        seen[r.clip_id] = r.row
-    _check_columns(records, spec, file)
+    _validate(records, spec, file)
     if spec.stratify is None:
         spec = resolve_spec(records, spec, file)[0]
     names = spec.names
@@ -501,8 +506,9 @@ def split_root(path: str | Path, spec: SplitSpec | None = None) -> SplitResult:
     root = open_root(path)
     records = root.records()
     file = str(root.annotation_path)
+    _validate(records, spec, file)
     chosen = "auto" if spec.stratify is None else "explicit"
-    spec, note = resolve_spec(records, spec, file) if records else (spec, "")
+    spec, note = resolve_spec(records, spec, file)
     splits = assign_splits(records, spec, file)
     rows = [
         {"clip_id": r.clip_id, "split": s, "seed": spec.seed, "strategy": spec.strategy}
