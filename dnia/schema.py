@@ -66,6 +66,8 @@ SEGMENTS = pa.schema(
         pa.field("end", pa.float64(), nullable=False),
         pa.field("duration_s", pa.float64(), nullable=False),
         pa.field("is_long", pa.bool_(), nullable=False),
+        # aligned | interpolated | spread (dnia.cues.segments); null in an older table
+        pa.field("timing", pa.string()),
     ]
 )
 

@@ -10,9 +10,16 @@ of the clip's 30 s window.  A word starts at the frame where its first token
 starts and ends where the next word (or the end-of-text token) starts, in
 steps of 20 ms; its score is the mean probability of its tokens given the
 text before it.  Every release word gets a time, in order, inside the clip.
-As faster-whisper does for its own word times, an over-long first word and
-over-long sentence-final words are trimmed (:func:`trim_long_words`;
-``trim=False`` keeps the raw spans).
+
+Forced alignment places every token somewhere, even where nothing was said
+(an ASR-garbage tail of the transcription, noise): such words come out with
+a near-zero probability.  A word whose score is below
+:data:`MIN_WORD_SCORE` (0.01) is therefore not ``"aligned"``: it is
+``"missing"`` (start and end None, its score kept) with a note, and the cue
+stage estimates its time from its neighbours.  On the three real early
+clips no word falls below 0.03; on a tail of words nobody said most content
+words fall below 0.005 (function words such as "the" can keep 0.05-0.8, on
+a span squeezed onto the clip's last frame).
 
 A clip longer than one 30 s window is cut into windows first: the model's
 own transcription (``transcribe``) is mapped onto the release words
@@ -60,6 +67,8 @@ WINDOW_FRAMES = 3000
 MAX_TEXT_TOKENS = 440
 #: Words whose estimated end is within this many seconds of a window's end go to the next one.
 WINDOW_MARGIN_S = 1.0
+#: A forced word with a mean token probability below this is not aligned (see the module docstring).
+MIN_WORD_SCORE = 0.01
 
 
 class FasterWhisperAligner(Aligner):
@@ -173,6 +182,7 @@ class FasterWhisperAligner(Aligner):
                 "window_margin_s": WINDOW_MARGIN_S,
                 "beam_size": self.beam_size,
                 "trim_long_words": self.trim,
+                "min_word_score": MIN_WORD_SCORE,
             },
         }
 
@@ -269,8 +279,9 @@ class FasterWhisperAligner(Aligner):
         Alignment
             One word per release word, each with ``start <= end`` in seconds
             inside ``[0, duration_s]`` and starts non-decreasing; a word gets
-            status ``"missing"`` only when a window cannot hold its tokens
-            (more than 440 tokens in 30 s), with a note.
+            status ``"missing"`` when a window cannot hold its tokens
+            (more than 440 tokens in 30 s) or the model gave it a near-zero
+            probability (:func:`drop_unsupported`), with a note.
         """
         if not isinstance(text, str):
             raise DniaError(f"text must be a string, got {type(text).__name__}")
@@ -293,6 +304,7 @@ class FasterWhisperAligner(Aligner):
             rough = fill_missing_times(map_to_release(words, hyp), dur)
             self._align_long(features, content_frames, words, tokens, rough, dur, aligned)
         notes.extend(missing_notes(aligned, "no room left in its 30 s window for its tokens"))
+        notes.extend(drop_unsupported(aligned))
         if self.trim:
             trim_long_words(aligned)
         _make_monotonic(aligned)
@@ -335,6 +347,30 @@ class FasterWhisperAligner(Aligner):
                 break
             next_seek = round(float(aligned[j - 1].end) * FRAMES_PER_SECOND)
             seek = max(seek + 1, min(next_seek, content_frames - 1))
+
+
+def drop_unsupported(words: list[AlignedWord], min_score: float = MIN_WORD_SCORE) -> list[str]:
+    """Mark the words the model placed with a near-zero probability ``"missing"``, in place.
+
+    A timed word whose score (mean token probability) is below ``min_score``
+    keeps its score; its start and end become None.
+
+    Returns
+    -------
+    list of str
+        One note per word: ``word 3 'lab': faster-whisper probability 0.0004 < 0.01,
+        time dropped``.
+    """
+    notes = []
+    for i, w in enumerate(words):
+        if w.status != ALIGNED or w.score is None or not w.score < min_score:
+            continue
+        words[i] = AlignedWord(w.word, None, None, w.score, MISSING)
+        notes.append(
+            f"word {i} {w.word!r}: faster-whisper probability {w.score:.2g} < {min_score:g}, "
+            "time dropped"
+        )
+    return notes
 
 
 def _clamp(t: float, dur: float) -> float:

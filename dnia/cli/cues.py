@@ -48,6 +48,22 @@ ALIGNERS = ("faster-whisper", "whisperx", "pocketsphinx")
     help="theta_p in Hz: a change of mean voiced F0 between consecutive seconds above this "
     "is a pitch candidate.",
 )
+@click.option(
+    "--cue-wording",
+    type=click.Choice(["paper", "directional"]),
+    default="paper",
+    show_default=True,
+    help="How cue_text names the largest loudness change: paper writes 'Large loudness "
+    "decrease' whichever way it went, as every line of the paper does; directional writes "
+    "'Large loudness increase' where the audio got louder.  The direction is in "
+    "loudness_direction either way.",
+)
+@click.option(
+    "--allow-estimated-durations",
+    is_flag=True,
+    help="Give a clip none of whose words the aligner could time Duration lines anyway, "
+    "spread by word count (by default its cue block has none, and a warning names it).",
+)
 @click.option("--force", is_flag=True, help="Recompute every clip, reusing nothing.")
 @handle_errors
 def precompute_cues(
@@ -60,6 +76,8 @@ def precompute_cues(
     jobs: int,
     loudness_threshold: float,
     pitch_threshold: float,
+    cue_wording: str,
+    allow_estimated_durations: bool,
     force: bool,
 ) -> None:
     """Align the words of every clip of ROOT and compute the paper's vocal cues.
@@ -67,16 +85,22 @@ def precompute_cues(
     Reads ROOT/annotation.csv and ROOT/audio/.  Writes, atomically,
     ROOT/derived/words.parquet (one row per release word with its times),
     frames.parquet (per-second loudness and Praat pitch), segments.parquet
-    (sub-instructions with their spans and is_long) and cues.parquet (the
+    (sub-instructions with their spans, is_long and timing) and cues.parquet (the
     largest loudness and pitch change of Algorithm 1, first and last 3 s
-    ignored, and cue_text, the block the prompts embed), each with provenance.
+    ignored, and cue_text, the block the prompts embed, in --cue-wording), each
+    with provenance.
 
     Incremental: a clip whose audio, transcription and aligner settings are
     unchanged is not aligned again, nor measured again; new thresholds only
     recompute the cues.  --force recomputes all.  An interrupted run resumes.
     A clip that fails is reported with its reason and the others go on;
     clips without audio are reported and skipped; a truncated or all-silent
-    clip gets its cues and a warning.  ROOT is locked while the run lasts
+    clip gets its cues and a warning.  A clip none of whose words the aligner
+    could time (segments.timing 'spread') gets a warning naming it and no
+    Duration lines unless --allow-estimated-durations; the other segments
+    say whether both their ends were aligned or one was interpolated.
+    New --cue-wording or --allow-estimated-durations only rewrite the cues.
+    ROOT is locked while the run lasts
     (a second writer into ROOT stops at once).
 
     Exit 0 when every clip with audio has its cues, 1 when any failed,
@@ -87,7 +111,10 @@ def precompute_cues(
 
     try:
         settings = CueSettings(
-            loudness_threshold=loudness_threshold, pitch_threshold_hz=pitch_threshold
+            loudness_threshold=loudness_threshold,
+            pitch_threshold_hz=pitch_threshold,
+            cue_wording=cue_wording,
+            allow_estimated_durations=allow_estimated_durations,
         )
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None

@@ -14,7 +14,7 @@ _MODES_HELP = (
     "Comma-separated modes: transcript, reasoning, cues (transcript, reasoning and the "
     "vocal cue block: the paper's 'Ours'), cues-noreason, cue subsets such as "
     "cues[pitch,loudness] or cues-noreason[duration], thresholds cues{l=0.05,p=500}, "
-    "and +attack=rule / +attack=llm."
+    "+attack=rule / +attack=llm, and +wording=directional."
 )
 
 
@@ -115,6 +115,16 @@ def _options(fn):
             type=click.Path(dir_okay=False, exists=True),
             help="A votes CSV (clip_id,annotator,choice) for the human label distributions.",
         ),
+        click.option(
+            "--cue-wording",
+            type=click.Choice(["paper", "directional"]),
+            help="The loudness line of every cue mode: paper ('Large loudness decrease' for the "
+            "largest change whichever way it went, as the paper prints it) or directional "
+            "('Large loudness increase' where the audio got louder; the mode names end in "
+            "+wording=directional, so both wordings can be compared in one DIR).  Written from "
+            "the cues table's loudness_time and loudness_direction.  [default: paper, or "
+            "the mode's own +wording=]",
+        ),
         click.option("--no-report", is_flag=True, help="Do not write DIR/report/."),
         click.option(
             "--progress/--no-progress",
@@ -185,6 +195,7 @@ def _run_locked(
         cache_dir=kw.get("cache_dir"),
         votes=kw.get("votes"),
         progress=kw.get("progress"),
+        cue_wording=kw.get("cue_wording"),
     )
     click.echo(f"results: {outcome.results_path} ({outcome.clips} clips)")
     data = None
@@ -352,6 +363,9 @@ def grid(root: str, attack: str, **kw: Any) -> None:
     threshold sensitivity study (cues at loudness 0.03/0.05 x pitch 300/500
     Hz).  Needs ROOT/derived/cues.parquet ('dnia precompute-cues ROOT') and a
     generator for the reasonings.  Writes as 'dnia eval' does; resumable.
+    A second grid into the same DIR with --cue-wording directional adds the
+    cue modes in that wording (named ...+wording=directional) beside the
+    paper's, and the report shows both.
     """
     from dnia.eval.runner import grid_modes
     from dnia.root import open_root

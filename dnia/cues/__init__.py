@@ -13,7 +13,8 @@ and the duration of every sub-instruction.  This package computes them:
 - :mod:`dnia.cues.segments`: sub-instruction times from a word alignment and
   ``is_long``.
 - :mod:`dnia.cues.text`: the cue block in the paper's exact format
-  (:func:`render_cue_text`, :func:`render_clip_block`).
+  (:func:`render_cue_text`, :func:`render_clip_block`), in the paper's
+  wording or the directional one (:data:`CUE_WORDINGS`).
 - :mod:`dnia.cues.clip`: one clip's cue stage; :mod:`dnia.cues.pipeline`:
   ``dnia precompute-cues`` over a root; :mod:`dnia.cues.plot`: ``dnia plot``.
 
@@ -38,14 +39,19 @@ from dnia.cues.segments import LONG_RATIO, Segment, build_segments, mark_long
 from dnia.cues.subinstructions import split_sub_instructions, sub_instruction_spans
 from dnia.cues.text import (
     CUE_KINDS,
+    CUE_WORDINGS,
+    DEFAULT_CUE_WORDING,
     PREFIXES,
     filter_cue_text,
     render_clip_block,
     render_cue_text,
+    replace_cue_lines,
 )
 
 __all__ = [
     "CUE_KINDS",
+    "CUE_WORDINGS",
+    "DEFAULT_CUE_WORDING",
     "EDGE_EXCLUSION_S",
     "LONG_RATIO",
     "LOUDNESS_THRESHOLD",
@@ -68,6 +74,7 @@ __all__ = [
     "measure",
     "render_clip_block",
     "render_cue_text",
+    "replace_cue_lines",
     "split_sub_instructions",
     "sub_instruction_spans",
 ]

@@ -24,8 +24,15 @@ from dnia.cues.detect import (
     detect_cues,
 )
 from dnia.cues.features import FeatureSettings, SecondSeries, measure
-from dnia.cues.segments import LONG_RATIO, Segment, build_segments, segment_rows, word_segment_index
-from dnia.cues.text import render_cue_text
+from dnia.cues.segments import (
+    LONG_RATIO,
+    Segment,
+    build_segments,
+    has_aligned_word,
+    segment_rows,
+    word_segment_index,
+)
+from dnia.cues.text import CUE_WORDINGS, DEFAULT_CUE_WORDING, render_cue_text
 
 
 @dataclass(frozen=True)
@@ -44,6 +51,13 @@ class CueSettings:
         ``is_long`` rule (:func:`dnia.cues.segments.mark_long`).
     features:
         How the per-second series are measured.
+    cue_wording:
+        How ``cue_text`` names the loudness change: ``"paper"`` (always
+        "decrease", as the paper prints it) or ``"directional"``
+        (:func:`dnia.cues.text.loudness_line`).
+    allow_estimated_durations:
+        Give a clip none of whose words the aligner timed its ``Duration:``
+        lines anyway (spread by word count); by default its block has none.
     """
 
     loudness_threshold: float = LOUDNESS_THRESHOLD
@@ -51,6 +65,8 @@ class CueSettings:
     edge_exclusion_s: float = EDGE_EXCLUSION_S
     long_ratio: float = LONG_RATIO
     features: FeatureSettings = field(default_factory=FeatureSettings)
+    cue_wording: str = DEFAULT_CUE_WORDING
+    allow_estimated_durations: bool = False
 
     def __post_init__(self) -> None:
         for name in ("loudness_threshold", "pitch_threshold_hz", "edge_exclusion_s"):
@@ -59,6 +75,10 @@ class CueSettings:
                 raise ValueError(f"{name} must be a finite number >= 0, not {v!r}")
         if not self.long_ratio > 0:
             raise ValueError(f"long_ratio must be > 0, not {self.long_ratio!r}")
+        if self.cue_wording not in CUE_WORDINGS:
+            raise ValueError(
+                f"cue_wording must be one of {', '.join(CUE_WORDINGS)}, not {self.cue_wording!r}"
+            )
 
     def detection_parameters(self) -> dict[str, float]:
         """Algorithm 1's parameters (and the ``is_long`` rule), for provenance."""
@@ -67,6 +87,13 @@ class CueSettings:
             "pitch_threshold_hz": float(self.pitch_threshold_hz),
             "edge_exclusion_s": float(self.edge_exclusion_s),
             "long_ratio": float(self.long_ratio),
+        }
+
+    def text_parameters(self) -> dict[str, Any]:
+        """How ``cue_text`` is written from the numbers, for provenance."""
+        return {
+            "cue_wording": self.cue_wording,
+            "allow_estimated_durations": bool(self.allow_estimated_durations),
         }
 
     def as_dict(self) -> dict[str, Any]:
@@ -85,6 +112,8 @@ class ClipCues:
     detection: Detection
     cue_text: str
     word_segments: list[int | None]
+    #: False when the aligner timed none of the clip's words (its durations are spread).
+    aligned: bool = True
 
     def frames_rows(self) -> list[dict[str, Any]]:
         """Rows of the ``frames`` table (:data:`dnia.schema.FRAMES`)."""
@@ -165,10 +194,12 @@ def clip_cues(
     series:
         The clip's per-second loudness and pitch (:func:`dnia.cues.features.measure`).
     settings:
-        Thresholds and rules (the paper's defaults).
+        Thresholds and rules (the paper's defaults), the cue wording and
+        whether a clip with no aligned word gets ``Duration:`` lines.
     """
     settings = settings or CueSettings()
     segments = build_segments(text, words, series.duration_s, long_ratio=settings.long_ratio)
+    aligned = has_aligned_word(words) or not words
     detection = detect_cues(
         series.t,
         series.loudness,
@@ -182,7 +213,10 @@ def clip_cues(
         loudness_time=detection.loudness.time if detection.loudness else None,
         loudness_direction=detection.loudness.direction if detection.loudness else None,
         pitch_time=detection.pitch.time if detection.pitch else None,
-        segments=segments,
+        # A clip the aligner timed no word of has durations made up by word count:
+        # no Duration lines unless asked for (segments.timing says "spread").
+        segments=segments if aligned or settings.allow_estimated_durations else (),
+        wording=settings.cue_wording,
     )
     return ClipCues(
         clip_id=clip_id,
@@ -191,6 +225,7 @@ def clip_cues(
         detection=detection,
         cue_text=cue_text,
         word_segments=word_segment_index(segments, len(words)),
+        aligned=aligned,
     )
 
 

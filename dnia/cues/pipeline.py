@@ -26,7 +26,12 @@ Warnings
     the file holds) or all-silent (peak below
     :data:`dnia.audio.facts.SILENT_BELOW_DBFS`) gets its cues, and a note
     naming the clip and its file says what is wrong, on every run (the
-    frames' provenance keeps them for clips that are not read again).  A clip whose
+    frames' provenance keeps them for clips that are not read again).  A clip
+    none of whose words the aligner could time (pocketsphinx on audio it
+    cannot align, faster-whisper words of near-zero probability) gets a
+    warning naming it on every run, and its ``cue_text`` no ``Duration:``
+    lines (its ``segments`` rows say ``timing`` ``spread``) unless
+    ``allow_estimated_durations``.  A clip whose
     audio is absent is reported and skipped (rows computed earlier for it
     with the same parameters are kept: nothing says they are stale).
 Audio
@@ -47,6 +52,7 @@ from typing import Any
 from dnia.audio.facts import SILENT_BELOW_DBFS, soundfile_reason, wav_damage
 from dnia.cues.clip import CueSettings, clip_cues, series_from_rows, series_rows
 from dnia.cues.features import PITCH_TRACKER, measure
+from dnia.cues.segments import has_aligned_word
 from dnia.errors import DependencyError, DniaError, NothingToDoError
 from dnia.fsutil import clean_temporaries, sha256_file
 from dnia.parallel import WorkerDied, map_ordered, resolve_jobs
@@ -65,10 +71,27 @@ CHECKPOINT_S = 20.0
 _NON_KEY_OPTIONS = frozenset({"device", "threads"})
 
 
+def _backend_rules(aligner: str) -> dict[str, Any]:
+    """A backend's rules that change its words without being an option (part of the key).
+
+    So words computed before a rule existed are aligned again: faster-whisper's
+    :data:`~dnia.align.faster_whisper_backend.MIN_WORD_SCORE`.
+    """
+    if aligner == "faster-whisper":
+        from dnia.align.faster_whisper_backend import MIN_WORD_SCORE
+
+        return {"min_word_score": MIN_WORD_SCORE}
+    return {}
+
+
 def align_request(aligner: str, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The cache key of a words table: the aligner's name and result-changing options."""
+    """The cache key of a words table: the aligner's name, rules and result-changing options."""
     opts = {k: v for k, v in sorted((options or {}).items()) if v is not None}
-    return {"aligner": aligner, **{k: v for k, v in opts.items() if k not in _NON_KEY_OPTIONS}}
+    return {
+        "aligner": aligner,
+        **_backend_rules(aligner),
+        **{k: v for k, v in opts.items() if k not in _NON_KEY_OPTIONS},
+    }
 
 
 def text_sha256(text: str) -> str:
@@ -270,6 +293,8 @@ class PrecomputeReport:
     outcomes: list[ClipOutcome]
     notes: list[str]
     written: list[Path]
+    #: Clips in the tables none of whose words the aligner timed (each has a warning in notes).
+    unaligned: list[str] = field(default_factory=list)
 
     def by_status(self, status: str) -> list[ClipOutcome]:
         return [o for o in self.outcomes if o.status == status]
@@ -290,6 +315,11 @@ class PrecomputeReport:
             f"({counts['computed']} computed, {counts['up-to-date']} up to date"
             + (f", {counts['kept']} kept without audio" if counts["kept"] else "")
             + f"); {len(self.by_status('no-audio'))} without audio; {len(self.failed)} failed"
+            + (
+                f"; {len(self.unaligned)} with no aligned word (see the warnings)"
+                if self.unaligned
+                else ""
+            )
         )
 
 
@@ -537,12 +567,30 @@ def precompute(
         ) from None
     finally:
         checkpoint()
+    unaligned: list[str] = []
     for cid in order:
         d = ready.get(cid)
         if d is not None and outcomes[cid].status != "kept":
             notes.extend(f"{cid}: warning: {root.audio_path(d.record)}: {w}" for w in d.warnings)
+        if d is not None and d.words and not has_aligned_word(d.words):
+            unaligned.append(cid)
+            notes.append(f"{cid}: warning: {unaligned_note(aligner, len(d.words), settings)}")
     return PrecomputeReport(
-        root.path, [outcomes[c] for c in order if c in outcomes], notes, written
+        root.path, [outcomes[c] for c in order if c in outcomes], notes, written, unaligned
+    )
+
+
+def unaligned_note(aligner: str, n_words: int, settings: CueSettings) -> str:
+    """What the warning of a clip with no aligned word says (after ``CLIP: warning:``)."""
+    what = (
+        "its Duration lines are estimates, spread by word count (--allow-estimated-durations)"
+        if settings.allow_estimated_durations
+        else "its cue block has no Duration lines (--allow-estimated-durations gives "
+        "estimates spread by word count)"
+    )
+    return (
+        f"the {aligner} aligner timed none of its {n_words} words; {what}; "
+        "segments.timing is 'spread'"
     )
 
 
@@ -596,6 +644,7 @@ def _write_all(
         "align": dict(request),
         "features": dict(features_key),
         "detection": settings.detection_parameters(),
+        "text": settings.text_parameters(),
     }
     # Each table records the parameters it depends on, so a new threshold rewrites
     # only the cues and a new aligner leaves the frames alone.
@@ -603,7 +652,7 @@ def _write_all(
         "words": ("align",),
         "frames": ("features",),
         "segments": ("align", "detection"),
-        "cues": ("align", "features", "detection"),
+        "cues": ("align", "features", "detection", "text"),
     }
     aligner_summary = {"aligner": dict(aligner_prov)}
     tracker = {
@@ -636,13 +685,22 @@ def _write_all(
             parameters={"long_ratio": settings.long_ratio},
             rule="sub-instructions of dnia.cues.split_sub_instructions; boundary = end of "
             "the last timed word; first starts at 0, last ends at the clip's end",
+            timing="aligned: both ends from words the aligner timed (or the clip's edges); "
+            "interpolated: an end estimated from the neighbouring words; spread: the aligner "
+            "timed no word of the clip, every boundary spread by word count",
             **staged("segments"),
         ),
         "cues": make_provenance(
             "cues",
             **aligner_summary,
             **tracker,
-            parameters={**settings.detection_parameters(), "features": dict(features_key)},
+            parameters={
+                **settings.detection_parameters(),
+                **settings.text_parameters(),
+                "features": dict(features_key),
+            },
+            # How cue_text names the loudness change (paper | directional).
+            cue_wording=settings.cue_wording,
             **staged("cues"),
         ),
     }

@@ -11,6 +11,15 @@ Times
     sub-instruction none of whose words has a time gets its boundary by
     linear interpolation on the word count between the nearest known
     boundaries.  Boundaries never go backwards nor past the clip's end.
+Timing
+    Each sub-instruction says where its two ends came from (``timing``):
+    ``aligned`` when both are known, i.e. the clip's start or end, or the
+    end of a word the aligner timed (status ``aligned``); ``interpolated``
+    when an end was estimated (its last word had no time of its own, or one
+    filled in from its neighbours) while other words of the clip are
+    aligned; ``spread`` when no word of the clip is aligned, so every
+    boundary is the clip's length spread by word count (an aligner that
+    could not align the clip at all).  :func:`has_aligned_word` says which.
 Long
     A sub-instruction is *long* (``is_long``) when its duration is at least
     :data:`LONG_RATIO` (1.5) times the median duration of the clip's other
@@ -38,6 +47,10 @@ from dnia.errors import DniaError
 #: Duration ratio to the median of the clip's other sub-instructions that makes one long.
 LONG_RATIO = 1.5
 
+#: The values of ``segments.timing`` (see the module docstring).
+ALIGNED, INTERPOLATED, SPREAD = "aligned", "interpolated", "spread"
+TIMINGS: tuple[str, ...] = (ALIGNED, INTERPOLATED, SPREAD)
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -50,6 +63,7 @@ class Segment:
     first_word: int
     stop_word: int  # one past the last word
     is_long: bool = False
+    timing: str = ALIGNED  # aligned | interpolated | spread (see the module docstring)
 
     @property
     def duration_s(self) -> float:
@@ -91,6 +105,24 @@ def _word_time(w: Any, key: str) -> float | None:
         return None
     v = float(v)
     return v if math.isfinite(v) else None
+
+
+def word_is_aligned(w: Any) -> bool:
+    """True when the aligner itself timed word ``w`` (status ``aligned``, with an end).
+
+    ``w`` is a ``words`` row (dict), an :class:`dnia.align.AlignedWord` or any
+    object with ``start``/``end``; one without a ``status`` counts as aligned
+    when it has an end.
+    """
+    status = w.get("status") if isinstance(w, Mapping) else getattr(w, "status", None)
+    if status is not None and status != ALIGNED:
+        return False
+    return _word_time(w, "end") is not None
+
+
+def has_aligned_word(words: Sequence[Any]) -> bool:
+    """True when at least one of ``words`` was timed by the aligner (:func:`word_is_aligned`)."""
+    return any(word_is_aligned(w) for w in words)
 
 
 def build_segments(
@@ -141,6 +173,11 @@ def build_segments(
     # Milliseconds, as the cue block prints them (aligners resolve 10-20 ms).
     edges = [round(e, 3) for e in edges]
     flags = mark_long([edges[i + 1] - edges[i] for i in range(n)], long_ratio)
+    if has_aligned_word(words):
+        known = [True, *(word_is_aligned(words[b - 1]) for _, b in spans[:-1]), True]
+        timing = [ALIGNED if known[i] and known[i + 1] else INTERPOLATED for i in range(n)]
+    else:
+        timing = [SPREAD] * n
     return [
         Segment(
             index=i,
@@ -150,6 +187,7 @@ def build_segments(
             first_word=a,
             stop_word=b,
             is_long=flags[i],
+            timing=timing[i],
         )
         for i, (a, b) in enumerate(spans)
     ]
@@ -204,6 +242,7 @@ def segment_rows(clip_id: str, segments: Sequence[Segment]) -> list[dict]:
             "end": s.end,
             "duration_s": s.duration_s,
             "is_long": s.is_long,
+            "timing": s.timing,
         }
         for s in segments
     ]

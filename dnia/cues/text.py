@@ -10,10 +10,13 @@ The paper's appendix "Example Prompts and LLM Outputs" shows the block as::
 Lines are joined with ``\\n`` and the block has no trailing newline.  Times
 have three decimals, durations two, each Duration line ends with ``;``.
 
-* Loudness: ``Large loudness decrease: at time = T second`` for a decrease;
-  the paper names only decreases, so an *increase* is rendered
-  ``Large loudness increase: at time = T second`` (the direction is what
-  the audio did; the line keeps the prefix ``Large loudness``).  With no
+* Loudness: ``Large loudness decrease: at time = T second``, the line the
+  paper prints for the largest absolute change of loudness (Algorithm 1
+  takes ``|l - l_prev|``), whichever way it went: the *paper* wording
+  (:data:`DEFAULT_CUE_WORDING`).  The *directional* wording writes
+  ``Large loudness increase: at time = T second`` where the audio got
+  louder (the line keeps the prefix ``Large loudness``).  Either way the
+  ``cues`` table keeps the direction in ``loudness_direction``.  With no
   change above the threshold the paper's line ``Large loudness decrease:
   No Change`` is kept as it is.
 * Pitch: ``Large pitch change: at time = T second`` (the paper gives no
@@ -43,6 +46,20 @@ PREFIXES: dict[str, str] = {
 
 NO_CHANGE = "No Change"
 
+#: How the loudness line names its change: ``paper`` always writes "decrease"
+#: (as every line of the paper does), ``directional`` the way the audio went.
+CUE_WORDINGS: tuple[str, ...] = ("paper", "directional")
+
+#: The paper's wording.
+DEFAULT_CUE_WORDING = "paper"
+
+
+def check_wording(wording: str) -> str:
+    """``wording`` if it is one of :data:`CUE_WORDINGS`, else a ValueError naming them."""
+    if wording not in CUE_WORDINGS:
+        raise ValueError(f"cue wording must be one of {', '.join(CUE_WORDINGS)}, not {wording!r}")
+    return wording
+
 
 def _include(include: Collection[str] | None) -> frozenset[str]:
     if include is None:
@@ -63,13 +80,31 @@ def format_time(t: float) -> str:
     return f"{float(t) + 0.0:.3f}"
 
 
-def loudness_line(time: float | None, direction: str | None = "decrease") -> str:
-    """``Large loudness decrease: at time = 17.000 second`` (or ``... No Change``)."""
+def loudness_line(
+    time: float | None,
+    direction: str | None = "decrease",
+    wording: str = DEFAULT_CUE_WORDING,
+) -> str:
+    """``Large loudness decrease: at time = 17.000 second`` (or ``... No Change``).
+
+    Parameters
+    ----------
+    time:
+        The change's time in seconds, or ``None`` for no change.
+    direction:
+        ``"decrease"`` or ``"increase"`` (``None`` reads as a decrease).
+    wording:
+        ``"paper"`` writes "decrease" whatever ``direction`` is; ``"directional"``
+        writes ``direction`` (:data:`CUE_WORDINGS`).
+    """
+    check_wording(wording)
     if time is None:
         return f"{PREFIXES['loudness']} decrease: {NO_CHANGE}"
     word = direction or "decrease"
     if word not in ("decrease", "increase"):
         raise ValueError(f"loudness direction must be 'decrease' or 'increase', not {word!r}")
+    if wording == "paper":
+        word = "decrease"
     return f"{PREFIXES['loudness']} {word}: at time = {format_time(time)} second"
 
 
@@ -107,6 +142,7 @@ def render_cue_text(
     pitch_time: float | None = None,
     segments: Iterable[Any] = (),
     include: Collection[str] | None = None,
+    wording: str = DEFAULT_CUE_WORDING,
 ) -> str:
     """The cue block of one clip from its numbers.
 
@@ -125,6 +161,8 @@ def render_cue_text(
     include:
         The cue kinds to render, a subset of ``{"loudness", "pitch",
         "duration"}`` (or a comma-separated string); default all.
+    wording:
+        How the loudness line names the change (:func:`loudness_line`).
 
     Returns
     -------
@@ -134,7 +172,7 @@ def render_cue_text(
     inc = _include(include)
     lines: list[str] = []
     if "loudness" in inc:
-        lines.append(loudness_line(loudness_time, loudness_direction))
+        lines.append(loudness_line(loudness_time, loudness_direction, wording))
     if "pitch" in inc:
         lines.append(pitch_line(pitch_time))
     if "duration" in inc:
@@ -148,6 +186,7 @@ def render_clip_block(
     cues_row: Mapping[str, Any],
     segment_rows: Sequence[Mapping[str, Any]],
     include: Collection[str] | None = None,
+    wording: str = DEFAULT_CUE_WORDING,
 ) -> str:
     """The cue block of a clip from its ``cues`` row and its ``segments`` rows.
 
@@ -158,9 +197,10 @@ def render_clip_block(
     segment_rows:
         The clip's rows of the ``segments`` table (any order; sorted by
         ``segment_index``).
-    include:
-        As :func:`render_cue_text`; with all three kinds the result equals the
-        row's ``cue_text``.
+    include, wording:
+        As :func:`render_cue_text`; with all three kinds and the wording the
+        table was computed with (its provenance's ``cue_wording``) the result
+        equals the row's ``cue_text``.
     """
     segs = sorted(
         (
@@ -176,7 +216,31 @@ def render_clip_block(
         pitch_time=cues_row.get("pitch_time"),
         segments=segs,
         include=include,
+        wording=wording,
     )
+
+
+def replace_cue_lines(
+    cue_text: str, *, loudness: str | None = None, pitch: str | None = None
+) -> str:
+    """``cue_text`` with its ``Large loudness`` and/or ``Large pitch`` line replaced.
+
+    Parameters
+    ----------
+    cue_text:
+        A clip's block.
+    loudness, pitch:
+        The new line of that kind (:func:`loudness_line`, :func:`pitch_line`);
+        ``None`` keeps the block's own.
+    """
+    out = []
+    for line in cue_text.split("\n"):
+        if loudness is not None and line.startswith(PREFIXES["loudness"]):
+            line = loudness
+        elif pitch is not None and line.startswith(PREFIXES["pitch"]):
+            line = pitch
+        out.append(line)
+    return "\n".join(out)
 
 
 def filter_cue_text(cue_text: str, include: Collection[str] | None = None) -> str:

@@ -3,6 +3,7 @@
 A mode name is read left to right::
 
     BASE [ "[" CUE, ... "]" ] [ "{" "l=" THETA_L "," "p=" THETA_P "}" ] [ "+attack=" PARAPHRASER ]
+         [ "+wording=directional" ]
 
 ``BASE``
     ``transcript`` (transcription only), ``reasoning`` (transcription and
@@ -22,6 +23,12 @@ A mode name is read left to right::
     The adversarial attack: the transcription paraphrased to sound certain by
     the rule-based or the LLM paraphraser, and option A replaced by the
     paraphrase (:mod:`dnia.eval.attack`).
+``+wording=directional``
+    For cue modes: the loudness line names the direction of the change
+    ("Large loudness increase" where the audio got louder) instead of the
+    paper's wording ("Large loudness decrease" for the largest absolute
+    change, whichever way it went; the default, left out of the name).  So
+    the two wordings are two modes, side by side in one output folder.
 
 Names are canonical: cues in the paper's order (pitch, loudness, duration),
 thresholds with ``%g``.  :func:`parse_mode` accepts any order and spacing and
@@ -42,6 +49,10 @@ CUE_KINDS: tuple[str, ...] = ("pitch", "loudness", "duration")
 #: The paraphrasers of the adversarial attack.
 ATTACKS: tuple[str, ...] = ("rule", "llm")
 
+#: How a cue block's loudness line is worded (:data:`dnia.cues.text.CUE_WORDINGS`); the first
+#: is the paper's and the default.
+WORDINGS: tuple[str, ...] = ("paper", "directional")
+
 #: Base names and what they hold: (reasoning, cue block).
 BASES: dict[str, tuple[bool, bool]] = {
     "transcript": (False, False),
@@ -57,7 +68,8 @@ _MODE_RE = re.compile(
     r"""^(?P<base>[a-z-]+)
         (?:\[(?P<cues>[^\]]*)\])?
         (?:\{(?P<thr>[^}]*)\})?
-        (?:\+attack=(?P<attack>[a-z]+))?$""",
+        (?:\+attack=(?P<attack>[a-z]+))?
+        (?:\+wording=(?P<wording>[a-z]+))?$""",
     re.VERBOSE,
 )
 
@@ -82,12 +94,16 @@ class Mode:
         from the frames table, or ``None`` to use the cues table as it is.
     attack:
         ``"rule"`` or ``"llm"`` for the adversarial paraphrase, else ``None``.
+    wording:
+        How the cue block's loudness line is worded: ``"paper"`` (the
+        default) or ``"directional"``; cue modes only.
     """
 
     reasoning: bool
     cues: tuple[str, ...] = ()
     thresholds: tuple[float, float] | None = None
     attack: str | None = None
+    wording: str = "paper"
 
     def __post_init__(self) -> None:
         if any(c not in CUE_KINDS for c in self.cues):
@@ -99,6 +115,10 @@ class Mode:
             raise ModeError("thresholds apply only to modes with a cue block")
         if self.attack is not None and self.attack not in ATTACKS:
             raise ModeError(f"unknown attack {self.attack!r}; expected one of {list(ATTACKS)}")
+        if self.wording not in WORDINGS:
+            raise ModeError(f"unknown wording {self.wording!r}; expected one of {list(WORDINGS)}")
+        if self.wording != WORDINGS[0] and not self.cues:
+            raise ModeError("a cue wording applies only to modes with a cue block")
 
     @property
     def base(self) -> str:
@@ -128,20 +148,34 @@ class Mode:
             out += f"{{l={loud:g},p={pitch:g}}}"
         if self.attack:
             out += f"+attack={self.attack}"
+        if self.wording != WORDINGS[0]:
+            out += f"+wording={self.wording}"
         return out
 
     def clean(self) -> Mode:
         """The same mode without the attack (what the attack's decrease is measured against)."""
-        return Mode(self.reasoning, self.cues, self.thresholds, None)
+        return Mode(self.reasoning, self.cues, self.thresholds, None, self.wording)
 
     def with_attack(self, attack: str | None) -> Mode:
         """The same mode under ``attack`` (``None`` removes it)."""
-        return Mode(self.reasoning, self.cues, self.thresholds, attack)
+        return Mode(self.reasoning, self.cues, self.thresholds, attack, self.wording)
 
     def with_cues(self, cues: Iterable[str]) -> Mode:
         """The same mode with another cue subset (an empty one drops the cue block)."""
         cues = tuple(cues)
-        return Mode(self.reasoning, cues, self.thresholds if cues else None, self.attack)
+        return Mode(
+            self.reasoning,
+            cues,
+            self.thresholds if cues else None,
+            self.attack,
+            self.wording if cues else WORDINGS[0],
+        )
+
+    def with_wording(self, wording: str) -> Mode:
+        """The same mode with another cue wording; a mode without a cue block is unchanged."""
+        if not self.cues:
+            return self
+        return Mode(self.reasoning, self.cues, self.thresholds, self.attack, wording)
 
     def __str__(self) -> str:
         return self.name
@@ -198,7 +232,7 @@ def parse_mode(text: str | Mode) -> Mode:
         raise ModeError(
             f"unknown mode {raw!r}; expected transcript, reasoning, cues, cues-noreason, "
             "a cue subset such as cues[pitch,loudness] or cues-noreason[duration], "
-            "optionally {l=0.05,p=500} and +attack=rule or +attack=llm"
+            "optionally {l=0.05,p=500}, +attack=rule or +attack=llm, and +wording=directional"
         )
     reasoning, has_block = BASES[m.group("base")]
     cues: tuple[str, ...] = CUE_KINDS if has_block else ()
@@ -214,7 +248,14 @@ def parse_mode(text: str | Mode) -> Mode:
     attack = m.group("attack")
     if attack is not None and attack not in ATTACKS:
         raise ModeError(f"mode {raw!r}: unknown attack {attack!r}; expected rule or llm")
-    return Mode(reasoning, cues, thresholds, attack)
+    wording = m.group("wording") or WORDINGS[0]
+    if wording not in WORDINGS:
+        raise ModeError(
+            f"mode {raw!r}: unknown wording {wording!r}; expected {' or '.join(WORDINGS)}"
+        )
+    if wording != WORDINGS[0] and not cues:
+        raise ModeError(f"mode {raw!r}: a cue wording applies only to cues and cues-noreason")
+    return Mode(reasoning, cues, thresholds, attack, wording)
 
 
 def split_mode_list(text: str) -> list[str]:

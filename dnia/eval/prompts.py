@@ -262,6 +262,9 @@ def replace_duration_texts(cue_text: str, pieces: Sequence[str]) -> str:
     The paper's attack keeps the times and replaces the words
     (appendix "Adversarial Attack Example").
 
+    A block without ``Duration:`` lines (a clip the aligner timed no word
+    of, ``dnia precompute-cues``) is returned as it is.
+
     Raises
     ------
     ValueError
@@ -269,6 +272,8 @@ def replace_duration_texts(cue_text: str, pieces: Sequence[str]) -> str:
     """
     lines = cue_text.splitlines()
     idx = [i for i, line in enumerate(lines) if line.lstrip().startswith("Duration:")]
+    if not idx:
+        return cue_text
     if len(idx) != len(pieces):
         raise ValueError(
             f"the cue block has {len(idx)} Duration lines but the paraphrase {len(pieces)} pieces"

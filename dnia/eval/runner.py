@@ -10,6 +10,8 @@
    the audio present), and for threshold modes ``ROOT/derived/frames.parquet``
    (Algorithm 1 is run again on it at the mode's thresholds by
    :func:`dnia.cues.detect_from_frames`; the ``Duration:`` lines are kept);
+   the ``Large loudness`` line is written in the mode's wording (the paper's,
+   or ``+wording=directional``) from the table's time and direction;
    text-only modes read no audio and no derived table;
 3. per mode: the attack paraphrases (:mod:`dnia.eval.attack`), then the
    reasonings (:mod:`dnia.eval.reasoning`), then the prompts
@@ -125,8 +127,14 @@ def _current_audio_sha256(root: Any, records: Sequence[Any]) -> dict[str, str | 
     return out
 
 
-def load_cue_texts(root: Any, records: Sequence[Any], modes: Sequence[Mode]) -> dict[str, str]:
+def load_cue_texts(
+    root: Any, records: Sequence[Any], modes: Sequence[Mode], wording: str | None = None
+) -> dict[str, str]:
     """The ``cue_text`` of every record from ``ROOT/derived/cues.parquet`` (checked fresh).
+
+    With ``wording`` (``"paper"`` or ``"directional"``), the ``Large loudness``
+    line is written again in that wording from the row's ``loudness_time``
+    and ``loudness_direction``, whichever wording the table was computed with.
 
     Raises
     ------
@@ -146,6 +154,12 @@ def load_cue_texts(root: Any, records: Sequence[Any], modes: Sequence[Mode]) -> 
     check_fresh(path, _current_audio_sha256(root, records))
     table, _ = read_table(path, "cues")
     texts = dict(zip(table.column("clip_id").to_pylist(), table.column("cue_text").to_pylist()))
+    if wording is not None:
+        from dnia.cues.text import loudness_line, replace_cue_lines
+
+        for row in table.select(["clip_id", "loudness_time", "loudness_direction"]).to_pylist():
+            line = loudness_line(row["loudness_time"], row["loudness_direction"], wording)
+            texts[row["clip_id"]] = replace_cue_lines(texts[row["clip_id"]], loudness=line)
     missing = [r.clip_id for r in records if r.clip_id not in texts]
     if missing:
         few = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
@@ -156,14 +170,18 @@ def load_cue_texts(root: Any, records: Sequence[Any], modes: Sequence[Mode]) -> 
 
 
 def threshold_cue_texts(
-    root: Any, records: Sequence[Any], cue_texts: Mapping[str, str], thresholds: tuple[float, float]
+    root: Any,
+    records: Sequence[Any],
+    cue_texts: Mapping[str, str],
+    thresholds: tuple[float, float],
+    wording: str = "paper",
 ) -> dict[str, str]:
     """Cue blocks with the loudness and pitch lines found again at other thresholds.
 
     Runs Algorithm 1 (:func:`dnia.cues.detect_from_frames`) on
     ``ROOT/derived/frames.parquet`` with the cues table's edge exclusion, and
-    replaces the ``Large loudness`` and ``Large pitch`` lines of each block;
-    the ``Duration:`` lines stay.
+    replaces the ``Large loudness`` (in ``wording``) and ``Large pitch``
+    lines of each block; the ``Duration:`` lines stay.
 
     Raises
     ------
@@ -171,7 +189,7 @@ def threshold_cue_texts(
         When the frames table is missing or lacks a clip.
     """
     from dnia.cues import detect_from_frames
-    from dnia.cues.text import loudness_line, pitch_line
+    from dnia.cues.text import loudness_line, pitch_line, replace_cue_lines
     from dnia.store import read_table
 
     path = root.derived("frames")
@@ -202,16 +220,10 @@ def threshold_cue_texts(
         new_loud = loudness_line(
             det.loudness.time if det.loudness else None,
             det.loudness.direction if det.loudness else None,
+            wording,
         )
         new_pitch = pitch_line(det.pitch.time if det.pitch else None)
-        lines = []
-        for line in cue_texts[r.clip_id].splitlines():
-            if line.startswith("Large loudness"):
-                line = new_loud
-            elif line.startswith("Large pitch"):
-                line = new_pitch
-            lines.append(line)
-        out[r.clip_id] = "\n".join(lines)
+        out[r.clip_id] = replace_cue_lines(cue_texts[r.clip_id], loudness=new_loud, pitch=new_pitch)
     return out
 
 
@@ -310,6 +322,7 @@ def run_eval(
     votes: str | Path | None = None,
     chunk_size: int = CHUNK_SIZE,
     progress: bool | None = None,
+    cue_wording: str | None = None,
 ) -> RunOutcome:
     """Evaluate a model on a DNIA root in some modes; results in ``out/results/``.
 
@@ -351,6 +364,11 @@ def run_eval(
         Prompts per scorer call and per append.
     progress:
         Show progress bars (default: when stderr is a terminal).
+    cue_wording:
+        ``"paper"`` or ``"directional"``: the wording of the loudness line of
+        every cue mode (:meth:`Mode.with_wording`; the mode names say it);
+        ``None`` keeps each mode's own (the paper's unless its name has
+        ``+wording=directional``).
 
     Raises
     ------
@@ -376,6 +394,8 @@ def run_eval(
     if chunk_size < 1:
         raise DniaError(f"chunk size must be positive, got {chunk_size}")
     parsed = parse_modes(modes)
+    if cue_wording is not None:
+        parsed = list(dict.fromkeys(m.with_wording(cue_wording) for m in parsed))
     r = open_root(root)
     records = r.records()
     if not records:
@@ -384,13 +404,17 @@ def run_eval(
     records = select_clips(records, limit=limit, limit_total=limit_total)
     read_record(out)  # a damaged run record stops the run before anything is loaded or scored
 
-    cue_texts: dict[str, str] | None = None
-    if any(m.has_cues for m in parsed):
-        cue_texts = load_cue_texts(r, records, parsed)
-    threshold_texts: dict[tuple[float, float], dict[str, str]] = {}
+    # One set of cue blocks per wording; the loudness line is written in the mode's.
+    cue_texts: dict[str, dict[str, str]] = {}
+    for w in dict.fromkeys(m.wording for m in parsed if m.has_cues):
+        cue_texts[w] = load_cue_texts(r, records, parsed, wording=w)
+    threshold_texts: dict[tuple[tuple[float, float], str], dict[str, str]] = {}
     for m in parsed:
-        if m.thresholds is not None and m.thresholds not in threshold_texts:
-            threshold_texts[m.thresholds] = threshold_cue_texts(r, records, cue_texts, m.thresholds)
+        tk = (m.thresholds, m.wording)
+        if m.thresholds is not None and tk not in threshold_texts:
+            threshold_texts[tk] = threshold_cue_texts(
+                r, records, cue_texts[m.wording], m.thresholds, m.wording
+            )
 
     # The scorer, and the generator where a mode needs one.
     from dnia.eval.scorers import load_scorer
@@ -439,7 +463,11 @@ def run_eval(
                 outcome = ModeOutcome(mode.name)
                 texts = None
                 if mode.has_cues:
-                    texts = threshold_texts.get(mode.thresholds) if mode.thresholds else cue_texts
+                    texts = (
+                        threshold_texts[(mode.thresholds, mode.wording)]
+                        if mode.thresholds
+                        else cue_texts[mode.wording]
+                    )
                 # 1. attack paraphrases
                 paraphrases = None
                 if mode.attack is not None:

@@ -137,3 +137,44 @@ def test_trim_long_words_caps_the_first_and_sentence_final_words():
     assert (words[0].start, words[0].end) == (1.2, 2.0)
     assert (words[2].start, words[2].end) == (2.3, 3.1)
     assert [(w.start, w.end) for w in words[3:]] == [(5.0, 5.3), (5.3, 5.7)]
+
+
+#: Words nobody says in LU_001, appended to its transcription (an ASR-garbage tail).
+UNSPOKEN_TAIL = "and then the cafeteria is behind the gym on the second floor next to the elevator"
+
+
+def test_words_nobody_said_are_not_aligned(faster_whisper_aligner, early_clips):
+    """Forced alignment places every token; a near-zero probability says nothing was heard."""
+    from dnia.align.faster_whisper_backend import MIN_WORD_SCORE
+
+    (clip,) = [c for c in early_clips if c.record.clip_id == "LU_001"]
+    text = clip.record.transcription + " " + UNSPOKEN_TAIL
+    n = len(release_words(clip.record.transcription))
+    result = faster_whisper_aligner.align(clip.samples, clip.sample_rate, text)
+    spoken, tail = result.words[:n], result.words[n:]
+    assert all(w.status == "aligned" and w.score >= MIN_WORD_SCORE for w in spoken)
+    dropped = [w for w in tail if w.status == "missing"]
+    # Most content words of the tail ("cafeteria", "behind", "elevator", ...) are dropped.
+    assert len(dropped) >= len(tail) // 3, [(w.word, w.score) for w in tail]
+    for w in dropped:
+        assert w.start is None and w.end is None and w.score < MIN_WORD_SCORE
+    assert all(w.status == "aligned" for w in tail if w.score >= MIN_WORD_SCORE)
+    assert {"cafeteria", "elevator"} <= {w.word for w in dropped}
+    assert len(result.notes) == len(dropped)
+    assert all("faster-whisper probability" in note for note in result.notes)
+
+
+def test_drop_unsupported_keeps_the_score_and_notes_each_word():
+    from dnia.align import AlignedWord
+    from dnia.align.faster_whisper_backend import drop_unsupported
+
+    words = [
+        AlignedWord("go", 0.1, 0.4, 0.9),
+        AlignedWord("lab", 0.4, 0.9, 0.0004),
+        AlignedWord("A,", None, None, None, "missing"),
+        AlignedWord("left", 0.9, 1.2, 0.01),  # exactly the threshold: kept
+    ]
+    notes = drop_unsupported(words)
+    assert [w.status for w in words] == ["aligned", "missing", "missing", "aligned"]
+    assert (words[1].start, words[1].end, words[1].score) == (None, None, 0.0004)
+    assert notes == ["word 1 'lab': faster-whisper probability 0.0004 < 0.01, time dropped"]

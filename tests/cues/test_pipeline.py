@@ -70,7 +70,7 @@ def test_early_release_end_to_end_and_incremental(early_copy):
     assert stage["detection"]["loudness_threshold"] == 0.03
     assert stage["detection"]["pitch_threshold_hz"] == 300.0
     assert stage["detection"]["edge_exclusion_s"] == 3.0
-    assert stage["align"] == {"aligner": "faster-whisper"}
+    assert stage["align"] == {"aligner": "faster-whisper", "min_word_score": 0.01}
     assert set(t["words"][1]["cue_stage"]) == {"align"}
     assert set(t["frames"][1]["cue_stage"]) == {"features"}
     wprov = t["words"][1]

@@ -95,6 +95,76 @@ def test_missing_word_times_are_interpolated():
 def test_no_times_at_all_spread_over_the_clip():
     segs = build_segments("a b, c d", [{"start": None, "end": None}] * 4, 8.0)
     assert [(s.start, s.end) for s in segs] == [(0.0, 4.0), (4.0, 8.0)]
+    assert [s.timing for s in segs] == ["spread", "spread"]
+
+
+def _word(start, end, status="aligned"):
+    return {"start": start, "end": end, "status": status}
+
+
+def test_timing_says_which_ends_were_aligned():
+    text = "go left, and then right. and stop here"
+    missing = _word(None, None, "missing")
+    words = [
+        _word(0.5, 0.8),
+        _word(0.9, 1.2),  # "left," aligned: piece 0 ends on an aligned word
+        missing,
+        missing,
+        _word(3.0, 3.5, "interpolated"),  # "right." got a time from its neighbours
+        _word(4.0, 4.3),
+        _word(4.4, 4.6),
+        _word(4.9, 5.2),
+    ]
+    segs = build_segments(text, words, 6.0)
+    # Piece 0: clip start and "left,"; piece 1 ends on an estimated time; piece 2
+    # starts there and ends at the clip's end.
+    assert [s.timing for s in segs] == ["aligned", "interpolated", "interpolated"]
+    rows = clip_cues(
+        "X", text, words, SecondSeries(np.arange(1.0, 7.0), np.full(6, 0.1), np.full(6, 150.0), 6.0)
+    ).segments_rows()
+    assert [r["timing"] for r in rows] == ["aligned", "interpolated", "interpolated"]
+    # Every word interpolated, none aligned: spread.
+    spread = [_word(i, i + 0.5, "interpolated") for i in range(8)]
+    assert {s.timing for s in build_segments(text, spread, 9.0)} == {"spread"}
+    # A single piece spans the clip: aligned while any word is.
+    assert build_segments("go left", [_word(0.2, 0.5), missing], 2.0)[0].timing == "aligned"
+
+
+def _flat_series(duration: float) -> SecondSeries:
+    t = np.arange(1.0, np.floor(duration) + 1)
+    return SecondSeries(t, np.full(t.size, 0.1), np.full(t.size, 150.0), duration)
+
+
+def test_a_clip_with_no_aligned_word_has_no_duration_lines_unless_allowed():
+    text = "go left, and then right."
+    words = [_word(None, None, "missing")] * 5
+    cc = clip_cues("X", text, words, _flat_series(10.0))
+    assert not cc.aligned
+    assert cc.cue_text == "Large loudness decrease: No Change\nLarge pitch change: No Change"
+    assert [r["timing"] for r in cc.segments_rows()] == ["spread", "spread"]
+    allowed = clip_cues(
+        "X", text, words, _flat_series(10.0), CueSettings(allow_estimated_durations=True)
+    )
+    assert allowed.cue_text.split("\n")[2:] == [
+        'Duration: "go left," => [0.000, 4.000] (4.00 seconds);',
+        'Duration: "and then right." => [4.000, 10.000] (6.00 seconds);',
+    ]
+    # One aligned word is enough for the block to keep its durations.
+    some = [_word(0.3, 0.6), *words[1:]]
+    assert clip_cues("X", text, some, _flat_series(10.0)).cue_text.count("Duration:") == 2
+
+
+def test_the_cue_wording_is_a_setting():
+    t = np.arange(1.0, 13.0)
+    series = SecondSeries(t, np.where(t <= 6, 0.10, 0.14), np.full(12, 150.0), 12.0)
+    words = [_word(0.5, 1.0), _word(1.2, 2.0)]
+    paper = clip_cues("X", "go left.", words, series)
+    assert paper.cues_row()["loudness_direction"] == "increase"
+    assert paper.cue_text.startswith("Large loudness decrease: at time = 7.000 second\n")
+    directional = clip_cues("X", "go left.", words, series, CueSettings(cue_wording="directional"))
+    assert directional.cue_text.startswith("Large loudness increase: at time = 7.000 second\n")
+    with pytest.raises(ValueError, match="cue_wording must be one of paper, directional"):
+        CueSettings(cue_wording="loud")
 
 
 def test_word_count_must_match():

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from dnia.cues import PREFIXES, filter_cue_text, render_clip_block, render_cue_text
+from dnia.cues import (
+    CUE_WORDINGS,
+    PREFIXES,
+    filter_cue_text,
+    render_clip_block,
+    render_cue_text,
+    replace_cue_lines,
+)
 from dnia.cues.text import duration_line, loudness_line, pitch_line
 
 
@@ -88,7 +95,11 @@ def test_include_as_a_comma_string_and_bad_kinds(cafeteria):
 
 def test_single_lines():
     assert loudness_line(None) == "Large loudness decrease: No Change"
-    assert loudness_line(9.0, "increase") == "Large loudness increase: at time = 9.000 second"
+    assert loudness_line(9.0, "increase") == "Large loudness decrease: at time = 9.000 second"
+    assert (
+        loudness_line(9.0, "increase", "directional")
+        == "Large loudness increase: at time = 9.000 second"
+    )
     assert loudness_line(9.0, None) == "Large loudness decrease: at time = 9.000 second"
     with pytest.raises(ValueError):
         loudness_line(9.0, "rise")
@@ -97,3 +108,32 @@ def test_single_lines():
     # Durations from floats that do not subtract exactly still print two decimals.
     assert duration_line("x", 22.56, 28.6) == 'Duration: "x" => [22.560, 28.600] (6.04 seconds);'
     assert duration_line("x", 0.0, 0.0) == 'Duration: "x" => [0.000, 0.000] (0.00 seconds);'
+
+
+def test_an_increase_is_worded_as_the_paper_prints_it_unless_directional():
+    """Algorithm 1 takes |l - l_prev|: the paper's line reads "decrease" for either sign."""
+    segs = [("Go left.", 0.0, 2.5)]
+    paper = render_cue_text(loudness_time=7.0, loudness_direction="increase", segments=segs)
+    assert paper.split("\n")[0] == "Large loudness decrease: at time = 7.000 second"
+    directional = render_cue_text(
+        loudness_time=7.0, loudness_direction="increase", segments=segs, wording="directional"
+    )
+    assert directional.split("\n")[0] == "Large loudness increase: at time = 7.000 second"
+    assert paper.split("\n")[1:] == directional.split("\n")[1:]
+    # A decrease and no change read the same in both wordings.
+    for wording in CUE_WORDINGS:
+        assert loudness_line(7.0, "decrease", wording) == paper.split("\n")[0]
+        assert loudness_line(None, None, wording) == "Large loudness decrease: No Change"
+    row = {"clip_id": "X", "loudness_time": 7.0, "loudness_direction": "increase"}
+    seg = {"clip_id": "X", "segment_index": 0, "text": "Go left.", "start": 0.0, "end": 2.5}
+    assert render_clip_block(row, [seg]) == paper
+    assert render_clip_block(row, [seg], wording="directional") == directional
+    with pytest.raises(ValueError, match="paper, directional"):
+        loudness_line(7.0, "increase", "loud")
+
+
+def test_replace_cue_lines_keeps_the_other_lines(cafeteria):
+    new = replace_cue_lines(cafeteria.block, loudness="Large loudness decrease: No Change")
+    assert new.split("\n")[0] == "Large loudness decrease: No Change"
+    assert new.split("\n")[1:] == cafeteria.block.split("\n")[1:]
+    assert replace_cue_lines(cafeteria.block) == cafeteria.block
