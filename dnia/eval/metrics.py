@@ -27,7 +27,13 @@ average the finite values.
   (the paper's figure "Distribution of top log-probability choices");
 * the decrease ratio under attack: (WR - WR_attack) / WR (section
   "Robustness to Adversarial LLM Attacks");
-* a percentile bootstrap 95 % interval for every winning rate, seeded;
+* the confidence over the clips the model picked as the humans did (the
+  paper's Figure 3a: :func:`agreeing_confidence`), and the confidence change
+  dC = C(rho_vocal) - C(rho_text) of the same clip in a mode with the vocal
+  cues and one without (section "Scoring Choices by Polling LLMs":
+  :func:`confidence_change`);
+* a percentile bootstrap 95 % interval for every winning rate, mean
+  agreeing confidence and mean confidence change, seeded;
 * McNemar's test between two modes on the same clips: the exact two-sided
   binomial test on the discordant pairs when there are fewer than
   :data:`MCNEMAR_EXACT_BELOW`, else the chi-square statistic with continuity
@@ -320,3 +326,101 @@ def summarise_by_group(
         )
         for name, members in groups.items()
     }
+
+
+@dataclass(frozen=True)
+class AgreeingConfidence:
+    """The confidence over the clips whose pick equals the human label (the paper's Figure 3a).
+
+    ``n`` clips in the group, ``n_agree`` of them picked as the humans did;
+    ``mean`` is the mean C(rho) over the agreeing clips with a finite C
+    (``n_infinite`` left out) with its bootstrap interval, ``std`` their
+    sample standard deviation (the figure's error bar).
+    """
+
+    n: int
+    n_agree: int
+    n_infinite: int
+    mean: Interval
+    std: float
+
+
+def agreeing_confidence(
+    picks: Sequence[int],
+    labels: Sequence[int],
+    confidences: Sequence[float],
+    *,
+    seed: int = BOOTSTRAP_SEED,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+) -> AgreeingConfidence:
+    """Mean C(rho), with its bootstrap interval, over the clips where the pick is the label.
+
+    Raises
+    ------
+    ValueError
+        When the three sequences differ in length.
+    """
+    picks = np.asarray(picks, dtype=np.int64)
+    labels = np.asarray(labels, dtype=np.int64)
+    conf = np.asarray(confidences, dtype=np.float64)
+    if not picks.shape == labels.shape == conf.shape:
+        raise ValueError(f"{picks.size} picks, {labels.size} labels, {conf.size} confidences")
+    agree = conf[picks == labels]
+    finite = agree[np.isfinite(agree)]
+    _, std = _mean_std(finite)
+    return AgreeingConfidence(
+        n=int(picks.size),
+        n_agree=int(agree.size),
+        n_infinite=int(agree.size - finite.size),
+        mean=bootstrap_ci(finite, seed=seed, resamples=resamples),
+        std=std,
+    )
+
+
+@dataclass(frozen=True)
+class ConfidenceChange:
+    """The paper's confidence change dC = C(rho_vocal) - C(rho_text), paired by clip.
+
+    ``n`` clips in both modes with a finite C in each (``n_infinite`` pairs
+    left out); ``text_mean`` and ``vocal_mean`` the mean C of those clips in
+    each mode; ``change`` the mean of the per-clip differences with its
+    bootstrap interval (clips resampled, so the pairing is kept);
+    ``n_increase`` the clips whose C rose.
+    """
+
+    n: int
+    n_infinite: int
+    text_mean: float
+    vocal_mean: float
+    change: Interval
+    n_increase: int
+
+
+def confidence_change(
+    text: Sequence[float],
+    vocal: Sequence[float],
+    *,
+    seed: int = BOOTSTRAP_SEED,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+) -> ConfidenceChange:
+    """dC = C(vocal) - C(text) per clip, ``text[i]`` and ``vocal[i]`` of the same clip.
+
+    Raises
+    ------
+    ValueError
+        When the two sequences differ in length.
+    """
+    t = np.asarray(text, dtype=np.float64)
+    v = np.asarray(vocal, dtype=np.float64)
+    if t.shape != v.shape:
+        raise ValueError(f"paired confidences needed: {t.size} and {v.size} clips")
+    keep = np.isfinite(t) & np.isfinite(v)
+    diff = v[keep] - t[keep]
+    return ConfidenceChange(
+        n=int(keep.sum()),
+        n_infinite=int(keep.size - keep.sum()),
+        text_mean=float(t[keep].mean()) if keep.any() else math.nan,
+        vocal_mean=float(v[keep].mean()) if keep.any() else math.nan,
+        change=bootstrap_ci(diff, seed=seed, resamples=resamples),
+        n_increase=int((diff > 0).sum()),
+    )

@@ -13,7 +13,11 @@ report says how many.  It writes into ``DIR/report/``:
     model, when DIR holds several models' results), the cue ablation grid (8 subsets x without/with reasoning), the
     attack table with the decrease ratio, the threshold sensitivity table;
     then every mode with bootstrap 95 % intervals, the confidence C(rho) by
-    LU/VU, the choice distribution, McNemar tests between modes, and how the
+    LU/VU, the confidence over the clips where the model picked what the
+    humans picked (the paper's Figure 3a) and the confidence change dC =
+    C(vocal) - C(text) of each clip between a mode with the vocal cues and
+    the same mode without them (both with bootstrap 95 % intervals), the
+    choice distribution, McNemar tests between modes, and how the
     reasonings were read.  Winning rates are percentages with two decimals
     and ``[low, high]`` intervals, as the paper prints them (the sensitivity
     table, like the paper's, gives fractions).
@@ -21,14 +25,16 @@ report says how many.  It writes into ``DIR/report/``:
     The same tables, tidy (one row per model, mode and group):
     ``winning_rates.csv`` (every mode, with the confidence), ``by_method.csv``,
     ``by_llm.csv``, ``choice_distribution.csv``, ``ablation.csv``,
-    ``attack.csv``, ``sensitivity.csv``, ``mcnemar.csv``.
+    ``attack.csv``, ``sensitivity.csv``, ``mcnemar.csv``,
+    ``confidence_agree.csv`` (Figure 3a), ``confidence_change.csv`` (dC).
 ``summary.json``
     Everything above, machine-readable.
-``choice_distribution.png``, ``confidence.png``, ``winning_rate.png``
+``choice_distribution.png``, ``confidence.png``, ``confidence_agree.png``, ``winning_rate.png``
     The choice distribution per mode beside the human labels (like the
     paper's figure "Distribution of top log-probability choices"), the mean
-    confidence by LU/VU with standard-deviation error bars, and the winning
-    rates with their 95 % intervals.
+    confidence by LU/VU with standard-deviation error bars (Figure 3b), the
+    same over the clips the model agrees with the humans on (Figure 3a), and
+    the winning rates with their 95 % intervals.
 
 The confidence is computed with the correct KL divergence; the report says
 so and names the paper's sign slip (:mod:`dnia.eval.metrics`).
@@ -41,7 +47,7 @@ import io
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -59,8 +65,6 @@ METHOD_LABELS: dict[str, str] = {
     "reasoning": "With Chain-of-Thought Reasoning",
     "cues": "Ours (transcript, reasoning, vocal cues)",
 }
-#: "Ours" with the directional loudness wording (``--cue-wording directional``), when run.
-DIRECTIONAL_OURS = ("cues+wording=directional", "Ours, directional loudness wording")
 
 SIGN_SLIP_NOTE = (
     "Confidence C(rho) = 1 / KL(rho || rho*), rho the model's normalised A-E distribution and "
@@ -135,6 +139,10 @@ class ReportData:
     reasoning_sources: dict[tuple[str, str], dict[str, int]]
     attack_fallbacks: dict[tuple[str, str], int]
     ignored: int = 0
+    #: (model, mode, group) -> the confidence over the agreeing clips (Figure 3a)
+    agree: dict[tuple[str, str, str], metrics.AgreeingConfidence] = field(default_factory=dict)
+    #: dC rows: model, text_mode, vocal_mode, group and a ConfidenceChange ("change")
+    changes: list[dict] = field(default_factory=list)
 
     def cell(self, model: str, mode: str, group: str) -> Cell | None:
         return self.cells.get((model, mode, group))
@@ -199,7 +207,101 @@ def compute(
             fallbacks[(model, mode)] = fb
     human = _human_choices(rows)
     tests = _mcnemar_pairs(grouped, modes)
-    return ReportData(rows, models, modes, cells, tests, human, sources, fallbacks, ignored)
+    agree = {
+        (model, mode, group): a
+        for (model, mode), members in grouped.items()
+        for group, a in _agreeing(members, seed, resamples).items()
+    }
+    changes = _changes(grouped, modes, seed, resamples)
+    return ReportData(
+        rows,
+        models,
+        modes,
+        cells,
+        tests,
+        human,
+        sources,
+        fallbacks,
+        ignored,
+        agree=agree,
+        changes=changes,
+    )
+
+
+def _group_members(rows: Sequence[Mapping[str, Any]]) -> dict[str, list[Mapping[str, Any]]]:
+    groups: dict[str, list[Mapping[str, Any]]] = {g: [] for g in GROUPS}
+    for r in rows:
+        groups["All"].append(r)
+        if r["uncertainty"] in groups:
+            groups[r["uncertainty"]].append(r)
+    return groups
+
+
+def _agreeing(
+    members: Sequence[Mapping[str, Any]], seed: int, resamples: int
+) -> dict[str, metrics.AgreeingConfidence]:
+    """Figure 3a per group: the confidence over the clips picked as the humans did."""
+    return {
+        g: metrics.agreeing_confidence(
+            [r["pick"] for r in rs],
+            [r["label"] for r in rs],
+            [r["confidence"] for r in rs],
+            seed=seed,
+            resamples=resamples,
+        )
+        for g, rs in _group_members(members).items()
+        if rs
+    }
+
+
+def change_pairs(modes: Sequence[str]) -> list[tuple[str, str]]:
+    """(text mode, vocal mode) pairs for dC: the paper's transcript vs Ours, and each cue
+    mode against the same mode without its cue block (``cues[pitch]`` vs ``reasoning``,
+    ``cues-noreason`` vs ``transcript``, ``cues+attack=rule`` vs ``reasoning+attack=rule``)."""
+    present = set(modes)
+    pairs = [("transcript", "cues")] if {"transcript", "cues"} <= present else []
+    for m in modes:
+        mode = _mode_or_none(m)
+        if mode is None or not mode.has_cues:
+            continue
+        text = Mode(mode.reasoning, (), None, mode.attack).name
+        if text in present and (text, m) not in pairs:
+            pairs.append((text, m))
+    return pairs
+
+
+def _changes(
+    grouped: Mapping[tuple[str, str], list[dict]],
+    modes: Mapping[str, list[str]],
+    seed: int,
+    resamples: int,
+) -> list[dict]:
+    """dC = C(vocal) - C(text) per pair of modes and group, on the clips both modes scored."""
+    out = []
+    for model, names in modes.items():
+        for text, vocal in change_pairs(names):
+            rt = {r["clip_id"]: r for r in grouped[(model, text)]}
+            rv = {r["clip_id"]: r for r in grouped[(model, vocal)]}
+            common = [rv[c] for c in rv if c in rt]
+            for g, rs in _group_members(common).items():
+                if not rs:
+                    continue
+                change = metrics.confidence_change(
+                    [rt[r["clip_id"]]["confidence"] for r in rs],
+                    [r["confidence"] for r in rs],
+                    seed=seed,
+                    resamples=resamples,
+                )
+                out.append(
+                    {
+                        "model": model,
+                        "text_mode": text,
+                        "vocal_mode": vocal,
+                        "group": g,
+                        "change": change,
+                    }
+                )
+    return out
 
 
 def _human_choices(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, int]]:
@@ -230,10 +332,6 @@ def _pairs_for(modes: Sequence[str]) -> list[tuple[str, str]]:
         mode = _mode_or_none(m)
         if mode is not None and mode.attack and mode.clean().name in present:
             pairs.append((mode.clean().name, m))
-        if mode is not None and mode.wording != "paper":  # the two cue wordings side by side
-            paper = mode.with_wording("paper").name
-            if paper in present:
-                pairs.append((paper, m))
     return pairs
 
 
@@ -327,7 +425,7 @@ ABLATION_SUBSETS: tuple[tuple[str, ...], ...] = (
 def by_method_rows(data: ReportData, model: str) -> list[list[Any]]:
     """Rows of the paper's "Winning Rate by Context and Audio Type" for one model."""
     out = []
-    for mode, label in (*METHOD_LABELS.items(), DIRECTIONAL_OURS):
+    for mode, label in METHOD_LABELS.items():
         if mode in data.modes.get(model, []):
             out.append([label, mode, *(data.cell(model, mode, g) for g in GROUPS)])
     return out
@@ -473,12 +571,7 @@ def _markdown(data: ReportData, out_dir: Path) -> str:
             parts += ["### Threshold sensitivity (transcript, reasoning and cues)", ""]
             table = [
                 [
-                    f"Loudness {r[0]:g}, Pitch {r[1]:g} Hz"
-                    + (
-                        ""
-                        if (_mode_or_none(r[2]) or Mode(True)).wording == "paper"
-                        else " (directional wording)"
-                    ),
+                    f"Loudness {r[0]:g}, Pitch {r[1]:g} Hz",
                     *(_num(c.winning_rate) if c else "-" for c in r[3:]),
                 ]
                 for r in sens
@@ -505,6 +598,8 @@ def _markdown(data: ReportData, out_dir: Path) -> str:
                 )
             table.append(row)
         parts += [_md_table(["Mode", "All", "VU", "LU"], table), ""]
+        parts += _agree_markdown(data, model)
+        parts += _change_markdown(data, model)
         parts += ["### Choice distribution (top log-probability choice, all clips)", ""]
         table = [["human labels", *(str(data.human["All"][x]) for x in "ABCDE")]]
         for m in data.modes[model]:
@@ -548,6 +643,69 @@ def _markdown(data: ReportData, out_dir: Path) -> str:
         "",
     ]
     return "\n".join(parts)
+
+
+def _agree_markdown(data: ReportData, model: str) -> list[str]:
+    """The paper's Figure 3a as a table: C(rho) over the clips picked as the humans did."""
+    table = []
+    for m in data.modes[model]:
+        row = [f"`{m}`"]
+        for g in GROUPS:
+            a = data.agree.get((model, m, g))
+            if a is None or not a.n_agree:
+                row.append("-" if a is None else f"- (0 of {a.n})")
+                continue
+            text = f"{_num(a.mean.estimate)} +- {_num(a.std)}"
+            if not math.isnan(a.mean.low):
+                text += f" [{_num(a.mean.low)}, {_num(a.mean.high)}]"
+            text += f" ({a.n_agree} of {a.n}"
+            text += f", {a.n_infinite} infinite)" if a.n_infinite else ")"
+            row.append(text)
+        table.append(row)
+    return [
+        "### Confidence where the model agrees with the humans (the paper's Figure 3a)",
+        "",
+        "Mean C(rho) +- standard deviation [bootstrap 95 % interval of the mean] over the "
+        "clips whose pick equals the human label (agreeing clips of the group). The paper "
+        "plots a subset of 100 such clips; this table uses every agreeing clip.",
+        "",
+        _md_table(["Mode", "All", "VU", "LU"], table),
+        "",
+    ]
+
+
+def _change_markdown(data: ReportData, model: str) -> list[str]:
+    """The paper's confidence change dC = C(vocal) - C(text), per pair of modes and group."""
+    by_pair: dict[tuple[str, str], dict[str, metrics.ConfidenceChange]] = {}
+    for e in data.changes:
+        if e["model"] == model:
+            by_pair.setdefault((e["text_mode"], e["vocal_mode"]), {})[e["group"]] = e["change"]
+    if not by_pair:
+        return []
+    table = []
+    for (text, vocal), groups in by_pair.items():
+        row = [f"`{text}` -> `{vocal}`"]
+        for g in GROUPS:
+            c = groups.get(g)
+            if c is None or not c.n:
+                row.append("-")
+                continue
+            cell = f"{c.change.estimate:+.3f}"
+            if not math.isnan(c.change.low):
+                cell += f" [{c.change.low:+.3f}, {c.change.high:+.3f}]"
+            cell += f" ({_num(c.text_mean)} -> {_num(c.vocal_mean)}; {c.n_increase} of {c.n} up)"
+            row.append(cell)
+        table.append(row)
+    return [
+        "### Confidence change dC = C(vocal) - C(text), same clips",
+        "",
+        "Mean per-clip change of C(rho) from a mode without the vocal cues to one with them "
+        "[bootstrap 95 % interval, clips resampled in pairs] (mean C without -> with; clips "
+        "whose C rose). Clips with an infinite C in either mode are left out.",
+        "",
+        _md_table(["Text -> vocal", "All", "VU", "LU"], table),
+        "",
+    ]
 
 
 def _csvs(data: ReportData) -> dict[str, str]:
@@ -661,7 +819,82 @@ def _csvs(data: ReportData) -> dict[str, str]:
         "method",
     ]
     out["mcnemar.csv"] = _csv_text(keys, [[t[k] for k in keys] for t in data.mcnemar])
+    rows = []
+    for model in data.models:
+        for m in data.modes[model]:
+            for g in GROUPS:
+                a = data.agree.get((model, m, g))
+                if a is not None:
+                    rows.append(
+                        [
+                            model,
+                            m,
+                            g,
+                            a.n,
+                            a.n_agree,
+                            a.n_infinite,
+                            a.mean.estimate,
+                            a.mean.low,
+                            a.mean.high,
+                            a.std,
+                        ]
+                    )
+    out["confidence_agree.csv"] = _csv_text(
+        [
+            "model",
+            "mode",
+            "group",
+            "n",
+            "n_agree",
+            "n_infinite",
+            "confidence_mean",
+            "ci_low",
+            "ci_high",
+            "confidence_std",
+        ],
+        [[_csv_num(v) for v in r] for r in rows],
+    )
+    rows = [
+        [
+            e["model"],
+            e["text_mode"],
+            e["vocal_mode"],
+            e["group"],
+            c.n,
+            c.n_infinite,
+            c.text_mean,
+            c.vocal_mean,
+            c.change.estimate,
+            c.change.low,
+            c.change.high,
+            c.n_increase,
+        ]
+        for e in data.changes
+        for c in (e["change"],)
+    ]
+    out["confidence_change.csv"] = _csv_text(
+        [
+            "model",
+            "text_mode",
+            "vocal_mode",
+            "group",
+            "n",
+            "n_infinite",
+            "confidence_text",
+            "confidence_vocal",
+            "change",
+            "ci_low",
+            "ci_high",
+            "n_increase",
+        ],
+        [[_csv_num(v) for v in r] for r in rows],
+    )
     return out
+
+
+def _csv_num(x: Any) -> Any:
+    """A CSV cell: NaN (no clips) empty, as the other tables leave a missing value."""
+    return None if isinstance(x, float) and math.isnan(x) else x
 
 
 def _json_safe(x: Any) -> Any:
@@ -705,6 +938,14 @@ def _summary(data: ReportData) -> dict[str, Any]:
                 for (m, mode), n in data.attack_fallbacks.items()
             ],
             "confidence_note": SIGN_SLIP_NOTE,
+            "confidence_agree": [
+                {"model": model, "mode": mode, "group": g, **asdict(a)}
+                for (model, mode, g), a in data.agree.items()
+            ],
+            "confidence_change": [
+                {k: v for k, v in e.items() if k != "change"} | asdict(e["change"])
+                for e in data.changes
+            ],
         }
     )
 
@@ -758,7 +999,11 @@ def _plots(data: ReportData) -> dict[str, bytes]:
     out["choice_distribution.png"] = _png(fig)
     plt.close(fig)
 
-    for name, what in (("confidence.png", "confidence"), ("winning_rate.png", "winning_rate")):
+    for name, what in (
+        ("confidence.png", "confidence"),
+        ("confidence_agree.png", "agree"),
+        ("winning_rate.png", "winning_rate"),
+    ):
         fig, axes = plt.subplots(n, 1, figsize=(9, 3.6 * n), squeeze=False)
         for ax, model in zip(axes[:, 0], data.models):
             names = _figure_modes(data, model)
@@ -770,6 +1015,11 @@ def _plots(data: ReportData) -> dict[str, bytes]:
                 if what == "confidence":
                     vals = [c.confidence_mean if c else np.nan for c in cells]
                     err = [c.confidence_std if c else 0 for c in cells]
+                    yerr = np.array([err, err])
+                elif what == "agree":
+                    agree = [data.agree.get((model, m, g)) for g in groups]
+                    vals = [a.mean.estimate if a else np.nan for a in agree]
+                    err = [a.std if a and not math.isnan(a.std) else 0 for a in agree]
                     yerr = np.array([err, err])
                 else:
                     vals = [100 * c.winning_rate if c else np.nan for c in cells]
@@ -793,6 +1043,14 @@ def _plots(data: ReportData) -> dict[str, bytes]:
                 ax.set_ylabel("C(rho) = 1 / KL(rho || rho*)")
                 ax.set_title(
                     f"Mean confidence by audio type (error bars: 1 std): {model}", fontsize=10
+                )
+                ax.set_ylim(bottom=0)
+            elif what == "agree":
+                ax.set_ylabel("C(rho) = 1 / KL(rho || rho*)")
+                ax.set_title(
+                    f"Mean confidence where the model picks the human label (error bars: 1 "
+                    f"std): {model}",
+                    fontsize=10,
                 )
                 ax.set_ylim(bottom=0)
             else:

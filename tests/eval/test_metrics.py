@@ -135,3 +135,30 @@ def test_summaries_by_group():
     assert s["LU"].confidence_std == pytest.approx(math.sqrt(2.0))  # sample std of 2 and 4
     assert (s["VU"].n_infinite, math.isnan(s["VU"].confidence_mean)) == (1, True)
     assert s["All"].choices == {"A": 1, "B": 1, "C": 1, "D": 0, "E": 0}
+
+
+def test_confidence_change_is_paired_and_leaves_out_infinite_pairs():
+    from dnia.eval.metrics import confidence_change
+
+    c = confidence_change([1.0, 2.0, math.inf, 4.0], [3.0, 1.0, 5.0, 8.0], resamples=500)
+    assert (c.n, c.n_infinite, c.n_increase) == (3, 1, 2)
+    assert c.change.estimate == pytest.approx((2 - 1 + 4) / 3)
+    assert (c.text_mean, c.vocal_mean) == (pytest.approx(7 / 3), pytest.approx(4.0))
+    assert c.change.low <= c.change.estimate <= c.change.high
+    # the pairing is kept: a constant shift has a zero-width interval
+    same = confidence_change([1.0, 5.0, 9.0], [2.0, 6.0, 10.0], resamples=500)
+    assert (same.change.low, same.change.high) == (1.0, 1.0)
+    with pytest.raises(ValueError, match="paired"):
+        confidence_change([1.0], [1.0, 2.0])
+
+
+def test_agreeing_confidence_averages_the_clips_picked_as_the_humans_did():
+    from dnia.eval.metrics import agreeing_confidence
+
+    a = agreeing_confidence([0, 1, 2, 3], [0, 1, 0, 3], [2.0, 4.0, 100.0, math.inf])
+    assert (a.n, a.n_agree, a.n_infinite) == (4, 3, 1)
+    assert a.mean.estimate == pytest.approx(3.0) and a.std == pytest.approx(math.sqrt(2))
+    none = agreeing_confidence([1], [0], [3.0])
+    assert none.n_agree == 0 and math.isnan(none.mean.estimate)
+    with pytest.raises(ValueError):
+        agreeing_confidence([0, 1], [0], [1.0, 2.0])

@@ -252,3 +252,84 @@ def test_model_labels_are_short_and_unique(tmp_path):
     write_rows(out, {"backend": "hf", "model": "b"}, {"transcript": [1] * 4}, "hf:/other/SmolLM2/")
     models = write_report(out, resamples=100, plots=False).data.models
     assert len(models) == 2 and all(m.startswith("hf:SmolLM2 [") for m in models)
+
+
+def _hand_confidence(pick: int, label: int) -> float:
+    from dnia.eval.metrics import rho
+
+    return 1 / kl_divergence([float(x) for x in rho(logprobs_for(pick))], smoothed_one_hot(label))
+
+
+def test_confidence_where_the_model_agrees_figure_3a(results_dir):
+    out, _ = results_dir
+    written = write_report(out, resamples=300)
+    labels = [label for _, _, label in CLIPS]
+    with open(written.folder / "confidence_agree.csv", newline="") as fh:
+        table = {(r["model"], r["mode"], r["group"]): r for r in csv.DictReader(fh)}
+    # reasoning picks [1, 2, 0, 0] against labels [1, 2, 1, 4]: the two LU clips agree
+    rec = table[("baseline:m1", "reasoning", "All")]
+    assert (rec["n"], rec["n_agree"], rec["n_infinite"]) == ("4", "2", "0")
+    hand = [_hand_confidence(p, lab) for p, lab in zip([1, 2], labels[:2])]
+    assert float(rec["confidence_mean"]) == pytest.approx(sum(hand) / 2)
+    assert float(rec["confidence_std"]) == pytest.approx(abs(hand[0] - hand[1]) / math.sqrt(2))
+    assert float(rec["ci_low"]) <= float(rec["confidence_mean"]) <= float(rec["ci_high"])
+    assert table[("baseline:m1", "reasoning", "LU")]["confidence_mean"] == rec["confidence_mean"]
+    vu = table[("baseline:m1", "reasoning", "VU")]
+    assert (vu["n_agree"], vu["confidence_mean"], vu["ci_low"]) == ("0", "", "")
+    md = (written.folder / "report.md").read_text()
+    assert "### Confidence where the model agrees with the humans (the paper's Figure 3a)" in md
+    assert "- (0 of 2)" in md
+    summary = json.loads((written.folder / "summary.json").read_text())
+    entry = next(
+        e
+        for e in summary["confidence_agree"]
+        if (e["model"], e["mode"], e["group"]) == ("baseline:m1", "reasoning", "All")
+    )
+    assert entry["n_agree"] == 2
+    assert entry["mean"]["estimate"] == pytest.approx(sum(hand) / 2)
+    assert (written.folder / "confidence_agree.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_confidence_change_between_text_and_vocal_modes(results_dir):
+    out, _ = results_dir
+    written = write_report(out, resamples=300)
+    labels = [label for _, _, label in CLIPS]
+    with open(written.folder / "confidence_change.csv", newline="") as fh:
+        table = [r for r in csv.DictReader(fh) if r["model"] == "baseline:m1"]
+    pairs = list(dict.fromkeys((r["text_mode"], r["vocal_mode"]) for r in table))
+    assert pairs == [
+        ("transcript", "cues"),
+        ("reasoning", "cues"),
+        ("transcript", "cues-noreason[pitch]"),
+        ("reasoning", "cues{l=0.05,p=500}"),
+    ]  # cues+attack=rule has no reasoning+attack=rule to compare with
+    for text, vocal in pairs:
+        for group, idx in (("All", [0, 1, 2, 3]), ("LU", [0, 1]), ("VU", [2, 3])):
+            diffs = [
+                _hand_confidence(PICKS_M1[vocal][i], labels[i])
+                - _hand_confidence(PICKS_M1[text][i], labels[i])
+                for i in idx
+            ]
+            (rec,) = [
+                r
+                for r in table
+                if (r["text_mode"], r["vocal_mode"], r["group"]) == (text, vocal, group)
+            ]
+            assert int(rec["n"]) == len(idx) and rec["n_infinite"] == "0"
+            assert float(rec["change"]) == pytest.approx(sum(diffs) / len(diffs))
+            assert float(rec["confidence_vocal"]) - float(rec["confidence_text"]) == (
+                pytest.approx(float(rec["change"]))
+            )
+            assert int(rec["n_increase"]) == sum(d > 0 for d in diffs)
+            assert float(rec["ci_low"]) <= float(rec["change"]) <= float(rec["ci_high"])
+    md = (written.folder / "report.md").read_text()
+    assert "### Confidence change dC = C(vocal) - C(text), same clips" in md
+    assert "| `transcript` -> `cues` |" in md
+    summary = json.loads((written.folder / "summary.json").read_text())
+    first = summary["confidence_change"][0]
+    assert (first["text_mode"], first["vocal_mode"], first["group"]) == (
+        "transcript",
+        "cues",
+        "All",
+    )
+    assert first["change"]["estimate"] == pytest.approx(float(table[0]["change"]))
