@@ -65,6 +65,8 @@ METHOD_LABELS: dict[str, str] = {
     "reasoning": "With Chain-of-Thought Reasoning",
     "cues": "Ours (transcript, reasoning, vocal cues)",
 }
+#: "Ours" with the directional loudness wording (``--cue-wording directional``), when run.
+DIRECTIONAL_OURS = ("cues+wording=directional", "Ours, directional loudness wording")
 
 SIGN_SLIP_NOTE = (
     "Confidence C(rho) = 1 / KL(rho || rho*), rho the model's normalised A-E distribution and "
@@ -332,6 +334,10 @@ def _pairs_for(modes: Sequence[str]) -> list[tuple[str, str]]:
         mode = _mode_or_none(m)
         if mode is not None and mode.attack and mode.clean().name in present:
             pairs.append((mode.clean().name, m))
+        if mode is not None and mode.wording != "paper":  # the two cue wordings side by side
+            paper = mode.with_wording("paper").name
+            if paper in present:
+                pairs.append((paper, m))
     return pairs
 
 
@@ -425,7 +431,7 @@ ABLATION_SUBSETS: tuple[tuple[str, ...], ...] = (
 def by_method_rows(data: ReportData, model: str) -> list[list[Any]]:
     """Rows of the paper's "Winning Rate by Context and Audio Type" for one model."""
     out = []
-    for mode, label in METHOD_LABELS.items():
+    for mode, label in (*METHOD_LABELS.items(), DIRECTIONAL_OURS):
         if mode in data.modes.get(model, []):
             out.append([label, mode, *(data.cell(model, mode, g) for g in GROUPS)])
     return out
@@ -571,7 +577,12 @@ def _markdown(data: ReportData, out_dir: Path) -> str:
             parts += ["### Threshold sensitivity (transcript, reasoning and cues)", ""]
             table = [
                 [
-                    f"Loudness {r[0]:g}, Pitch {r[1]:g} Hz",
+                    f"Loudness {r[0]:g}, Pitch {r[1]:g} Hz"
+                    + (
+                        ""
+                        if (_mode_or_none(r[2]) or Mode(True)).wording == "paper"
+                        else " (directional wording)"
+                    ),
                     *(_num(c.winning_rate) if c else "-" for c in r[3:]),
                 ]
                 for r in sens
