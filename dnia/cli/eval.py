@@ -405,8 +405,11 @@ def report(out_dir: str, dest: str | None, seed: int, resamples: int, no_plots: 
     (no DIR/results/current.json) needs one re-run per model first, which
     scores nothing already there.  Writes report.md, CSV tables (winning
     rates with bootstrap intervals and confidence, choice distribution,
-    ablation, attack, threshold sensitivity, McNemar tests), summary.json and
-    PNG plots into DIR/report/ (or --out).
+    ablation, attack, threshold sensitivity, McNemar tests, the confidence
+    over the clips the model picks as the humans did (the paper's Figure 3a)
+    and the confidence change dC = C(vocal) - C(text) of each clip between a
+    cue mode and the same mode without cues, both with bootstrap intervals),
+    summary.json and PNG plots into DIR/report/ (or --out).
     """
     from dnia.eval.report import write_report
     from dnia.outputs import check_output
