@@ -38,7 +38,9 @@ class _NoTorchcodec(importlib.abc.MetaPathFinder):
 
 @pytest.fixture(autouse=True)
 def _no_torchcodec(monkeypatch: pytest.MonkeyPatch):
-    """Make torchcodec unimportable, as on a machine without it or without FFmpeg."""
+    """Make torchcodec unimportable, as on a machine where it cannot load (no FFmpeg)."""
+    import datasets  # noqa: F401  (its config looks for torchcodec once, at import)
+
     for name in [m for m in sys.modules if m == "torchcodec" or m.startswith("torchcodec.")]:
         monkeypatch.delitem(sys.modules, name)
     monkeypatch.setattr(sys, "meta_path", [_NoTorchcodec(), *sys.meta_path])
