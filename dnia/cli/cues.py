@@ -103,7 +103,8 @@ def precompute_cues(
     ROOT is locked while the run lasts
     (a second writer into ROOT stops at once).
 
-    Exit 0 when every clip with audio has its cues, 1 when any failed,
+    Exit 0 when every clip with audio has its cues, 1 when any failed or no
+    clip has audio (nothing to compute; no table is written),
     2 for a usage error or an unreadable root.
     """
     from dnia.cues.clip import CueSettings
