@@ -11,7 +11,10 @@ lazily from :mod:`dnia.loader`.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # resolved lazily at run time (__getattr__), typed for a type checker
+    from dnia.loader import list_configs, load_dataset
 
 __version__ = "0.1.0"
 

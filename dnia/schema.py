@@ -6,102 +6,342 @@ schema, so the tables cannot drift apart.  Keys are ``clip_id`` (``LU_001``)
 plus an index where a clip has many rows.  Times are seconds (float64) from the
 clip's start.
 
+Every field carries, in its Arrow field metadata, a ``description`` and,
+where the values have one, a ``unit`` (``s``, ``Hz``, ``dBFS``, ...), so a
+Parquet file the toolkit writes describes its own columns
+(``pyarrow.parquet.read_schema(path).field("t").metadata``); :func:`describe`
+gives them as text.
+
 The Hugging Face ``datasets`` features of each table are derived from these
-schemas by :func:`hf_features` (the ``uncertainty`` column becomes a
-``ClassLabel(names=["LU", "VU"])``, the audio a ``datasets.Audio``).
+schemas by :func:`hf_features`: ``uncertainty`` becomes
+``ClassLabel(names=["LU", "VU"])``, ``label`` ``ClassLabel(names=["A", .., "E"])``
+(null where a clip has no label yet), the audio a ``datasets.Audio``.
+``datasets`` features hold no descriptions, so the loader puts them in
+``DatasetInfo.description`` and the Arrow field metadata of its tables
+(:func:`with_descriptions`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import pyarrow as pa
 
 UNCERTAINTY_NAMES: tuple[str, ...] = ("LU", "VU")
 LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E")
 
+#: Field metadata keys of every schema field.
+DESCRIPTION_KEY = b"description"
+UNIT_KEY = b"unit"
+
+
+def _field(
+    name: str, type_: pa.DataType, description: str, *, unit: str = "", nullable: bool = True
+) -> pa.Field:
+    """A schema field with its description (and unit) in the field metadata."""
+    meta = {DESCRIPTION_KEY: description.encode("utf-8")}
+    if unit:
+        meta[UNIT_KEY] = unit.encode("utf-8")
+    return pa.field(name, type_, nullable=nullable, metadata=meta)
+
+
+_CLIP_ID = "Clip id: the audio file name without its extension (LU_001, VU_002)."
+_UNCERTAINTY = (
+    "The clip's uncertainty type: 'LU' (language uncertainty) or 'VU' (vocal-tone "
+    "uncertainty); a ClassLabel (0 LU, 1 VU) in datasets."
+)
+_CHOICES = "The five next-step options, A to E in order, without their letter prefixes."
+_ANSWER = "The human-chosen option as a letter 'A'..'E'; null where the clip has no label yet."
+_LABEL = (
+    "The human-chosen option as an index 0..4 (A=0 .. E=4, the letter is in 'answer'); a "
+    "ClassLabel(names=['A'..'E']) in datasets; null where the clip has no label yet."
+)
+_DISTRIBUTION = (
+    "rho*, the human label distribution over A..E: five values > 0 summing to 1 "
+    "(see label_source); null where the clip has no label and no votes."
+)
+_SPLIT = "The clip's split (train, validation, test, fold_0, ..) from dnia split; null without one."
+
 CLIPS = pa.schema(
     [
-        pa.field("clip_id", pa.string(), nullable=False),
-        pa.field("audio_name", pa.string(), nullable=False),
-        pa.field("uncertainty", pa.string(), nullable=False),  # "LU" | "VU"
-        pa.field("transcription", pa.string(), nullable=False),
-        pa.field("choices", pa.list_(pa.string()), nullable=False),  # 5 options, A..E
-        pa.field("answer", pa.string(), nullable=False),  # "A".."E"
-        pa.field("label", pa.int8(), nullable=False),  # 0..4
-        pa.field("label_distribution", pa.list_(pa.float64()), nullable=False),  # 5 floats > 0
-        pa.field("label_source", pa.string(), nullable=False),
-        pa.field("votes", pa.list_(pa.int32())),  # 5 counts, or null
-        pa.field("audio_sha256", pa.string()),
-        pa.field("duration_s", pa.float64()),
-        pa.field("sample_rate", pa.int32()),
-        pa.field("channels", pa.int16()),
-        pa.field("peak_dbfs", pa.float64()),
-        pa.field("split", pa.string()),
-    ]
-)
-
-WORDS = pa.schema(
-    [
-        pa.field("clip_id", pa.string(), nullable=False),
-        pa.field("word_index", pa.int32(), nullable=False),
-        pa.field("word", pa.string(), nullable=False),
-        pa.field("start", pa.float64()),  # null where the aligner gave no time
-        pa.field("end", pa.float64()),
-        pa.field("score", pa.float64()),
-        pa.field("status", pa.string(), nullable=False),  # aligned | interpolated | missing
-        pa.field("segment_index", pa.int32()),
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field(
+            "audio_name",
+            pa.string(),
+            "The audio file name as the annotation gives it, in ROOT/audio/ (LU_001.wav).",
+            nullable=False,
+        ),
+        _field("uncertainty", pa.string(), _UNCERTAINTY, nullable=False),
+        _field(
+            "transcription",
+            pa.string(),
+            "The release transcription, whitespace collapsed (what the paper's prompts use).",
+            nullable=False,
+        ),
+        _field("choices", pa.list_(pa.string()), _CHOICES, nullable=False),
+        _field("answer", pa.string(), _ANSWER),
+        _field("label", pa.int8(), _LABEL),
+        _field("label_distribution", pa.list_(pa.float64()), _DISTRIBUTION, unit="probability"),
+        _field(
+            "label_source",
+            pa.string(),
+            "Which rule made label_distribution: 'majority, smoothed eps=0.05' (one label), "
+            "'votes' or 'votes, smoothed eps=0.05' (a votes CSV); null without either.",
+        ),
+        _field(
+            "votes",
+            pa.list_(pa.int32()),
+            "Annotators' vote counts over A..E from a votes CSV; null without one.",
+            unit="votes",
+        ),
+        _field(
+            "audio_sha256",
+            pa.string(),
+            "sha256 of the audio file's bytes, hex; null where the audio is absent or unreadable.",
+        ),
+        _field(
+            "duration_s",
+            pa.float64(),
+            "Duration of the audio (frames / sample rate); null without readable audio.",
+            unit="s",
+        ),
+        _field(
+            "sample_rate",
+            pa.int32(),
+            "Sample rate of the audio file; null without readable audio.",
+            unit="Hz",
+        ),
+        _field(
+            "channels",
+            pa.int16(),
+            "Channels of the audio file (never downmixed); null without readable audio.",
+            unit="channels",
+        ),
+        _field(
+            "peak_dbfs",
+            pa.float64(),
+            "Sample peak of the audio, 20*log10(max |x|) with full scale 1.0; null without "
+            "readable audio.",
+            unit="dBFS",
+        ),
+        _field("split", pa.string(), _SPLIT),
     ]
 )
 
 WORD_STATUSES: tuple[str, ...] = ("aligned", "interpolated", "missing")
 
+WORDS = pa.schema(
+    [
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field(
+            "word_index",
+            pa.int32(),
+            "Position of the word in the release transcription, from 0.",
+            nullable=False,
+        ),
+        _field(
+            "word",
+            pa.string(),
+            "The release transcription's word (split on whitespace, punctuation kept).",
+            nullable=False,
+        ),
+        _field(
+            "start",
+            pa.float64(),
+            "Start of the word from the clip's start; null where status is 'missing'.",
+            unit="s",
+        ),
+        _field(
+            "end",
+            pa.float64(),
+            "End of the word from the clip's start; null where status is 'missing'.",
+            unit="s",
+        ),
+        _field(
+            "score",
+            pa.float64(),
+            "The aligner's confidence for the word, 0..1 (mean over its backend words); null "
+            "where the aligner gave none, and for interpolated and missing words.",
+            unit="probability",
+        ),
+        _field(
+            "status",
+            pa.string(),
+            "'aligned' (times from the aligner), 'interpolated' (times filled in between the "
+            "timed neighbours) or 'missing' (no times).",
+            nullable=False,
+        ),
+        _field(
+            "segment_index",
+            pa.int32(),
+            "The sub-instruction (segments.segment_index) the word belongs to; null where none.",
+        ),
+    ]
+)
+
 SEGMENTS = pa.schema(
     [
-        pa.field("clip_id", pa.string(), nullable=False),
-        pa.field("segment_index", pa.int32(), nullable=False),
-        pa.field("text", pa.string(), nullable=False),
-        pa.field("start", pa.float64(), nullable=False),
-        pa.field("end", pa.float64(), nullable=False),
-        pa.field("duration_s", pa.float64(), nullable=False),
-        pa.field("is_long", pa.bool_(), nullable=False),
-        # aligned | interpolated | spread (dnia.cues.segments); null in an older table
-        pa.field("timing", pa.string()),
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field(
+            "segment_index",
+            pa.int32(),
+            "Position of the sub-instruction in the clip, from 0.",
+            nullable=False,
+        ),
+        _field("text", pa.string(), "The sub-instruction's text.", nullable=False),
+        _field(
+            "start",
+            pa.float64(),
+            "Start of the sub-instruction from the clip's start (the first starts at 0), "
+            "rounded to the millisecond.",
+            unit="s",
+            nullable=False,
+        ),
+        _field(
+            "end",
+            pa.float64(),
+            "End of the sub-instruction (the end of its last timed word; the last ends at the "
+            "clip's end), rounded to the millisecond.",
+            unit="s",
+            nullable=False,
+        ),
+        _field(
+            "duration_s",
+            pa.float64(),
+            "Duration of the sub-instruction: end - start.",
+            unit="s",
+            nullable=False,
+        ),
+        _field(
+            "is_long",
+            pa.bool_(),
+            "True when duration_s is at least 1.5 times the median duration of the clip's "
+            "other sub-instructions (a duration cue).",
+            nullable=False,
+        ),
+        _field(
+            "timing",
+            pa.string(),
+            "Where start and end came from: 'aligned' (both from words the aligner timed, or "
+            "the clip's edges), 'interpolated' (an end estimated from the neighbouring words), "
+            "'spread' (the aligner timed no word of the clip: spread by word count, and the "
+            "cue block has no Duration lines unless --allow-estimated-durations); null in a "
+            "table written before dnia recorded it.",
+        ),
     ]
 )
 
 FRAMES = pa.schema(
     [
-        pa.field("clip_id", pa.string(), nullable=False),
-        pa.field("t", pa.float64(), nullable=False),  # end of the one-second segment [t-1, t]
-        pa.field("loudness", pa.float64()),
-        pa.field("pitch_hz", pa.float64()),  # null where the second has no voiced frame
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field(
+            "t",
+            pa.float64(),
+            "End of the one-second segment [t-1, t] the row describes, from the clip's start "
+            "(1, 2, 3, ..).",
+            unit="s",
+            nullable=False,
+        ),
+        _field(
+            "loudness",
+            pa.float64(),
+            "Mean frame RMS over the second, linear amplitude of samples in [-1, 1) "
+            "(Algorithm 1's loudness; theta_l = 0.03 is on this scale).",
+            unit="linear RMS amplitude",
+        ),
+        _field(
+            "pitch_hz",
+            pa.float64(),
+            "Mean voiced F0 (Praat) over the second; null where the second has less than 50 ms "
+            "(min_voiced_s) of voiced frames.",
+            unit="Hz",
+        ),
     ]
 )
 
 CUES = pa.schema(
     [
-        pa.field("clip_id", pa.string(), nullable=False),
-        pa.field("loudness_time", pa.float64()),  # null: no change above the threshold
-        pa.field("loudness_delta", pa.float64()),
-        pa.field("loudness_direction", pa.string()),  # "decrease" | "increase" | null
-        pa.field("pitch_time", pa.float64()),
-        pa.field("pitch_delta", pa.float64()),
-        pa.field("pitch_direction", pa.string()),  # "rise" | "fall" | null
-        pa.field("loudness_threshold", pa.float64(), nullable=False),
-        pa.field("pitch_threshold_hz", pa.float64(), nullable=False),
-        pa.field("edge_exclusion_s", pa.float64(), nullable=False),
-        pa.field("cue_text", pa.string(), nullable=False),
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field(
+            "loudness_time",
+            pa.float64(),
+            "Time t of the largest loudness change (between seconds [t-2, t-1] and [t-1, t]); "
+            "null: no change above loudness_threshold.",
+            unit="s",
+        ),
+        _field(
+            "loudness_delta",
+            pa.float64(),
+            "Absolute loudness difference of that change; null with loudness_time.",
+            unit="linear RMS amplitude",
+        ),
+        _field(
+            "loudness_direction",
+            pa.string(),
+            "'decrease' or 'increase'; null with loudness_time.",
+        ),
+        _field(
+            "pitch_time",
+            pa.float64(),
+            "Time t of the largest pitch change (between seconds [t-2, t-1] and [t-1, t]); "
+            "null: no change above pitch_threshold_hz.",
+            unit="s",
+        ),
+        _field(
+            "pitch_delta",
+            pa.float64(),
+            "Absolute pitch difference of that change; null with pitch_time.",
+            unit="Hz",
+        ),
+        _field("pitch_direction", pa.string(), "'rise' or 'fall'; null with pitch_time."),
+        _field(
+            "loudness_threshold",
+            pa.float64(),
+            "theta_l: a loudness change counts when its delta is above it (paper: 0.03).",
+            unit="linear RMS amplitude",
+            nullable=False,
+        ),
+        _field(
+            "pitch_threshold_hz",
+            pa.float64(),
+            "theta_p: a pitch change counts when its delta is above it (paper: 300).",
+            unit="Hz",
+            nullable=False,
+        ),
+        _field(
+            "edge_exclusion_s",
+            pa.float64(),
+            "Changes in the first and last this many seconds are ignored (paper: 3).",
+            unit="s",
+            nullable=False,
+        ),
+        _field(
+            "cue_text",
+            pa.string(),
+            "The clip's cue block in the paper's format (loudness, pitch and duration lines, "
+            "newline-separated), the text the prompts embed.",
+            nullable=False,
+        ),
     ]
 )
 
 SPLITS = pa.schema(
     [
-        pa.field("clip_id", pa.string(), nullable=False),
-        pa.field("split", pa.string(), nullable=False),
-        pa.field("seed", pa.int64(), nullable=False),
-        pa.field("strategy", pa.string(), nullable=False),
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field(
+            "split",
+            pa.string(),
+            "The clip's split: train, validation, test, or fold_0 .. with K folds.",
+            nullable=False,
+        ),
+        _field("seed", pa.int64(), "The seed the split was drawn with.", nullable=False),
+        _field(
+            "strategy",
+            pa.string(),
+            "How it was drawn, e.g. 'ratios=0.8,0.1,0.1;stratify=uncertainty,label'.",
+            nullable=False,
+        ),
     ]
 )
 
@@ -109,19 +349,51 @@ SPLITS = pa.schema(
 #: ready for a model (``prompt`` = ``system`` + the join + ``user``).
 PROMPTS = pa.schema(
     [
-        pa.field("clip_id", pa.string(), nullable=False),
-        pa.field("mode", pa.string(), nullable=False),
-        pa.field("uncertainty", pa.string(), nullable=False),  # "LU" | "VU"
-        pa.field("prompt", pa.string(), nullable=False),
-        pa.field("system", pa.string(), nullable=False),
-        pa.field("user", pa.string(), nullable=False),
-        pa.field("choices", pa.list_(pa.string()), nullable=False),
-        pa.field("answer", pa.string(), nullable=False),
-        pa.field("label", pa.int8(), nullable=False),
-        pa.field("label_distribution", pa.list_(pa.float64()), nullable=False),
-        pa.field("split", pa.string()),
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field(
+            "mode",
+            pa.string(),
+            "The prompt mode (transcript, cues-noreason, ..; see 'dnia eval --help').",
+            nullable=False,
+        ),
+        _field("uncertainty", pa.string(), _UNCERTAINTY, nullable=False),
+        _field(
+            "prompt",
+            pa.string(),
+            "The whole prompt as the paper gives it: system, a blank line, user.",
+            nullable=False,
+        ),
+        _field("system", pa.string(), "The paper's system prompt.", nullable=False),
+        _field(
+            "user",
+            pa.string(),
+            "The user turn: the instruction (and cue block) and the five options.",
+            nullable=False,
+        ),
+        _field("choices", pa.list_(pa.string()), _CHOICES, nullable=False),
+        _field("answer", pa.string(), _ANSWER),
+        _field("label", pa.int8(), _LABEL),
+        _field("label_distribution", pa.list_(pa.float64()), _DISTRIBUTION, unit="probability"),
+        _field("split", pa.string(), _SPLIT),
     ]
 )
+
+#: Columns the loader adds to a config beyond its table's schema.
+EXTRA_FIELDS: dict[str, pa.Field] = {
+    "audio": _field(
+        "audio",
+        pa.struct([("bytes", pa.binary()), ("path", pa.string())]),
+        "The clip's audio: {bytes: null, path: the file's absolute path} (embed_audio / an hf "
+        "export: the file's bytes and its name); null where the file is absent. "
+        "datasets.Audio(decode=False); decode with dnia.audio.decode.",
+    ),
+    "cue_text": _field(
+        "cue_text",
+        pa.string(),
+        "The clip's cue block from derived/cues.parquet (see the cues table); null where the "
+        "cues table has no row for the clip.",
+    ),
+}
 
 #: Columns of a root's ``data_manifest.csv`` and of the repository's release
 #: manifest, in order.  Audio columns are empty where the audio is absent.
@@ -151,6 +423,68 @@ SCHEMAS: dict[str, pa.Schema] = {
 }
 
 
+class ColumnDoc(NamedTuple):
+    """What a column is: its name, Arrow type, nullability, unit and description."""
+
+    name: str
+    type: pa.DataType
+    nullable: bool
+    unit: str
+    description: str
+
+
+def field_doc(f: pa.Field) -> ColumnDoc:
+    """The :class:`ColumnDoc` of a field carrying the toolkit's field metadata."""
+    meta = f.metadata or {}
+    return ColumnDoc(
+        f.name,
+        f.type,
+        f.nullable,
+        meta.get(UNIT_KEY, b"").decode("utf-8"),
+        meta.get(DESCRIPTION_KEY, b"").decode("utf-8"),
+    )
+
+
+def describe(name: str) -> list[ColumnDoc]:
+    """The columns of table ``name``, in order, with their units and descriptions."""
+    return [field_doc(f) for f in SCHEMAS[name]]
+
+
+def description_of(column: str, table: str | None = None) -> pa.Field | None:
+    """The schema field (with its metadata) of ``column`` in ``table``, or in any table.
+
+    Looks in :data:`EXTRA_FIELDS` too; ``None`` when no schema declares it.
+    """
+    tables = [SCHEMAS[table]] if table is not None else list(SCHEMAS.values())
+    for schema in tables:
+        if column in schema.names:
+            return schema.field(column)
+    return EXTRA_FIELDS.get(column)
+
+
+def with_descriptions(schema: pa.Schema, table: str) -> pa.Schema:
+    """``schema`` with the field metadata (description, unit) of table ``table``'s columns.
+
+    Used where the schema comes from elsewhere (``datasets.Features.arrow_schema``
+    keeps no field metadata); a column no schema declares is left as it is.
+    """
+    fields = []
+    for f in schema:
+        known = description_of(f.name, table)
+        fields.append(f.with_metadata(known.metadata) if known is not None else f)
+    return pa.schema(fields, metadata=schema.metadata)
+
+
+def columns_text(schema: pa.Schema) -> str:
+    """One line per column of ``schema``: ``name (unit): description`` (for a data set's info)."""
+    lines = []
+    for f in schema:
+        doc = field_doc(f)
+        unit = f" ({doc.unit})" if doc.unit else ""
+        lines.append(f"- {doc.name}{unit}: {doc.description}")
+    return "\n".join(lines)
+
+
 def table_from_rows(name: str, rows: Iterable[Mapping[str, Any]]) -> pa.Table:
     """Build table ``name`` from dict rows, with exactly its schema's columns.
 
@@ -172,7 +506,9 @@ def conform(name: str, table: pa.Table) -> pa.Table:
     """Return ``table`` with the schema of ``name``, or raise naming the difference.
 
     Extra columns are an error; a missing nullable column is added as nulls;
-    types are cast where Arrow can cast them safely.
+    types are cast where Arrow can cast them safely.  The result carries the
+    schema's field metadata (descriptions, units) and ``table``'s schema
+    metadata (its provenance).
     """
     schema = SCHEMAS[name]
     extra = [c for c in table.column_names if c not in schema.names]
@@ -193,15 +529,21 @@ def hf_features(name: str, *, with_audio: bool = False, decode_audio: bool = Fal
     """The ``datasets.Features`` of table ``name`` (imports ``datasets`` lazily).
 
     ``uncertainty`` becomes ``ClassLabel(names=["LU", "VU"])`` so a model sees
-    0/1; with ``with_audio`` an ``audio`` column of ``datasets.Audio`` is
-    appended (``decode=False`` unless ``decode_audio``: decoding needs
-    torchcodec and FFmpeg, docs/architecture.md).
+    0/1, and ``label`` ``ClassLabel(names=["A", "B", "C", "D", "E"])`` (null
+    where a clip has no label yet; ``answer`` keeps the letter), so
+    ``train_test_split(stratify_by_column="label")`` works and
+    ``features["label"].int2str`` names the options.  With ``with_audio`` an
+    ``audio`` column of ``datasets.Audio`` is appended (``decode=False``
+    unless ``decode_audio``: decoding needs torchcodec and FFmpeg,
+    docs/architecture.md).
     """
     import datasets
 
     features = datasets.Features.from_arrow_schema(SCHEMAS[name])
     if "uncertainty" in features:
         features["uncertainty"] = datasets.ClassLabel(names=list(UNCERTAINTY_NAMES))
+    if "label" in features:
+        features["label"] = datasets.ClassLabel(names=list(LETTERS))
     if with_audio:
         features["audio"] = datasets.Audio(decode=decode_audio)
     return features

@@ -5,6 +5,10 @@ answer letter and label index, the human label distribution rho* with its
 ``label_source`` (see :mod:`dnia.labels`), the vote counts where a votes CSV
 was given, the facts of its audio where present, and its split where
 ``derived/splits.parquet`` exists.
+
+A record without an answer (a new recording not labelled yet) gets a null
+``answer`` and ``label``; its ``label_distribution`` comes from its votes
+where a votes CSV has some, else it and ``label_source`` are null too.
 """
 
 from __future__ import annotations
@@ -16,7 +20,13 @@ import pyarrow as pa
 
 from dnia.audio.facts import AudioFacts
 from dnia.errors import AnnotationError
-from dnia.labels import EPS, distribution_from_votes, majority_source, smoothed_one_hot
+from dnia.labels import (
+    EPS,
+    LETTERS,
+    distribution_from_votes,
+    majority_source,
+    smoothed_one_hot,
+)
 from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
 
@@ -65,12 +75,15 @@ def clip_rows(
     rows = []
     for r in records:
         counts = votes.get(r.clip_id)
+        label = label_index(r.answer)
+        dist: list[float] | None = None
+        source: str | None = None
         if counts is not None:
             dist, source = distribution_from_votes(counts, eps)
-        else:
-            dist, source = smoothed_one_hot(r.label, eps), majority_source(eps)
+        elif label is not None:
+            dist, source = smoothed_one_hot(label, eps), majority_source(eps)
         f = facts.get(r.clip_id)
-        have = f is not None and f.readable
+        audio = f if f is not None and f.readable else None
         rows.append(
             {
                 "clip_id": r.clip_id,
@@ -78,20 +91,27 @@ def clip_rows(
                 "uncertainty": r.uncertainty,
                 "transcription": r.transcription,
                 "choices": list(r.choices),
-                "answer": r.answer,
-                "label": r.label,
+                "answer": r.answer or None,
+                "label": label,
                 "label_distribution": dist,
                 "label_source": source,
                 "votes": list(counts) if counts is not None else None,
-                "audio_sha256": f.sha256 if have else None,
-                "duration_s": f.duration_s if have else None,
-                "sample_rate": f.sample_rate if have else None,
-                "channels": f.channels if have else None,
-                "peak_dbfs": f.peak_dbfs if have else None,
+                "audio_sha256": audio.sha256 if audio else None,
+                "duration_s": audio.duration_s if audio else None,
+                "sample_rate": audio.sample_rate if audio else None,
+                "channels": audio.channels if audio else None,
+                "peak_dbfs": audio.peak_dbfs if audio else None,
                 "split": splits.get(r.clip_id),
             }
         )
     return rows
+
+
+def label_index(answer: str | None) -> int | None:
+    """The label index 0-4 of an answer letter ``"A"``..``"E"``; ``None`` for no answer."""
+    if not answer:
+        return None
+    return LETTERS.index(answer)
 
 
 def clips_table(records: Sequence[ClipRecord], **kwargs) -> pa.Table:

@@ -47,7 +47,7 @@ import shutil
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 from dnia.errors import DependencyError, DniaError
 from dnia.loader.build import (
@@ -80,6 +80,9 @@ from dnia.loader.names import (
 from dnia.loader.where import find_root
 from dnia.paths import cache_dir
 
+if TYPE_CHECKING:  # datasets is imported only when a table is loaded
+    from datasets import Dataset, DatasetDict, IterableDataset, IterableDatasetDict
+
 __all__ = [
     "CITATION",
     "CONFIGS",
@@ -110,10 +113,17 @@ __all__ = [
 
 
 def _info(name: str, features: Any, root: Path) -> Any:
+    """The ``DatasetInfo``: the card facts and, per column, its unit and description."""
     import datasets
 
+    from dnia.schema import columns_text, with_descriptions
+
+    columns = columns_text(with_descriptions(features.arrow_schema, name))
     return datasets.DatasetInfo(
-        description=f"{DESCRIPTION} Read from {root}.",
+        description=(
+            f"{DESCRIPTION} Read from {root}.\n\nColumns of the {name!r} config "
+            f"(docs/tables.md):\n{columns}"
+        ),
         citation=CITATION,
         homepage=HOMEPAGE,
         license=LICENSE,
@@ -155,15 +165,68 @@ def _require_torchcodec() -> None:
         ) from None
 
 
+@overload
 def load_dataset(
-    path: str | os.PathLike = "dnia",
+    path: str | os.PathLike[str] = ...,
+    name: str | None = ...,
+    *,
+    data_dir: str | os.PathLike[str] | None = ...,
+    split: None = ...,
+    decode_audio: bool = ...,
+    streaming: Literal[False] = ...,
+    **kwargs: Any,
+) -> DatasetDict: ...
+
+
+@overload
+def load_dataset(
+    path: str | os.PathLike[str] = ...,
+    name: str | None = ...,
+    *,
+    data_dir: str | os.PathLike[str] | None = ...,
+    split: str,
+    decode_audio: bool = ...,
+    streaming: Literal[False] = ...,
+    **kwargs: Any,
+) -> Dataset: ...
+
+
+@overload
+def load_dataset(
+    path: str | os.PathLike[str] = ...,
+    name: str | None = ...,
+    *,
+    data_dir: str | os.PathLike[str] | None = ...,
+    split: None = ...,
+    decode_audio: bool = ...,
+    streaming: Literal[True],
+    **kwargs: Any,
+) -> IterableDatasetDict: ...
+
+
+@overload
+def load_dataset(
+    path: str | os.PathLike[str] = ...,
+    name: str | None = ...,
+    *,
+    data_dir: str | os.PathLike[str] | None = ...,
+    split: str,
+    decode_audio: bool = ...,
+    streaming: Literal[True],
+    **kwargs: Any,
+) -> IterableDataset: ...
+
+
+def load_dataset(
+    path: str | os.PathLike[str] = "dnia",
     name: str | None = None,
     *,
-    data_dir: str | os.PathLike | None = None,
+    data_dir: str | os.PathLike[str] | None = None,
     split: str | None = None,
     decode_audio: bool = False,
+    streaming: bool = False,
     **kwargs: Any,
-) -> Any:
+) -> DatasetDict | Dataset | IterableDatasetDict | IterableDataset:
     """Load DNIA as ``datasets`` tables backed by memory-mapped Arrow files.
 
     Parameters
@@ -182,15 +245,19 @@ def load_dataset(
         Decode the ``audio`` column with ``datasets`` (needs torchcodec and
         FFmpeg).  Default ``False``: ``{"bytes", "path"}`` structs; decode
         with :func:`dnia.audio.decode`.
+    streaming:
+        Return an ``IterableDataset(Dict)`` over the same tables.
     **kwargs:
         See :data:`KWARGS`: ``cache_dir``, ``keep_in_memory``,
-        ``download_mode``, ``num_proc``, ``streaming``, ``embed_audio``,
-        ``votes_path``, ``prompt_modes``.
+        ``download_mode``, ``num_proc``, ``embed_audio``, ``votes_path``,
+        ``prompt_modes``.
 
     Returns
     -------
     datasets.DatasetDict or datasets.Dataset
-        (``IterableDatasetDict`` / ``IterableDataset`` with ``streaming=True``.)
+        A ``DatasetDict`` without ``split``, that split's ``Dataset`` with it
+        (``IterableDatasetDict`` / ``IterableDataset`` with ``streaming=True``);
+        the overloads say so to a type checker.
 
     Raises
     ------
@@ -208,6 +275,7 @@ def load_dataset(
         No cues table: the ``clips`` config has no ``cue_text``.
     """
     _check_kwargs(kwargs)
+    kwargs = {**kwargs, "streaming": streaming}
     name = DEFAULT_CONFIG if name is None else name
     if name not in CONFIGS:
         raise DniaError(f"unknown config {name!r}; the configs are {', '.join(list_configs())}")

@@ -123,9 +123,15 @@ def _uncertainty_index(column: pa.ChunkedArray | pa.Array) -> pa.Array:
     return pa.array([UNCERTAINTY_NAMES.index(v) for v in column.to_pylist()], pa.int64())
 
 
-def _with_features(columns: Mapping[str, Any], features: Any) -> pa.Table:
-    """A table of ``columns`` with exactly the arrow schema (and metadata) of ``features``."""
-    schema = features.arrow_schema
+def _with_features(columns: Mapping[str, Any], features: Any, table: str) -> pa.Table:
+    """A table of ``columns`` with exactly the arrow schema (and metadata) of ``features``.
+
+    Each field carries the description and unit :mod:`dnia.schema` declares
+    for it in table ``table`` (``features.arrow_schema`` has no field metadata).
+    """
+    from dnia.schema import with_descriptions
+
+    schema = with_descriptions(features.arrow_schema, table)
     arrays = []
     for f in schema:
         col = columns[f.name]
@@ -239,7 +245,7 @@ def build_config(
                     "'dnia download' or copy the release's WAV files there",
                 )
             )
-        table = _with_features(columns, features)
+        table = _with_features(columns, features, "clips")
     elif name == "prompts":
         base = clips_table(
             records, facts=facts, votes=votes, splits=split_of, votes_file=votes_path
@@ -266,7 +272,7 @@ def build_config(
             )
             derived = derived.filter(pa.array([c in known for c in cids]))
         features = hf_features(name)
-        table = _with_features({c: derived.column(c) for c in derived.column_names}, features)
+        table = _with_features({c: derived.column(c) for c in derived.column_names}, features, name)
     return BuiltConfig(
         name=name, splits=_partition(table, split_of), messages=messages, audio_sha256=current
     )
@@ -303,7 +309,7 @@ def default_prompt_modes(has_cues: bool) -> list[str]:
 
 
 def prompt_features() -> Any:
-    """The ``datasets.Features`` of the ``prompts`` config (``uncertainty`` a class label)."""
+    """The ``datasets.Features`` of the ``prompts`` config (``uncertainty``, ``label`` class labels)."""
     return hf_features("prompts")
 
 
@@ -347,6 +353,8 @@ def _prompts_table(
             )
         )
     rows_of = {c: i for i, c in enumerate(clips.column("clip_id").to_pylist())}
+    answer = clips.column("answer").to_pylist()
+    label = clips.column("label").to_pylist()
     dist = clips.column("label_distribution").to_pylist()
     split = clips.column("split").to_pylist()
     with_cues = [r for r in records if cue_texts.get(r.clip_id) is not None]
@@ -373,10 +381,10 @@ def _prompts_table(
             columns["system"].append(SYSTEM_PROMPT)
             columns["user"].append(item.prompt[len(head) :])
             columns["choices"].append(list(item.choices))
-            columns["answer"].append(rec.answer)
-            columns["label"].append(rec.label)
+            columns["answer"].append(answer[i])
+            columns["label"].append(label[i])
             columns["label_distribution"].append(dist[i])
             columns["split"].append(split[i])
     features = prompt_features()
     arrays = {name: pa.array(values) for name, values in columns.items()}
-    return _with_features(arrays, features)
+    return _with_features(arrays, features, "prompts")

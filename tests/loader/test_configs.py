@@ -137,7 +137,7 @@ def test_multichannel_audio_is_not_downmixed(tmp_path: Path) -> None:
     write_audio(root / "audio" / "LU_001.wav", stereo, 16000)
     ds = load_dataset(root, split="train")
     assert ds[0]["channels"] == 2
-    out = decode(ds[0])["audio"]
+    out = decode(ds[0])
     assert out["array"].shape == (2, 48000)
     np.testing.assert_allclose(out["array"][1], -0.5 * out["array"][0], atol=2 / 32768)
 
