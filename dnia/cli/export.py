@@ -38,7 +38,7 @@ _FORMATS = ("hf", "jsonl", "lm-eval", "lhotse", "csv")
     type=click.Choice(("path", "base64", "none")),
     default="path",
     show_default=True,
-    help="jsonl: the audio as the file's absolute path, as base64 bytes, or left out.",
+    help="jsonl and csv: the audio as the file's absolute path, as base64 bytes, or left out.",
 )
 @click.option(
     "--modes",
@@ -90,14 +90,17 @@ def export(
              most) for clips (audio bytes embedded), words, segments, frames,
              cues (where ROOT has them) and prompts;
              datasets.load_dataset(OUT) loads it without dnia
-    jsonl    clips.jsonl, one record per clip (transcription, choices, label,
-             cue_text, the audio as --audio says)
+    jsonl    clips.jsonl (one record per clip: transcription, choice_A..E,
+             answer, label, p_A..E, votes_A..E, audio facts, cue_text, the
+             audio as --audio says) and words, segments, frames, cues .jsonl
+             where ROOT has them, with schema.json (each column's type, unit,
+             description, pandas and polars dtype)
     lm-eval  a task folder for lm-evaluation-harness (multiple_choice, the
              paper's prompts): lm-eval run --model hf
              --model_args pretrained=MODEL --tasks dnia_transcript --include_path OUT
     lhotse   dnia_recordings_<split>.jsonl.gz and dnia_supervisions_<split>.jsonl.gz
              with the word alignments, for lhotse.load_manifest
-    csv      clips.csv and the derived tables as flat CSV files
+    csv      the same tables and columns as jsonl, as CSV, with schema.json
 
     Exit 0 when written, 2 for a usage error, a missing root, a broken
     annotation or stale derived tables.
@@ -105,7 +108,7 @@ def export(
     from dnia.export import export as run_export
 
     options: dict = {"force": force, "votes_path": votes_path, "jobs": jobs}
-    if fmt == "jsonl":
+    if fmt in ("jsonl", "csv"):
         options["audio"] = audio
     if fmt in ("lm-eval", "hf") and modes:
         from dnia.eval.modes import split_mode_list

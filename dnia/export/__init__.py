@@ -2,10 +2,10 @@
 
 =========  ===============================================================
 ``hf``     :mod:`dnia.export.hf`: Parquet per config and split + dataset card
-``jsonl``  :mod:`dnia.export.jsonl`: one JSON record per clip
+``jsonl``  :mod:`dnia.export.jsonl`: the flat tables as JSON Lines (:mod:`dnia.export.flat`)
 ``lm-eval`` :mod:`dnia.export.lmeval`: an lm-evaluation-harness task folder
 ``lhotse`` :mod:`dnia.export.lhotse_manifests`: recordings + supervisions
-``csv``    :mod:`dnia.export.csv_tables`: flat tables for spreadsheets
+``csv``    :mod:`dnia.export.csv_tables`: the same flat tables as CSV
 =========  ===============================================================
 
 Every format reads the tables :func:`dnia.loader.build_config` builds (the

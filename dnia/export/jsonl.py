@@ -1,10 +1,12 @@
-"""``dnia export --format jsonl``: one JSON record per clip for a third-party model.
+"""``dnia export --format jsonl``: the flat tables as JSON Lines, one file per table.
 
-``OUT/clips.jsonl`` holds, per line, a clip's ``clip_id``, ``audio_name``,
-``uncertainty`` (``"LU"``/``"VU"``), ``transcription``, ``choices`` (A..E),
-``answer``, ``label`` (0-4), ``label_distribution``, ``label_source``,
-``split``, ``duration_s``, ``sample_rate``, ``channels``, ``audio_sha256``,
-``cue_text`` (null without a cues table) and the audio as ``--audio`` says:
+``OUT/clips.jsonl`` holds one JSON record per clip and ``words.jsonl``,
+``segments.jsonl``, ``frames.jsonl``, ``cues.jsonl`` the derived tables
+where the root has them: the same tables, columns and order as the ``csv``
+export (:mod:`dnia.export.flat`), with ``OUT/schema.json`` giving each
+column's type, unit and description.  Every record has every key of its
+table, in order, ``null`` for a null; ``label`` is the index 0-4 of
+``answer``.  The audio is as ``--audio`` says:
 
 ``path``
     ``audio_path``: the absolute path of the clip's file in the root.
@@ -14,84 +16,29 @@
     no audio field.
 
 A clip without audio has ``audio_path`` / ``audio_base64`` null.  Records are
-UTF-8, one per line, keys in the order above.
+UTF-8, one per line; floats are written exactly (Python's shortest
+round-trip form).
 """
 
 from __future__ import annotations
 
-import base64
 import json
 import os
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
+
 from dnia.errors import DniaError
-from dnia.export.common import (
-    ExportResult,
-    check_out,
-    concat_splits,
-    load_built,
-    staged_folder,
-    uncertainty_names,
-)
+from dnia.export.common import ExportResult, check_out, derived_available, load_built, staged_folder
+from dnia.export.flat import AUDIO_MODES, SCHEMA_FILE, flat_tables, schema_json
 
-AUDIO_MODES: tuple[str, ...] = ("path", "base64", "none")
-
-_MIME = {".wav": "audio/wav", ".flac": "audio/flac", ".ogg": "audio/ogg", ".aif": "audio/aiff"}
-_MIME[".aiff"] = "audio/aiff"
-
-#: The fields of each record, in order (the audio field follows).
-FIELDS: tuple[str, ...] = (
-    "clip_id",
-    "audio_name",
-    "uncertainty",
-    "transcription",
-    "choices",
-    "answer",
-    "label",
-    "label_distribution",
-    "label_source",
-    "split",
-    "duration_s",
-    "sample_rate",
-    "channels",
-    "audio_sha256",
-    "cue_text",
-)
+__all__ = ["AUDIO_MODES", "export_jsonl", "records"]
 
 
-def records(root: Path, clips: Any, audio: str) -> list[dict[str, Any]]:
-    """The JSON records of a clips table (see the module docstring)."""
-    from dnia.root import Root
-
-    r = Root(root)
-    cols = clips.to_pydict()
-    kinds = uncertainty_names(cols["uncertainty"])
-    out = []
-    for i in range(clips.num_rows):
-        rec: dict[str, Any] = {}
-        for f in FIELDS:
-            if f == "uncertainty":
-                rec[f] = kinds[i]
-            else:
-                rec[f] = cols[f][i] if f in cols else None
-        value = cols["audio"][i]
-        path = r.audio_dir / cols["audio_name"][i]
-        if audio == "path":
-            rec["audio_path"] = str(path.resolve()) if value is not None else None
-        elif audio == "base64":
-            if value is None:
-                rec["audio_base64"] = None
-                rec["audio_mime"] = None
-            else:
-                try:
-                    data = path.read_bytes()
-                except OSError as exc:
-                    raise DniaError(f"{path}: cannot read ({exc.strerror or exc})") from None
-                rec["audio_base64"] = base64.b64encode(data).decode("ascii")
-                rec["audio_mime"] = _MIME.get(path.suffix.lower(), "application/octet-stream")
-        out.append(rec)
-    return out
+def records(table: pa.Table) -> list[dict[str, Any]]:
+    """The JSON records of a flat table: every column, in order, ``None`` for null."""
+    return table.to_pylist()
 
 
 def export_jsonl(
@@ -104,20 +51,28 @@ def export_jsonl(
     jobs: int | None = 1,
     **_: Any,
 ) -> ExportResult:
-    """Write ``OUT/clips.jsonl`` for the DNIA root ``root`` (see the module docstring)."""
+    """Write the flat tables of the DNIA root ``root`` as JSON Lines (see the module docstring)."""
     from dnia.root import open_root
 
     if audio not in AUDIO_MODES:
         raise DniaError(f"--audio {audio!r}: expected one of {', '.join(AUDIO_MODES)}")
     rootp = Path(open_root(root).path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
-    built = load_built(rootp, ["clips"], votes_path=votes_path, jobs=jobs)["clips"]
-    clips = concat_splits(built)
-    rows = records(rootp, clips, audio)
-    result = ExportResult(out=outp, format="jsonl", notes=[t for _, t in built.messages])
-    with staged_folder(outp) as tmp, (tmp / "clips.jsonl").open("w", encoding="utf-8") as fh:
-        for rec in rows:
-            fh.write(json.dumps(rec, ensure_ascii=False) + "\n")
-    result.files.append("clips.jsonl")
-    result.counts["clips"] = len(rows)
+    names = ["clips", *derived_available(rootp)]
+    built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
+    tables = flat_tables(rootp, built, audio)
+    result = ExportResult(out=outp, format="jsonl")
+    for b in built.values():
+        result.notes += [t for _, t in b.messages]
+    with staged_folder(outp) as tmp:
+        for name, table in tables.items():
+            file = f"{name}.jsonl"
+            with (tmp / file).open("w", encoding="utf-8") as fh:
+                for rec in records(table):
+                    fh.write(json.dumps(rec, ensure_ascii=False) + "\n")
+            result.files.append(file)
+            result.counts[name] = table.num_rows
+        text = schema_json("jsonl", {n: (f"{n}.jsonl", t) for n, t in tables.items()})
+        (tmp / SCHEMA_FILE).write_text(text, encoding="utf-8")
+        result.files.append(SCHEMA_FILE)
     return result

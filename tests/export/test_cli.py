@@ -99,7 +99,11 @@ def test_existing_output_needs_force_and_root_is_protected(tmp_path: Path) -> No
         "export", str(root), "--format", "csv", "--out", str(ours), "--force", cwd=tmp_path
     )
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in ours.iterdir()) == [".dnia-output.json", "clips.csv"]
+    assert sorted(p.name for p in ours.iterdir()) == [
+        ".dnia-output.json",
+        "clips.csv",
+        "schema.json",
+    ]
     for target in (root, tmp_path):
         proc = _dnia(
             "export", str(root), "--format", "csv", "--out", str(target), "--force", cwd=tmp_path

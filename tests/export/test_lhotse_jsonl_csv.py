@@ -73,8 +73,11 @@ def test_jsonl_records(early_copy: Path, tmp_path: Path, audio: str) -> None:
     cue = {c["clip_id"]: c["cue_text"] for c in written["cues"]}
     for rec, row in zip(recs, ds):
         assert rec["uncertainty"] == ("LU", "VU")[row["uncertainty"]]
-        for key in ("transcription", "choices", "answer", "label", "label_distribution"):
+        for key in ("transcription", "answer", "label", "peak_dbfs", "split"):
             assert rec[key] == row[key]
+        assert [rec[f"choice_{x}"] for x in "ABCDE"] == row["choices"]
+        assert [rec[f"p_{x}"] for x in "ABCDE"] == row["label_distribution"]
+        assert [rec[f"votes_{x}"] for x in "ABCDE"] == [None] * 5
         assert rec["cue_text"] == cue.get(rec["clip_id"])
         file = early_copy / "audio" / rec["audio_name"]
         if audio == "path":
@@ -96,7 +99,7 @@ def test_csv_tables_round_trip(early_copy: Path, tmp_path: Path) -> None:
     out = tmp_path / "csv"
     result = export(early_copy, "csv", out)
     assert sorted(result.files) == sorted(
-        ["clips.csv", "words.csv", "segments.csv", "frames.csv", "cues.csv"]
+        ["clips.csv", "words.csv", "segments.csv", "frames.csv", "cues.csv", "schema.json"]
     )
     with (out / "clips.csv").open(encoding="utf-8", newline="") as fh:
         rows = list(csv.DictReader(fh))
