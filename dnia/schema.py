@@ -485,6 +485,23 @@ def columns_text(schema: pa.Schema) -> str:
     return "\n".join(lines)
 
 
+def columns_markdown(fields: Iterable[pa.Field]) -> list[str]:
+    """A Markdown table of ``fields``: column, type, nullable, unit, description.
+
+    What docs/tables.md prints per table; a dataset card can print the same
+    (``columns_markdown(SCHEMAS["frames"])``).
+    """
+    lines = ["| column | type | nullable | unit | description |", "|---|---|---|---|---|"]
+    for f in fields:
+        doc = field_doc(f)
+        unit = doc.unit.replace("|", "\\|")
+        text = doc.description.replace("|", "\\|")
+        lines.append(
+            f"| `{f.name}` | `{f.type}` | {'yes' if f.nullable else 'no'} | {unit} | {text} |"
+        )
+    return lines
+
+
 def table_from_rows(name: str, rows: Iterable[Mapping[str, Any]]) -> pa.Table:
     """Build table ``name`` from dict rows, with exactly its schema's columns.
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import re
 import sys
-from collections.abc import Iterable
 from pathlib import Path
 
 import click
@@ -78,27 +77,11 @@ def commands_md() -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
-def _cell(text: str) -> str:
-    return text.replace("|", "\\|")
-
-
-def _columns(fields: Iterable[pa.Field]) -> list[str]:
-    from dnia.schema import field_doc
-
-    lines = ["| column | type | nullable | unit | description |", "|---|---|---|---|---|"]
-    for f in fields:
-        doc = field_doc(f)
-        lines.append(
-            f"| `{f.name}` | `{f.type}` | {'yes' if f.nullable else 'no'} | "
-            f"{_cell(doc.unit)} | {_cell(doc.description)} |"
-        )
-    return lines
-
-
 def tables_md() -> str:
     """The text of ``docs/tables.md``."""
     from dnia.export.flat import AUDIO_MODES, flat_schema
     from dnia.schema import CLIPS, EXTRA_FIELDS, MANIFEST_COLUMNS, SCHEMAS
+    from dnia.schema import columns_markdown as _columns
 
     lines = [
         "# Tables",
