@@ -8,7 +8,10 @@ Layout::
 Parquet files per config and split (shards of at most about 500 MB, as
 ``push_to_hub`` writes them), the audio bytes embedded in the
 ``clips`` files (``Audio(decode=False)``), the ``datasets`` features (class
-labels, audio) in each file's schema metadata, and a card whose YAML
+labels ``uncertainty`` LU/VU and ``label`` A-E, audio) in each file's schema
+metadata, each column's description and unit (:mod:`dnia.schema`) in its
+field metadata (``datasets`` drops those when it loads; the card lists
+them), and a card whose YAML
 ``configs:`` block lists the files, so ``datasets.load_dataset(OUT)`` and
 ``datasets.load_dataset(OUT, "words")`` work without dnia installed.  No
 loading script is written (datasets 4+ refuses them), and never a file
