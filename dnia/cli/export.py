@@ -102,8 +102,9 @@ def export(
              with the word alignments, for lhotse.load_manifest
     csv      the same tables and columns as jsonl, as CSV, with schema.json
 
-    Exit 0 when written, 2 for a usage error, a missing root, a broken
-    annotation or stale derived tables.
+    Exit 0 when written, 1 when there is nothing to export (lhotse: no clip
+    has audio; nothing is written), 2 for a usage error, a missing root, a
+    broken annotation or stale derived tables.
     """
     from dnia.export import export as run_export
 
