@@ -59,7 +59,8 @@ class LazyGroup(click.Group):
 def main() -> None:
     """dnia: the DNIA toolkit (Disfluent Navigational Instruction Audio, 'Beyond Text').
 
-    Exit codes: 0 clean, 1 the data failed a check, 2 usage or input error.
+    Exit codes: 0 clean, 1 the data failed a check or there is nothing to do, 2 usage or
+    input error.
     """
 
 
