@@ -191,9 +191,30 @@ def _kill_busy_worker(proc: subprocess.Popen, min_cpu_s: float) -> bool:
     return False
 
 
+def _kill_the_only_busy_worker(proc: subprocess.Popen, window_s: float = 0.4) -> bool:
+    """SIGKILL a worker of ``proc`` at a moment when it alone is working.
+
+    Every worker is busy at first (imports, the short clips); once the
+    others have run out of work and sit idle for ``window_s``, the one still
+    burning CPU holds the long clip.
+    """
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        before = {child: _cpu_s(child) for child in _children(proc.pid)}
+        time.sleep(window_s)
+        grew = {c: _cpu_s(c) - t for c, t in before.items() if c in _children(proc.pid)}
+        busy = [c for c, d in grew.items() if d >= window_s / 2]
+        idle = [c for c, d in grew.items() if d <= 0.02]
+        if len(grew) >= 2 and len(busy) == 1 and len(idle) == len(grew) - 1:
+            os.kill(busy[0], signal.SIGKILL)
+            return True
+    return False
+
+
 #: (command, the long clip's format, CPU seconds before the kill, whether LU_001 must be named).
-#: Under ``normalise --true-peak`` LU_001 keeps its worker busy for seconds, so the worker
-#: killed after a second of CPU is LU_001's and the message must name it.  The other
+#: Under ``normalise --true-peak`` LU_001 keeps its worker busy for seconds after the other
+#: worker has finished the short clips, so the worker killed while it alone works is
+#: LU_001's and the message must name it.  The other
 #: commands only measure (a fraction of a second per clip): there the worker is killed at
 #: once and the message must name one of the clips it held.
 KILLED = [
@@ -226,7 +247,7 @@ def test_a_killed_worker_names_its_clip_and_a_rerun_finishes(
         # The loader remembers measured facts: each attempt starts with an empty cache.
         monkeypatch.setenv("DNIA_CACHE_DIR", str(tmp_path / f"cache{attempt}"))
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        killed = _kill_busy_worker(proc, min_cpu_s)
+        killed = _kill_the_only_busy_worker(proc) if exact else _kill_busy_worker(proc, min_cpu_s)
         stdout, stderr = proc.communicate(timeout=300)
         if killed and proc.returncode != 0:
             break
