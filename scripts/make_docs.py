@@ -41,7 +41,11 @@ TABLE_INTROS: dict[str, str] = {
 
 
 def _command_help(name: str, command: click.Command, parent: click.Context) -> list[str]:
-    ctx = click.Context(command, info_name=name, parent=parent, terminal_width=88)
+    # The command's own context settings (help option names) as the CLI applies them,
+    # so the text does not depend on what click cached in an earlier invocation.
+    ctx = click.Context(
+        command, info_name=name, parent=parent, terminal_width=88, **command.context_settings
+    )
     # The default root depends on the machine: say so instead of printing this one's.
     text = re.sub(
         r"Default root here and now: .*",
@@ -59,7 +63,7 @@ def commands_md() -> str:
     """The text of ``docs/commands.md``."""
     from dnia.cli import COMMANDS, main
 
-    root = click.Context(main, info_name="dnia", terminal_width=88)
+    root = click.Context(main, info_name="dnia", terminal_width=88, **main.context_settings)
     lines = [
         "# Commands",
         "",
