@@ -4,6 +4,7 @@ the toolkit writes, the tables ``load_dataset`` returns, an hf export and docs/t
 
 from __future__ import annotations
 
+import re
 import shutil
 import warnings
 from pathlib import Path
@@ -138,4 +139,6 @@ def test_docs_tables_md_gives_each_description_and_unit() -> None:
             cell = doc.description.replace("|", "\\|")
             assert f"| `{doc.name}` | `{doc.type}` |" in text
             assert cell in text, (name, doc.name)
-    assert "DESIGN.md" not in text
+    # Every document it points to is in the repository.
+    for ref in re.findall(r"[\w./-]+\.md\b", text):
+        assert (REPO / ref).is_file() or (REPO / "docs" / ref).is_file(), ref
