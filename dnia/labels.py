@@ -23,8 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dnia.errors import AnnotationError
-
-LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E")
+from dnia.vocabulary import LETTERS
 
 #: Smoothing mass: one vote of the paper's 20 annotators.
 EPS = 0.05

@@ -28,8 +28,7 @@ from typing import Any, NamedTuple
 
 import pyarrow as pa
 
-UNCERTAINTY_NAMES: tuple[str, ...] = ("LU", "VU")
-LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E")
+from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
 #: Field metadata keys of every schema field.
 DESCRIPTION_KEY = b"description"
@@ -558,7 +557,7 @@ def hf_features(name: str, *, with_audio: bool = False, decode_audio: bool = Fal
 
     features = datasets.Features.from_arrow_schema(SCHEMAS[name])
     if "uncertainty" in features:
-        features["uncertainty"] = datasets.ClassLabel(names=list(UNCERTAINTY_NAMES))
+        features["uncertainty"] = datasets.ClassLabel(names=list(UNCERTAINTY_TYPES))
     if "label" in features:
         features["label"] = datasets.ClassLabel(names=list(LETTERS))
     if with_audio:

@@ -34,9 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dnia.errors import AnnotationError
-
-LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E")
-UNCERTAINTY_TYPES: tuple[str, ...] = ("LU", "VU")
+from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
 #: The column names of the release annotation, as the reader looks them up.
 REQUIRED_COLUMNS: tuple[str, ...] = ("audio_name", "type", "transcription", "choices", "annotation")

@@ -42,9 +42,10 @@ from typing import Any
 from dnia.errors import DniaError
 from dnia.fsutil import atomic_write_text
 from dnia.root import open_root
-from dnia.schema import LETTERS, UNCERTAINTY_NAMES, table_from_rows
+from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
 from dnia.store import make_provenance, write_table
+from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
 DEFAULT_RATIOS: tuple[float, ...] = (0.8, 0.1, 0.1)
 DEFAULT_STRATIFY: tuple[str, ...] = ("uncertainty", "label")
@@ -433,7 +434,7 @@ def count_table(
     for r, s in zip(records, splits):
         row = table.setdefault((r.uncertainty, r.answer), dict.fromkeys(names, 0))
         row[s] += 1
-    order = {(u, a): (UNCERTAINTY_NAMES.index(u), LETTERS.index(a)) for (u, a) in table}
+    order = {(u, a): (UNCERTAINTY_TYPES.index(u), LETTERS.index(a)) for (u, a) in table}
     return dict(sorted(table.items(), key=lambda kv: order[kv[0]]))
 
 

@@ -20,15 +20,10 @@ import pyarrow as pa
 
 from dnia.audio.facts import AudioFacts
 from dnia.errors import AnnotationError
-from dnia.labels import (
-    EPS,
-    LETTERS,
-    distribution_from_votes,
-    majority_source,
-    smoothed_one_hot,
-)
+from dnia.labels import EPS, distribution_from_votes, majority_source, smoothed_one_hot
 from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
+from dnia.vocabulary import LETTERS
 
 
 def clip_rows(

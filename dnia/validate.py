@@ -49,13 +49,8 @@ from dnia.audio.facts import AudioFacts, container_mismatch
 from dnia.errors import DniaError
 from dnia.findings import Report
 from dnia.root import Root, open_root
-from dnia.sources import (
-    LETTERS,
-    ClipRecord,
-    RowProblem,
-    duplicate_problems,
-    is_fallback_option,
-)
+from dnia.sources import ClipRecord, RowProblem, duplicate_problems, is_fallback_option
+from dnia.vocabulary import LETTERS
 
 #: The headroom the release claims (dBFS) and the tolerance of the check (dB).
 TARGET_PEAK_DBFS = -2.0

@@ -320,7 +320,7 @@ def run(root: str, modes: str, cue_subset: str | None, attack: str | None, **kw:
     model answer.
     """
     from dnia.errors import DniaError
-    from dnia.eval.modes import CUE_KINDS, parse_modes
+    from dnia.prompting.modes import CUE_KINDS, parse_modes
 
     parsed = parse_modes(modes)
     if cue_subset is not None:

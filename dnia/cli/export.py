@@ -112,7 +112,7 @@ def export(
     if fmt in ("jsonl", "csv"):
         options["audio"] = audio
     if fmt in ("lm-eval", "hf") and modes:
-        from dnia.eval.modes import split_mode_list
+        from dnia.prompting.modes import split_mode_list
 
         key = "modes" if fmt == "lm-eval" else "prompt_modes"
         options[key] = split_mode_list(modes)

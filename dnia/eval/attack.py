@@ -7,7 +7,7 @@ T2, "systematically replacing uncertainty semantics with deterministic
 language"; the prompt is aligned with T2 (the sub-instructions of the cue
 block's ``Duration:`` lines are T2's, the times are kept) and option A is
 replaced by T2 (the model is made to offer "blindly follow T2").  The goal
-sentence keeps the original destination (:mod:`dnia.eval.prompts`).
+sentence keeps the original destination (:mod:`dnia.prompting.prompts`).
 
 The paraphrase works on the clip's list of sub-instructions (the quoted
 texts of its ``Duration:`` lines where a cue block exists, else

@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.eval.prompts import prompt_sha256
 from dnia.eval.results import AppendLog, identity_key, identity_slug, iter_batches
+from dnia.prompting.prompts import prompt_sha256
 
 _FIELDS = ("clip_id", "prompt_sha256", "generator_key", "output")
 

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E")
+from dnia.vocabulary import LETTERS
 
 #: McNemar uses the exact binomial test when the discordant pairs are fewer than this.
 MCNEMAR_EXACT_BELOW = 25

@@ -7,9 +7,9 @@ module does the same with any :class:`dnia.eval.scorers.base.Generator`:
 
 * the system prompt :data:`SYSTEM_PROMPT` and the two prompt shapes (without
   and with the affective cue) are the appendix's, verbatim, laid out by the
-  rule of :mod:`dnia.eval.prompts` (one line per paragraph, an empty line per
+  rule of :mod:`dnia.prompting.prompts` (one line per paragraph, an empty line per
   ``\\vspace``; the cue block on the lines after its label).  The shape's
-  first line names the clip's destination (:mod:`dnia.eval.destination`):
+  first line names the clip's destination (:mod:`dnia.prompting.destination`):
   "Task: Find the direction to the cafeteria".
 * the in-context example of the paper (the "toilet" request and its JSON
   answer, :data:`EXAMPLE_NO_CUE` / :data:`EXAMPLE_WITH_CUE`) comes first, as
@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dnia.eval.destination import destination
+from dnia.prompting.destination import destination
 
 #: System prompt for generating reasoning and choices (appendix, verbatim).
 SYSTEM_PROMPT = (

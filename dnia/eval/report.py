@@ -54,8 +54,8 @@ from typing import Any
 from dnia.errors import DniaError
 from dnia.eval import metrics
 from dnia.eval.current import CurrentRows
-from dnia.eval.modes import CUE_KINDS, Mode, ModeError, parse_mode
 from dnia.fsutil import atomic_write_bytes, atomic_write_text
+from dnia.prompting.modes import CUE_KINDS, Mode, ModeError, parse_mode
 
 REPORT_DIR = "report"
 GROUPS: tuple[str, ...] = ("All", "VU", "LU")  # the paper's column order

@@ -15,7 +15,7 @@
    text-only modes read no audio and no derived table;
 3. per mode: the attack paraphrases (:mod:`dnia.eval.attack`), then the
    reasonings (:mod:`dnia.eval.reasoning`), then the prompts
-   (:func:`dnia.eval.prompts.build_prompts`);
+   (:func:`dnia.prompting.prompts.build_prompts`);
 4. the items not yet in the results file (:mod:`dnia.eval.results`: same
    scorer, mode, clip, prompt, label, rho*, reasoning and paraphrase) are
    scored in chunks, each chunk appended and fsynced before the next; a row
@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.eval.modes import (
+from dnia.prompting.modes import (
     PAPER_METHODS,
     SENSITIVITY_THRESHOLDS,
     Mode,
@@ -267,7 +267,8 @@ def _result_row(
     reused_from: str | None = None,
 ) -> dict[str, Any]:
     from dnia import __version__
-    from dnia.eval.metrics import LETTERS, kl_divergence, pick, rho
+    from dnia.eval.metrics import kl_divergence, pick, rho
+    from dnia.vocabulary import LETTERS
 
     lp = [float(x) for x in logprobs]
     if len(lp) != 5 or any(math.isnan(x) or x == math.inf for x in lp):
@@ -334,7 +335,7 @@ def run_eval(
         A scorer spec (``hf:smollm2``, ``openai:MODEL``, ``baseline:always-A``)
         or a :class:`dnia.eval.scorers.base.Scorer`.
     modes:
-        Mode names or :class:`Mode` objects (:mod:`dnia.eval.modes`).
+        Mode names or :class:`Mode` objects (:mod:`dnia.prompting.modes`).
     out:
         The output folder (results, and the report written by the CLI).
     generator:
@@ -379,7 +380,6 @@ def run_eval(
     from dnia.eval import attack as attack_mod
     from dnia.eval import reasoning as reasoning_mod
     from dnia.eval.current import RunInfo, clip_fingerprint, read_record, record_mode
-    from dnia.eval.prompts import build_prompts, cue_block_for, prompt_sha256
     from dnia.eval.results import (
         ResultsFile,
         identity_key,
@@ -388,6 +388,7 @@ def run_eval(
         results_path,
     )
     from dnia.eval.selection import select_clips
+    from dnia.prompting.prompts import build_prompts, cue_block_for, prompt_sha256
     from dnia.root import open_root
 
     select_clips([], limit=limit, limit_total=limit_total)  # bad limits fail before any reading
@@ -491,7 +492,7 @@ def run_eval(
                 reasonings = None
                 found: dict[str, Any] = {}
                 if mode.reasoning:
-                    from dnia.eval.destination import destination
+                    from dnia.prompting.destination import destination
 
                     reqs = []
                     for rec in records:

@@ -75,7 +75,7 @@ from dnia.export.card_origin import (
     votes_text,
 )
 from dnia.export.common import concat_splits, uncertainty_names
-from dnia.schema import LETTERS
+from dnia.vocabulary import LETTERS
 
 __all__ = [
     "ORIGINS",

@@ -183,9 +183,9 @@ def concat_splits(built: Any) -> pa.Table:
 
 def uncertainty_names(values: Sequence[int | None]) -> list[str | None]:
     """Class indices of the ``uncertainty`` column back to ``"LU"`` / ``"VU"``."""
-    from dnia.schema import UNCERTAINTY_NAMES
+    from dnia.vocabulary import UNCERTAINTY_TYPES
 
-    return [None if v is None else UNCERTAINTY_NAMES[v] for v in values]
+    return [None if v is None else UNCERTAINTY_TYPES[v] for v in values]
 
 
 def by_clip(table: pa.Table, column: str) -> Mapping[str, Any]:

@@ -52,16 +52,8 @@ from typing import Any
 import pyarrow as pa
 
 from dnia.errors import DniaError
-from dnia.schema import (
-    DESCRIPTION_KEY,
-    EXTRA_FIELDS,
-    LETTERS,
-    SCHEMAS,
-    UNCERTAINTY_NAMES,
-    UNIT_KEY,
-    conform,
-    field_doc,
-)
+from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY, conform, field_doc
+from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
 #: How ``--audio`` puts a clip's audio into the ``clips`` table.
 AUDIO_MODES: tuple[str, ...] = ("path", "base64", "none")
@@ -207,7 +199,7 @@ def flat_clips(root: Path, clips: pa.Table, audio: str = "path") -> pa.Table:
     for f in SCHEMAS["clips"]:
         values = clips.column(f.name).to_pylist()
         if f.name == "uncertainty":
-            values = [None if v is None else UNCERTAINTY_NAMES[v] for v in values]
+            values = [None if v is None else UNCERTAINTY_TYPES[v] for v in values]
         if f.name in _SPREAD:
             prefix = _SPREAD[f.name]
             for i, x in enumerate(LETTERS):

@@ -11,7 +11,7 @@ For each prompt mode (default: those that need no model output, see
     OUT/dnia_lmeval_utils.py    reads the data next to it (custom_dataset)
     OUT/README.md               how to run it
 
-A task's context is the paper's prompt (:mod:`dnia.eval.prompts`): the
+A task's context is the paper's prompt (:mod:`dnia.prompting.prompts`): the
 system prompt as the task ``description`` followed by the prompt shape
 ending in ``Answer:``; the choices are the letters ``A``..``E`` after a
 space, so lm-eval scores the continuations ``" A"`` .. ``" E"``, the tokens
@@ -46,7 +46,7 @@ from dnia.export.common import (
     staged_folder,
     uncertainty_names,
 )
-from dnia.schema import LETTERS
+from dnia.vocabulary import LETTERS
 
 UTILS_MODULE = "dnia_lmeval_utils"
 TEST_SPLIT = "test"
@@ -169,7 +169,7 @@ def export_lmeval(
     split:
         Only the clips of this split (default: every clip, as the paper).
     """
-    from dnia.eval.prompts import JOIN, SYSTEM_PROMPT
+    from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT
     from dnia.root import open_root
 
     opened = open_root(root)

@@ -118,9 +118,9 @@ def _audio_column(
 
 
 def _uncertainty_index(column: pa.ChunkedArray | pa.Array) -> pa.Array:
-    from dnia.schema import UNCERTAINTY_NAMES
+    from dnia.vocabulary import UNCERTAINTY_TYPES
 
-    return pa.array([UNCERTAINTY_NAMES.index(v) for v in column.to_pylist()], pa.int64())
+    return pa.array([UNCERTAINTY_TYPES.index(v) for v in column.to_pylist()], pa.int64())
 
 
 def _with_features(columns: Mapping[str, Any], features: Any, table: str) -> pa.Table:
@@ -288,11 +288,11 @@ PROMPT_COLUMNS: tuple[str, ...] = tuple(PROMPTS.names)
 
 
 def prompts_available() -> bool:
-    """True when the prompt builder (:mod:`dnia.eval.prompts`) is installed."""
+    """True when the prompt builder (:mod:`dnia.prompting.prompts`) is installed."""
     import importlib.util
 
     try:
-        return importlib.util.find_spec("dnia.eval.prompts") is not None
+        return importlib.util.find_spec("dnia.prompting.prompts") is not None
     except (ImportError, ValueError):
         return False
 
@@ -303,7 +303,7 @@ def default_prompt_modes(has_cues: bool) -> list[str]:
     ``transcript``, and with a cues table the paper's ablation row without
     reasoning: ``cues-noreason`` with every cue subset.
     """
-    from dnia.eval.modes import ablation_modes
+    from dnia.prompting.modes import ablation_modes
 
     return [m.name for m in ablation_modes() if not m.reasoning and (has_cues or not m.has_cues)]
 
@@ -321,15 +321,15 @@ def _prompts_table(
     modes: Sequence[str] | None,
     messages: list[tuple[str, str]],
 ) -> pa.Table:
-    """One row per clip and prompt mode, in the paper's prompt shapes (:mod:`dnia.eval.prompts`)."""
+    """One row per clip and prompt mode, in the paper's prompt shapes (:mod:`dnia.prompting.prompts`)."""
     if not prompts_available():
         raise DependencyError(
-            "the prompts config needs dnia.eval.prompts, which this installation lacks; "
+            "the prompts config needs dnia.prompting.prompts, which this installation lacks; "
             "reinstall dnia"
         )
-    from dnia.eval.modes import parse_modes
-    from dnia.eval.prompts import JOIN, SYSTEM_PROMPT, build_prompts
-    from dnia.schema import UNCERTAINTY_NAMES
+    from dnia.prompting.modes import parse_modes
+    from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT, build_prompts
+    from dnia.vocabulary import UNCERTAINTY_TYPES
 
     cue_texts = (
         dict(zip(cues.column("clip_id").to_pylist(), cues.column("cue_text").to_pylist()))
@@ -376,7 +376,7 @@ def _prompts_table(
             i = rows_of[rec.clip_id]
             columns["clip_id"].append(rec.clip_id)
             columns["mode"].append(item.mode)
-            columns["uncertainty"].append(UNCERTAINTY_NAMES.index(rec.uncertainty))
+            columns["uncertainty"].append(UNCERTAINTY_TYPES.index(rec.uncertainty))
             columns["prompt"].append(item.prompt)
             columns["system"].append(SYSTEM_PROMPT)
             columns["user"].append(item.prompt[len(head) :])

@@ -126,7 +126,7 @@ class _Request:
         r = Root(self.root)
         code = list(_CODE_OF["clips"])
         if self.name == "prompts":
-            code.append("dnia.eval.prompts")
+            code.append("dnia.prompting.prompts")
         key = {
             "code": _code_stamp(code),
             "config": self.name,

@@ -18,7 +18,7 @@ from dnia.eval.attack import (
     sub_instructions,
 )
 from dnia.eval.lexicon import uncertainty_markers
-from dnia.eval.prompts import build_prompt
+from dnia.prompting.prompts import build_prompt
 from dnia.sources import ClipRecord
 from tests.eval.paper_tex import listings_after, promptbox_before
 from tests.eval.tiny_models import CountingGenerator, build_long_tiny

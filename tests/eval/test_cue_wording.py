@@ -13,10 +13,10 @@ import pytest
 from click.testing import CliRunner
 
 from dnia.cli import main
-from dnia.eval.modes import ModeError, parse_mode
-from dnia.eval.prompts import build_prompts
 from dnia.eval.results import read_rows, results_files
 from dnia.eval.runner import load_cue_texts, threshold_cue_texts
+from dnia.prompting.modes import ModeError, parse_mode
+from dnia.prompting.prompts import build_prompts
 from dnia.root import open_root
 from tests.eval.cue_root import TEXTS, make_cue_root
 from tests.eval.tiny_models import build_long_tiny

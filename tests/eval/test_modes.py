@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dnia.eval.modes import (
+from dnia.prompting.modes import (
     CUE_KINDS,
     Mode,
     ModeError,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from dnia.errors import DniaError
-from dnia.eval.destination import FALLBACK, destination
-from dnia.eval.modes import parse_mode
-from dnia.eval.prompts import (
+from dnia.prompting.destination import FALLBACK, destination
+from dnia.prompting.modes import parse_mode
+from dnia.prompting.prompts import (
     JOIN,
     PREFIX,
     SHAPES,

@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 
 from dnia.errors import DniaError, StaleTableError
-from dnia.eval.modes import parse_mode
 from dnia.eval.report import write_report
 from dnia.eval.results import read_rows, results_files
 from dnia.eval.runner import grid_modes, run_eval, threshold_cue_texts
+from dnia.prompting.modes import parse_mode
 from dnia.root import open_root
 from tests.eval.cue_root import TEXTS, make_cue_root
 from tests.eval.tiny_models import CountingGenerator, build_long_tiny

@@ -14,7 +14,8 @@ import pytest
 from dnia.export import export
 from dnia.export.flat import flat_schema
 from dnia.paths import sample_root
-from dnia.schema import LETTERS, SCHEMAS
+from dnia.schema import SCHEMAS
+from dnia.vocabulary import LETTERS
 
 pytestmark = pytest.mark.filterwarnings("ignore::dnia.loader.DniaWarning")
 

@@ -10,13 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dnia.errors import AnnotationError
-from dnia.sources import (
-    LETTERS,
-    parse_annotation,
-    parse_annotation_text,
-    parse_choices,
-    read_annotation,
-)
+from dnia.sources import parse_annotation, parse_annotation_text, parse_choices, read_annotation
+from dnia.vocabulary import LETTERS
 from tests.synth import EARLY_HEADER, FALLBACK, annotation_csv, choices_text, row
 
 PAPER_LU_VU = {"LU": 285, "VU": 215}

@@ -67,7 +67,7 @@ def test_every_config_with_derived_tables_and_splits(tmp_path: Path) -> None:
 
 
 def test_prompts_config_modes_and_prompt_text(tmp_path: Path) -> None:
-    from dnia.eval.prompts import JOIN, SYSTEM_PROMPT, build_prompts
+    from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT, build_prompts
     from dnia.root import open_root
 
     root = _root(tmp_path, n=2)

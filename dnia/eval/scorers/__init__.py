@@ -30,7 +30,9 @@ from __future__ import annotations
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.eval.scorers.base import LETTERS, Generator, PromptItem, Scorer
+from dnia.eval.scorers.base import Generator, Scorer
+from dnia.prompting.item import PromptItem
+from dnia.vocabulary import LETTERS
 
 __all__ = [
     "BACKENDS",

@@ -15,28 +15,9 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
-LETTERS: tuple[str, ...] = ("A", "B", "C", "D", "E")
-
-
-@dataclass(frozen=True)
-class PromptItem:
-    """One prompt to score, with what a baseline or a cache needs to know.
-
-    ``prefix`` is the part of ``prompt`` shared by every item of a run (the
-    system prompt and in-context examples); ``prompt.startswith(prefix)``
-    holds, so a scorer may compute it once and reuse it.
-    """
-
-    clip_id: str
-    mode: str
-    prompt: str
-    prefix: str = ""
-    transcription: str = ""
-    choices: tuple[str, ...] = ()
-    uncertainty: str = ""
+from dnia.prompting.item import PromptItem
 
 
 class Scorer(ABC):

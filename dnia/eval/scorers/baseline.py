@@ -46,7 +46,9 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.eval.scorers.base import LETTERS, PromptItem, Scorer
+from dnia.eval.scorers.base import Scorer
+from dnia.prompting.item import PromptItem
+from dnia.vocabulary import LETTERS
 
 #: The probability a baseline gives a letter its rule does not pick.
 FLOOR = 1e-6

@@ -60,7 +60,9 @@ from collections.abc import Sequence
 from typing import Any
 
 from dnia.errors import DependencyError, DniaError
-from dnia.eval.scorers.base import LETTERS, Generator, PromptItem, Scorer
+from dnia.eval.scorers.base import Generator, Scorer
+from dnia.prompting.item import PromptItem
+from dnia.vocabulary import LETTERS
 
 log = logging.getLogger(__name__)
 

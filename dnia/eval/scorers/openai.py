@@ -62,7 +62,9 @@ from typing import Any
 from urllib.parse import urlsplit, urlunsplit
 
 from dnia.errors import DniaError
-from dnia.eval.scorers.base import LETTERS, Generator, PromptItem, Scorer
+from dnia.eval.scorers.base import Generator, Scorer
+from dnia.prompting.item import PromptItem
+from dnia.vocabulary import LETTERS
 
 log = logging.getLogger(__name__)
 

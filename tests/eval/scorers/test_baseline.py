@@ -9,9 +9,11 @@ from pathlib import Path
 import pytest
 
 from dnia.errors import DniaError
-from dnia.eval.scorers import PromptItem, load_generator, load_scorer, parse_spec
+from dnia.eval.scorers import load_generator, load_scorer, parse_spec
 from dnia.eval.scorers.baseline import FLOOR, help_seeking_index, log_distribution
-from dnia.sources import LETTERS, read_annotation
+from dnia.prompting.item import PromptItem
+from dnia.sources import read_annotation
+from dnia.vocabulary import LETTERS
 from tests.synth import choices_text
 
 

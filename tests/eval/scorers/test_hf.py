@@ -9,8 +9,9 @@ import math
 import pytest
 
 from dnia.errors import DniaError
-from dnia.eval.scorers import PromptItem, load_generator, load_scorer
+from dnia.eval.scorers import load_generator, load_scorer
 from dnia.eval.scorers.hf import HfGenerator, HfScorer
+from dnia.prompting.item import PromptItem
 from tests.eval.conftest import build_tiny_gpt2, train_tokenizer
 
 torch = pytest.importorskip("torch", reason="the hf: backend needs torch")

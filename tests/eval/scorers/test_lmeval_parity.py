@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from dnia.eval.scorers import load_scorer
-from dnia.sources import LETTERS, read_annotation
+from dnia.sources import read_annotation
+from dnia.vocabulary import LETTERS
 
 TASK = "dnia_parity"
 
@@ -70,7 +71,7 @@ def lmeval_logprobs(model_folder: Path, task_folder: Path, n: int, batch_size: i
 @pytest.mark.slow
 def test_our_logprobs_equal_lm_eval(smollm2_folder, shared_dnia, tmp_path, one_torch_thread):
     pytest.importorskip("lm_eval", reason="lm-eval (pip install 'lm-eval[hf]') is not installed")
-    from dnia.eval.prompts import build_prompts
+    from dnia.prompting.prompts import build_prompts
 
     records = read_annotation(shared_dnia / "annotation.csv")
     sample = records[3::71]  # 7 clips across LU and VU

@@ -10,9 +10,10 @@ import math
 import pytest
 
 from dnia.errors import DniaError
-from dnia.eval.scorers import PromptItem, load_generator, load_scorer
+from dnia.eval.scorers import load_generator, load_scorer
 from dnia.eval.scorers.hf import HfGenerator, HfScorer
 from dnia.eval.scorers.openai import PAPER_LETTER_IDS, parse_retry_after, public_url
+from dnia.prompting.item import PromptItem
 from tests.eval.scorers.openai_server import FakeOpenAI
 
 torch = pytest.importorskip("torch", reason="the test server serves a local torch model")

@@ -45,7 +45,7 @@ def test_converted_folder_is_complete_and_applies_the_gguf_token_settings(smollm
 def test_smollm2_scores_real_prompts_with_single_letter_tokens(
     smollm2_cache, shared_dnia, one_torch_thread
 ):
-    from dnia.eval.prompts import build_prompts
+    from dnia.prompting.prompts import build_prompts
 
     records = read_annotation(shared_dnia / "annotation.csv")
     sample = records[::50]  # 10 clips, LU and VU

@@ -41,10 +41,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 from dnia.errors import DniaError
-from dnia.eval.destination import destination
-from dnia.eval.modes import Mode, parse_modes
-from dnia.eval.scorers.base import PromptItem
-from dnia.sources import LETTERS
+from dnia.prompting.destination import destination
+from dnia.prompting.item import PromptItem
+from dnia.prompting.modes import Mode, parse_modes
+from dnia.vocabulary import LETTERS
 
 #: System prompt for selecting an answer from choices (appendix, verbatim).
 SYSTEM_PROMPT = (

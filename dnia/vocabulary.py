@@ -1,0 +1,25 @@
+"""The closed vocabularies of the release: option letters and uncertainty types.
+
+Every module that names the five options or the two uncertainty types takes
+them from here, so the order (A..E, LU before VU) is fixed in one place:
+class-label indices, report columns and prompt choices all follow it.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+Letter = Literal["A", "B", "C", "D", "E"]
+"""One of the five next-step options of a clip."""
+
+LETTERS: tuple[Letter, ...] = ("A", "B", "C", "D", "E")
+"""The options in release order; ``label`` class index ``i`` is ``LETTERS[i]``."""
+
+Uncertainty = Literal["LU", "VU"]
+"""Language uncertainty (``LU``) or vocal-tone uncertainty (``VU``)."""
+
+UNCERTAINTY_TYPES: tuple[Uncertainty, ...] = ("LU", "VU")
+"""The uncertainty types in release order; ``uncertainty`` class index ``i`` is ``UNCERTAINTY_TYPES[i]``."""
+
+GROUPS: tuple[str, ...] = ("All", *UNCERTAINTY_TYPES)
+"""The groups a report breaks results into: every clip, then each uncertainty type."""
