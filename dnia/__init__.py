@@ -23,7 +23,7 @@ __all__ = ["__version__", "list_configs", "load_dataset"]
 
 def __getattr__(name: str) -> Any:
     if name in ("load_dataset", "list_configs"):
-        from dnia import loader
+        from dnia import loader  # deferred: numpy and pyarrow, so `import dnia` stays light
 
         return getattr(loader, name)
     raise AttributeError(f"module 'dnia' has no attribute {name!r}")

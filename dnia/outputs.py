@@ -26,7 +26,9 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from dnia import __version__
 from dnia.errors import DniaError
+from dnia.fsutil import atomic_write_text
 
 #: What a DNIA root holds that no output may overwrite, relative to the root.
 ROOT_CONTENTS: tuple[str, ...] = (
@@ -159,16 +161,12 @@ def read_marker(folder: str | os.PathLike) -> dict[str, Any] | None:
 
 def marker_text(command: str, **fields: Any) -> str:
     """The JSON text of a marker naming ``command`` (and any ``fields``)."""
-    from dnia import __version__
-
     body: dict[str, Any] = {"command": command, "dnia_version": __version__, **fields}
     return json.dumps(body, indent=2, sort_keys=True) + "\n"
 
 
 def write_marker(folder: str | os.PathLike, command: str, **fields: Any) -> None:
     """Leave the marker naming ``command`` in ``folder`` (atomically)."""
-    from dnia.fsutil import atomic_write_text
-
     atomic_write_text(Path(folder) / MARKER, marker_text(command, **fields))
 
 

@@ -553,7 +553,7 @@ def hf_features(name: str, *, with_audio: bool = False, decode_audio: bool = Fal
     unless ``decode_audio``: decoding needs torchcodec and FFmpeg,
     docs/architecture.md).
     """
-    import datasets
+    import datasets  # deferred: datasets (and torch where installed)
 
     features = datasets.Features.from_arrow_schema(SCHEMAS[name])
     if "uncertainty" in features:
