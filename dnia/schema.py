@@ -19,6 +19,9 @@ schemas by :func:`hf_features`: ``uncertainty`` becomes
 ``datasets`` features hold no descriptions, so the loader puts them in
 ``DatasetInfo.description`` and the Arrow field metadata of its tables
 (:func:`with_descriptions`).
+
+The module is over 500 lines because it declares every table, each column with
+its description and unit, in one place: that is what keeps the tables in step.
 """
 
 from __future__ import annotations

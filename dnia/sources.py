@@ -1,6 +1,6 @@
 """Read the DNIA release annotation in any public layout into clip records.
 
-Two layouts are public (``../shared/dnia/README.md``):
+Two layouts are public:
 
 * the full release: ``audio_name,type,transcription,choices,annotation``;
 * the early release: ``audio_name,transcription,type,choices,annotation``,
@@ -20,6 +20,9 @@ which would end the parsing of every later row); one longer than
 transcription or option list is that long.  The strict readers
 (:meth:`Annotation.strict_records`, :func:`read_annotation`) also refuse an
 annotation without clips and one where two rows name the same clip id.
+
+The module is over 500 lines because both layouts, the choice parser and every
+row check are one reader: each problem they report names the same file and row.
 """
 
 from __future__ import annotations
