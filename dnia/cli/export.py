@@ -1,22 +1,92 @@
-"""``dnia export ROOT --format hf|jsonl|lm-eval|lhotse|csv --out DIR``."""
+"""``dnia export ROOT --format hf|jsonl|lm-eval|lhotse|csv --out DIR``.
+
+The formats, their options and their lines in the help come from
+:data:`dnia.export.FORMATS`.
+"""
 
 from __future__ import annotations
 
+import inspect
 import warnings
+from collections.abc import Callable
+from typing import Any
 
 import click
 
 from dnia.cli.common import handle_errors, jobs_option, root_argument
+from dnia.export import FORMATS
+from dnia.export import export as run_export
+from dnia.prompting.modes import split_mode_list
 
-_FORMATS = ("hf", "jsonl", "lm-eval", "lhotse", "csv")
+#: Column of the format names in the help's list of formats.
+_NAME_WIDTH = 9
+
+#: How a format-specific option's text becomes the export function's keyword value.
+_PARSE: dict[str, Callable[[str], Any]] = {"modes": split_mode_list}
+
+_HELP = """Export the DNIA root ROOT for other tools into the folder --out.
+
+    Reads ROOT/annotation.csv, the clips in ROOT/audio/ (measured once and
+    remembered in the dnia cache) and the tables in ROOT/derived/ where they
+    exist (stale ones are refused); changes nothing in ROOT.  The output is
+    written to a temporary folder beside --out and renamed into place when
+    complete, with the marker .dnia-output.json; --out may be a new folder
+    inside ROOT (ROOT/exports/hf) but never ROOT, a folder holding it, or
+    anything it holds (annotation.csv, audio/, .originals/, derived/, votes/,
+    data_manifest.csv), nor the --votes file.
+
+    \b
+    {formats}
+
+    Exit 0 when written, 1 when there is nothing to export (lhotse: no clip
+    has audio; nothing is written), 2 for a usage error, a missing root, a
+    broken annotation or stale derived tables.
+"""
 
 
-@click.command("export")
+class _FormatChoice(click.Choice):
+    """The names of :data:`FORMATS` as the table holds them when the command runs."""
+
+    def __init__(self) -> None:
+        super().__init__(tuple(FORMATS))
+
+    @property  # type: ignore[override]
+    def choices(self) -> tuple[str, ...]:
+        return tuple(FORMATS)
+
+    @choices.setter
+    def choices(self, value: Any) -> None:
+        """Ignored: the choices are always the table's."""
+
+
+def _formats_help() -> str:
+    """The help's list of formats: the name, then its lines of :data:`FORMATS`, aligned."""
+    lines = []
+    for name, fmt in FORMATS.items():
+        for i, line in enumerate(fmt.help):
+            lines.append((f"{name:<{_NAME_WIDTH - 1}} " if i == 0 else " " * _NAME_WIDTH) + line)
+    return "\n".join(lines)
+
+
+def _options(fmt: str, given: dict[str, Any]) -> dict[str, Any]:
+    """The format-specific options the user gave (``given``, by keyword) that ``fmt`` takes.
+
+    An option left out or empty is not passed, so the function's default holds.
+    """
+    options = {}
+    for key in FORMATS[fmt].options:
+        value = given[key]
+        if value:
+            options[key] = _PARSE.get(key, str)(value)
+    return options
+
+
+@click.command("export", help=inspect.cleandoc(_HELP).replace("{formats}", _formats_help()))
 @root_argument
 @click.option(
     "--format",
     "fmt",
-    type=click.Choice(_FORMATS),
+    type=_FormatChoice(),
     required=True,
     help="What to write (described above).",
 )
@@ -73,51 +143,9 @@ def export(
     votes_path: str | None,
     jobs: int,
 ) -> None:
-    """Export the DNIA root ROOT for other tools into the folder --out.
-
-    Reads ROOT/annotation.csv, the clips in ROOT/audio/ (measured once and
-    remembered in the dnia cache) and the tables in ROOT/derived/ where they
-    exist (stale ones are refused); changes nothing in ROOT.  The output is
-    written to a temporary folder beside --out and renamed into place when
-    complete, with the marker .dnia-output.json; --out may be a new folder
-    inside ROOT (ROOT/exports/hf) but never ROOT, a folder holding it, or
-    anything it holds (annotation.csv, audio/, .originals/, derived/, votes/,
-    data_manifest.csv), nor the --votes file.
-
-    \b
-    hf       README.md dataset card (YAML configs:, figures from the data) and
-             data/<config>/<split>-<i>-of-<n>.parquet (shards of ~500 MB at
-             most) for clips (audio bytes embedded), words, segments, frames,
-             cues (where ROOT has them) and prompts;
-             datasets.load_dataset(OUT) loads it without dnia
-    jsonl    clips.jsonl (one record per clip: transcription, choice_A..E,
-             answer, label, p_A..E, votes_A..E, audio facts, cue_text, the
-             audio as --audio says) and words, segments, frames, cues .jsonl
-             where ROOT has them, with schema.json (each column's type, unit,
-             description, pandas and polars dtype)
-    lm-eval  a task folder for lm-evaluation-harness (multiple_choice, the
-             paper's prompts): lm-eval run --model hf
-             --model_args pretrained=MODEL --tasks dnia_transcript --include_path OUT
-    lhotse   dnia_recordings_<split>.jsonl.gz and dnia_supervisions_<split>.jsonl.gz
-             with the word alignments, for lhotse.load_manifest
-    csv      the same tables and columns as jsonl, as CSV, with schema.json
-
-    Exit 0 when written, 1 when there is nothing to export (lhotse: no clip
-    has audio; nothing is written), 2 for a usage error, a missing root, a
-    broken annotation or stale derived tables.
-    """
-    from dnia.export import export as run_export
-
-    options: dict = {"force": force, "votes_path": votes_path, "jobs": jobs}
-    if fmt in ("jsonl", "csv"):
-        options["audio"] = audio
-    if fmt in ("lm-eval", "hf") and modes:
-        from dnia.prompting.modes import split_mode_list
-
-        key = "modes" if fmt == "lm-eval" else "prompt_modes"
-        options[key] = split_mode_list(modes)
-    if fmt == "lm-eval" and split:
-        options["split"] = split
+    """Export the DNIA root ROOT for other tools into the folder --out (help: ``_HELP``)."""
+    options: dict[str, Any] = {"force": force, "votes_path": votes_path, "jobs": jobs}
+    options.update(_options(fmt, {"audio": audio, "modes": modes, "split": split}))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = run_export(root, fmt, out, **options)

@@ -11,23 +11,98 @@
 Every format reads the tables :func:`dnia.loader.build_config` builds (the
 ones ``load_dataset`` returns) and writes its folder atomically
 (:mod:`dnia.export.common`), never over anything the root holds.
+
+To add a format: write ``export_<name>(root, out, *, force, votes_path, jobs,
+...)`` in a new module of this package, returning an
+:class:`~dnia.export.common.ExportResult` and writing through
+:func:`~dnia.export.common.staged_folder`; then add one :class:`ExportFormat`
+to :data:`FORMATS` ("module:function", the CLI options it takes, its help
+lines).  ``dnia export --format`` and its help follow the table.
 """
 
 from __future__ import annotations
 
 import importlib
 import os
+from dataclasses import dataclass
 from typing import Any
 
 from dnia.errors import DniaError
+from dnia.lock import lock_if_inside
 
-#: Format name -> (module, function).
-FORMATS: dict[str, tuple[str, str]] = {
-    "hf": ("dnia.export.hf", "export_hf"),
-    "jsonl": ("dnia.export.jsonl", "export_jsonl"),
-    "lm-eval": ("dnia.export.lmeval", "export_lmeval"),
-    "lhotse": ("dnia.export.lhotse_manifests", "export_lhotse"),
-    "csv": ("dnia.export.csv_tables", "export_csv"),
+
+@dataclass(frozen=True)
+class ExportFormat:
+    """One export format: where its function is, what it takes, how ``dnia export -h`` tells it.
+
+    Attributes
+    ----------
+    target:
+        ``"module:function"``, imported only when the format is written.
+    options:
+        The ``dnia export`` options the function takes as keywords besides
+        ``force``, ``votes_path`` and ``jobs`` (every format takes those):
+        ``audio``, ``modes``, ``split``.
+    help:
+        Its lines in the help of ``dnia export`` (plain text).
+    """
+
+    target: str
+    options: tuple[str, ...] = ()
+    help: tuple[str, ...] = ()
+
+    def function(self) -> Any:
+        """The export function (imports its module)."""
+        module, _, func = self.target.partition(":")
+        return getattr(importlib.import_module(module), func)
+
+
+#: Format name -> its :class:`ExportFormat`, in the order ``dnia export -h`` lists them.
+FORMATS: dict[str, ExportFormat] = {
+    "hf": ExportFormat(
+        "dnia.export.hf:export_hf",
+        ("modes",),
+        (
+            "README.md dataset card (YAML configs:, figures from the data) and",
+            "data/<config>/<split>-<i>-of-<n>.parquet (shards of ~500 MB at",
+            "most) for clips (audio bytes embedded), words, segments, frames,",
+            "cues (where ROOT has them) and prompts;",
+            "datasets.load_dataset(OUT) loads it without dnia",
+        ),
+    ),
+    "jsonl": ExportFormat(
+        "dnia.export.jsonl:export_jsonl",
+        ("audio",),
+        (
+            "clips.jsonl (one record per clip: transcription, choice_A..E,",
+            "answer, label, p_A..E, votes_A..E, audio facts, cue_text, the",
+            "audio as --audio says) and words, segments, frames, cues .jsonl",
+            "where ROOT has them, with schema.json (each column's type, unit,",
+            "description, pandas and polars dtype)",
+        ),
+    ),
+    "lm-eval": ExportFormat(
+        "dnia.export.lmeval:export_lmeval",
+        ("modes", "split"),
+        (
+            "a task folder for lm-evaluation-harness (multiple_choice, the",
+            "paper's prompts): lm-eval run --model hf",
+            "--model_args pretrained=MODEL --tasks dnia_transcript --include_path OUT",
+        ),
+    ),
+    "lhotse": ExportFormat(
+        "dnia.export.lhotse_manifests:export_lhotse",
+        (),
+        (
+            "dnia_recordings_<split>.jsonl.gz and dnia_supervisions_<split>.jsonl.gz",
+            "with the word alignments, for lhotse.load_manifest",
+        ),
+    ),
+    "csv": ExportFormat(
+        "dnia.export.csv_tables:export_csv",
+        ("audio",),
+        ("the same tables and columns as jsonl, as CSV, with schema.json",),
+    ),
 }
 
 
@@ -39,9 +114,6 @@ def export(root: str | os.PathLike, fmt: str, out: str | os.PathLike, **options:
     """
     if fmt not in FORMATS:
         raise DniaError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
-    module, func = FORMATS[fmt]
-    from dnia.lock import lock_if_inside
-
     # An export into a new folder inside the root writes into the root: hold its lock.
     with lock_if_inside(out, [root], f"export --format {fmt}"):
-        return getattr(importlib.import_module(module), func)(root, out, **options)
+        return FORMATS[fmt].function()(root, out, **options)

@@ -70,7 +70,7 @@ def export_hf(
     *,
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
-    prompt_modes: list[str] | None = None,
+    modes: list[str] | None = None,
     jobs: int | None = 1,
 ) -> ExportResult:
     """Write the ``hf`` export of DNIA root ``root`` to ``out``.
@@ -78,6 +78,12 @@ def export_hf(
     Exports ``clips`` always, ``words``/``segments``/``frames``/``cues`` where
     the root has them, and ``prompts`` (the prompt modes that need no model
     output).
+
+    Parameters
+    ----------
+    modes:
+        Prompt modes of the ``prompts`` config; default those that need no
+        model output (``dnia export --modes``).
 
     Raises
     ------
@@ -99,7 +105,7 @@ def export_hf(
         names,
         embed_audio=True,
         votes_path=votes_path,
-        prompt_modes=prompt_modes,
+        prompt_modes=modes,
         jobs=jobs,
     )
     result = ExportResult(out=outp, format="hf")
