@@ -12,6 +12,9 @@ and the duration of every sub-instruction.  This package computes them:
   ``frames`` table, at any thresholds).
 - :mod:`dnia.cues.segments`: sub-instruction times from a word alignment and
   ``is_long``.
+- :mod:`dnia.cues.kinds`: the cue kinds (pitch, loudness, duration), one
+  table with each kind's line prefix and place in the block; adding a kind
+  is a row there plus the feature that measures it (see that module).
 - :mod:`dnia.cues.text`: the cue block in the paper's exact format
   (:func:`render_cue_text`, :func:`render_clip_block`), in the paper's
   wording or the directional one (:data:`CUE_WORDINGS`).
@@ -35,13 +38,12 @@ from dnia.cues.detect import (
     detect_from_frames,
 )
 from dnia.cues.features import FeatureSettings, SecondSeries, measure
+from dnia.cues.kinds import CUE_KINDS, PREFIXES
 from dnia.cues.segments import LONG_RATIO, Segment, build_segments, mark_long
 from dnia.cues.subinstructions import split_sub_instructions, sub_instruction_spans
 from dnia.cues.text import (
-    CUE_KINDS,
     CUE_WORDINGS,
     DEFAULT_CUE_WORDING,
-    PREFIXES,
     filter_cue_text,
     render_clip_block,
     render_cue_text,

@@ -22,8 +22,9 @@ have three decimals, durations two, each Duration line ends with ``;``.
 * Pitch: ``Large pitch change: at time = T second`` (the paper gives no
   direction; the ``cues`` table keeps it in ``pitch_direction``), or
   ``Large pitch change: No Change``.
-* The lines of a cue kind start with a fixed prefix (:data:`PREFIXES`), so
-  an ablation can also keep lines by prefix (:func:`filter_cue_text`).
+* The lines of a cue kind start with a fixed prefix, and the kinds' lines
+  come in a fixed order (the table of :mod:`dnia.cues.kinds`), so an
+  ablation can also keep lines by prefix (:func:`filter_cue_text`).
 
 The paper's lab B block ends its last line with a doubled ``););``, a typo
 (its cafeteria block ends with ``;``): the toolkit always writes ``;``.
@@ -34,15 +35,7 @@ from __future__ import annotations
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from typing import Any
 
-#: The three cue kinds, in the order their lines appear.
-CUE_KINDS: tuple[str, ...] = ("loudness", "pitch", "duration")
-
-#: The prefix of every line of each cue kind.
-PREFIXES: dict[str, str] = {
-    "loudness": "Large loudness",
-    "pitch": "Large pitch",
-    "duration": "Duration:",
-}
+from dnia.cues.kinds import block_order, check_kinds, line_prefixes, prefix
 
 NO_CHANGE = "No Change"
 
@@ -59,20 +52,6 @@ def check_wording(wording: str) -> str:
     if wording not in CUE_WORDINGS:
         raise ValueError(f"cue wording must be one of {', '.join(CUE_WORDINGS)}, not {wording!r}")
     return wording
-
-
-def _include(include: Collection[str] | None) -> frozenset[str]:
-    if include is None:
-        return frozenset(CUE_KINDS)
-    if isinstance(include, str):
-        include = [p.strip() for p in include.split(",") if p.strip()]
-    inc = frozenset(include)
-    unknown = inc - set(CUE_KINDS)
-    if unknown:
-        raise ValueError(
-            f"unknown cue kind(s) {sorted(unknown)}; expected a subset of {list(CUE_KINDS)}"
-        )
-    return inc
 
 
 def format_time(t: float) -> str:
@@ -99,20 +78,20 @@ def loudness_line(
     """
     check_wording(wording)
     if time is None:
-        return f"{PREFIXES['loudness']} decrease: {NO_CHANGE}"
+        return f"{prefix('loudness')} decrease: {NO_CHANGE}"
     word = direction or "decrease"
     if word not in ("decrease", "increase"):
         raise ValueError(f"loudness direction must be 'decrease' or 'increase', not {word!r}")
     if wording == "paper":
         word = "decrease"
-    return f"{PREFIXES['loudness']} {word}: at time = {format_time(time)} second"
+    return f"{prefix('loudness')} {word}: at time = {format_time(time)} second"
 
 
 def pitch_line(time: float | None) -> str:
     """``Large pitch change: at time = 23.000 second`` (or ``... No Change``)."""
     if time is None:
-        return f"{PREFIXES['pitch']} change: {NO_CHANGE}"
-    return f"{PREFIXES['pitch']} change: at time = {format_time(time)} second"
+        return f"{prefix('pitch')} change: {NO_CHANGE}"
+    return f"{prefix('pitch')} change: at time = {format_time(time)} second"
 
 
 def duration_line(text: str, start: float, end: float, duration_s: float | None = None) -> str:
@@ -122,7 +101,7 @@ def duration_line(text: str, start: float, end: float, duration_s: float | None 
     """
     d = float(end) - float(start) if duration_s is None else float(duration_s)
     return (
-        f'{PREFIXES["duration"]} "{text}" => '
+        f'{prefix("duration")} "{text}" => '
         f"[{format_time(start)}, {format_time(end)}] ({d + 0.0:.2f} seconds);"
     )
 
@@ -159,8 +138,9 @@ def render_cue_text(
         :class:`dnia.cues.segments.Segment` objects, or
         ``(text, start, end[, duration_s])`` tuples.
     include:
-        The cue kinds to render, a subset of ``{"loudness", "pitch",
-        "duration"}`` (or a comma-separated string); default all.
+        The cue kinds to render, a subset of :func:`dnia.cues.kinds.block_order`
+        (or a comma-separated string); default all.  The lines come in the
+        block's order whatever the order of ``include``.
     wording:
         How the loudness line names the change (:func:`loudness_line`).
 
@@ -169,16 +149,16 @@ def render_cue_text(
     str
         The lines joined by ``\\n``, no trailing newline.
     """
-    inc = _include(include)
+    inc = check_kinds(include)
+    lines_of = {
+        "loudness": lambda: [loudness_line(loudness_time, loudness_direction, wording)],
+        "pitch": lambda: [pitch_line(pitch_time)],
+        "duration": lambda: [duration_line(*_seg_fields(seg)) for seg in segments],
+    }
     lines: list[str] = []
-    if "loudness" in inc:
-        lines.append(loudness_line(loudness_time, loudness_direction, wording))
-    if "pitch" in inc:
-        lines.append(pitch_line(pitch_time))
-    if "duration" in inc:
-        for seg in segments:
-            text, start, end, dur = _seg_fields(seg)
-            lines.append(duration_line(text, start, end, dur))
+    for kind in block_order():
+        if kind in inc and kind in lines_of:
+            lines.extend(lines_of[kind]())
     return "\n".join(lines)
 
 
@@ -233,18 +213,38 @@ def replace_cue_lines(
         The new line of that kind (:func:`loudness_line`, :func:`pitch_line`);
         ``None`` keeps the block's own.
     """
+    loudness_prefix, pitch_prefix = prefix("loudness"), prefix("pitch")
     out = []
     for line in cue_text.split("\n"):
-        if loudness is not None and line.startswith(PREFIXES["loudness"]):
+        if loudness is not None and line.startswith(loudness_prefix):
             line = loudness
-        elif pitch is not None and line.startswith(PREFIXES["pitch"]):
+        elif pitch is not None and line.startswith(pitch_prefix):
             line = pitch
         out.append(line)
     return "\n".join(out)
 
 
 def filter_cue_text(cue_text: str, include: Collection[str] | None = None) -> str:
-    """Keep only the lines of ``cue_text`` whose cue kind is in ``include``."""
-    inc = _include(include)
-    keep = tuple(PREFIXES[k] for k in CUE_KINDS if k in inc)
-    return "\n".join(line for line in cue_text.split("\n") if line.startswith(keep))
+    """The lines of a cue block whose kind is in ``include``, in the block's order.
+
+    Parameters
+    ----------
+    cue_text:
+        A clip's full block (the ``cue_text`` column of the cues table).
+    include:
+        The kinds to keep, as :func:`render_cue_text` takes them; all kinds
+        (or ``None``) return ``cue_text`` unchanged, a subset keeps the lines
+        starting (after leading blanks) with the prefixes of its kinds
+        (:func:`dnia.cues.kinds.line_prefixes`).
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind.
+    """
+    inc = check_kinds(include)
+    prefixes = line_prefixes()
+    if inc >= set(prefixes):
+        return cue_text
+    keep = tuple(p for kind, p in prefixes.items() if kind in inc)
+    return "\n".join(line for line in cue_text.splitlines() if line.lstrip().startswith(keep))

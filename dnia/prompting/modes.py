@@ -10,8 +10,9 @@ A mode name is read left to right::
     reasoning), ``cues`` (transcription, reasoning and the vocal cue block:
     the paper's "Ours"), ``cues-noreason`` (transcription and the cue block).
 ``[CUE, ...]``
-    For ``cues`` and ``cues-noreason``: the subset of ``pitch``,
-    ``loudness``, ``duration`` kept in the cue block (the paper's Table
+    For ``cues`` and ``cues-noreason``: the subset of the cue kinds
+    (:mod:`dnia.cues.kinds`: ``pitch``, ``loudness``, ``duration``) kept in
+    the cue block (the paper's Table
     "Ablation Study").  The full subset is the bare name (``cues``); the
     empty subset is ``reasoning`` / ``transcript``.
 ``{l=..., p=...}``
@@ -41,10 +42,12 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from dnia.cues.kinds import ablation_subsets, paper_order
 from dnia.errors import DniaError
 
-#: The vocal cues, in the paper's ablation-table order.
-CUE_KINDS: tuple[str, ...] = ("pitch", "loudness", "duration")
+#: The vocal cues in the paper's ablation-table order, as :mod:`dnia.cues.kinds` stands
+#: at import; the code here calls :func:`dnia.cues.kinds.paper_order`.
+CUE_KINDS: tuple[str, ...] = paper_order()
 
 #: The paraphrasers of the adversarial attack.
 ATTACKS: tuple[str, ...] = ("rule", "llm")
@@ -87,8 +90,9 @@ class Mode:
     reasoning:
         The prompt holds a generated reasoning ("Reasoning is: ...").
     cues:
-        The vocal cues in the cue block, a subset of :data:`CUE_KINDS` in its
-        order; empty for no cue block.
+        The vocal cues in the cue block, a subset of the cue kinds in the
+        paper's order (:func:`dnia.cues.kinds.paper_order`); empty for no cue
+        block.
     thresholds:
         ``(loudness, pitch_hz)`` to recompute the loudness and pitch lines
         from the frames table, or ``None`` to use the cues table as it is.
@@ -106,9 +110,10 @@ class Mode:
     wording: str = "paper"
 
     def __post_init__(self) -> None:
-        if any(c not in CUE_KINDS for c in self.cues):
-            raise ModeError(f"unknown cue(s) in {self.cues}; expected some of {list(CUE_KINDS)}")
-        ordered = tuple(c for c in CUE_KINDS if c in self.cues)
+        kinds = paper_order()
+        if any(c not in kinds for c in self.cues):
+            raise ModeError(f"unknown cue(s) in {self.cues}; expected some of {list(kinds)}")
+        ordered = tuple(c for c in kinds if c in self.cues)
         if ordered != self.cues:
             object.__setattr__(self, "cues", ordered)
         if self.thresholds is not None and not self.cues:
@@ -141,7 +146,7 @@ class Mode:
     def name(self) -> str:
         """The canonical mode name (see the module docstring)."""
         out = self.base
-        if self.cues and self.cues != CUE_KINDS:
+        if self.cues and self.cues != paper_order():
             out += "[" + ",".join(self.cues) + "]"
         if self.thresholds is not None:
             loud, pitch = self.thresholds
@@ -182,12 +187,12 @@ class Mode:
 
 
 def _parse_cue_list(text: str, mode: str) -> tuple[str, ...]:
+    kinds = paper_order()
     items = [c.strip().lower() for c in text.split(",") if c.strip()]
-    bad = [c for c in items if c not in CUE_KINDS]
+    bad = [c for c in items if c not in kinds]
     if bad:
         raise ModeError(
-            f"mode {mode!r}: unknown cue(s) {', '.join(bad)}; expected some of "
-            f"{', '.join(CUE_KINDS)}"
+            f"mode {mode!r}: unknown cue(s) {', '.join(bad)}; expected some of {', '.join(kinds)}"
         )
     if len(set(items)) != len(items):
         raise ModeError(f"mode {mode!r}: a cue is listed twice")
@@ -235,7 +240,7 @@ def parse_mode(text: str | Mode) -> Mode:
             "optionally {l=0.05,p=500}, +attack=rule or +attack=llm, and +wording=directional"
         )
     reasoning, has_block = BASES[m.group("base")]
-    cues: tuple[str, ...] = CUE_KINDS if has_block else ()
+    cues: tuple[str, ...] = paper_order() if has_block else ()
     if m.group("cues") is not None:
         if not has_block:
             raise ModeError(f"mode {raw!r}: a cue subset applies to cues and cues-noreason only")
@@ -305,19 +310,10 @@ def ablation_modes() -> list[Mode]:
     """The paper's ablation grid: every cue subset (8) without and with reasoning (16 modes).
 
     The empty subset is ``transcript`` / ``reasoning``.  Order: without
-    reasoning first, subsets in the paper's table order.
+    reasoning first, subsets in the paper's table order
+    (:func:`dnia.cues.kinds.ablation_subsets`).
     """
-    subsets = [
-        (),
-        ("pitch",),
-        ("loudness",),
-        ("duration",),
-        ("pitch", "loudness"),
-        ("pitch", "duration"),
-        ("loudness", "duration"),
-        CUE_KINDS,
-    ]
-    return [Mode(reasoning, s) for reasoning in (False, True) for s in subsets]
+    return [Mode(reasoning, s) for reasoning in (False, True) for s in ablation_subsets()]
 
 
 #: The thresholds of the paper's Table "Sensitivity Study": (loudness, pitch Hz).

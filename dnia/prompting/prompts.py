@@ -40,6 +40,8 @@ import hashlib
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
+from dnia.cues.kinds import prefix
+from dnia.cues.text import filter_cue_text
 from dnia.errors import DniaError
 from dnia.prompting.destination import destination
 from dnia.prompting.item import PromptItem
@@ -63,64 +65,21 @@ JOIN = "\n\n"
 #: The part every prompt starts with (``PromptItem.prefix``).
 PREFIX = SYSTEM_PROMPT + JOIN + "Human Response:"
 
+# The paragraphs the shapes share ("" = a \\vspace).
+_RESPONSE = ("Human Response: {transcription}", "")
+_CUE = ("Human Affective Cue: {cues}", "")
+_GOAL = "Your goal is to find the direction to {destination}"
+_REASONING = ("Reasoning is: {reasoning}", "")
+_ASK = ("Question: where should you go next?", "", "Choices: {choices}", "Answer:")
+
 #: The prompt shapes, line by line, as the appendix prints them ("" = a \\vspace).
 #: Slots: {transcription}, {destination}, {reasoning}; block slots: {cues}, {choices}.
 SHAPES: dict[str, tuple[str, ...]] = {
-    "transcript": (
-        "Human Response: {transcription}",
-        "",
-        "Your goal is to find the direction to {destination}",
-        "Question: where should you go next?",
-        "",
-        "Choices: {choices}",
-        "Answer:",
-    ),
-    "reasoning": (
-        "Human Response: {transcription}",
-        "",
-        "Your goal is to find the direction to {destination}",
-        "",
-        "Reasoning is: {reasoning}",
-        "",
-        "Question: where should you go next?",
-        "",
-        "Choices: {choices}",
-        "Answer:",
-    ),
-    "cues": (
-        "Human Response: {transcription}",
-        "",
-        "Human Affective Cue: {cues}",
-        "",
-        "Your goal is to find the direction to {destination}",
-        "",
-        "Reasoning is: {reasoning}",
-        "",
-        "Question: where should you go next?",
-        "",
-        "Choices: {choices}",
-        "Answer:",
-    ),
+    "transcript": (*_RESPONSE, _GOAL, *_ASK),
+    "reasoning": (*_RESPONSE, _GOAL, "", *_REASONING, *_ASK),
+    "cues": (*_RESPONSE, *_CUE, _GOAL, "", *_REASONING, *_ASK),
     # Not in the paper: the third shape without its reasoning paragraph.
-    "cues-noreason": (
-        "Human Response: {transcription}",
-        "",
-        "Human Affective Cue: {cues}",
-        "",
-        "Your goal is to find the direction to {destination}",
-        "",
-        "Question: where should you go next?",
-        "",
-        "Choices: {choices}",
-        "Answer:",
-    ),
-}
-
-#: The prefixes of the cue block's lines, per cue (the paper's appendix).
-CUE_LINE_PREFIXES: dict[str, str] = {
-    "loudness": "Large loudness",
-    "pitch": "Large pitch",
-    "duration": "Duration:",
+    "cues-noreason": (*_RESPONSE, *_CUE, _GOAL, "", *_ASK),
 }
 
 _BLOCK_SLOTS = ("{cues}", "{choices}")
@@ -161,26 +120,6 @@ def render_choices(choices: Sequence[str]) -> str:
     if len(choices) != len(LETTERS):
         raise DniaError(f"expected five choices A-E, got {len(choices)}")
     return "\n".join(f"{letter}: {' '.join(str(c).split())}" for letter, c in zip(LETTERS, choices))
-
-
-def select_cue_lines(cue_text: str, cues: Sequence[str]) -> str:
-    """The lines of a cue block that belong to the cues in ``cues``.
-
-    Parameters
-    ----------
-    cue_text:
-        A clip's full block (the ``cue_text`` column of the cues table).
-    cues:
-        A subset of ``pitch``, ``loudness``, ``duration``.  The full set
-        returns ``cue_text`` unchanged; a subset keeps the lines starting
-        with :data:`CUE_LINE_PREFIXES` of its cues, in their order.
-    """
-    wanted = set(cues)
-    if wanted >= set(CUE_LINE_PREFIXES):
-        return cue_text
-    prefixes = tuple(CUE_LINE_PREFIXES[c] for c in CUE_LINE_PREFIXES if c in wanted)
-    lines = [line for line in cue_text.splitlines() if line.lstrip().startswith(prefixes)]
-    return "\n".join(lines)
 
 
 def _render_shape(base: str, slots: Mapping[str, str]) -> str:
@@ -271,7 +210,8 @@ def replace_duration_texts(cue_text: str, pieces: Sequence[str]) -> str:
         When the number of ``Duration:`` lines differs from ``len(pieces)``.
     """
     lines = cue_text.splitlines()
-    idx = [i for i, line in enumerate(lines) if line.lstrip().startswith("Duration:")]
+    duration = prefix("duration")
+    idx = [i for i, line in enumerate(lines) if line.lstrip().startswith(duration)]
     if not idx:
         return cue_text
     if len(idx) != len(pieces):
@@ -306,7 +246,7 @@ def cue_block_for(mode: Mode, cue_text: str | None, attack: AttackText | None = 
     block = cue_text
     if mode.attack is not None and attack is not None:
         block = replace_duration_texts(block, attack.pieces)
-    return select_cue_lines(block, mode.cues)
+    return filter_cue_text(block, mode.cues)
 
 
 def build_prompt(

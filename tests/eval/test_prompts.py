@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from dnia.cues.text import filter_cue_text
 from dnia.errors import DniaError
 from dnia.prompting.destination import FALLBACK, destination
 from dnia.prompting.modes import parse_mode
@@ -18,7 +19,6 @@ from dnia.prompting.prompts import (
     prompt_sha256,
     render_choices,
     replace_duration_texts,
-    select_cue_lines,
 )
 from dnia.sources import ClipRecord, read_annotation
 from tests.eval.paper_tex import listings_after, promptbox_before
@@ -208,7 +208,7 @@ BLOCK = (
 )
 def test_cue_subsets_keep_their_lines(cues, kept):
     lines = BLOCK.splitlines()
-    assert select_cue_lines(BLOCK, cues) == "\n".join(lines[i] for i in kept)
+    assert filter_cue_text(BLOCK, cues) == "\n".join(lines[i] for i in kept)
     item = build_prompt(record(), parse_mode(f"cues-noreason[{','.join(cues)}]"), cue_text=BLOCK)
     assert "Human Affective Cue:\n" + "\n".join(lines[i] for i in kept) + "\n\n" in item.prompt
     for i in set(range(4)) - set(kept):
