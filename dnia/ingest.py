@@ -676,7 +676,7 @@ MARKER_COMMAND = "ingest"
 
 def laid_out_by_dnia(root: Path) -> bool:
     """Whether ``dnia ingest`` (its marker) or ``dnia download`` (its record) laid out ``root``."""
-    from dnia.download.names import RECORD_NAME
+    from dnia.download.settings import RECORD_NAME  # cycle: dnia.download imports this module
 
     return written_by(root, MARKER_COMMAND) or (root / RECORD_NAME).is_file()
 

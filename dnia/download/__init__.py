@@ -36,7 +36,10 @@ environment variables :data:`ENV_GITHUB_BASE` and :data:`ENV_DRIVE_BASE`.
 
 from __future__ import annotations
 
-from dnia.download.names import (
+from dnia.download.errors import ChecksumError, DownloadError
+from dnia.download.pages import drive_confirmation_url, page_title
+from dnia.download.release import DownloadResult, download_release, read_record, write_record
+from dnia.download.settings import (
     ANNOTATION_COMMIT,
     ANNOTATION_PATH,
     ANNOTATION_REPO,
@@ -58,14 +61,10 @@ from dnia.download.names import (
     RECORD_NAME,
     STAGING_DIR,
     USER_AGENT,
-    ChecksumError,
-    DownloadError,
     annotation_url,
     audio_url,
     default_target,
 )
-from dnia.download.pages import drive_confirmation_url, page_title
-from dnia.download.release import DownloadResult, download_release, read_record, write_record
 from dnia.download.transfer import Fetched, ensure_writable, fetch, make_session
 
 __all__ = [

@@ -9,7 +9,7 @@ from html.parser import HTMLParser
 from typing import Any
 from urllib.parse import parse_qsl, unquote, urlencode, urljoin, urlsplit, urlunsplit
 
-from dnia.download.names import DownloadError
+from dnia.download.errors import DownloadError
 
 # --- HTML pages ------------------------------------------------------------------------------
 

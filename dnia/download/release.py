@@ -12,7 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from dnia import __version__
-from dnia.download.names import (
+from dnia.download.errors import ChecksumError, DownloadError
+from dnia.download.settings import (
     ANNOTATION_COMMIT,
     ANNOTATION_PATH,
     ANNOTATION_REPO,
@@ -26,14 +27,14 @@ from dnia.download.names import (
     PARTIAL_SUFFIX,
     RECORD_NAME,
     STAGING_DIR,
-    ChecksumError,
-    DownloadError,
     annotation_url,
     audio_url,
     default_target,
 )
 from dnia.download.transfer import ensure_writable, fetch, make_session
 from dnia.fsutil import atomic_write_text, fsync_dir, sha256_file
+from dnia.ingest import ingest, laid_out_by_dnia
+from dnia.root import ANNOTATION, AUDIO_DIR
 
 # --- the release -----------------------------------------------------------------------------
 
@@ -144,16 +145,13 @@ def download_release(
     log:
         Called with one line per step (default: nothing).
     """
-    from dnia import ingest as ingest_mod
-
     say = log or (lambda _line: None)
     root = Path(target) if target is not None else default_target()
     created = not root.exists()
     ensure_writable(root)
     staging = root / STAGING_DIR
     ensure_writable(staging)
-    record = read_record(root)
-    result = DownloadResult(root=root)
+    job = _Job(root, staging, read_record(root), DownloadResult(root=root), say, force)
     session = make_session()
     opts = dict(
         session=session,
@@ -162,153 +160,202 @@ def download_release(
         backoff=backoff,
         show_progress=show_progress,
     )
-    installed = root / ingest_mod.ANNOTATION
-    audio_dir = root / ingest_mod.AUDIO_DIR
-    have_release_annotation = installed.is_file() and sha256_file(installed) == ANNOTATION_SHA256
-    if force:
-        # --force replaces only what dnia laid out: never a copy of the user's own.
-        theirs = [p for p in (installed, audio_dir) if p.exists()]
-        if theirs and not ingest_mod.laid_out_by_dnia(root):
-            raise DownloadError(
-                f"{root}: holds {' and '.join(p.name for p in theirs)} that neither 'dnia "
-                "download' nor 'dnia ingest' laid out; --force replaces only what dnia laid "
-                "out, so nothing was written; move them away or choose another folder with --to"
-            )
-    else:
-        # Never replace what the user put there without being asked.
-        how = (
-            "pass --force to replace it, or choose another folder with --to"
-            if ingest_mod.laid_out_by_dnia(root)
-            else "move it away or choose another folder with --to"
-        )
-        if installed.is_file() and not have_release_annotation:
-            raise DownloadError(
-                f"{installed}: not the release's annotation (its sha256 differs from the pinned "
-                f"one); {how}"
-            )
-        laid_out = record.get("audio_archive", {}).get("ingested_at")
-        if not annotation_only and not laid_out and audio_dir.is_dir() and any(audio_dir.iterdir()):
-            raise DownloadError(
-                f"{audio_dir}: holds audio that 'dnia download' did not lay out; {how}"
-            )
+    _refuse_what_is_theirs(job, annotation_only)
     try:
-        a_url = annotation_url(github_base)
-        if not force and have_release_annotation:
-            say(f"annotation  {installed} already present, sha256 verified")
-        else:
-            staged = staging / ingest_mod.ANNOTATION
-            if force:
-                staged.with_name(staged.name + PARTIAL_SUFFIX).unlink(missing_ok=True)
-            say(f"annotation  {a_url}")
-            got = fetch(a_url, staged, sha256=ANNOTATION_SHA256, what="annotation.csv", **opts)
-            # Verified: install it now (an atomic rename: the staging folder is inside the
-            # root), so a failure later leaves a root with the release's annotation.
-            os.replace(staged, installed)
-            fsync_dir(root)
-            result.annotation = "downloaded"
-            say(f"            {got.bytes} bytes, sha256 {got.sha256} (pinned) OK")
-        previous = record.get("annotation", {})
-        record["annotation"] = {
-            "url": a_url,
-            "repository": ANNOTATION_REPO,
-            "commit": ANNOTATION_COMMIT,
-            "path": ANNOTATION_PATH,
-            "sha256": ANNOTATION_SHA256,
-            "bytes": installed.stat().st_size,
-            "downloaded_at": _now()
-            if result.annotation == "downloaded"
-            else previous.get("downloaded_at"),
-        }
-        write_record(root, record)
+        _get_annotation(job, annotation_url(github_base), opts)
         if annotation_only:
-            return result
-
-        arec = dict(record.get("audio_archive", {}))
+            return job.result
+        arec = dict(job.record.get("audio_archive", {}))
         known = AUDIO_ARCHIVE_SHA256 or arec.get("sha256")
-        if (
-            not force
-            and arec.get("ingested_at")
-            and known
-            and arec.get("sha256") == known
-            and audio_dir.is_dir()
-            and any(audio_dir.iterdir())
-        ):
-            result.archive = "present"
-            result.archive_sha256 = known
-            say(f"audio       {audio_dir} already laid out from archive sha256 {known}")
-            write_record(root, record)
-            return result
-
+        if not force and _laid_out_already(job, arec, known):
+            return job.result
         archive = staging / ARCHIVE_NAME
-        v_url = audio_url(drive_base)
-        if force:
-            archive.unlink(missing_ok=True)
-            archive.with_name(archive.name + PARTIAL_SUFFIX).unlink(missing_ok=True)
-        if archive.is_file() and known and sha256_file(archive) == known:
-            result.archive = "reused"
-            digest = known
-            say(f"audio       {archive} already downloaded, sha256 verified")
-        else:
-            archive.unlink(missing_ok=True)
-            say(f"audio       {v_url}")
-            try:
-                got = fetch(
-                    v_url, archive, sha256=known, what="the audio archive", drive=True, **opts
-                )
-            except ChecksumError as exc:
-                if AUDIO_ARCHIVE_SHA256 is None and known:
-                    raise ChecksumError(
-                        f"{exc}; {known} was recorded in {root / RECORD_NAME} by the first "
-                        "download: either this transfer is corrupt (run again) or the archive "
-                        f"on Google Drive changed (delete {root / RECORD_NAME} to accept it)"
-                    ) from None
-                raise
-            digest = got.sha256
-            result.archive = "downloaded"
-            where = "pinned" if AUDIO_ARCHIVE_SHA256 else ("recorded" if known else "new")
-            resumed = f", resumed at byte {', '.join(map(str, got.resumed_from))}"
-            say(
-                f"            {got.bytes} bytes, sha256 {digest} ({where})"
-                + (resumed if got.resumed_from else "")
-            )
-            arec.update(
-                url=v_url,
-                drive_file_id=AUDIO_DRIVE_ID,
-                filename=got.filename,
-                bytes=got.bytes,
-                downloaded_at=_now(),
-            )
-            if not known:
-                arec.update(sha256=digest, first_downloaded_at=arec["downloaded_at"])
-                result.recorded = True
-                say(
-                    f"            sha256 recorded in {root / RECORD_NAME} (it is not published; "
-                    "later downloads must match it)"
-                )
-            arec.pop("ingested_at", None)
-            record["audio_archive"] = arec
-            write_record(root, record)
-        result.archive_sha256 = digest
-
-        say(f"ingest      {archive} -> {root}")
-        laid = ingest_mod.ingest(
-            archive, root, annotation=installed, force=True, show_progress=show_progress
-        )
-        result.clips = laid.audio_files
-        result.notes.extend(laid.notes)
-        say(f"            {laid.audio_files} audio files in {audio_dir}")
-        arec = dict(record.get("audio_archive", {}))
-        arec["ingested_at"] = _now()
-        record["audio_archive"] = arec
-        write_record(root, record)
+        job.result.archive_sha256 = _get_archive(job, archive, audio_url(drive_base), known, opts)
+        _lay_out(job, archive, show_progress)
         if not keep_archive:
             archive.unlink(missing_ok=True)
-        return result
+        return job.result
     finally:
         session.close()
         _tidy(staging)
         if created:
             _tidy(root)  # a root this run created and left empty (it failed) goes too
+
+
+@dataclass
+class _Job:
+    """One :func:`download_release`: the root, its record and what the steps did so far."""
+
+    root: Path
+    staging: Path
+    #: ``download.json`` as read, updated by each step (and written after it).
+    record: dict[str, Any]
+    result: DownloadResult
+    say: Callable[[str], None]
+    force: bool
+    #: Whether ``ROOT/annotation.csv`` is there with the pinned sha256 as the run begins.
+    have_release_annotation: bool = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.have_release_annotation = (
+            self.installed.is_file() and sha256_file(self.installed) == ANNOTATION_SHA256
+        )
+
+    @property
+    def installed(self) -> Path:
+        """``ROOT/annotation.csv``."""
+        return self.root / ANNOTATION
+
+    @property
+    def audio_dir(self) -> Path:
+        """``ROOT/audio``."""
+        return self.root / AUDIO_DIR
+
+
+def _refuse_what_is_theirs(job: _Job, annotation_only: bool) -> None:
+    """Raise :class:`DownloadError` where the root holds a copy the user put there."""
+    installed, audio_dir, root = job.installed, job.audio_dir, job.root
+    if job.force:
+        # --force replaces only what dnia laid out: never a copy of the user's own.
+        theirs = [p for p in (installed, audio_dir) if p.exists()]
+        if theirs and not laid_out_by_dnia(root):
+            raise DownloadError(
+                f"{root}: holds {' and '.join(p.name for p in theirs)} that neither 'dnia "
+                "download' nor 'dnia ingest' laid out; --force replaces only what dnia laid "
+                "out, so nothing was written; move them away or choose another folder with --to"
+            )
+        return
+    # Never replace what the user put there without being asked.
+    how = (
+        "pass --force to replace it, or choose another folder with --to"
+        if laid_out_by_dnia(root)
+        else "move it away or choose another folder with --to"
+    )
+    if installed.is_file() and not job.have_release_annotation:
+        raise DownloadError(
+            f"{installed}: not the release's annotation (its sha256 differs from the pinned "
+            f"one); {how}"
+        )
+    laid_out = job.record.get("audio_archive", {}).get("ingested_at")
+    if not annotation_only and not laid_out and audio_dir.is_dir() and any(audio_dir.iterdir()):
+        raise DownloadError(f"{audio_dir}: holds audio that 'dnia download' did not lay out; {how}")
+
+
+def _get_annotation(job: _Job, a_url: str, opts: dict[str, Any]) -> None:
+    """Fetch and install ``annotation.csv`` (or keep the verified one) and record it."""
+    installed, result = job.installed, job.result
+    if not job.force and job.have_release_annotation:
+        job.say(f"annotation  {installed} already present, sha256 verified")
+    else:
+        staged = job.staging / ANNOTATION
+        if job.force:
+            staged.with_name(staged.name + PARTIAL_SUFFIX).unlink(missing_ok=True)
+        job.say(f"annotation  {a_url}")
+        got = fetch(a_url, staged, sha256=ANNOTATION_SHA256, what="annotation.csv", **opts)
+        # Verified: install it now (an atomic rename: the staging folder is inside the
+        # root), so a failure later leaves a root with the release's annotation.
+        os.replace(staged, installed)
+        fsync_dir(job.root)
+        result.annotation = "downloaded"
+        job.say(f"            {got.bytes} bytes, sha256 {got.sha256} (pinned) OK")
+    previous = job.record.get("annotation", {})
+    job.record["annotation"] = {
+        "url": a_url,
+        "repository": ANNOTATION_REPO,
+        "commit": ANNOTATION_COMMIT,
+        "path": ANNOTATION_PATH,
+        "sha256": ANNOTATION_SHA256,
+        "bytes": installed.stat().st_size,
+        "downloaded_at": _now()
+        if result.annotation == "downloaded"
+        else previous.get("downloaded_at"),
+    }
+    write_record(job.root, job.record)
+
+
+def _laid_out_already(job: _Job, arec: dict[str, Any], known: str | None) -> bool:
+    """True (the result says ``"present"``) when ``audio/`` was laid out from the known archive."""
+    audio_dir = job.audio_dir
+    if not (
+        arec.get("ingested_at")
+        and known
+        and arec.get("sha256") == known
+        and audio_dir.is_dir()
+        and any(audio_dir.iterdir())
+    ):
+        return False
+    job.result.archive = "present"
+    job.result.archive_sha256 = known
+    job.say(f"audio       {audio_dir} already laid out from archive sha256 {known}")
+    write_record(job.root, job.record)
+    return True
+
+
+def _get_archive(
+    job: _Job, archive: Path, v_url: str, known: str | None, opts: dict[str, Any]
+) -> str:
+    """Reuse the verified archive in the staging folder or fetch it; its sha256."""
+    if job.force:
+        archive.unlink(missing_ok=True)
+        archive.with_name(archive.name + PARTIAL_SUFFIX).unlink(missing_ok=True)
+    if archive.is_file() and known and sha256_file(archive) == known:
+        job.result.archive = "reused"
+        job.say(f"audio       {archive} already downloaded, sha256 verified")
+        return known
+    archive.unlink(missing_ok=True)
+    job.say(f"audio       {v_url}")
+    record_path = job.root / RECORD_NAME
+    try:
+        got = fetch(v_url, archive, sha256=known, what="the audio archive", drive=True, **opts)
+    except ChecksumError as exc:
+        if AUDIO_ARCHIVE_SHA256 is None and known:
+            raise ChecksumError(
+                f"{exc}; {known} was recorded in {record_path} by the first "
+                "download: either this transfer is corrupt (run again) or the archive "
+                f"on Google Drive changed (delete {record_path} to accept it)"
+            ) from None
+        raise
+    job.result.archive = "downloaded"
+    where = "pinned" if AUDIO_ARCHIVE_SHA256 else ("recorded" if known else "new")
+    resumed = f", resumed at byte {', '.join(map(str, got.resumed_from))}"
+    job.say(
+        f"            {got.bytes} bytes, sha256 {got.sha256} ({where})"
+        + (resumed if got.resumed_from else "")
+    )
+    arec = dict(job.record.get("audio_archive", {}))
+    arec.update(
+        url=v_url,
+        drive_file_id=AUDIO_DRIVE_ID,
+        filename=got.filename,
+        bytes=got.bytes,
+        downloaded_at=_now(),
+    )
+    if not known:
+        arec.update(sha256=got.sha256, first_downloaded_at=arec["downloaded_at"])
+        job.result.recorded = True
+        job.say(
+            f"            sha256 recorded in {record_path} (it is not published; "
+            "later downloads must match it)"
+        )
+    arec.pop("ingested_at", None)
+    job.record["audio_archive"] = arec
+    write_record(job.root, job.record)
+    return got.sha256
+
+
+def _lay_out(job: _Job, archive: Path, show_progress: bool | None) -> None:
+    """:func:`dnia.ingest.ingest` the verified archive into the root and record when."""
+    job.say(f"ingest      {archive} -> {job.root}")
+    laid = ingest(
+        archive, job.root, annotation=job.installed, force=True, show_progress=show_progress
+    )
+    job.result.clips = laid.audio_files
+    job.result.notes.extend(laid.notes)
+    job.say(f"            {laid.audio_files} audio files in {job.audio_dir}")
+    arec = dict(job.record.get("audio_archive", {}))
+    arec["ingested_at"] = _now()
+    job.record["audio_archive"] = arec
+    write_record(job.root, job.record)
 
 
 def _tidy(folder: Path) -> None:

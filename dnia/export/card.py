@@ -158,7 +158,7 @@ def read_sections(path: Path) -> dict[str, str]:
 
 def origin_values(origin: Origin, clips: pa.Table) -> dict[str, str]:
     """The placeholders of the origin templates, computed from ``origin`` and the clips."""
-    from dnia.download.names import ANNOTATION_COMMIT, ANNOTATION_PATH, ANNOTATION_REPO
+    from dnia.download.settings import ANNOTATION_COMMIT, ANNOTATION_PATH, ANNOTATION_REPO
 
     ids = clips.column("clip_id").to_pylist()
     n_audio = sum(1 for s in clips.column("audio_sha256").to_pylist() if s is not None)

@@ -1,4 +1,4 @@
-"""What the release is, where its pieces go in a root, transfer settings, and the download errors."""
+"""What the release is and where it is fetched from, where its pieces go in a root, transfer settings."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import os
 from pathlib import Path
 
 from dnia import __version__
-from dnia.errors import EXIT_FINDINGS, DniaError
 from dnia.paths import ENV_DATA_DIR, download_dir
 
 # --- what the release is --------------------------------------------------------------------
@@ -49,16 +48,6 @@ MAX_DRIVE_HOPS = 4
 #: The most bytes of an HTML page read to look for a confirmation or an error.
 MAX_PAGE_BYTES = 2 * 1024 * 1024
 USER_AGENT = f"dnia/{__version__} (+https://github.com/{ANNOTATION_REPO})"
-
-
-class DownloadError(DniaError):
-    """A transfer failed: no network, an HTTP error, an HTML page, a full disk (exit 2)."""
-
-
-class ChecksumError(DownloadError):
-    """A downloaded file's sha256 is not the expected one; the file was removed (exit 1)."""
-
-    exit_code = EXIT_FINDINGS
 
 
 def annotation_url(github_base: str | None = None) -> str:
