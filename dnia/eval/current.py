@@ -62,7 +62,7 @@ def clip_fingerprint(record: Any, label_row: Mapping[str, Any]) -> str:
         A :class:`dnia.sources.ClipRecord` (its ``content_sha256`` covers the
         audio name, type, transcription, options and answer).
     label_row:
-        Its row of :func:`dnia.tables.clip_rows` (``label_distribution`` and
+        Its row of :func:`dnia.clips_table.clip_rows` (``label_distribution`` and
         ``label_source``).
     """
     text = canonical_json(

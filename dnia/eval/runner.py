@@ -4,7 +4,7 @@
 
 1. read ``ROOT/annotation.csv`` (strictly; ``--limit N`` keeps the first N
    clips of each LU/VU group, ``--limit-total N`` the first N clips:
-   :mod:`dnia.eval.selection`), and the human label distributions rho* (:mod:`dnia.tables`,
+   :mod:`dnia.eval.selection`), and the human label distributions rho* (:mod:`dnia.clips_table`,
    :mod:`dnia.labels`; a votes CSV if given);
 2. for cue modes, read ``ROOT/derived/cues.parquet`` (checked fresh against
    the audio present), and for threshold modes ``ROOT/derived/frames.parquet``
@@ -229,8 +229,8 @@ def threshold_cue_texts(
 
 def _label_rows(records: Sequence[Any], votes: str | Path | None) -> dict[str, dict]:
     """The label row (label, answer, uncertainty, rho* and its source) of every record."""
+    from dnia.clips_table import clip_rows
     from dnia.labels import read_votes
-    from dnia.tables import clip_rows
 
     counts = read_votes(votes) if votes else None
     rows = clip_rows(records, votes=counts, votes_file=votes)

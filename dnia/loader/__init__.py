@@ -59,7 +59,7 @@ from dnia.loader.build import (
     prompts_available,
 )
 from dnia.loader.cache import _Request, _root_cache, _write_entry, measure_cached
-from dnia.loader.names import (
+from dnia.loader.configs import (
     CITATION,
     CONFIGS,
     DATASET_NAMES,

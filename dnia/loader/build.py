@@ -12,7 +12,7 @@ import pyarrow as pa
 
 from dnia.errors import DependencyError, DniaError, StaleTableError
 from dnia.loader.cache import measure_cached
-from dnia.loader.names import CONFIGS, DEFAULT_CONFIG, LONE_SPLIT, SPLIT_ORDER
+from dnia.loader.configs import CONFIGS, DEFAULT_CONFIG, LONE_SPLIT, SPLIT_ORDER
 from dnia.schema import PROMPTS, hf_features
 
 
@@ -67,8 +67,8 @@ def _read_derived(root: Path, name: str, current: Mapping[str, str | None]) -> p
 
 def _splits_of(root: Path, clip_ids: Sequence[str]) -> dict[str, str] | None:
     """Split by clip id from ``derived/splits.parquet``, checked to cover the annotation."""
+    from dnia.clips_table import read_splits
     from dnia.root import Root
-    from dnia.tables import read_splits
 
     path = Root(root).derived("splits")
     if not path.is_file():
@@ -175,9 +175,9 @@ def build_config(
     DniaError
         When the config needs a derived table the root lacks.
     """
+    from dnia.clips_table import clips_table
     from dnia.root import open_root
     from dnia.schema import hf_features
-    from dnia.tables import clips_table
 
     if name not in CONFIGS:
         raise DniaError(f"unknown config {name!r}; the configs are {', '.join(CONFIGS)}")

@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 from dnia.errors import DniaError, RootError
-from dnia.loader.names import DATASET_NAMES, SAMPLE_NAME
+from dnia.loader.configs import DATASET_NAMES, SAMPLE_NAME
 from dnia.paths import ENV_DATA_DIR, data_dir_candidates, download_dir, sample_root
 
 

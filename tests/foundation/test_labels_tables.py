@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from dnia.clips_table import build_clips_table, clips_table
 from dnia.errors import AnnotationError
 from dnia.labels import EPS, distribution_from_votes, read_votes, smoothed_one_hot
 from dnia.schema import CLIPS
 from dnia.sources import read_annotation
-from dnia.tables import build_clips_table, clips_table
 from tests.synth import annotation_csv, make_root, row
 
 

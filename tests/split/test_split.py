@@ -17,11 +17,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dnia.cli import main
+from dnia.clips_table import read_splits
 from dnia.errors import DniaError
 from dnia.sources import ClipRecord, read_annotation
 from dnia.split import SplitSpec, assign_splits, split_root
 from dnia.store import read_table
-from dnia.tables import read_splits
 from tests.synth import annotation_csv, row
 
 

@@ -1,4 +1,4 @@
-"""Names of the loader: configs, splits, the data set's card facts, warnings, keyword arguments."""
+"""The loader's configs and splits, the data set's card facts, its warnings and keyword arguments."""
 
 from __future__ import annotations
 
