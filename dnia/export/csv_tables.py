@@ -24,9 +24,8 @@ from typing import Any
 
 import pyarrow as pa
 
-from dnia.errors import DniaError
-from dnia.export.common import ExportResult, check_out, derived_available, load_built, staged_folder
-from dnia.export.flat import AUDIO_MODES, SCHEMA_FILE, flat_tables, schema_json
+from dnia.export.common import ExportResult
+from dnia.export.flat import export_flat
 
 
 def _cell(value: Any) -> str:
@@ -53,6 +52,11 @@ def _write(path: Path, header: Sequence[str], rows: Sequence[Sequence[str]]) -> 
         w.writerows(rows)
 
 
+def _write_table(path: Path, table: pa.Table) -> None:
+    header, rows = table_rows(table)
+    _write(path, header, rows)
+
+
 def export_csv(
     root: str | os.PathLike,
     out: str | os.PathLike,
@@ -64,25 +68,13 @@ def export_csv(
     **_: Any,
 ) -> ExportResult:
     """Write the flat tables of the DNIA root ``root`` as CSV into ``out`` (module docstring)."""
-    from dnia.root import open_root
-
-    if audio not in AUDIO_MODES:
-        raise DniaError(f"--audio {audio!r}: expected one of {', '.join(AUDIO_MODES)}")
-    rootp = Path(open_root(root).path).resolve()
-    outp = check_out(out, rootp, force=force, reads=[votes_path])
-    names = ["clips", *derived_available(rootp)]
-    built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
-    tables = flat_tables(rootp, built, audio)
-    result = ExportResult(out=outp, format="csv")
-    for b in built.values():
-        result.notes += [t for _, t in b.messages]
-    with staged_folder(outp) as tmp:
-        for name, table in tables.items():
-            header, rows = table_rows(table)
-            _write(tmp / f"{name}.csv", header, rows)
-            result.files.append(f"{name}.csv")
-            result.counts[name] = len(rows)
-        text = schema_json("csv", {n: (f"{n}.csv", t) for n, t in tables.items()})
-        (tmp / SCHEMA_FILE).write_text(text, encoding="utf-8")
-        result.files.append(SCHEMA_FILE)
-    return result
+    return export_flat(
+        root,
+        out,
+        fmt="csv",
+        write=_write_table,
+        audio=audio,
+        force=force,
+        votes_path=votes_path,
+        jobs=jobs,
+    )

@@ -45,13 +45,23 @@ from __future__ import annotations
 
 import base64
 import json
-from collections.abc import Mapping
+import os
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 
 from dnia.errors import DniaError
+from dnia.export.common import (
+    ExportResult,
+    check_out,
+    concat_splits,
+    derived_available,
+    load_built,
+    staged_folder,
+)
+from dnia.root import open_root
 from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY, conform, field_doc
 from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
@@ -264,10 +274,53 @@ def schema_json(fmt: str, tables: Mapping[str, tuple[str, pa.Table]]) -> str:
 
 def flat_tables(root: Path, built: Mapping[str, Any], audio: str = "path") -> dict[str, pa.Table]:
     """The flat tables of built configs (``clips`` and the derived ones), by name, in order."""
-    from dnia.export.common import concat_splits
-
     out = {}
     for name, b in built.items():
         table = concat_splits(b)
         out[name] = flat_clips(root, table, audio) if name == "clips" else flat_table(name, table)
     return out
+
+
+def export_flat(
+    root: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    fmt: str,
+    write: Callable[[Path, pa.Table], None],
+    audio: str = "path",
+    force: bool = False,
+    votes_path: str | os.PathLike | None = None,
+    jobs: int | None = 1,
+) -> ExportResult:
+    """Write the flat tables of the DNIA root ``root`` into ``out``, one file per table.
+
+    What the ``jsonl`` and ``csv`` exports share: each table goes to
+    ``OUT/<table>.<fmt>`` through ``write(path, table)``, then
+    :data:`SCHEMA_FILE` describes them all.
+
+    Raises
+    ------
+    DniaError
+        An ``audio`` not in :data:`AUDIO_MODES`, a missing root, a broken
+        annotation, stale derived tables, or an ``out`` that may not be written.
+    """
+    if audio not in AUDIO_MODES:
+        raise DniaError(f"--audio {audio!r}: expected one of {', '.join(AUDIO_MODES)}")
+    rootp = Path(open_root(root).path).resolve()
+    outp = check_out(out, rootp, force=force, reads=[votes_path])
+    names = ["clips", *derived_available(rootp)]
+    built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
+    tables = flat_tables(rootp, built, audio)
+    result = ExportResult(out=outp, format=fmt)
+    for b in built.values():
+        result.notes += [t for _, t in b.messages]
+    with staged_folder(outp) as tmp:
+        for name, table in tables.items():
+            file = f"{name}.{fmt}"
+            write(tmp / file, table)
+            result.files.append(file)
+            result.counts[name] = table.num_rows
+        text = schema_json(fmt, {n: (f"{n}.{fmt}", t) for n, t in tables.items()})
+        (tmp / SCHEMA_FILE).write_text(text, encoding="utf-8")
+        result.files.append(SCHEMA_FILE)
+    return result

@@ -29,9 +29,8 @@ from typing import Any
 
 import pyarrow as pa
 
-from dnia.errors import DniaError
-from dnia.export.common import ExportResult, check_out, derived_available, load_built, staged_folder
-from dnia.export.flat import AUDIO_MODES, SCHEMA_FILE, flat_tables, schema_json
+from dnia.export.common import ExportResult
+from dnia.export.flat import AUDIO_MODES, export_flat
 
 __all__ = ["AUDIO_MODES", "export_jsonl", "records"]
 
@@ -39,6 +38,12 @@ __all__ = ["AUDIO_MODES", "export_jsonl", "records"]
 def records(table: pa.Table) -> list[dict[str, Any]]:
     """The JSON records of a flat table: every column, in order, ``None`` for null."""
     return table.to_pylist()
+
+
+def _write_table(path: Path, table: pa.Table) -> None:
+    with path.open("w", encoding="utf-8") as fh:
+        for rec in records(table):
+            fh.write(json.dumps(rec, ensure_ascii=False) + "\n")
 
 
 def export_jsonl(
@@ -52,27 +57,13 @@ def export_jsonl(
     **_: Any,
 ) -> ExportResult:
     """Write the flat tables of the DNIA root ``root`` as JSON Lines (see the module docstring)."""
-    from dnia.root import open_root
-
-    if audio not in AUDIO_MODES:
-        raise DniaError(f"--audio {audio!r}: expected one of {', '.join(AUDIO_MODES)}")
-    rootp = Path(open_root(root).path).resolve()
-    outp = check_out(out, rootp, force=force, reads=[votes_path])
-    names = ["clips", *derived_available(rootp)]
-    built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
-    tables = flat_tables(rootp, built, audio)
-    result = ExportResult(out=outp, format="jsonl")
-    for b in built.values():
-        result.notes += [t for _, t in b.messages]
-    with staged_folder(outp) as tmp:
-        for name, table in tables.items():
-            file = f"{name}.jsonl"
-            with (tmp / file).open("w", encoding="utf-8") as fh:
-                for rec in records(table):
-                    fh.write(json.dumps(rec, ensure_ascii=False) + "\n")
-            result.files.append(file)
-            result.counts[name] = table.num_rows
-        text = schema_json("jsonl", {n: (f"{n}.jsonl", t) for n, t in tables.items()})
-        (tmp / SCHEMA_FILE).write_text(text, encoding="utf-8")
-        result.files.append(SCHEMA_FILE)
-    return result
+    return export_flat(
+        root,
+        out,
+        fmt="jsonl",
+        write=_write_table,
+        audio=audio,
+        force=force,
+        votes_path=votes_path,
+        jobs=jobs,
+    )
