@@ -28,109 +28,84 @@ token, punctuation kept), in order; a word it gave no time has ``start`` and
 ``end`` None and status ``"missing"``.  :func:`interpolate_missing` fills
 those from their neighbours (status ``"interpolated"``) for consumers that
 need a time for every word.  Heavy packages are imported when an aligner is
-made, never when this package is imported.
+made, never when this package is imported (its other names load on first use).
+
+Adding an aligner:
+
+1. write a subclass of :class:`Aligner` (``name``, ``align``, ``provenance``)
+   in a module of its own, importing its heavy packages in ``__init__``;
+2. add one line to :data:`~dnia.align.registry.ALIGNER_TABLE`:
+   ``"name": AlignerEntry("module:Class", (its option names), help="...")``.
+
+That is all: :func:`get_aligner`, ``dnia precompute-cues --aligner name``
+and its help read the table.
 """
 
 from __future__ import annotations
 
-from functools import lru_cache
-from typing import Any
+import importlib
+from typing import TYPE_CHECKING, Any
 
-from dnia.align.base import AlignedWord, Aligner, Alignment, release_words
-from dnia.align.table import words_provenance, words_table_rows
-from dnia.align.words import (
-    BackendWord,
-    fill_missing_times,
-    interpolate_missing,
-    map_to_release,
-    normalise_word,
+from dnia.align.registry import (
+    ALIGNER_TABLE,
+    ALIGNERS,
+    DEFAULT_ALIGNER,
+    AlignerEntry,
+    cached_aligner,
+    get_aligner,
 )
-from dnia.errors import DniaError
 
-#: The ``--aligner`` names, in the order the CLI lists them.
-ALIGNERS: tuple[str, ...] = ("whisperx", "faster-whisper", "pocketsphinx")
+if TYPE_CHECKING:
+    from dnia.align.base import AlignedWord, Aligner, Alignment, WordStatus, release_words
+    from dnia.align.table import words_provenance, words_table_rows
+    from dnia.align.words import (
+        BackendWord,
+        fill_missing_times,
+        interpolate_missing,
+        map_to_release,
+        normalise_word,
+    )
 
-_OPTIONS: dict[str, tuple[str, ...]] = {
-    "faster-whisper": (
-        "model",
-        "device",
-        "compute_type",
-        "threads",
-        "beam_size",
-        "median_filter_width",
-        "trim",
-    ),
-    "whisperx": (
-        "align_model",
-        "model",
-        "device",
-        "compute_type",
-        "retranscribe",
-        "threads",
-        "batch_size",
-        "model_dir",
-    ),
-    "pocketsphinx": ("dictionary", "device", "threads"),
+#: The names loaded on first use (numpy and pyarrow), and their modules.
+_LAZY: dict[str, str] = {
+    "AlignedWord": "dnia.align.base",
+    "Aligner": "dnia.align.base",
+    "Alignment": "dnia.align.base",
+    "WordStatus": "dnia.align.base",
+    "release_words": "dnia.align.base",
+    "words_provenance": "dnia.align.table",
+    "words_table_rows": "dnia.align.table",
+    "BackendWord": "dnia.align.words",
+    "fill_missing_times": "dnia.align.words",
+    "interpolate_missing": "dnia.align.words",
+    "map_to_release": "dnia.align.words",
+    "normalise_word": "dnia.align.words",
 }
 
 
-def get_aligner(name: str, **options: Any) -> Aligner:
-    """Make the aligner ``name`` (one of :data:`ALIGNERS`) with ``options``.
-
-    Options whose value is None take the backend's default, so a CLI can pass
-    its flags through unchanged.
-
-    Raises
-    ------
-    DniaError
-        An unknown name or option (exit code 2).
-    DependencyError
-        The backend's package or model is missing: one line naming the
-        model, where it was looked for and how to provide it.
-    """
-    if name not in _OPTIONS:
-        raise DniaError(f"unknown aligner {name!r}; expected one of {', '.join(ALIGNERS)}")
-    unknown = sorted(set(options) - set(_OPTIONS[name]))
-    if unknown:
-        raise DniaError(
-            f"aligner {name!r} has no option(s) {', '.join(unknown)}; "
-            f"it takes {', '.join(_OPTIONS[name])}"
-        )
-    opts = {k: v for k, v in options.items() if v is not None}
-    if name == "faster-whisper":
-        from dnia.align.faster_whisper_backend import FasterWhisperAligner
-
-        return FasterWhisperAligner(**opts)
-    if name == "whisperx":
-        from dnia.align.whisperx_backend import WhisperXAligner
-
-        return WhisperXAligner(**opts)
-    from dnia.align.pocketsphinx_backend import PocketSphinxAligner
-
-    return PocketSphinxAligner(**opts)
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
 
 
-@lru_cache(maxsize=4)
-def _cached(name: str, frozen: tuple[tuple[str, Any], ...]) -> Aligner:
-    return get_aligner(name, **dict(frozen))
-
-
-def cached_aligner(name: str, **options: Any) -> Aligner:
-    """:func:`get_aligner`, made once per process for the same name and options.
-
-    For worker functions that run clip after clip (``dnia.parallel.map_ordered``):
-    the model is loaded once per worker, not once per clip.  Option values
-    must be hashable.
-    """
-    return _cached(name, tuple(sorted(options.items())))
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
 
 
 __all__ = [
     "ALIGNERS",
+    "ALIGNER_TABLE",
+    "DEFAULT_ALIGNER",
     "AlignedWord",
     "Aligner",
+    "AlignerEntry",
     "Alignment",
     "BackendWord",
+    "WordStatus",
     "cached_aligner",
     "fill_missing_times",
     "get_aligner",

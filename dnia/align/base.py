@@ -15,8 +15,12 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
+
+#: A word's status in an alignment and in the ``words`` table.
+WordStatus = Literal["aligned", "interpolated", "missing"]
 
 
 def release_words(text: str) -> list[str]:
@@ -32,7 +36,7 @@ class AlignedWord:
     start: float | None
     end: float | None
     score: float | None = None
-    status: str = "aligned"  # aligned | interpolated | missing
+    status: WordStatus = "aligned"
 
 
 @dataclass

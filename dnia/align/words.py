@@ -37,10 +37,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from dnia.align.base import AlignedWord, Alignment
+from dnia.align.base import AlignedWord, Alignment, WordStatus
 
 #: Status values of the ``words`` table.
-ALIGNED, INTERPOLATED, MISSING = "aligned", "interpolated", "missing"
+ALIGNED: WordStatus = "aligned"
+INTERPOLATED: WordStatus = "interpolated"
+MISSING: WordStatus = "missing"
 
 _SEPARATOR = -1
 

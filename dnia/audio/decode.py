@@ -5,21 +5,28 @@
 ``path``) and decodes here instead, which needs neither:
 ``ds.map(dnia.audio.decode)`` adds ``array`` (float32) and ``sampling_rate``
 columns and leaves ``audio`` as it is.
+
+:func:`load_mono` is how ``dnia precompute-cues`` and ``dnia plot`` read a
+clip instead: averaged to mono (and saying so), with its checksum and what
+is wrong with it (truncated, all-silent).
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
+import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import soundfile as sf
 
-from dnia.audio.facts import soundfile_reason
+from dnia.audio.facts import SILENT_BELOW_DBFS, soundfile_reason, wav_damage
 from dnia.audio.wav import pcm16_to_float32, pcm16_view
-from dnia.errors import AudioError
+from dnia.errors import AudioError, DniaError
 
 
 def decode_audio_value(value: Mapping[str, Any] | None) -> dict[str, Any] | None:
@@ -134,3 +141,84 @@ def decode(example: Mapping[str, Any], column: str = "audio") -> dict[str, Any]:
 def decode_batch(batch: Mapping[str, list[Any]], column: str = "audio") -> dict[str, list[Any]]:
     """The batched form of :func:`decode` (which handles batches itself)."""
     return decode(batch, column)
+
+
+@dataclass
+class MonoAudio:
+    """A clip as precompute-cues reads it (see :func:`load_mono`)."""
+
+    samples: Any  # float32 ndarray, shape (frames,), full scale [-1, 1)
+    sample_rate: int  # Hz
+    sha256: str  # of the file's bytes
+    notes: list[str]  # what was done to the audio (a downmix)
+    warnings: list[str]  # what is wrong with it (truncated, all-silent), without the path
+
+
+def load_mono(path: str | Path) -> MonoAudio:
+    """Read a clip: float32 mono samples, rate, checksum, notes and warnings.
+
+    Multi-channel audio is averaged to mono and a note says so.  A truncated
+    file (a WAV data chunk, or a header's frame count, promising more than
+    the file holds) and an all-silent one (peak below
+    :data:`~dnia.audio.facts.SILENT_BELOW_DBFS` dBFS) are read and get a
+    warning.
+
+    Raises
+    ------
+    DniaError
+        Naming the file: it cannot be read, is empty (0 bytes), cannot be
+        decoded or holds no samples.
+    """
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise DniaError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if not data:
+        raise DniaError(f"{path} is empty (0 bytes); expected audio")
+    sha = hashlib.sha256(data).hexdigest()
+    try:
+        with sf.SoundFile(io.BytesIO(data)) as f:
+            declared = f.frames
+            x = f.read(dtype="float32", always_2d=True)
+            sr = f.samplerate
+    except (sf.LibsndfileError, RuntimeError, ValueError) as exc:
+        raise DniaError(f"{path}: cannot decode audio ({soundfile_reason(exc)})") from None
+    notes: list[str] = []
+    if x.shape[1] > 1:
+        notes.append(f"{x.shape[1]} channels averaged to mono")
+        mono = x.mean(axis=1, dtype="float64").astype("float32")
+    else:
+        mono = x[:, 0].copy()
+    if mono.size == 0:
+        raise DniaError(f"{path}: the audio has no samples")
+    return MonoAudio(mono, int(sr), sha, notes, _audio_warnings(data, x, declared, sr))
+
+
+def _audio_warnings(data: bytes, x: np.ndarray, declared: int, sr: int) -> list[str]:
+    """What is wrong with decoded audio ``x`` (frames, channels) of file bytes ``data``.
+
+    ``declared`` is the header's frame count, ``sr`` the rate in Hz.
+    """
+    warnings: list[str] = []
+    present = f"the cues cover the {x.shape[0] / sr:.2f} s present"
+    damage = wav_damage(data)
+    if damage:
+        warnings.append(f"{damage}; {present}")
+    elif x.shape[0] < declared:
+        warnings.append(
+            f"truncated: the header declares {declared} frames but {x.shape[0]} decode; {present}"
+        )
+    peak = float(abs(x).max())
+    if peak == 0.0 or 20.0 * math.log10(peak) < SILENT_BELOW_DBFS:
+        level = "all zero" if peak == 0.0 else f"peak {20.0 * math.log10(peak):.1f} dBFS"
+        warnings.append(f"all-silent ({level}); its cues describe no speech")
+    return warnings
+
+
+def read_mono(path: str | Path) -> tuple[Any, int, str, list[str]]:
+    """Read a clip: float32 mono samples, rate, sha256 of the file, notes.
+
+    See :func:`load_mono` (which also returns the warnings).
+    """
+    a = load_mono(path)
+    return a.samples, a.sample_rate, a.sha256, a.notes

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from dnia.cli.common import handle_errors, root_argument
+from dnia.outputs import check_output
 
 
 @click.command("plot")
@@ -34,8 +35,7 @@ def plot(root: str, clip_id: str, output: str, dpi: int) -> None:
     Exit 0 when written, 2 when the tables or the clip are missing or the
     tables are stale for the clip's audio.
     """
-    from dnia.cues.plot import plot_root_clip
-    from dnia.outputs import check_output
+    from dnia.cues.plot import plot_root_clip  # deferred: numpy, soundfile via dnia.cues.plot
 
     check_output(output, option="-o", roots=[root])
     path = plot_root_clip(root, clip_id, output, dpi=dpi)

@@ -19,36 +19,87 @@ and the duration of every sub-instruction.  This package computes them:
   (:func:`render_cue_text`, :func:`render_clip_block`), in the paper's
   wording or the directional one (:data:`CUE_WORDINGS`).
 - :mod:`dnia.cues.clip`: one clip's cue stage; :mod:`dnia.cues.pipeline`:
-  ``dnia precompute-cues`` over a root; :mod:`dnia.cues.plot`: ``dnia plot``.
+  ``dnia precompute-cues`` over a root (what to reuse, what to run), with
+  :mod:`dnia.cues.worker` (one clip read, aligned and measured) and
+  :mod:`dnia.cues.writer` (the four tables and their provenance);
+  :mod:`dnia.cues.plot`: ``dnia plot``.
 
-Importing this package imports numpy only; Praat, matplotlib and the
-aligners are imported by the functions that use them.
+Importing this package imports none of its modules: each name below is
+imported from its module when first used (so :mod:`dnia.cues.kinds`, which
+the prompts read, loads no numpy).  Most modules import numpy; Praat,
+matplotlib and the aligners are imported by the functions that use them.
 """
 
 from __future__ import annotations
 
-from dnia.cues.clip import ClipCues, CueSettings, audio_clip_cues, clip_cues
-from dnia.cues.detect import (
-    EDGE_EXCLUSION_S,
-    LOUDNESS_THRESHOLD,
-    PITCH_THRESHOLD_HZ,
-    Change,
-    Detection,
-    detect_cues,
-    detect_from_frames,
-)
-from dnia.cues.features import FeatureSettings, SecondSeries, measure
-from dnia.cues.kinds import CUE_KINDS, PREFIXES
-from dnia.cues.segments import LONG_RATIO, Segment, build_segments, mark_long
-from dnia.cues.subinstructions import split_sub_instructions, sub_instruction_spans
-from dnia.cues.text import (
-    CUE_WORDINGS,
-    DEFAULT_CUE_WORDING,
-    filter_cue_text,
-    render_clip_block,
-    render_cue_text,
-    replace_cue_lines,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the names for type checkers; at run time __getattr__ imports them
+    from dnia.cues.clip import ClipCues, CueSettings, audio_clip_cues, clip_cues
+    from dnia.cues.detect import (
+        EDGE_EXCLUSION_S,
+        LOUDNESS_THRESHOLD,
+        PITCH_THRESHOLD_HZ,
+        Change,
+        Detection,
+        detect_cues,
+        detect_from_frames,
+    )
+    from dnia.cues.features import FeatureSettings, SecondSeries, measure
+    from dnia.cues.kinds import CUE_KINDS, PREFIXES
+    from dnia.cues.segments import LONG_RATIO, Segment, build_segments, mark_long
+    from dnia.cues.subinstructions import split_sub_instructions, sub_instruction_spans
+    from dnia.cues.text import (
+        CUE_WORDINGS,
+        DEFAULT_CUE_WORDING,
+        filter_cue_text,
+        render_clip_block,
+        render_cue_text,
+        replace_cue_lines,
+    )
+
+#: The public names, by the module that defines them.
+_NAMES: dict[str, tuple[str, ...]] = {
+    "dnia.cues.clip": ("ClipCues", "CueSettings", "audio_clip_cues", "clip_cues"),
+    "dnia.cues.detect": (
+        "EDGE_EXCLUSION_S",
+        "LOUDNESS_THRESHOLD",
+        "PITCH_THRESHOLD_HZ",
+        "Change",
+        "Detection",
+        "detect_cues",
+        "detect_from_frames",
+    ),
+    "dnia.cues.features": ("FeatureSettings", "SecondSeries", "measure"),
+    "dnia.cues.kinds": ("CUE_KINDS", "PREFIXES"),
+    "dnia.cues.segments": ("LONG_RATIO", "Segment", "build_segments", "mark_long"),
+    "dnia.cues.subinstructions": ("split_sub_instructions", "sub_instruction_spans"),
+    "dnia.cues.text": (
+        "CUE_WORDINGS",
+        "DEFAULT_CUE_WORDING",
+        "filter_cue_text",
+        "render_clip_block",
+        "render_cue_text",
+        "replace_cue_lines",
+    ),
+}
+_MODULE_OF = {name: module for module, names in _NAMES.items() for name in names}
+
+
+def __getattr__(name: str) -> Any:
+    """A public name, imported from its module on first use (PEP 562)."""
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_MODULE_OF))
+
 
 __all__ = [
     "CUE_KINDS",

@@ -25,10 +25,13 @@ from typing import Any
 
 import numpy as np
 
+from dnia.audio.decode import read_mono
 from dnia.cues.clip import series_from_rows
 from dnia.cues.detect import Change, candidates
 from dnia.cues.features import FeatureSettings, SecondSeries, pitch_track
-from dnia.errors import DniaError
+from dnia.errors import DniaError, StaleTableError
+from dnia.fsutil import atomic_open
+from dnia.root import Root, open_root
 
 _CUE = "#d62728"
 _CAND = "#ff9896"
@@ -180,8 +183,6 @@ def plot_clip(
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from dnia.fsutil import atomic_open
-
     if not frames:
         raise DniaError(f"{clip_id}: no frames rows to plot")
     series = series_from_rows(frames, duration_s)
@@ -315,10 +316,7 @@ def plot_root_clip(root: Any, clip_id: str, out_path: str | Path, *, dpi: int = 
         The tables are missing, the clip is not in them, or they are stale
         for its audio (:class:`~dnia.errors.StaleTableError`).
     """
-    from dnia.cues.pipeline import read_mono
-    from dnia.errors import StaleTableError
-    from dnia.root import Root, open_root
-    from dnia.store import read_table
+    from dnia.store import read_table  # deferred: pyarrow via dnia.store
 
     root = root if isinstance(root, Root) else open_root(root)
     tables = {}

@@ -7,7 +7,9 @@ import sys
 
 import pytest
 
-from dnia.align import ALIGNERS, cached_aligner, get_aligner
+from dnia.align import ALIGNER_TABLE, ALIGNERS, cached_aligner, get_aligner
+from dnia.align.registry import forget_aligners
+from dnia.cues.worker import aligner_for
 from dnia.errors import DniaError
 
 
@@ -34,14 +36,19 @@ def test_cached_aligner_is_made_once_per_options():
     pytest.importorskip("pocketsphinx")
     a = cached_aligner("pocketsphinx")
     assert cached_aligner("pocketsphinx") is a
-    assert set(ALIGNERS) == {"whisperx", "faster-whisper", "pocketsphinx"}
+    # precompute-cues' workers use the same cache
+    assert aligner_for("pocketsphinx", ()) is a
+    forget_aligners()
+    assert cached_aligner("pocketsphinx") is not a
+    assert set(ALIGNERS) == set(ALIGNER_TABLE) == {"whisperx", "faster-whisper", "pocketsphinx"}
 
 
 def test_importing_dnia_align_loads_no_model_stack():
+    # The registry is read by ``dnia precompute-cues --help``: not even numpy is loaded.
     code = (
         "import sys, dnia.align; "
         "heavy = [m for m in ('torch', 'whisperx', 'faster_whisper', 'ctranslate2', "
-        "'pocketsphinx', 'transformers') if m in sys.modules]; print(heavy)"
+        "'pocketsphinx', 'transformers', 'numpy', 'pyarrow') if m in sys.modules]; print(heavy)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

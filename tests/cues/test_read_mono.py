@@ -7,7 +7,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from dnia.cues.pipeline import read_mono
+from dnia.audio.decode import read_mono
 from dnia.errors import DniaError
 from tests.synth import write_audio
 
