@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
-import sys
+from typing import TYPE_CHECKING
 
 import click
 
 from dnia.cli.common import handle_errors, jobs_option, root_argument
+from dnia.cli.validate import finish_report, limit_option
+from dnia.outputs import check_output
+
+if TYPE_CHECKING:  # numpy: imported only when the command runs
+    from dnia.audio.normalise import NormaliseRun
 
 
 @click.command("normalise")
@@ -43,13 +48,7 @@ from dnia.cli.common import handle_errors, jobs_option, root_argument
     "--dry-run writes; never over a file ROOT or --out holds).",
 )
 @click.option("--strict", is_flag=True, help="Warnings (clipped sources, missing audio) fail too.")
-@click.option(
-    "--limit",
-    type=click.IntRange(min=1),
-    default=50,
-    show_default=True,
-    help="Findings shown in the table (the JSON has all).",
-)
+@limit_option
 @jobs_option
 @handle_errors
 def normalise(
@@ -107,8 +106,7 @@ def normalise(
     go on.  Exit 0 when every clip is fine (warnings allowed unless
     --strict), 1 when a clip failed, 2 for a usage error.
     """
-    from dnia.audio.normalise import normalise_root, render_plan
-    from dnia.outputs import check_output
+    from dnia.audio.normalise import normalise_root  # deferred: numpy
 
     if json_path:
         # Checked before anything runs: the report may not land on anything ROOT
@@ -125,10 +123,18 @@ def normalise(
         jobs=jobs,
         strict=strict,
     )
+    _echo_run(run, limit=limit)
+    finish_report(run.report, json_path)
+
+
+def _echo_run(run: NormaliseRun, *, limit: int) -> None:
+    """Print the plan (dry run), the findings, the counts and what was written."""
+    from dnia.audio.normalise import render_plan  # deferred: numpy
+
     report = run.report
-    kind = "true peak (4x)" if true_peak else "sample peak"
-    if dry_run:
-        click.echo(f"plan (dry run, nothing written): {kind} to {target_db:.2f} dBFS")
+    kind = "true peak (4x)" if run.true_peak else "sample peak"
+    if run.dry_run:
+        click.echo(f"plan (dry run, nothing written): {kind} to {run.target_db:.2f} dBFS")
         click.echo(render_plan(run.results))
         click.echo("")
     if report.findings:
@@ -136,15 +142,10 @@ def normalise(
         click.echo("")
     counts = ", ".join(f"{n} {action}" for action, n in run.counts.items())
     where = run.out_root if run.out_root is not None else run.root
-    click.echo(f"{len(run.results)} clips, {kind} to {target_db:.2f} dBFS: {counts}")
-    if not dry_run:
+    click.echo(f"{len(run.results)} clips, {kind} to {run.target_db:.2f} dBFS: {counts}")
+    if not run.dry_run:
         files = sum(1 for r in run.results if r.written)
         click.echo(
             f"wrote {files} audio files in {where}/audio; audit {where}/normalise_audit.csv, "
             f"manifest {where}/data_manifest.csv"
         )
-    n_err, n_warn = len(report.errors), len(report.warnings)
-    click.echo(f"{'OK' if report.ok else 'FAILED'}: {n_err} errors, {n_warn} warnings")
-    if json_path:
-        report.write_json(json_path)
-    sys.exit(report.exit_code)

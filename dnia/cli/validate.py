@@ -7,6 +7,26 @@ import sys
 import click
 
 from dnia.cli.common import handle_errors, jobs_option, root_argument
+from dnia.findings import Report
+from dnia.outputs import check_output
+
+#: ``--limit``: how many findings the table shows (``dnia validate``, ``dnia normalise``).
+limit_option = click.option(
+    "--limit",
+    type=click.IntRange(min=1),
+    default=50,
+    show_default=True,
+    help="Findings shown in the table (the JSON has all).",
+)
+
+
+def finish_report(report: Report, json_path: str | None) -> None:
+    """Print the verdict line, write the JSON report if asked, and exit with the report's code."""
+    n_err, n_warn = len(report.errors), len(report.warnings)
+    click.echo(f"{'OK' if report.ok else 'FAILED'}: {n_err} errors, {n_warn} warnings")
+    if json_path:
+        report.write_json(json_path)
+    sys.exit(report.exit_code)
 
 
 @click.command("validate")
@@ -28,13 +48,7 @@ from dnia.cli.common import handle_errors, jobs_option, root_argument
     "a file that is missing or unreadable is a usage error (exit 2).",
 )
 @click.option("--strict", is_flag=True, help="Warnings fail too (exit 1).")
-@click.option(
-    "--limit",
-    type=click.IntRange(min=1),
-    default=50,
-    show_default=True,
-    help="Findings shown in the table (the JSON has all).",
-)
+@limit_option
 @jobs_option
 @handle_errors
 def validate(
@@ -55,8 +69,7 @@ def validate(
     Exit 0 when clean (warnings allowed unless --strict), 1 when the data
     fails a check, 2 for a usage error or an unreadable root.
     """
-    from dnia.outputs import check_output
-    from dnia.validate import render_summary, validate_root
+    from dnia.validate import render_summary, validate_root  # deferred: soundfile
 
     if json_path:
         check_output(json_path, option="--json", roots=[root], reads=[manifest_path])
@@ -64,9 +77,4 @@ def validate(
     click.echo(report.render(limit=limit))
     click.echo("")
     click.echo(render_summary(report.summary))
-    n_err, n_warn = len(report.errors), len(report.warnings)
-    verdict = "OK" if report.ok else "FAILED"
-    click.echo(f"{verdict}: {n_err} errors, {n_warn} warnings")
-    if json_path:
-        report.write_json(json_path)
-    sys.exit(report.exit_code)
+    finish_report(report, json_path)
