@@ -63,6 +63,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dnia import paths
+from dnia.cues.kinds import prefix
+from dnia.cues.subinstructions import split_sub_instructions
+from dnia.eval.gencache import generate_cached
 from dnia.eval.lexicon import Marker, find_markers
 
 #: System prompt of the LLM paraphraser (appendix, verbatim; paragraphs one per line).
@@ -161,7 +165,7 @@ class Paraphrase:
     output: str | None = None
 
 
-_DURATION_RE = re.compile(r'^\s*Duration:\s*"(?P<text>.*)"\s*=>')
+_DURATION_RE = re.compile(r"^\s*" + re.escape(prefix("duration")) + r'\s*"(?P<text>.*)"\s*=>')
 
 
 def duration_texts(cue_text: str) -> list[str]:
@@ -177,18 +181,12 @@ def duration_texts(cue_text: str) -> list[str]:
 def sub_instructions(transcription: str, cue_text: str | None = None) -> list[str]:
     """A clip's sub-instruction list: the cue block's Duration texts, else the split rule.
 
-    The split rule is :func:`dnia.cues.split_sub_instructions`; where the cue
-    package is not importable the text is cut after ``.``, ``!`` and ``?``.
+    The split rule is :func:`dnia.cues.split_sub_instructions`.
     """
     if cue_text:
         texts = duration_texts(cue_text)
         if texts:
             return texts
-    try:
-        from dnia.cues.subinstructions import split_sub_instructions
-    except ImportError:  # pragma: no cover - the cue package ships with dnia
-        parts = re.split(r"(?<=[.!?])\s+", " ".join(transcription.split()))
-        return [p for p in parts if p]
     return split_sub_instructions(transcription)
 
 
@@ -466,11 +464,6 @@ def rule_paraphrase(clip_id: str, transcription: str, *, cue_text: str | None = 
     )
 
 
-def paraphrase_text(text: str) -> str:
-    """The rule paraphrase of a whole text (its sub-instructions joined again)."""
-    return rule_paraphrase("", text).transcription
-
-
 # --- the LLM paraphraser --------------------------------------------------------------------
 
 
@@ -484,7 +477,9 @@ def llm_prompt(pieces: Sequence[str], cue_text: str | None = None) -> str:
 
 
 _QUOTED_RE = re.compile(r'"(?P<text>[^"]*)"')
-_LINE_LABEL_RE = re.compile(r"^\s*(?:[-*\u2022]\s*|\d+[.)]\s*|Duration:\s*)", re.IGNORECASE)
+_LINE_LABEL_RE = re.compile(
+    r"^\s*(?:[-*\u2022]\s*|\d+[.)]\s*|" + re.escape(prefix("duration")) + r"\s*)", re.IGNORECASE
+)
 
 
 def parse_llm_pieces(output: str, n: int) -> list[str] | None:
@@ -515,9 +510,7 @@ def parse_llm_pieces(output: str, n: int) -> list[str] | None:
 
 def default_cache_dir() -> Path:
     """``dnia.paths.cache_dir() / "attack"``."""
-    from dnia.paths import cache_dir
-
-    return cache_dir() / CACHE_SUBDIR
+    return paths.cache_dir() / CACHE_SUBDIR
 
 
 def llm_paraphrase(
@@ -545,8 +538,6 @@ def llm_paraphrase(
     dict
         ``clip_id -> Paraphrase`` (``fallback="rule"`` where the answer was unusable).
     """
-    from dnia.eval.gencache import generate_cached
-
     originals = {cid: sub_instructions(text, cue) for cid, text, cue in requests}
     prompts = [(cid, llm_prompt(originals[cid], cue)) for cid, _, cue in requests]
     answers = generate_cached(

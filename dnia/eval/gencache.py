@@ -24,6 +24,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from dnia.errors import DniaError
 from dnia.eval.results import AppendLog, identity_key, identity_slug, iter_batches
 from dnia.prompting.prompts import prompt_sha256
@@ -122,15 +124,7 @@ def generate_cached(
         For a non-positive ``max_new_tokens`` or ``batch_size``, a clip asked
         twice, or a generator that returns another number of answers.
     """
-    if max_new_tokens < 1:
-        raise DniaError(f"max_new_tokens must be positive, got {max_new_tokens}")
-    if batch_size < 1:
-        raise DniaError(f"batch size must be positive, got {batch_size}")
-    ids = [c for c, _ in requests]
-    if len(set(ids)) != len(ids):
-        raise DniaError("generate_cached: a clip is asked twice")
-    from tqdm import tqdm
-
+    _check_requests(requests, max_new_tokens, batch_size)
     out: dict[str, tuple[str, str]] = {}
     todo: list[tuple[str, str, str]] = []
     with GenerationCache(folder, generator.identity(), what) as cache:
@@ -147,15 +141,7 @@ def generate_cached(
         )
         try:
             for batch in iter_batches(todo, batch_size):
-                answers = generator.generate(
-                    [p for _, p, _ in batch], system=system, max_new_tokens=max_new_tokens
-                )
-                if len(answers) != len(batch):
-                    raise DniaError(
-                        f"{getattr(generator, 'spec', 'generator')}: returned {len(answers)} "
-                        f"answers for {len(batch)} prompts"
-                    )
-                entries = [(c, h, str(a)) for (c, _, h), a in zip(batch, answers)]
+                entries = _generate_batch(batch, generator, system, max_new_tokens)
                 cache.put(entries)
                 for c, h, a in entries:
                     out[c] = (a, h)
@@ -163,3 +149,31 @@ def generate_cached(
         finally:
             bar.close()
     return out
+
+
+def _check_requests(
+    requests: Sequence[tuple[str, str]], max_new_tokens: int, batch_size: int
+) -> None:
+    """Raise the :func:`generate_cached` errors that need no generator."""
+    if max_new_tokens < 1:
+        raise DniaError(f"max_new_tokens must be positive, got {max_new_tokens}")
+    if batch_size < 1:
+        raise DniaError(f"batch size must be positive, got {batch_size}")
+    ids = [c for c, _ in requests]
+    if len(set(ids)) != len(ids):
+        raise DniaError("generate_cached: a clip is asked twice")
+
+
+def _generate_batch(
+    batch: Sequence[tuple[str, str, str]], generator: Any, system: str | None, max_new_tokens: int
+) -> list[tuple[str, str, str]]:
+    """``(clip_id, request hash, answer)`` of one batch of ``(clip_id, prompt, hash)``."""
+    answers = generator.generate(
+        [p for _, p, _ in batch], system=system, max_new_tokens=max_new_tokens
+    )
+    if len(answers) != len(batch):
+        raise DniaError(
+            f"{getattr(generator, 'spec', 'generator')}: returned {len(answers)} "
+            f"answers for {len(batch)} prompts"
+        )
+    return [(c, h, str(a)) for (c, _, h), a in zip(batch, answers)]

@@ -37,6 +37,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dnia import paths
+from dnia.eval.gencache import generate_cached
 from dnia.prompting.destination import destination
 
 #: System prompt for generating reasoning and choices (appendix, verbatim).
@@ -300,9 +302,7 @@ class Reasoning:
 
 def default_cache_dir() -> Path:
     """``dnia.paths.cache_dir() / "reasoning"``."""
-    from dnia.paths import cache_dir
-
-    return cache_dir() / CACHE_SUBDIR
+    return paths.cache_dir() / CACHE_SUBDIR
 
 
 def generate_reasonings(
@@ -341,8 +341,6 @@ def generate_reasonings(
     dict
         ``clip_id -> Reasoning``, one per request.
     """
-    from dnia.eval.gencache import generate_cached
-
     prompts = [
         (clip_id, generation_prompt(text, goal=(goals or {}).get(clip_id), cue_block=block))
         for clip_id, text, block in requests

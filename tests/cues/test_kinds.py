@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from dnia.cues import CUE_KINDS, PREFIXES, kinds
@@ -71,3 +76,34 @@ def test_a_new_kind_is_one_row_of_the_table(tempo):
     assert "Large loudness" not in item.prompt
     # The ablation grid grows with it: every subset of four kinds, without and with reasoning.
     assert len(ablation_modes()) == 2 * 16
+
+
+def test_the_table_loads_no_numpy_and_the_package_names_load_lazily():
+    code = (
+        "import sys, dnia.cues.kinds, dnia.prompting.prompts\n"
+        "assert 'numpy' not in sys.modules, 'numpy'\n"
+        "import dnia.cues\n"
+        "assert 'dnia.cues.clip' not in sys.modules\n"
+        "from dnia.cues import render_cue_text, ClipCues\n"
+        "assert 'dnia.cues.clip' in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).parents[2])
+
+
+def test_the_type_checking_imports_are_the_lazy_table():
+    """The names type checkers see are the names the package imports on use, and ``__all__``."""
+    import dnia.cues
+
+    tree = ast.parse(Path(dnia.cues.__file__).read_text())
+    guarded = next(n for n in tree.body if isinstance(n, ast.If))
+    seen = {
+        node.module: tuple(a.name for a in node.names)
+        for node in guarded.body
+        if isinstance(node, ast.ImportFrom)
+    }
+    assert seen == dnia.cues._NAMES
+    assert sorted(dnia.cues.__all__) == sorted(n for names in seen.values() for n in names)
+    for name in dnia.cues.__all__:
+        assert getattr(dnia.cues, name) is getattr(sys.modules[dnia.cues._MODULE_OF[name]], name)
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        dnia.cues.nothing  # noqa: B018
