@@ -10,12 +10,12 @@
 
 Every format reads the tables :func:`dnia.loader.build_config` builds (the
 ones ``load_dataset`` returns) and writes its folder atomically
-(:mod:`dnia.export.common`), never over anything the root holds.
+(:mod:`dnia.export.folder`), never over anything the root holds.
 
 To add a format: write ``export_<name>(root, out, *, force, votes_path, jobs,
 ...)`` in a new module of this package, returning an
-:class:`~dnia.export.common.ExportResult` and writing through
-:func:`~dnia.export.common.staged_folder`; then add one :class:`ExportFormat`
+:class:`~dnia.export.folder.ExportResult` and writing through
+:func:`~dnia.export.folder.staged_folder`; then add one :class:`ExportFormat`
 to :data:`FORMATS` ("module:function", the CLI options it takes, its help
 lines).  ``dnia export --format`` and its help follow the table.
 """
@@ -109,7 +109,7 @@ FORMATS: dict[str, ExportFormat] = {
 def export(root: str | os.PathLike, fmt: str, out: str | os.PathLike, **options: Any) -> Any:
     """Export the DNIA root ``root`` as ``fmt`` into the folder ``out``.
 
-    Returns the :class:`~dnia.export.common.ExportResult`; ``options`` go to
+    Returns the :class:`~dnia.export.folder.ExportResult`; ``options`` go to
     the format's function (``force``, ``jobs``, ``votes_path`` for all).
     """
     if fmt not in FORMATS:

@@ -59,6 +59,7 @@ import pyarrow as pa
 
 from dnia import __version__
 from dnia.errors import DniaError
+from dnia.export.built import concat_splits, uncertainty_names
 from dnia.export.card_meta import dataset_infos, front_matter, metadata
 from dnia.export.card_origin import (
     ORIGINS,
@@ -74,7 +75,6 @@ from dnia.export.card_origin import (
     sample_ground_truth,
     votes_text,
 )
-from dnia.export.common import concat_splits, uncertainty_names
 from dnia.vocabulary import LETTERS
 
 __all__ = [

@@ -19,7 +19,7 @@ from functools import lru_cache
 import pyarrow as pa
 
 from dnia.errors import DniaError
-from dnia.export.common import uncertainty_names
+from dnia.export.built import uncertainty_names
 
 #: The origins an export can have (:func:`identify`), each with ``cards/origin_<kind>.md``.
 RELEASE, SAMPLE, OTHER = "release", "sample", "other"

@@ -24,8 +24,8 @@ from typing import Any
 
 import pyarrow as pa
 
-from dnia.export.common import ExportResult
 from dnia.export.flat import export_flat
+from dnia.export.folder import ExportResult
 
 
 def _cell(value: Any) -> str:

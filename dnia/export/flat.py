@@ -53,14 +53,8 @@ from typing import Any
 import pyarrow as pa
 
 from dnia.errors import DniaError
-from dnia.export.common import (
-    ExportResult,
-    check_out,
-    concat_splits,
-    derived_available,
-    load_built,
-    staged_folder,
-)
+from dnia.export.built import concat_splits, derived_available, load_built
+from dnia.export.folder import ExportResult, check_out, staged_folder
 from dnia.root import open_root
 from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY, conform, field_doc
 from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES

@@ -27,13 +27,8 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from dnia.export.common import (
-    ExportResult,
-    check_out,
-    derived_available,
-    load_built,
-    staged_folder,
-)
+from dnia.export.built import derived_available, load_built
+from dnia.export.folder import ExportResult, check_out, staged_folder
 
 #: Rows per Parquet row group for tables holding audio (the Hub's viewer reads row groups).
 AUDIO_ROW_GROUP = 100
@@ -89,7 +84,7 @@ def export_hf(
     ------
     DniaError
         A missing root, a broken annotation, stale derived tables, or an
-        ``out`` that may not be written (see :func:`~dnia.export.common.check_out`).
+        ``out`` that may not be written (see :func:`~dnia.export.folder.check_out`).
     """
     from dnia.export import card
     from dnia.loader import prompts_available

@@ -29,8 +29,8 @@ from typing import Any
 
 import pyarrow as pa
 
-from dnia.export.common import ExportResult
 from dnia.export.flat import AUDIO_MODES, export_flat
+from dnia.export.folder import ExportResult
 
 __all__ = ["AUDIO_MODES", "export_jsonl", "records"]
 

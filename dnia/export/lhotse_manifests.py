@@ -32,15 +32,8 @@ from pathlib import Path
 from typing import Any
 
 from dnia.errors import NothingToDoError
-from dnia.export.common import (
-    ExportResult,
-    check_out,
-    concat_splits,
-    derived_available,
-    load_built,
-    staged_folder,
-    uncertainty_names,
-)
+from dnia.export.built import concat_splits, derived_available, load_built, uncertainty_names
+from dnia.export.folder import ExportResult, check_out, staged_folder
 
 LANGUAGE = "English"
 

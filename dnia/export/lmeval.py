@@ -38,14 +38,8 @@ from pathlib import Path
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.export.common import (
-    ExportResult,
-    check_out,
-    concat_splits,
-    load_built,
-    staged_folder,
-    uncertainty_names,
-)
+from dnia.export.built import concat_splits, load_built, uncertainty_names
+from dnia.export.folder import ExportResult, check_out, staged_folder
 from dnia.vocabulary import LETTERS
 
 UTILS_MODULE = "dnia_lmeval_utils"

@@ -24,7 +24,7 @@ from huggingface_hub import DatasetCard, DatasetCardData
 from dnia.errors import DniaError
 from dnia.export import card as card_mod
 from dnia.export import export
-from dnia.export.common import load_built
+from dnia.export.built import load_built
 from dnia.paths import sample_root
 from dnia.root import open_root
 

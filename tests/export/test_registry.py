@@ -16,7 +16,7 @@ from click.testing import CliRunner
 
 from dnia.cli import main
 from dnia.export import FORMATS, ExportFormat
-from dnia.export.common import ExportResult, check_out, staged_folder
+from dnia.export.folder import ExportResult, check_out, staged_folder
 from dnia.root import open_root
 from tests.loader.derived import copy_root
 

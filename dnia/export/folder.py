@@ -1,4 +1,4 @@
-"""What every export format shares: the staged output folder and the tables to export.
+"""The folder an export writes: checked, staged beside ``--out``, renamed into place.
 
 An export is written into a temporary folder beside ``--out`` and renamed
 into place when complete, so an interrupted export leaves either nothing or
@@ -14,12 +14,9 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import pyarrow as pa
 
 from dnia.fsutil import fsync_dir
 from dnia.outputs import check_output, check_replaceable, write_marker
@@ -130,64 +127,3 @@ class ExportResult:
         lines += [f"  {k}: {v}" for k, v in self.counts.items()]
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
-
-
-def derived_available(root: Path) -> list[str]:
-    """The derived configs (words, segments, frames, cues) whose table exists in ``root``."""
-    from dnia.root import Root
-
-    r = Root(Path(root))
-    return [n for n in ("words", "segments", "frames", "cues") if r.derived(n).is_file()]
-
-
-def cache_for(root: Path) -> Path:
-    """The loader's per-root cache folder (its remembered audio facts are reused)."""
-    from dnia.loader import _root_cache
-    from dnia.paths import cache_dir
-
-    return _root_cache(cache_dir() / "datasets", Path(root).resolve())
-
-
-def load_built(
-    root: Path,
-    names: Sequence[str],
-    *,
-    embed_audio: bool = False,
-    votes_path: str | os.PathLike | None = None,
-    prompt_modes: Sequence[str] | None = None,
-    jobs: int | None = 1,
-) -> dict[str, Any]:
-    """Build each config of ``names`` (see :func:`dnia.loader.build_config`), by name."""
-    from dnia.loader import build_config
-
-    cache = cache_for(root)
-    out = {}
-    for name in names:
-        out[name] = build_config(
-            root,
-            name,
-            embed_audio=embed_audio and name == "clips",
-            votes_path=votes_path,
-            prompt_modes=prompt_modes,
-            jobs=jobs,
-            cache=cache,
-        )
-    return out
-
-
-def concat_splits(built: Any) -> pa.Table:
-    """All splits of a built config as one table, in split order."""
-    tables = list(built.splits.values())
-    return pa.concat_tables(tables) if len(tables) > 1 else tables[0]
-
-
-def uncertainty_names(values: Sequence[int | None]) -> list[str | None]:
-    """Class indices of the ``uncertainty`` column back to ``"LU"`` / ``"VU"``."""
-    from dnia.vocabulary import UNCERTAINTY_TYPES
-
-    return [None if v is None else UNCERTAINTY_TYPES[v] for v in values]
-
-
-def by_clip(table: pa.Table, column: str) -> Mapping[str, Any]:
-    """``clip_id -> value`` of one column of a one-row-per-clip table."""
-    return dict(zip(table.column("clip_id").to_pylist(), table.column(column).to_pylist()))
