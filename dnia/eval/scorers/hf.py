@@ -35,12 +35,8 @@ reports as the log-likelihood of the continuation ``" A"`` for a
 Threads come from the environment (``OMP_NUM_THREADS``, torch's default)
 unless ``threads=`` is given.
 
-Loading (``from_pretrained``): the model is resolved, its tokenizer and
-config are read and checked at once (a bad name, folder, device or a model
-that is not a causal LM fails before anything runs), but the weights are
-loaded on the first prompt to score or generate.  The identity of a scorer
-needs no weights, so a finished run re-run (every item already in the
-results) never loads them.
+Loading (``from_pretrained``: the tokenizer and config at once, the weights on
+the first prompt) is :mod:`dnia.eval.scorers.hf_loading`.
 
 Generation (:class:`HfGenerator`)
 ---------------------------------
@@ -52,22 +48,20 @@ a blank line, and the prompt.  Batches are left-padded.
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import logging
-import os
 from collections import OrderedDict
 from collections.abc import Sequence
 from typing import Any
 
-from dnia.errors import DependencyError, DniaError
+from dnia.errors import DniaError
 from dnia.eval.scorers.base import Generator, Scorer
+from dnia.eval.scorers.hf_loading import LazyWeights, check_batch_size, context_length, import_torch
 from dnia.prompting.item import PromptItem
 from dnia.vocabulary import LETTERS
 
 log = logging.getLogger(__name__)
-
-#: The ``dtype=`` names the backend accepts.
-DTYPES: tuple[str, ...] = ("float32", "bfloat16", "float16")
 
 #: How far the fast path may be from a plain full forward pass on the first item.
 VERIFY_TOLERANCE = {"float32": 1e-4, "bfloat16": 0.5, "float16": 0.5}
@@ -77,239 +71,6 @@ MAX_PADDING = 0.05
 
 #: Prefix key/value caches kept between calls (the least recently used is dropped).
 PREFIX_CACHE_SIZE = 4
-
-
-def _torch():
-    try:
-        import torch
-    except ImportError as exc:
-        raise DependencyError(
-            "the hf: backend needs torch and transformers: pip install 'dnia[eval]'"
-        ) from exc
-    return torch
-
-
-def _check_dtype(dtype: str) -> str:
-    if dtype not in DTYPES:
-        raise DniaError(f"dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
-    return dtype
-
-
-def _check_batch_size(batch_size: int) -> int:
-    if not isinstance(batch_size, int) or isinstance(batch_size, bool) or batch_size < 1:
-        raise DniaError(f"batch_size must be a positive integer, got {batch_size!r}")
-    return batch_size
-
-
-def _check_threads(threads: int | None) -> int | None:
-    if threads is not None and (
-        not isinstance(threads, int) or isinstance(threads, bool) or threads < 1
-    ):
-        raise DniaError(f"threads must be a positive integer, got {threads!r}")
-    return threads
-
-
-def _device(device: str):
-    torch = _torch()
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError) as exc:
-        raise DniaError(
-            f"device {device!r} is not a torch device (cpu, cuda, cuda:1, mps)"
-        ) from exc
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise DependencyError(f"device {device!r} was asked for but torch sees no CUDA device")
-    if dev.type == "mps" and not torch.backends.mps.is_available():
-        raise DependencyError(f"device {device!r} was asked for but torch sees no MPS device")
-    return dev
-
-
-def _load_error(name: str, exc: Exception) -> DniaError:
-    offline = os.environ.get("HF_HUB_OFFLINE") == "1"
-    return DniaError(
-        f"hf:{name}: cannot load the model: not a local model folder or .gguf file, "
-        f"and not loadable from the Hugging Face Hub"
-        + (" (HF_HUB_OFFLINE=1: only models already in the local cache load)" if offline else "")
-        + f": {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
-    )
-
-
-def _transformers():
-    try:
-        import transformers
-    except ImportError as exc:
-        raise DependencyError(
-            "the hf: backend needs transformers: pip install 'dnia[eval]'"
-        ) from exc
-    return transformers
-
-
-def open_model(
-    name: str,
-    *,
-    device: str = "cpu",
-    dtype: str = "float32",
-    cache: str | os.PathLike | None = None,
-) -> tuple[Any, Any, Any]:
-    """Resolve ``hf:name`` and read its tokenizer and config, without the weights.
-
-    Returns
-    -------
-    (tokenizer, config, resolved)
-        The tokenizer, the model's ``transformers`` config (checked to be a
-        causal LM) and the :class:`dnia.eval.models.ResolvedModel`.
-
-    Raises
-    ------
-    DniaError
-        For a bad dtype or device, a name that resolves to nothing, or a model
-        that is not a causal language model.
-    """
-    _check_dtype(dtype)
-    _device(device)
-    transformers = _transformers()
-    from dnia.eval.models import resolve
-
-    resolved = resolve(name, cache=cache)
-    try:
-        tokenizer = transformers.AutoTokenizer.from_pretrained(resolved.location)
-        config = transformers.AutoConfig.from_pretrained(resolved.location)
-    except OSError as exc:
-        raise _load_error(name, exc) from exc
-    except (ValueError, KeyError) as exc:
-        raise DniaError(f"hf:{name}: not a model transformers can load: {exc}") from exc
-    from transformers.models.auto.modeling_auto import MODEL_FOR_CAUSAL_LM_MAPPING_NAMES
-
-    if getattr(config, "model_type", None) not in MODEL_FOR_CAUSAL_LM_MAPPING_NAMES:
-        raise DniaError(
-            f"hf:{name}: a {getattr(config, 'model_type', '?')!r} model is not a causal "
-            f"language model transformers can load (AutoModelForCausalLM)"
-        )
-    return tokenizer, config, resolved
-
-
-def load_weights(
-    name: str,
-    location: str,
-    *,
-    device: str = "cpu",
-    dtype: str = "float32",
-    threads: int | None = None,
-    attn_implementation: str | None = None,
-) -> Any:
-    """The causal LM at ``location`` (a resolved folder) in eval mode on ``device`` in ``dtype``."""
-    _check_dtype(dtype)
-    torch = _torch()
-    if _check_threads(threads) is not None:
-        torch.set_num_threads(threads)
-    dev = _device(device)
-    transformers = _transformers()
-    kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype)}
-    if attn_implementation:
-        kwargs["attn_implementation"] = attn_implementation
-    try:
-        model = transformers.AutoModelForCausalLM.from_pretrained(location, **kwargs)
-    except OSError as exc:
-        raise _load_error(name, exc) from exc
-    except (ValueError, KeyError) as exc:
-        raise DniaError(
-            f"hf:{name}: not a causal language model transformers can load: {exc}"
-        ) from exc
-    model.to(dev)
-    model.eval()
-    return model
-
-
-def _max_tokens(config: Any) -> int | None:
-    """The model's context length from its config, where it declares one."""
-    return next(
-        (
-            int(v)
-            for v in (
-                getattr(config, "max_position_embeddings", None),
-                getattr(config, "n_positions", None),
-            )
-            if isinstance(v, int) and v > 0
-        ),
-        None,
-    )
-
-
-def _open_lazily(
-    name: str,
-    *,
-    device: str,
-    dtype: str,
-    threads: int | None,
-    attn_implementation: str | None,
-    cache: str | os.PathLike | None,
-) -> tuple[Any, Any, Any, Any]:
-    """:func:`open_model`, and a zero-argument function that loads the weights (:func:`load_weights`).
-
-    Returns
-    -------
-    (tokenizer, config, resolved, loader)
-    """
-    _check_threads(threads)
-    tokenizer, config, resolved = open_model(name, device=device, dtype=dtype, cache=cache)
-
-    def load() -> Any:
-        return load_weights(
-            name,
-            resolved.location,
-            device=device,
-            dtype=dtype,
-            threads=threads,
-            attn_implementation=attn_implementation,
-        )
-
-    return tokenizer, config, resolved, load
-
-
-class _LazyWeights:
-    """A model given at once, or a loader called on first use (the ``model`` property)."""
-
-    spec: str
-    dtype: str
-
-    def _init_weights(self, model: Any, dtype: str | None, loader: Any) -> None:
-        self._model: Any = None
-        self._loader = loader
-        if model is None:
-            if loader is None or dtype is None:
-                raise ValueError(f"{type(self).__name__} needs a model, or a loader and its dtype")
-            self.dtype = _check_dtype(dtype)
-        else:
-            self._bind(model, dtype)
-
-    def _bind(self, model: Any, dtype: str | None) -> None:
-        actual = str(next(model.parameters()).dtype).removeprefix("torch.")
-        if dtype is not None and _check_dtype(dtype) != actual:
-            raise DniaError(f"{self.spec}: dtype {dtype!r} was given for a {actual} model")
-        self.dtype = _check_dtype(actual)
-        self._bound(model)
-        self._model = model
-
-    def _bound(self, model: Any) -> None:
-        """What a subclass reads off the model once it is there."""
-
-    def load(self) -> Any:
-        """The causal LM, loading the weights now where a loader was given and not yet called."""
-        if self._model is None:
-            log.info("%s: loading the weights", self.spec)
-            self._bind(self._loader(), self.dtype)
-            self._loader = None
-        return self._model
-
-    @property
-    def model(self) -> Any:
-        """The causal LM (:meth:`load` on first use)."""
-        return self.load()
-
-    @property
-    def loaded(self) -> bool:
-        """Whether the weights are in memory."""
-        return self._model is not None
 
 
 def letter_token_ids(tokenizer: Any, model_name: str) -> list[int]:
@@ -380,7 +141,7 @@ def _common_prefix_len(seqs: Sequence[Sequence[int]]) -> int:
     return n
 
 
-class HfScorer(_LazyWeights, Scorer):
+class HfScorer(LazyWeights, Scorer):
     """Next-token log-probabilities of ``" A"`` .. ``" E"`` from a causal LM (module docstring).
 
     Parameters
@@ -427,7 +188,7 @@ class HfScorer(_LazyWeights, Scorer):
         self.spec = f"hf:{name}"
         self.revision = revision
         self.attn_implementation = attn_implementation
-        self.batch_size = _check_batch_size(batch_size)
+        self.batch_size = check_batch_size(batch_size)
         self.letter_ids = letter_token_ids(tokenizer, name)
         self.verify = bool(verify)
         self._verified = not self.verify
@@ -437,48 +198,17 @@ class HfScorer(_LazyWeights, Scorer):
             (int(i) for i in (tokenizer.pad_token_id, tokenizer.eos_token_id, 0) if i is not None),
             0,
         )
-        self.max_tokens: int | None = _max_tokens(config)
+        self.max_tokens: int | None = context_length(config)
         self._init_weights(model, dtype, loader)
 
     def _bound(self, model: Any) -> None:
         self._keeps_logits = "logits_to_keep" in inspect.signature(model.forward).parameters
-        self.max_tokens = _max_tokens(getattr(model, "config", None))
+        self.max_tokens = context_length(getattr(model, "config", None))
 
     @classmethod
-    def from_pretrained(
-        cls,
-        name: str,
-        *,
-        device: str = "cpu",
-        dtype: str = "float32",
-        batch_size: int = 8,
-        threads: int | None = None,
-        attn_implementation: str | None = None,
-        verify: bool = True,
-        cache: str | os.PathLike | None = None,
-    ) -> HfScorer:
-        """Open ``hf:name`` (see :func:`open_model`); the weights load on the first prompt."""
-        _check_batch_size(batch_size)
-        tokenizer, config, resolved, loader = _open_lazily(
-            name,
-            device=device,
-            dtype=dtype,
-            threads=threads,
-            attn_implementation=attn_implementation,
-            cache=cache,
-        )
-        return cls(
-            None,
-            tokenizer,
-            name=name,
-            revision=resolved.revision,
-            dtype=dtype,
-            batch_size=batch_size,
-            verify=verify,
-            attn_implementation=attn_implementation,
-            loader=loader,
-            config=config,
-        )
+    def _opened_with(cls, config: Any, attn_implementation: str | None) -> dict[str, Any]:
+        """The config (its context length) and the attention kernel, for :meth:`from_pretrained`."""
+        return {"config": config, "attn_implementation": attn_implementation}
 
     def identity(self) -> dict[str, Any]:
         """Backend, model, revision of the weights, dtype, the letter token ids and the
@@ -511,7 +241,7 @@ class HfScorer(_LazyWeights, Scorer):
 
     def _prefix_kv(self, prefix: tuple[int, ...]):
         """The legacy (key, value) tuples of a prefix, from the small LRU or one forward pass."""
-        torch = _torch()
+        torch = import_torch()
         if prefix in self._prefix_cache:
             self._prefix_cache.move_to_end(prefix)
             return self._prefix_cache[prefix]
@@ -530,8 +260,8 @@ class HfScorer(_LazyWeights, Scorer):
 
     def _batch_logits(self, prefix: tuple[int, ...], suffixes: Sequence[Sequence[int]]):
         """Float32 next-token logits (B, V) after ``prefix + suffix`` for each suffix."""
-        torch = _torch()
-        from transformers import DynamicCache
+        torch = import_torch()
+        from transformers import DynamicCache  # deferred: transformers
 
         dev = self.device
         n_pre = len(prefix)
@@ -573,7 +303,7 @@ class HfScorer(_LazyWeights, Scorer):
 
     def _plain_logits(self, ids: Sequence[int]):
         """Float32 next-token logits (V,) of one full prompt by a plain forward pass."""
-        torch = _torch()
+        torch = import_torch()
         t = torch.tensor([list(ids)], dtype=torch.long, device=self.device)
         kwargs: dict[str, Any] = {"input_ids": t, "use_cache": False}
         if self._keeps_logits:
@@ -587,7 +317,7 @@ class HfScorer(_LazyWeights, Scorer):
         reuse as :class:`PromptItem.prefix` does.  The raw logits let a caller
         apply its own bias (the openai test server does).
         """
-        torch = _torch()
+        torch = import_torch()
         encoded = [self.encode(p) for p in prompts]
         if encoded:
             self.load()
@@ -638,7 +368,7 @@ class HfScorer(_LazyWeights, Scorer):
         ``first`` holds the token ids of up to two items: two exercise both the
         shared prefix and the padding of a batch.
         """
-        torch = _torch()
+        torch = import_torch()
         self._verified = True
         with torch.inference_mode():
             fast = dict(self._iter_logits(first, [""] * len(first)))[0]
@@ -657,7 +387,7 @@ class HfScorer(_LazyWeights, Scorer):
 
     def score(self, items: Sequence[PromptItem]) -> list[list[float]]:
         """Five natural-log probabilities (A..E) per item, in order."""
-        torch = _torch()
+        torch = import_torch()
         if not items:
             return []
         encoded = [self.encode(item.prompt) for item in items]
@@ -681,7 +411,7 @@ class HfScorer(_LazyWeights, Scorer):
         return out
 
 
-class HfGenerator(_LazyWeights, Generator):
+class HfGenerator(LazyWeights, Generator):
     """Greedy text generation from a causal LM (module docstring).
 
     Parameters
@@ -713,40 +443,8 @@ class HfGenerator(_LazyWeights, Generator):
         self.name = name
         self.spec = f"hf:{name}"
         self.revision = revision
-        self.batch_size = _check_batch_size(batch_size)
+        self.batch_size = check_batch_size(batch_size)
         self._init_weights(model, dtype, loader)
-
-    @classmethod
-    def from_pretrained(
-        cls,
-        name: str,
-        *,
-        device: str = "cpu",
-        dtype: str = "float32",
-        batch_size: int = 4,
-        threads: int | None = None,
-        attn_implementation: str | None = None,
-        cache: str | os.PathLike | None = None,
-    ) -> HfGenerator:
-        """Open ``hf:name`` (see :func:`open_model`); the weights load on the first prompt."""
-        _check_batch_size(batch_size)
-        tokenizer, _config, resolved, loader = _open_lazily(
-            name,
-            device=device,
-            dtype=dtype,
-            threads=threads,
-            attn_implementation=attn_implementation,
-            cache=cache,
-        )
-        return cls(
-            None,
-            tokenizer,
-            name=name,
-            revision=resolved.revision,
-            dtype=dtype,
-            batch_size=batch_size,
-            loader=loader,
-        )
 
     @property
     def chat_template(self) -> str | None:
@@ -754,8 +452,6 @@ class HfGenerator(_LazyWeights, Generator):
 
     def identity(self) -> dict[str, Any]:
         """Backend, model, revision, dtype, decoding and the chat template's hash."""
-        import hashlib
-
         template = self.chat_template
         return {
             "backend": "hf",
@@ -784,7 +480,7 @@ class HfGenerator(_LazyWeights, Generator):
         self, prompts: Sequence[str], *, system: str | None = None, max_new_tokens: int = 256
     ) -> list[str]:
         """One greedy completion per prompt (new text only, special tokens removed, stripped)."""
-        torch = _torch()
+        torch = import_torch()
         if not isinstance(max_new_tokens, int) or max_new_tokens < 1:
             raise DniaError(f"max_new_tokens must be a positive integer, got {max_new_tokens!r}")
         if not prompts:
