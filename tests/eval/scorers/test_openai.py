@@ -12,7 +12,8 @@ import pytest
 from dnia.errors import DniaError
 from dnia.eval.scorers import load_generator, load_scorer
 from dnia.eval.scorers.hf import HfGenerator, HfScorer
-from dnia.eval.scorers.openai import PAPER_LETTER_IDS, parse_retry_after, public_url
+from dnia.eval.scorers.openai import PAPER_LETTER_IDS
+from dnia.eval.scorers.openai_client import parse_retry_after, public_url
 from dnia.prompting.item import PromptItem
 from tests.eval.scorers.openai_server import FakeOpenAI
 
