@@ -39,8 +39,11 @@ import shutil
 import tempfile
 import time
 from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
+
+import requests
 
 from dnia.errors import DependencyError, DniaError
 from dnia.fsutil import TMP_PREFIX, atomic_write_text, fsync_dir, sha256_file
@@ -181,25 +184,13 @@ def check_hub_model(repo_id: str, folder: Path, *, timeout: float = HUB_TIMEOUT_
         such model, or the Hub did not answer in time; the message names the
         folder and the Hub id.
     """
-    try:
-        from huggingface_hub import HfApi, constants, try_to_load_from_cache
-        from huggingface_hub.errors import (
-            GatedRepoError,
-            HfHubHTTPError,
-            HFValidationError,
-            RepositoryNotFoundError,
-        )
-        from huggingface_hub.utils import validate_repo_id
-    except ImportError as exc:
-        raise DependencyError(
-            "the hf: backend needs huggingface_hub: pip install 'dnia[eval]'"
-        ) from exc
+    hub = _huggingface_hub()
     where = f"hf:{repo_id}: no model folder {folder.absolute()}"
     try:
-        validate_repo_id(repo_id)
-    except HFValidationError as exc:
+        hub.utils.validate_repo_id(repo_id)
+    except hub.errors.HFValidationError as exc:
         raise DniaError(f"{where}, and {repo_id!r} is not a Hugging Face Hub id: {exc}") from None
-    if isinstance(try_to_load_from_cache(repo_id, "config.json"), str):
+    if isinstance(hub.try_to_load_from_cache(repo_id, "config.json"), str):
         return
     offline = next((v for v in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE") if _env_true(v)), None)
     if offline:
@@ -207,25 +198,42 @@ def check_hub_model(repo_id: str, folder: Path, *, timeout: float = HUB_TIMEOUT_
             f"{where}, and the Hugging Face Hub model {repo_id} is not in the local cache "
             f"({offline}=1: the Hub is not asked)"
         )
-    import requests
+    _ask_hub(hub, repo_id, where, timeout)
 
-    endpoint = constants.ENDPOINT
-    hub = f"the Hugging Face Hub ({endpoint})"
+
+def _huggingface_hub() -> Any:
+    """The ``huggingface_hub`` package (with ``constants``, ``errors`` and ``utils`` loaded)."""
     try:
-        HfApi(endpoint=endpoint).model_info(repo_id, timeout=timeout)
-    except GatedRepoError:
+        import huggingface_hub  # deferred: huggingface_hub (reads HF_ENDPOINT at import)
+        import huggingface_hub.constants  # deferred: huggingface_hub
+        import huggingface_hub.errors  # deferred: huggingface_hub
+        import huggingface_hub.utils  # deferred: huggingface_hub
+    except ImportError as exc:
+        raise DependencyError(
+            "the hf: backend needs huggingface_hub: pip install 'dnia[eval]'"
+        ) from exc
+    return huggingface_hub
+
+
+def _ask_hub(hub: Any, repo_id: str, where: str, timeout: float) -> None:
+    """One request (``timeout`` seconds, no retry) asking the Hub for ``repo_id``; errors say ``where``."""
+    endpoint = hub.constants.ENDPOINT
+    name = f"the Hugging Face Hub ({endpoint})"
+    try:
+        hub.HfApi(endpoint=endpoint).model_info(repo_id, timeout=timeout)
+    except hub.errors.GatedRepoError:
         return  # it exists; transformers says what access it needs
-    except RepositoryNotFoundError:
-        raise DniaError(f"{where}, and {hub} has no model {repo_id}") from None
+    except hub.errors.RepositoryNotFoundError:
+        raise DniaError(f"{where}, and {name} has no model {repo_id}") from None
     except requests.Timeout:
         raise DniaError(
-            f"{where}, and {hub} did not answer for the model {repo_id} within {timeout:g} s "
+            f"{where}, and {name} did not answer for the model {repo_id} within {timeout:g} s "
             f"(set HF_HUB_OFFLINE=1 to use the local cache only)"
         ) from None
-    except (requests.ConnectionError, HfHubHTTPError) as exc:
+    except (requests.ConnectionError, hub.errors.HfHubHTTPError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise DniaError(
-            f"{where}, and {hub} could not be asked for the model {repo_id}: {reason}"
+            f"{where}, and {name} could not be asked for the model {repo_id}: {reason}"
         ) from None
     except ValueError:
         return  # an answer that is not ModelInfo JSON: the Hub has the id
@@ -336,8 +344,6 @@ def _remove_stale_temporaries(root: Path, name: str) -> None:
 
 
 def _versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
     out = {}
     for package in ("transformers", "torch", "gguf"):
         with contextlib.suppress(PackageNotFoundError):
@@ -348,7 +354,7 @@ def _versions() -> dict[str, str]:
 def gguf_token_metadata(path: Path) -> dict[str, Any]:
     """The tokenizer settings a GGUF file declares (add_bos_token, bos/eos/pad ids)."""
     try:
-        import gguf
+        import gguf  # deferred: gguf (the eval extra), for GGUF files only
     except ImportError as exc:
         raise DependencyError(
             "converting a GGUF model needs the gguf package: pip install 'gguf>=0.10' "
@@ -374,8 +380,8 @@ def gguf_token_metadata(path: Path) -> dict[str, Any]:
 def _convert_into(src: Path, out: Path) -> dict[str, Any]:
     """Load ``src`` with transformers (``gguf_file=``), apply the file's token settings, save."""
     try:
-        import torch
-        from transformers import AutoModelForCausalLM, AutoTokenizer
+        import torch  # deferred: torch
+        from transformers import AutoModelForCausalLM, AutoTokenizer  # deferred: transformers
     except ImportError as exc:
         raise DependencyError(
             "the hf: backend needs torch and transformers: pip install 'dnia[eval]'"
