@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
+from collections.abc import Sequence
+from typing import Any
 
 import pytest
 from click.testing import CliRunner
 
 from dnia.cli import main
+from dnia.eval import scorers
 from dnia.eval.results import read_rows, results_files
+from dnia.eval.scorers import Backend, PromptItem, Scorer
+from dnia.vocabulary import LETTERS
 from tests.eval.cue_root import make_cue_root
 from tests.eval.tiny_models import build_long_tiny
 from tests.synth import REPO
@@ -129,3 +135,40 @@ def test_grid_then_report(tmp_path):
     rep = invoke("report", str(out), "--out", str(dest), "--no-plots", "--resamples", "200")
     assert rep.exit_code == 0
     assert (dest / "report.md").is_file() and not (dest / "confidence.png").exists()
+
+
+class FixedScorer(Scorer):
+    """A test backend: every item gets the same log-probabilities, most on one letter."""
+
+    def __init__(self, name: str, *, records: Any = None, weight: float = 0.6) -> None:
+        self.spec = f"fixed:{name}"
+        self.letter = name.upper()
+        self.weight = weight
+
+    def identity(self) -> dict[str, Any]:
+        return {"backend": "fixed", "model": self.letter, "weight": self.weight}
+
+    def score(self, items: Sequence[PromptItem]) -> list[list[float]]:
+        rest = (1 - self.weight) / 4
+        row = [math.log(self.weight if c == self.letter else rest) for c in LETTERS]
+        return [list(row) for _ in items]
+
+
+def test_a_scorer_backend_registered_at_run_time_evaluates_through_the_cli(tmp_path, monkeypatch):
+    backend = Backend(f"{__name__}:FixedScorer", frozenset({"records", "weight"}), "fixed:LETTER")
+    monkeypatch.setitem(scorers.SCORERS, "fixed", backend)
+    root = make_cue_root(tmp_path / "root", with_cues=False)
+    out = tmp_path / "out"
+    result = invoke(
+        str(root), "-m", "fixed:c", "-o", str(out), "--limit", "1", "--option", "weight=0.8"
+    )
+    assert result.exit_code == 0, result.output
+    rows = [r for p in results_files(out) for r in read_rows(p)]
+    assert {r["clip_id"] for r in rows} == {"LU_001", "VU_001"}  # --limit 1 of each group
+    assert {r["scorer"]["backend"] for r in rows} == {"fixed"}
+    assert all(r["scorer"] == {"backend": "fixed", "model": "C", "weight": 0.8} for r in rows)
+    assert all(r["pick"] == LETTERS.index("C") for r in rows)  # pick: the letter's index
+    assert all(abs(r["rho"][2] - 0.8) < 1e-9 for r in rows)
+    assert (out / "report" / "report.md").is_file()
+    # Registered for the test only: a generator backend it is not.
+    assert "fixed" not in scorers.GENERATORS

@@ -46,6 +46,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from dnia.errors import DniaError
+from dnia.eval import lexicon
 from dnia.eval.scorers.base import Scorer
 from dnia.prompting.item import PromptItem
 from dnia.vocabulary import LETTERS
@@ -221,11 +222,9 @@ class BaselineScorer(Scorer):
         if len(item.choices) != len(LETTERS):
             raise DniaError(
                 f"baseline:keyword: item {item.clip_id} ({item.mode}) has "
-                f"{len(item.choices)} choices, expected 5"
+                f"{len(item.choices)} choices, expected {len(LETTERS)}"
             )
-        from dnia.eval.lexicon import is_hedged
-
-        if is_hedged(item.transcription):
+        if lexicon.is_hedged(item.transcription):
             return help_seeking_index(item.choices)
         return 0
 
@@ -244,8 +243,6 @@ class BaselineScorer(Scorer):
 
 def _lexicon_sha256() -> str:
     """A sha256 of the lexicon's word lists, so a changed lexicon changes the cache key."""
-    from dnia.eval import lexicon
-
     lists = [getattr(lexicon, name, ()) for name in ("HEDGES", "WEAK_HEDGES", "FILLERS", "REPAIRS")]
     text = "\n\n".join("\n".join(sorted(words)) for words in lists)
     return hashlib.sha256(text.encode()).hexdigest()
