@@ -277,35 +277,13 @@ def load_dataset(
     _check_kwargs(kwargs)
     kwargs = {**kwargs, "streaming": streaming}
     name = DEFAULT_CONFIG if name is None else name
-    if name not in CONFIGS:
-        raise DniaError(f"unknown config {name!r}; the configs are {', '.join(list_configs())}")
-    if not isinstance(decode_audio, bool):
-        raise DniaError(f"decode_audio must be True or False, not {decode_audio!r}")
-    mode = str(getattr(kwargs.get("download_mode"), "value", kwargs.get("download_mode")) or "")
-    if mode not in ("", "reuse_dataset_if_exists", "reuse_cache_if_exists", "force_redownload"):
-        raise DniaError(
-            f"download_mode {mode!r}: expected 'reuse_dataset_if_exists' or 'force_redownload'"
-        )
-    modes = kwargs.get("prompt_modes")
-    if isinstance(modes, str):
-        modes = (modes,)
-    root = find_root(path, data_dir)
-    votes = kwargs.get("votes_path")
-    request = _Request(
-        root=root.resolve(),
-        name=name,
-        embed_audio=bool(kwargs.get("embed_audio", False)),
-        votes_path=Path(votes).resolve() if votes else None,
-        prompt_modes=tuple(modes) if modes else None,
-    )
+    mode = _check_arguments(name, decode_audio, kwargs)
+    request = _request(find_root(path, data_dir), name, kwargs)
     base = Path(kwargs.get("cache_dir") or (cache_dir() / "datasets"))
     rcache = _root_cache(base, request.root)
     fingerprint = request.fingerprint()
     entry = rcache / f"{name}-{fingerprint[:24]}"
-    meta = None
-    if mode != "force_redownload" and (entry / "dataset.json").is_file():
-        with contextlib.suppress(OSError, ValueError):
-            meta = json.loads((entry / "dataset.json").read_text(encoding="utf-8"))
+    meta = None if mode == "force_redownload" else _read_meta(entry)
     if meta is None:
         if mode == "force_redownload" and entry.is_dir():
             shutil.rmtree(entry, ignore_errors=True)
@@ -322,18 +300,56 @@ def load_dataset(
             entry = _write_entry(rcache, fingerprint, built)
             meta = json.loads((entry / "dataset.json").read_text(encoding="utf-8"))
         except OSError as exc:
-            built.messages.append(
-                (
-                    "DniaWarning",
-                    f"cannot write the dnia cache in {rcache} ({exc.strerror or exc}): the "
-                    "tables are held in memory; set DNIA_CACHE_DIR or cache_dir= to a "
-                    "writable folder",
-                )
-            )
+            built.messages.append(("DniaWarning", _uncached_message(rcache, exc)))
             _emit(built.messages)
             return _open_tables(built, request, split, decode_audio, kwargs)
     _emit(meta.get("messages") or [])
     return _open_entry(entry, meta, request, split, decode_audio, kwargs)
+
+
+def _check_arguments(name: str, decode_audio: Any, kwargs: Mapping[str, Any]) -> str:
+    """Check the config name, ``decode_audio`` and ``download_mode``; return the mode (or "")."""
+    if name not in CONFIGS:
+        raise DniaError(f"unknown config {name!r}; the configs are {', '.join(list_configs())}")
+    if not isinstance(decode_audio, bool):
+        raise DniaError(f"decode_audio must be True or False, not {decode_audio!r}")
+    mode = str(getattr(kwargs.get("download_mode"), "value", kwargs.get("download_mode")) or "")
+    if mode not in ("", "reuse_dataset_if_exists", "reuse_cache_if_exists", "force_redownload"):
+        raise DniaError(
+            f"download_mode {mode!r}: expected 'reuse_dataset_if_exists' or 'force_redownload'"
+        )
+    return mode
+
+
+def _request(root: Path, name: str, kwargs: Mapping[str, Any]) -> _Request:
+    """What the table is built from (the cache key's inputs), paths resolved."""
+    modes = kwargs.get("prompt_modes")
+    if isinstance(modes, str):
+        modes = (modes,)
+    votes = kwargs.get("votes_path")
+    return _Request(
+        root=root.resolve(),
+        name=name,
+        embed_audio=bool(kwargs.get("embed_audio", False)),
+        votes_path=Path(votes).resolve() if votes else None,
+        prompt_modes=tuple(modes) if modes else None,
+    )
+
+
+def _read_meta(entry: Path) -> dict[str, Any] | None:
+    """A cache entry's ``dataset.json``, or None where it is absent or unreadable."""
+    if (entry / "dataset.json").is_file():
+        with contextlib.suppress(OSError, ValueError):
+            return json.loads((entry / "dataset.json").read_text(encoding="utf-8"))
+    return None
+
+
+def _uncached_message(rcache: Path, exc: OSError) -> str:
+    return (
+        f"cannot write the dnia cache in {rcache} ({exc.strerror or exc}): the "
+        "tables are held in memory; set DNIA_CACHE_DIR or cache_dir= to a "
+        "writable folder"
+    )
 
 
 def _open_entry(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -11,9 +12,15 @@ from typing import Any
 import pyarrow as pa
 
 from dnia.errors import DependencyError, DniaError, StaleTableError
+from dnia.labels import read_votes
 from dnia.loader.cache import measure_cached
 from dnia.loader.configs import CONFIGS, DEFAULT_CONFIG, LONE_SPLIT, SPLIT_ORDER
-from dnia.schema import PROMPTS, hf_features
+from dnia.prompting.modes import ablation_modes, parse_modes
+from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT, build_prompts
+from dnia.root import Root, open_root
+from dnia.schema import PROMPTS, hf_features, with_descriptions
+from dnia.store import check_fresh, read_table
+from dnia.vocabulary import UNCERTAINTY_TYPES
 
 
 @dataclass
@@ -54,9 +61,6 @@ def _split_order(names: Iterable[str]) -> list[str]:
 
 def _read_derived(root: Path, name: str, current: Mapping[str, str | None]) -> pa.Table | None:
     """Derived table ``name`` checked fresh against ``current`` audio sha256, or None if absent."""
-    from dnia.root import Root
-    from dnia.store import check_fresh, read_table
-
     path = Root(root).derived(name)
     if not path.is_file():
         return None
@@ -67,8 +71,7 @@ def _read_derived(root: Path, name: str, current: Mapping[str, str | None]) -> p
 
 def _splits_of(root: Path, clip_ids: Sequence[str]) -> dict[str, str] | None:
     """Split by clip id from ``derived/splits.parquet``, checked to cover the annotation."""
-    from dnia.clips_table import read_splits
-    from dnia.root import Root
+    from dnia.clips_table import read_splits  # deferred: soundfile via dnia.audio.facts
 
     path = Root(root).derived("splits")
     if not path.is_file():
@@ -97,8 +100,6 @@ def _few(items: Sequence[str], n: int = 5) -> str:
 def _audio_column(
     root: Path, records: Sequence[Any], facts: Mapping[str, Any], embed: bool
 ) -> pa.Array:
-    from dnia.root import Root
-
     r = Root(root)
     values: list[dict[str, Any] | None] = []
     for rec in records:
@@ -118,8 +119,6 @@ def _audio_column(
 
 
 def _uncertainty_index(column: pa.ChunkedArray | pa.Array) -> pa.Array:
-    from dnia.vocabulary import UNCERTAINTY_TYPES
-
     return pa.array([UNCERTAINTY_TYPES.index(v) for v in column.to_pylist()], pa.int64())
 
 
@@ -129,8 +128,6 @@ def _with_features(columns: Mapping[str, Any], features: Any, table: str) -> pa.
     Each field carries the description and unit :mod:`dnia.schema` declares
     for it in table ``table`` (``features.arrow_schema`` has no field metadata).
     """
-    from dnia.schema import with_descriptions
-
     schema = with_descriptions(features.arrow_schema, table)
     arrays = []
     for f in schema:
@@ -175,107 +172,159 @@ def build_config(
     DniaError
         When the config needs a derived table the root lacks.
     """
-    from dnia.clips_table import clips_table
-    from dnia.root import open_root
-    from dnia.schema import hf_features
-
     if name not in CONFIGS:
         raise DniaError(f"unknown config {name!r}; the configs are {', '.join(CONFIGS)}")
-    r = open_root(root)
-    rootp = Path(r.path).resolve()
-    records = r.records()
-    facts = measure_cached(rootp, records, jobs=jobs, cache=cache)
-    current = {
-        rec.clip_id: (f.sha256 if f is not None else None) for rec, f in _pairs(records, facts)
-    }
-    ids = [rec.clip_id for rec in records]
-    split_of = _splits_of(rootp, ids)
+    src = _Sources.read(open_root(root), jobs=jobs, cache=cache)
     messages: list[tuple[str, str]] = []
-
-    votes = None
-    if votes_path is not None and name in ("clips", "prompts"):
-        from dnia.labels import read_votes
-
-        votes = read_votes(votes_path)
-    if name == "clips":
-        base = clips_table(
-            records, facts=facts, votes=votes, splits=split_of, votes_file=votes_path
-        )
-        cues = _read_derived(rootp, "cues", current)
-        features = hf_features("clips", with_audio=True)
-        columns: dict[str, Any] = {c: base.column(c) for c in base.column_names}
-        columns["uncertainty"] = _uncertainty_index(base.column("uncertainty"))
-        columns["audio"] = _audio_column(rootp, records, facts, embed_audio)
-        if cues is not None:
-            import datasets
-
-            by_clip = dict(
-                zip(cues.column("clip_id").to_pylist(), cues.column("cue_text").to_pylist())
-            )
-            features["cue_text"] = datasets.Value("string")
-            columns["cue_text"] = pa.array([by_clip.get(c) for c in ids], pa.string())
-        else:
-            messages.append(
-                (
-                    "MissingDerivedWarning",
-                    f"{r.derived('cues')} not found: loading without the cue columns "
-                    f"(cue_text); compute them with 'dnia precompute-cues {rootp}'",
-                )
-            )
-        broken = [
-            rec.clip_id
-            for rec in records
-            if facts.get(rec.clip_id) is not None and not facts[rec.clip_id].readable
-        ]
-        if broken:
-            messages.append(
-                (
-                    "DniaWarning",
-                    f"{r.audio_dir}: the audio of {_few(broken)} cannot be decoded (its facts are "
-                    f"null and decoding it raises AudioError); 'dnia validate {rootp}' says why",
-                )
-            )
-        missing = [rec.clip_id for rec in records if facts.get(rec.clip_id) is None]
-        if missing:
-            messages.append(
-                (
-                    "MissingAudioWarning",
-                    f"{r.audio_dir}: no audio for {len(missing)} of {len(records)} clips "
-                    f"({_few(missing)}); their audio is None; get the audio with "
-                    "'dnia download' or copy the release's WAV files there",
-                )
-            )
-        table = _with_features(columns, features, "clips")
-    elif name == "prompts":
-        base = clips_table(
-            records, facts=facts, votes=votes, splits=split_of, votes_file=votes_path
-        )
-        cues = _read_derived(rootp, "cues", current)
-        table = _prompts_table(rootp, records, base, cues, prompt_modes, messages)
+    if name in ("clips", "prompts"):
+        votes = read_votes(votes_path) if votes_path is not None else None
+        table = _clips_based(src, name, embed_audio, votes, votes_path, prompt_modes, messages)
     else:
-        derived = _read_derived(rootp, name, current)
-        if derived is None:
-            raise DniaError(
-                f"{r.derived(name)} not found: the {name!r} config needs the derived tables; "
-                f"compute them with 'dnia precompute-cues {rootp}'"
-            )
-        known = set(ids)
-        cids = derived.column("clip_id").to_pylist()
-        unknown = sorted({c for c in cids if c not in known})
-        if unknown:
-            messages.append(
-                (
-                    "DniaWarning",
-                    f"{r.derived(name)}: rows of clips the annotation lacks left out "
-                    f"({_few(unknown)})",
-                )
-            )
-            derived = derived.filter(pa.array([c in known for c in cids]))
-        features = hf_features(name)
-        table = _with_features({c: derived.column(c) for c in derived.column_names}, features, name)
+        table = _derived_config(src, name, messages)
     return BuiltConfig(
-        name=name, splits=_partition(table, split_of), messages=messages, audio_sha256=current
+        name=name,
+        splits=_partition(table, src.split_of),
+        messages=messages,
+        audio_sha256=src.current,
     )
+
+
+@dataclass
+class _Sources:
+    """What every config of a root is built from: its records, their audio facts, the splits.
+
+    ``current`` is the sha256 of each clip's audio (None: absent), what the
+    derived tables are checked fresh against.
+    """
+
+    root: Root
+    path: Path
+    records: list[Any]
+    facts: Mapping[str, Any]
+    current: dict[str, str | None]
+    split_of: dict[str, str] | None
+
+    @classmethod
+    def read(cls, r: Root, *, jobs: int | None, cache: Path | None) -> _Sources:
+        """Read the annotation of ``r``, measure (or recall) its audio, read its splits."""
+        rootp = Path(r.path).resolve()
+        records = r.records()
+        facts = measure_cached(rootp, records, jobs=jobs, cache=cache)
+        current = {
+            rec.clip_id: (f.sha256 if f is not None else None) for rec, f in _pairs(records, facts)
+        }
+        split_of = _splits_of(rootp, [rec.clip_id for rec in records])
+        return cls(r, rootp, records, facts, current, split_of)
+
+    @property
+    def ids(self) -> list[str]:
+        """The clip ids, in annotation order."""
+        return [rec.clip_id for rec in self.records]
+
+
+def _clips_based(
+    src: _Sources,
+    name: str,
+    embed_audio: bool,
+    votes: Mapping[str, Sequence[int]] | None,
+    votes_path: str | os.PathLike | None,
+    prompt_modes: Sequence[str] | None,
+    messages: list[tuple[str, str]],
+) -> pa.Table:
+    """The ``clips`` or ``prompts`` config: both start from the clips table and the cues."""
+    from dnia.clips_table import clips_table  # deferred: soundfile via dnia.audio.facts
+
+    base = clips_table(
+        src.records, facts=src.facts, votes=votes, splits=src.split_of, votes_file=votes_path
+    )
+    cues = _read_derived(src.path, "cues", src.current)
+    if name == "prompts":
+        return _prompts_table(src.path, src.records, base, cues, prompt_modes, messages)
+    return _clips_config(src, base, cues, embed_audio, messages)
+
+
+def _clips_config(
+    src: _Sources,
+    base: pa.Table,
+    cues: pa.Table | None,
+    embed_audio: bool,
+    messages: list[tuple[str, str]],
+) -> pa.Table:
+    """The ``clips`` config: the clips table with class labels, the audio and ``cue_text``."""
+    features = hf_features("clips", with_audio=True)
+    columns: dict[str, Any] = {c: base.column(c) for c in base.column_names}
+    columns["uncertainty"] = _uncertainty_index(base.column("uncertainty"))
+    columns["audio"] = _audio_column(src.path, src.records, src.facts, embed_audio)
+    if cues is not None:
+        import datasets  # deferred: datasets
+
+        by_clip = dict(zip(cues.column("clip_id").to_pylist(), cues.column("cue_text").to_pylist()))
+        features["cue_text"] = datasets.Value("string")
+        columns["cue_text"] = pa.array([by_clip.get(c) for c in src.ids], pa.string())
+    else:
+        messages.append(
+            (
+                "MissingDerivedWarning",
+                f"{src.root.derived('cues')} not found: loading without the cue columns "
+                f"(cue_text); compute them with 'dnia precompute-cues {src.path}'",
+            )
+        )
+    messages += _audio_messages(src)
+    return _with_features(columns, features, "clips")
+
+
+def _audio_messages(src: _Sources) -> list[tuple[str, str]]:
+    """Warnings about the clips whose audio cannot be decoded or is absent."""
+    messages = []
+    records, facts = src.records, src.facts
+    broken = [
+        rec.clip_id
+        for rec in records
+        if facts.get(rec.clip_id) is not None and not facts[rec.clip_id].readable
+    ]
+    if broken:
+        messages.append(
+            (
+                "DniaWarning",
+                f"{src.root.audio_dir}: the audio of {_few(broken)} cannot be decoded (its facts "
+                f"are null and decoding it raises AudioError); 'dnia validate {src.path}' says why",
+            )
+        )
+    missing = [rec.clip_id for rec in records if facts.get(rec.clip_id) is None]
+    if missing:
+        messages.append(
+            (
+                "MissingAudioWarning",
+                f"{src.root.audio_dir}: no audio for {len(missing)} of {len(records)} clips "
+                f"({_few(missing)}); their audio is None; get the audio with "
+                "'dnia download' or copy the release's WAV files there",
+            )
+        )
+    return messages
+
+
+def _derived_config(src: _Sources, name: str, messages: list[tuple[str, str]]) -> pa.Table:
+    """A config that is one derived table (``words``, ``segments``, ``frames``, ``cues``)."""
+    derived = _read_derived(src.path, name, src.current)
+    if derived is None:
+        raise DniaError(
+            f"{src.root.derived(name)} not found: the {name!r} config needs the derived tables; "
+            f"compute them with 'dnia precompute-cues {src.path}'"
+        )
+    known = set(src.ids)
+    cids = derived.column("clip_id").to_pylist()
+    unknown = sorted({c for c in cids if c not in known})
+    if unknown:
+        messages.append(
+            (
+                "DniaWarning",
+                f"{src.root.derived(name)}: rows of clips the annotation lacks left out "
+                f"({_few(unknown)})",
+            )
+        )
+        derived = derived.filter(pa.array([c in known for c in cids]))
+    features = hf_features(name)
+    return _with_features({c: derived.column(c) for c in derived.column_names}, features, name)
 
 
 def _pairs(records: Sequence[Any], facts: Mapping[str, Any]) -> Iterable[tuple[Any, Any]]:
@@ -289,8 +338,6 @@ PROMPT_COLUMNS: tuple[str, ...] = tuple(PROMPTS.names)
 
 def prompts_available() -> bool:
     """True when the prompt builder (:mod:`dnia.prompting.prompts`) is installed."""
-    import importlib.util
-
     try:
         return importlib.util.find_spec("dnia.prompting.prompts") is not None
     except (ImportError, ValueError):
@@ -303,8 +350,6 @@ def default_prompt_modes(has_cues: bool) -> list[str]:
     ``transcript``, and with a cues table the paper's ablation row without
     reasoning: ``cues-noreason`` with every cue subset.
     """
-    from dnia.prompting.modes import ablation_modes
-
     return [m.name for m in ablation_modes() if not m.reasoning and (has_cues or not m.has_cues)]
 
 
@@ -327,15 +372,59 @@ def _prompts_table(
             "the prompts config needs dnia.prompting.prompts, which this installation lacks; "
             "reinstall dnia"
         )
-    from dnia.prompting.modes import parse_modes
-    from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT, build_prompts
-    from dnia.vocabulary import UNCERTAINTY_TYPES
-
     cue_texts = (
         dict(zip(cues.column("clip_id").to_pylist(), cues.column("cue_text").to_pylist()))
         if cues is not None
         else {}
     )
+    parsed = _checked_modes(root, cues, modes, messages)
+    with_cues = [r for r in records if cue_texts.get(r.clip_id) is not None]
+    if cues is not None and len(with_cues) < len(records) and any(m.has_cues for m in parsed):
+        lacking = [r.clip_id for r in records if cue_texts.get(r.clip_id) is None]
+        messages.append(
+            (
+                "DniaWarning",
+                f"{root / 'derived' / 'cues.parquet'} has no cue_text for {_few(lacking)}: "
+                "those clips are left out of the cue prompt modes",
+            )
+        )
+    label_columns = ("answer", "label", "label_distribution", "split")
+    of_clip = {c: clips.column(c).to_pylist() for c in ("clip_id", *label_columns)}
+    rows_of = {c: i for i, c in enumerate(of_clip["clip_id"])}
+    columns: dict[str, list[Any]] = {name: [] for name in PROMPT_COLUMNS}
+    head = SYSTEM_PROMPT + JOIN
+    for mode in parsed:
+        chosen = with_cues if mode.has_cues else list(records)
+        items = build_prompts(chosen, [mode], cue_texts=cue_texts)
+        for rec, item in zip(chosen, items):
+            i = rows_of[rec.clip_id]
+            columns["clip_id"].append(rec.clip_id)
+            columns["mode"].append(item.mode)
+            columns["uncertainty"].append(UNCERTAINTY_TYPES.index(rec.uncertainty))
+            columns["prompt"].append(item.prompt)
+            columns["system"].append(SYSTEM_PROMPT)
+            columns["user"].append(item.prompt[len(head) :])
+            columns["choices"].append(list(item.choices))
+            for c in label_columns:
+                columns[c].append(of_clip[c][i])
+    features = prompt_features()
+    arrays = {name: pa.array(values) for name, values in columns.items()}
+    return _with_features(arrays, features, "prompts")
+
+
+def _checked_modes(
+    root: Path,
+    cues: pa.Table | None,
+    modes: Sequence[str] | None,
+    messages: list[tuple[str, str]],
+) -> list[Any]:
+    """The prompt modes of the ``prompts`` config (default :func:`default_prompt_modes`).
+
+    Raises
+    ------
+    DniaError
+        When a mode needs the cue table and the root has none.
+    """
     parsed = parse_modes(list(modes) if modes else default_prompt_modes(cues is not None))
     if cues is None and any(m.has_cues for m in parsed):
         raise DniaError(
@@ -352,39 +441,4 @@ def _prompts_table(
                 f"with 'dnia precompute-cues {root}'",
             )
         )
-    rows_of = {c: i for i, c in enumerate(clips.column("clip_id").to_pylist())}
-    answer = clips.column("answer").to_pylist()
-    label = clips.column("label").to_pylist()
-    dist = clips.column("label_distribution").to_pylist()
-    split = clips.column("split").to_pylist()
-    with_cues = [r for r in records if cue_texts.get(r.clip_id) is not None]
-    if cues is not None and len(with_cues) < len(records) and any(m.has_cues for m in parsed):
-        lacking = [r.clip_id for r in records if cue_texts.get(r.clip_id) is None]
-        messages.append(
-            (
-                "DniaWarning",
-                f"{root / 'derived' / 'cues.parquet'} has no cue_text for {_few(lacking)}: "
-                "those clips are left out of the cue prompt modes",
-            )
-        )
-    columns: dict[str, list[Any]] = {name: [] for name in PROMPT_COLUMNS}
-    head = SYSTEM_PROMPT + JOIN
-    for mode in parsed:
-        chosen = with_cues if mode.has_cues else list(records)
-        items = build_prompts(chosen, [mode], cue_texts=cue_texts)
-        for rec, item in zip(chosen, items):
-            i = rows_of[rec.clip_id]
-            columns["clip_id"].append(rec.clip_id)
-            columns["mode"].append(item.mode)
-            columns["uncertainty"].append(UNCERTAINTY_TYPES.index(rec.uncertainty))
-            columns["prompt"].append(item.prompt)
-            columns["system"].append(SYSTEM_PROMPT)
-            columns["user"].append(item.prompt[len(head) :])
-            columns["choices"].append(list(item.choices))
-            columns["answer"].append(answer[i])
-            columns["label"].append(label[i])
-            columns["label_distribution"].append(dist[i])
-            columns["split"].append(split[i])
-    features = prompt_features()
-    arrays = {name: pa.array(values) for name, values in columns.items()}
-    return _with_features(arrays, features, "prompts")
+    return parsed
