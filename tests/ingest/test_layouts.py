@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import io
 import json
+import zipfile
 from pathlib import Path
 
 import pytest
 
 from dnia.ingest import IngestError, finish_root, ingest
+from dnia.ingest.stage import copy_exact
 from tests.ingest.archives import clips, make_tar, make_zip, wav_bytes
 from tests.ingest.conftest import NAMES
 
@@ -217,8 +220,6 @@ def test_failed_replacement_leaves_the_old_root(tmp_path, out, annotation_bytes)
 
 
 def test_corrupt_entry_stops_with_nothing_written(tmp_path, out, annotation_bytes):
-    import zipfile
-
     src = make_zip(
         tmp_path / "a.zip",
         {"annotation.csv": annotation_bytes, **clips(NAMES)},
@@ -254,12 +255,8 @@ def test_root_inside_the_source_folder_is_refused(tmp_path, annotation_bytes):
 
 def test_bytes_are_counted_while_copying(tmp_path):
     # Whatever a reader yields beyond the size the entry declared stops the copy.
-    import io
-
-    from dnia.ingest import _copy
-
     with pytest.raises(IngestError, match=r"x.wav: yields more than the 10 bytes it declares"):
-        _copy(io.BytesIO(b"0123456789A"), tmp_path / "x", 10, "x.wav")
+        copy_exact(io.BytesIO(b"0123456789A"), tmp_path / "x", 10, "x.wav")
     with pytest.raises(IngestError, match=r"x.wav: 9 bytes where 10 were declared"):
-        _copy(io.BytesIO(b"012345678"), tmp_path / "x", 10, "x.wav")
-    assert _copy(io.BytesIO(b"0123456789"), tmp_path / "x", 10, "x.wav") == 10
+        copy_exact(io.BytesIO(b"012345678"), tmp_path / "x", 10, "x.wav")
+    assert copy_exact(io.BytesIO(b"0123456789"), tmp_path / "x", 10, "x.wav") == 10

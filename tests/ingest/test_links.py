@@ -21,8 +21,10 @@ from pathlib import Path
 
 import pytest
 
+import dnia.ingest.lay_out as mod
 from dnia.errors import EXIT_USAGE
 from dnia.ingest import IngestError, ingest
+from tests.download.server import ANNOTATION_ROUTE, Served, drive_form_flow, serve, start
 from tests.ingest.archives import clips, make_tar, make_zip, tar_member
 
 pytestmark = pytest.mark.skipif(
@@ -238,11 +240,9 @@ def test_source_itself_may_be_a_link(tmp_path):
 
 def test_a_file_swapped_for_a_link_after_the_check_is_refused(tmp_path, monkeypatch):
     # Each file is opened without following a link and must be the file that was checked.
-    import dnia.ingest as mod
-
     src = make_source(tmp_path)
     secret = make_secret(tmp_path)
-    real_plan = mod._plan
+    real_plan = mod.plan_layout
 
     def plan_then_swap(*args, **kwargs):
         plan = real_plan(*args, **kwargs)
@@ -251,7 +251,7 @@ def test_a_file_swapped_for_a_link_after_the_check_is_refused(tmp_path, monkeypa
         victim.symlink_to(secret)
         return plan
 
-    monkeypatch.setattr(mod, "_plan", plan_then_swap)
+    monkeypatch.setattr(mod, "plan_layout", plan_then_swap)
     with pytest.raises(IngestError, match=r"'audio/LU_002.wav' changed since it was checked"):
         ingest(src, root_of(tmp_path), show_progress=False)
     assert not (tmp_path / "out").exists()
@@ -354,8 +354,6 @@ def test_download_lays_out_a_root_with_the_umask(
     tmp_path, shared_dnia, monkeypatch, umask, folder, file
 ):
     # `dnia download --to` lays out its root through the same ingest code.
-    from tests.download.server import ANNOTATION_ROUTE, Served, drive_form_flow, serve, start
-
     for var in ("NO_PROXY", "no_proxy"):
         monkeypatch.setenv(var, "127.0.0.1,localhost")  # the server is never behind a proxy
     state, httpd = start()

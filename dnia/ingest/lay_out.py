@@ -1,0 +1,278 @@
+"""``ingest(SOURCE, ROOT)``: check every entry, plan the layout, assemble it aside, rename it in."""
+
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+import stat
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dnia.fsutil import fsync_dir
+from dnia.ingest.archives import check_sizes
+from dnia.ingest.entry import (
+    DEFAULT_MAX_BYTES,
+    DEFAULT_MAX_ENTRIES,
+    DEFAULT_MAX_RATIO,
+    TMP_PREFIX,
+    Entry,
+    IngestError,
+)
+from dnia.ingest.marker import MARKER_COMMAND, laid_out_by_dnia
+from dnia.ingest.plan import Plan, plan_layout
+from dnia.ingest.source import Source, check_names
+from dnia.ingest.stage import (
+    clean_leftovers,
+    commit_stage,
+    copy_exact,
+    extract,
+    free_bytes,
+    make_stage,
+    missing_parents,
+    remove_empty,
+    same_or_nested,
+)
+from dnia.lock import root_lock
+from dnia.outputs import MARKER, check_output, write_marker, written_by
+from dnia.root import ANNOTATION, AUDIO_DIR
+
+
+@dataclass
+class IngestResult:
+    """What :func:`ingest` laid out.
+
+    Attributes
+    ----------
+    root:
+        The root written.
+    kind:
+        ``"zip"``, ``"tar"`` or ``"folder"``.
+    annotation_from:
+        Where ``annotation.csv`` came from (an entry of the source or a path).
+    audio_files:
+        Audio files written to ``audio/``.
+    left_out:
+        Entries of the source checked but not laid out (folders excluded).
+    replaced:
+        True when an existing ``annotation.csv``/``audio/`` was replaced.
+    notes:
+        Lines worth telling the user.
+    """
+
+    root: Path
+    kind: str
+    annotation_from: str
+    audio_files: int
+    left_out: int
+    replaced: bool
+    notes: list[str] = field(default_factory=list)
+
+
+def _locking_existing_root(fn: Any) -> Any:
+    """Hold the lock of ``to`` while ``fn`` writes into it, when it is an existing folder."""
+
+    @functools.wraps(fn)
+    def wrapper(source: str | os.PathLike, to: str | os.PathLike, *args: Any, **kwargs: Any):
+        target = Path(to).expanduser()
+        if not target.is_dir():
+            return fn(source, to, *args, **kwargs)
+        with root_lock(target, "ingest"):
+            return fn(source, to, *args, **kwargs)
+
+    return wrapper
+
+
+@_locking_existing_root
+def ingest(
+    source: str | Path,
+    to: str | Path,
+    *,
+    annotation: str | Path | None = None,
+    force: bool = False,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+    max_ratio: float = DEFAULT_MAX_RATIO,
+    max_entries: int = DEFAULT_MAX_ENTRIES,
+    follow_links: bool = False,
+    show_progress: bool | None = None,
+) -> IngestResult:
+    """Lay out the root ``to`` from ``source`` (see :mod:`dnia.ingest` for every rule).
+
+    Parameters
+    ----------
+    source:
+        A zip, a tar (gzip, bzip2, xz or none) or a folder.
+    to:
+        The root to write.  A new folder is created; an existing one that
+        already holds ``annotation.csv`` or ``audio/`` needs ``force``.
+    annotation:
+        An annotation CSV to use instead of (or in the absence of) one in ``source``.
+    force:
+        Replace the ``annotation.csv`` and ``audio/`` of an existing root.
+    max_bytes:
+        The most bytes an archive may declare in all.
+    max_ratio:
+        The highest compression ratio accepted (uncompressed / compressed).
+    max_entries:
+        The most entries an archive may hold.
+    follow_links:
+        In a folder, follow symbolic links whose target lies inside it (their
+        bytes are copied).  Without it every link is refused; a link out of
+        the folder, a broken link and a loop are refused always.  Archives
+        refuse links whatever this says.
+    show_progress:
+        A tqdm bar on stderr; default only when stderr is a terminal.
+
+    Raises
+    ------
+    IngestError
+        One line naming the source and, where one is to blame, the entry;
+        nothing has been written then.
+    """
+    source, to = Path(source), Path(to)
+    ann_path = _check_request(source, to, annotation, force, max_bytes, max_ratio)
+    src = Source(source, follow_links=follow_links)
+    try:
+        check_names(source, src.entries)
+        check_sizes(source, src.kind, src.entries, src.bytes, max_bytes, max_ratio, max_entries)
+        plan = plan_layout(src, ann_path)
+        exists = to.is_dir()
+        stage, created = _open_stage(to, exists)
+        try:
+            annotation_from = _fill_stage(src, plan, stage, ann_path, show_progress)
+            if not exists:
+                write_marker(stage, MARKER_COMMAND)
+            replaced = commit_stage(stage, to, exists)
+            if exists and not written_by(to, MARKER_COMMAND):
+                write_marker(to, MARKER_COMMAND)
+        except BaseException:
+            shutil.rmtree(stage, ignore_errors=True)
+            remove_empty(created)
+            raise
+    finally:
+        src.close()
+    return IngestResult(
+        root=to,
+        kind=src.kind,
+        annotation_from=annotation_from,
+        audio_files=len(plan.audio),
+        left_out=plan.left_out,
+        replaced=replaced,
+        notes=plan.notes,
+    )
+
+
+def _check_request(
+    source: Path,
+    to: Path,
+    annotation: str | Path | None,
+    force: bool,
+    max_bytes: int,
+    max_ratio: float,
+) -> Path | None:
+    """Refuse what :func:`ingest` is asked before a source is opened; the ``annotation`` path.
+
+    Raises
+    ------
+    ValueError
+        For a limit out of range.
+    IngestError
+        For a missing source or annotation, a ROOT inside SOURCE (or the other
+        way round), a ROOT that is a file, or a root :func:`ingest` may not replace.
+    """
+    if max_bytes <= 0:
+        raise ValueError(f"max_bytes must be > 0, not {max_bytes}")
+    if max_ratio < 1:
+        raise ValueError(f"max_ratio must be >= 1, not {max_ratio}")
+    if not source.exists():
+        raise IngestError(f"{source}: no such file or folder; expected a zip, a tar or a folder")
+    ann_path = Path(annotation) if annotation is not None else None
+    if ann_path is not None and not ann_path.is_file():
+        raise IngestError(f"{ann_path}: no such file; expected the annotation CSV (--annotation)")
+    if source.is_dir() and same_or_nested(source, to):
+        raise IngestError(
+            f"{source} and {to} are the same folder or one holds the other; choose a ROOT "
+            "outside SOURCE (or, if SOURCE already is a root, point DNIA_DATA_DIR at it)"
+        )
+    if to.exists() and not to.is_dir():
+        raise IngestError(f"{to}: exists and is not a folder; expected a folder for the root")
+    check_output(to, option="--to", output_is_root=True)
+    existing = [n for n in (ANNOTATION, AUDIO_DIR) if (to / n).exists()]
+    if existing and not force:
+        raise IngestError(
+            f"{to}: already holds {' and '.join(existing)}; pass --force to replace them, or "
+            "choose another ROOT"
+        )
+    if existing and not laid_out_by_dnia(to):
+        raise IngestError(
+            f"{to}: holds {' and '.join(existing)} that neither 'dnia ingest' nor 'dnia download' "
+            f"laid out (no {MARKER}); --force replaces only a root dnia laid out, so nothing "
+            "was written; move them away or choose another ROOT"
+        )
+    return ann_path
+
+
+def _open_stage(to: Path, exists: bool) -> tuple[Path, list[Path]]:
+    """The new temporary folder the root is assembled in, and the folders made for it.
+
+    It lies inside ROOT when ROOT exists, else beside it (ROOT's missing
+    parents are made, and listed deepest first for :func:`remove_empty`).
+    """
+    stage_parent = to if exists else to.parent
+    prefix = TMP_PREFIX if exists else f"{TMP_PREFIX}{to.name}-"
+    created = missing_parents(stage_parent)
+    try:
+        stage_parent.mkdir(parents=True, exist_ok=True)
+        clean_leftovers(stage_parent, prefix)
+        stage = make_stage(stage_parent, prefix)
+    except OSError as exc:
+        remove_empty(created)
+        raise IngestError(
+            f"{stage_parent}: not writable ({exc.strerror or exc}); choose another ROOT"
+        ) from None
+    return stage, created
+
+
+def _fill_stage(
+    src: Source, plan: Plan, stage: Path, ann_path: Path | None, show_progress: bool | None
+) -> str:
+    """Copy the planned annotation and audio into ``stage``; where the annotation came from."""
+    from tqdm import tqdm  # deferred: tqdm, which 'dnia ingest --help' does not load
+
+    needed = sum(e.size for e in plan.audio)
+    needed += plan.annotation.size if isinstance(plan.annotation, Entry) else 0
+    free = free_bytes(stage)
+    if free is not None and needed > free:
+        raise IngestError(
+            f"not enough free space in {stage.parent}: {src.path} needs {needed} bytes, "
+            f"{free} free; nothing was written"
+        )
+    (stage / AUDIO_DIR).mkdir()
+    annotation_from = _stage_annotation(src, plan, stage, ann_path)
+    if show_progress is None:
+        show_progress = sys.stderr.isatty()
+    bar = tqdm(plan.audio, desc="ingesting", unit="file", disable=not show_progress, leave=False)
+    for e in bar:
+        extract(src, e, stage / AUDIO_DIR / e.basename)
+    fsync_dir(stage / AUDIO_DIR)
+    fsync_dir(stage)
+    return annotation_from
+
+
+def _stage_annotation(src: Source, plan: Plan, stage: Path, ann_path: Path | None) -> str:
+    """Copy the planned annotation to ``stage/annotation.csv``; where it came from."""
+    if isinstance(plan.annotation, Entry):
+        extract(src, plan.annotation, stage / ANNOTATION)
+        return f"{src.path.name}:{plan.annotation.name}"
+    with plan.annotation.open("rb") as fin:
+        st = os.fstat(fin.fileno())
+        copy_exact(
+            fin,
+            stage / ANNOTATION,
+            st.st_size,
+            str(ann_path),
+            stat.S_IMODE(st.st_mode) & 0o666,
+        )
+    return str(plan.annotation)
