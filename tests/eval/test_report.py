@@ -10,7 +10,7 @@ import pytest
 
 from dnia.errors import DniaError
 from dnia.eval.current import RunInfo, record_mode
-from dnia.eval.metrics import kl_divergence
+from dnia.eval.metrics import kl_divergence, rho
 from dnia.eval.report import (
     METHOD_LABELS,
     SIGN_SLIP_NOTE,
@@ -42,8 +42,6 @@ def logprobs_for(pick: int) -> list[float]:
 
 
 def write_rows(out, identity, picks_by_mode, spec):
-    from dnia.eval.metrics import rho
-
     key = identity_key(identity)
     path = out / "results" / f"{identity['model']}.jsonl"
     rows = []
@@ -175,7 +173,7 @@ def test_markdown_csv_and_json(results_dir):
 
 
 def test_plots_are_pngs(results_dir):
-    import matplotlib.image as mpimg
+    import matplotlib.image as mpimg  # deferred: matplotlib, for this test only
 
     out, _ = results_dir
     written = write_report(out, resamples=300)
@@ -255,8 +253,6 @@ def test_model_labels_are_short_and_unique(tmp_path):
 
 
 def _hand_confidence(pick: int, label: int) -> float:
-    from dnia.eval.metrics import rho
-
     return 1 / kl_divergence([float(x) for x in rho(logprobs_for(pick))], smoothed_one_hot(label))
 
 

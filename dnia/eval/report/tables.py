@@ -1,0 +1,106 @@
+"""The rows of the paper's tables, from a :class:`~dnia.eval.report.compute.ReportData`.
+
+Each function returns one table's rows for one model (or for every model,
+:func:`by_llm_rows`), holding :class:`~dnia.eval.report.compute.Cell` objects
+(``None`` where a mode has no clips in a group); the Markdown and the CSV
+files format the same rows.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from dnia import vocabulary
+from dnia.eval import metrics
+from dnia.eval.report.compute import GROUPS, ReportData, mode_or_none
+from dnia.prompting.modes import CUE_KINDS, Mode, ablation_modes
+
+METHOD_LABELS: dict[str, str] = {
+    "transcript": "Transcription Only LLM",
+    "reasoning": "With Chain-of-Thought Reasoning",
+    "cues": "Ours (transcript, reasoning, vocal cues)",
+}
+#: "Ours" with the directional loudness wording (``--cue-wording directional``), when run.
+DIRECTIONAL_OURS = ("cues+wording=directional", "Ours, directional loudness wording")
+
+#: The cue subsets of the ablation grid, in the paper's table order (:func:`ablation_modes`).
+ABLATION_SUBSETS: tuple[tuple[str, ...], ...] = tuple(
+    m.cues for m in ablation_modes() if not m.reasoning
+)
+
+
+def by_method_rows(data: ReportData, model: str) -> list[list[Any]]:
+    """Rows of the paper's "Winning Rate by Context and Audio Type" for one model."""
+    out = []
+    for mode, label in (*METHOD_LABELS.items(), DIRECTIONAL_OURS):
+        if mode in data.modes.get(model, []):
+            out.append([label, mode, *(data.cell(model, mode, g) for g in GROUPS)])
+    return out
+
+
+def by_llm_rows(data: ReportData) -> list[list[Any]]:
+    """Rows of the paper's "Winning Rate on Different LLMs": per model, transcript and Ours."""
+    out = []
+    for model in data.models:
+        for mode, label in (("transcript", "Transcription Only"), ("cues", "Beyond Text")):
+            if mode in data.modes[model]:
+                out.append(
+                    [
+                        f"{model} ({label})",
+                        model,
+                        mode,
+                        *(data.cell(model, mode, g) for g in GROUPS),
+                    ]
+                )
+    return out
+
+
+def ablation_rows(data: ReportData, model: str) -> list[list[Any]]:
+    """The paper's ablation grid for one model: (P, L, D marks, 3 cells without, 3 with)."""
+    present = set(data.modes.get(model, []))
+    if not any((mode_or_none(m) or Mode(False)).has_cues for m in present):
+        return []
+    out = []
+    for subset in ABLATION_SUBSETS:
+        marks = ["yes" if c in subset else "no" for c in CUE_KINDS]
+        without = Mode(False, subset).name
+        with_r = Mode(True, subset).name
+        cells = [data.cell(model, without, g) for g in GROUPS] + [
+            data.cell(model, with_r, g) for g in GROUPS
+        ]
+        out.append([*marks, without, with_r, *cells])
+    return out
+
+
+def attack_rows(data: ReportData, model: str) -> list[dict]:
+    """Per attacked mode: the clean and attacked cells and the decrease ratio per group."""
+    out = []
+    for m in data.modes.get(model, []):
+        mode = mode_or_none(m)
+        if mode is None or not mode.attack:
+            continue
+        clean = mode.clean().name
+        entry = {"mode": clean, "attack_mode": m, "attack": mode.attack, "groups": {}}
+        for g in GROUPS:
+            a = data.cell(model, clean, g)
+            b = data.cell(model, m, g)
+            entry["groups"][g] = (
+                a,
+                b,
+                metrics.decrease_ratio(a.winning_rate, b.winning_rate) if a and b else math.nan,
+            )
+        out.append(entry)
+    return out
+
+
+def sensitivity_rows(data: ReportData, model: str) -> list[list[Any]]:
+    """The threshold study for one model: (loudness, pitch, mode, cells Total/LU/VU)."""
+    out = []
+    for m in data.modes.get(model, []):
+        mode = mode_or_none(m)
+        if mode is None or mode.thresholds is None or mode.attack:
+            continue
+        loud, pitch = mode.thresholds
+        out.append([loud, pitch, m, *(data.cell(model, m, g) for g in vocabulary.GROUPS)])
+    return sorted(out, key=lambda r: (r[1], r[0], r[2]))
