@@ -248,12 +248,12 @@ def mcnemar(correct_a: Sequence[bool], correct_b: Sequence[bool]) -> McNemar:
     if d == 0:
         return McNemar(int(a.size), 0, 0, 0.0, 1.0, "exact")
     if d < MCNEMAR_EXACT_BELOW:
-        from scipy.stats import binom
+        from scipy.stats import binom  # deferred: scipy
 
         k = min(only_a, only_b)
         p = min(1.0, 2.0 * float(binom.cdf(k, d, 0.5)))
         return McNemar(int(a.size), only_a, only_b, float(k), p, "exact")
-    from scipy.stats import chi2
+    from scipy.stats import chi2  # deferred: scipy
 
     stat = (abs(only_a - only_b) - 1.0) ** 2 / d
     return McNemar(int(a.size), only_a, only_b, float(stat), float(chi2.sf(stat, 1)), "chi2")

@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from dnia.eval import metrics
+from dnia.eval.metrics import agreeing_confidence, confidence_change
 from dnia.labels import smoothed_one_hot
 
 
@@ -112,8 +114,6 @@ def test_mcnemar_exact_small_counts():
 
 
 def test_mcnemar_chi_square_large_counts():
-    from scipy.stats import chi2
-
     a = [True] * 10 + [False] * 25
     b = [False] * 10 + [True] * 25
     t = metrics.mcnemar(a, b)
@@ -138,8 +138,6 @@ def test_summaries_by_group():
 
 
 def test_confidence_change_is_paired_and_leaves_out_infinite_pairs():
-    from dnia.eval.metrics import confidence_change
-
     c = confidence_change([1.0, 2.0, math.inf, 4.0], [3.0, 1.0, 5.0, 8.0], resamples=500)
     assert (c.n, c.n_infinite, c.n_increase) == (3, 1, 2)
     assert c.change.estimate == pytest.approx((2 - 1 + 4) / 3)
@@ -153,8 +151,6 @@ def test_confidence_change_is_paired_and_leaves_out_infinite_pairs():
 
 
 def test_agreeing_confidence_averages_the_clips_picked_as_the_humans_did():
-    from dnia.eval.metrics import agreeing_confidence
-
     a = agreeing_confidence([0, 1, 2, 3], [0, 1, 0, 3], [2.0, 4.0, 100.0, math.inf])
     assert (a.n, a.n_agree, a.n_infinite) == (4, 3, 1)
     assert a.mean.estimate == pytest.approx(3.0) and a.std == pytest.approx(math.sqrt(2))
