@@ -20,9 +20,12 @@ import pyarrow as pa
 
 from dnia.audio.facts import AudioFacts
 from dnia.errors import AnnotationError
-from dnia.labels import EPS, distribution_from_votes, majority_source, smoothed_one_hot
+from dnia.labels import EPS, distribution_from_votes, majority_source, read_votes, smoothed_one_hot
+from dnia.manifest import measure_root
+from dnia.root import open_root
 from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
+from dnia.store import read_table
 from dnia.vocabulary import LETTERS
 
 
@@ -59,6 +62,16 @@ def clip_rows(
     facts = facts or {}
     votes = votes or {}
     splits = splits or {}
+    _check_votes_known(records, votes, votes_file)
+    return [_clip_row(r, facts.get(r.clip_id), votes.get(r.clip_id), splits, eps) for r in records]
+
+
+def _check_votes_known(
+    records: Sequence[ClipRecord],
+    votes: Mapping[str, Sequence[int]],
+    votes_file: str | Path | None,
+) -> None:
+    """Raise :class:`AnnotationError` when ``votes`` names a clip the annotation lacks."""
     known = {r.clip_id for r in records}
     unknown = sorted(set(votes) - known)
     if unknown:
@@ -67,39 +80,42 @@ def clip_rows(
             f"{where}clip id(s) {', '.join(unknown[:5])} are not in the annotation",
             file=str(votes_file) if votes_file else None,
         )
-    rows = []
-    for r in records:
-        counts = votes.get(r.clip_id)
-        label = label_index(r.answer)
-        dist: list[float] | None = None
-        source: str | None = None
-        if counts is not None:
-            dist, source = distribution_from_votes(counts, eps)
-        elif label is not None:
-            dist, source = smoothed_one_hot(label, eps), majority_source(eps)
-        f = facts.get(r.clip_id)
-        audio = f if f is not None and f.readable else None
-        rows.append(
-            {
-                "clip_id": r.clip_id,
-                "audio_name": r.audio_name,
-                "uncertainty": r.uncertainty,
-                "transcription": r.transcription,
-                "choices": list(r.choices),
-                "answer": r.answer or None,
-                "label": label,
-                "label_distribution": dist,
-                "label_source": source,
-                "votes": list(counts) if counts is not None else None,
-                "audio_sha256": audio.sha256 if audio else None,
-                "duration_s": audio.duration_s if audio else None,
-                "sample_rate": audio.sample_rate if audio else None,
-                "channels": audio.channels if audio else None,
-                "peak_dbfs": audio.peak_dbfs if audio else None,
-                "split": splits.get(r.clip_id),
-            }
-        )
-    return rows
+
+
+def _clip_row(
+    r: ClipRecord,
+    f: AudioFacts | None,
+    counts: Sequence[int] | None,
+    splits: Mapping[str, str],
+    eps: float,
+) -> dict:
+    """The clips-table row of one record, its audio facts ``f`` and vote ``counts``."""
+    label = label_index(r.answer)
+    dist: list[float] | None = None
+    source: str | None = None
+    if counts is not None:
+        dist, source = distribution_from_votes(counts, eps)
+    elif label is not None:
+        dist, source = smoothed_one_hot(label, eps), majority_source(eps)
+    audio = f if f is not None and f.readable else None
+    return {
+        "clip_id": r.clip_id,
+        "audio_name": r.audio_name,
+        "uncertainty": r.uncertainty,
+        "transcription": r.transcription,
+        "choices": list(r.choices),
+        "answer": r.answer or None,
+        "label": label,
+        "label_distribution": dist,
+        "label_source": source,
+        "votes": list(counts) if counts is not None else None,
+        "audio_sha256": audio.sha256 if audio else None,
+        "duration_s": audio.duration_s if audio else None,
+        "sample_rate": audio.sample_rate if audio else None,
+        "channels": audio.channels if audio else None,
+        "peak_dbfs": audio.peak_dbfs if audio else None,
+        "split": splits.get(r.clip_id),
+    }
 
 
 def label_index(answer: str | None) -> int | None:
@@ -116,8 +132,6 @@ def clips_table(records: Sequence[ClipRecord], **kwargs) -> pa.Table:
 
 def read_splits(path: str | Path) -> dict[str, str]:
     """Split name by clip id from a ``splits`` table (``derived/splits.parquet``)."""
-    from dnia.store import read_table
-
     table, _ = read_table(path, "splits")
     return dict(zip(table.column("clip_id").to_pylist(), table.column("split").to_pylist()))
 
@@ -135,10 +149,6 @@ def build_clips_table(
     ``audio/``, reads ``votes_path`` (``clip_id,annotator,choice``) if given
     and ``derived/splits.parquet`` if it exists.
     """
-    from dnia.labels import read_votes
-    from dnia.manifest import measure_root
-    from dnia.root import open_root
-
     r = open_root(root)
     records = r.records()
     facts = measure_root(r, records, jobs=jobs)

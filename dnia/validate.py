@@ -49,7 +49,13 @@ from dnia.audio.facts import AudioFacts, container_mismatch
 from dnia.errors import DniaError
 from dnia.findings import Report
 from dnia.root import Root, open_root
-from dnia.sources import ClipRecord, RowProblem, duplicate_problems, is_fallback_option
+from dnia.sources import (
+    Annotation,
+    ClipRecord,
+    RowProblem,
+    duplicate_problems,
+    is_fallback_option,
+)
 from dnia.vocabulary import LETTERS
 
 #: The headroom the release claims (dBFS) and the tolerance of the check (dB).
@@ -309,6 +315,26 @@ def validate_root(
         _check_readable(Path(manifest))
     report = Report(strict=strict)
     ann = root.parse()
+    records = ann.records
+    _check_annotation(report, root, ann)
+    facts, rel = _measure(root, records, jobs)
+    _check_clips_audio(report, records, facts, rel, target_db)
+    _check_extra_audio(report, root, ann)
+    mrows, mfile = _read_manifest(report, root, manifest)
+    if mrows is not None:
+        check_manifest(report, records, facts, mrows, mfile)
+    expected_rate = _manifest_rate(mrows) if mrows else None
+    rate = _check_sample_rates(
+        report, records, facts, rel, expected_rate, f"the sample rate of {mfile}"
+    )
+    if len(records) == RELEASE_SIZE:
+        check_release_counts(report, records)
+    report.summary = _summary(root, ann.layout, records, facts, rate, mfile if mrows else None)
+    return report
+
+
+def _check_annotation(report: Report, root: Root, ann: Annotation) -> None:
+    """The annotation's parse problems, an empty annotation, and the checks of its records."""
     afile = root.annotation_path.name
     for p in ann.problems:
         report.error(
@@ -318,16 +344,23 @@ def validate_root(
             row=p.row,
             clip_id=p.clip_id,
         )
-    records = ann.records
-    if not records and not ann.problems:
+    if not ann.records and not ann.problems:
         report.error(
             "annotation.empty",
             f"{afile}: no clips (a header and no rows); expected one row per clip",
             file=afile,
         )
-    check_records(report, records, afile)
+    check_records(report, ann.records, afile)
 
-    facts, rel = _measure(root, records, jobs)
+
+def _check_clips_audio(
+    report: Report,
+    records: Sequence[ClipRecord],
+    facts: dict[str, AudioFacts | None],
+    rel: dict[str, str],
+    target_db: float,
+) -> None:
+    """Each record's audio: missing, or the checks of :func:`check_audio`."""
     for r in records:
         f = facts.get(r.clip_id)
         if f is None:
@@ -340,10 +373,16 @@ def validate_root(
             )
         else:
             check_audio(report, r, f, rel[r.clip_id], target_db=target_db)
-    # Files named by a row, including rows that failed to parse (their file is
-    # not 'extra': the row is what is wrong).  Without a readable header every
-    # file would look extra, so the check is skipped then.
-    named = {r.audio_name for r in records}
+
+
+def _check_extra_audio(report: Report, root: Root, ann: Annotation) -> None:
+    """Audio files no annotation row names.
+
+    Files named by a row, including rows that failed to parse (their file is
+    not 'extra': the row is what is wrong).  Without a readable header every
+    file would look extra, so the check is skipped then.
+    """
+    named = {r.audio_name for r in ann.records}
     named_stems = {p.clip_id for p in ann.problems if p.clip_id}
     header_ok = not any(_problem_check(p) == "annotation.columns" for p in ann.problems)
     for p in root.audio_files() if header_ok else []:
@@ -354,24 +393,22 @@ def validate_root(
                 file=f"audio/{p.name}",
             )
 
+
+def _read_manifest(
+    report: Report, root: Root, manifest: str | Path | None
+) -> tuple[dict[str, manifest_mod.ManifestRow] | None, str]:
+    """The manifest's rows (``manifest``, else the root's own where it exists) and its name.
+
+    The rows are None where there is no manifest or it cannot be read (an error finding).
+    """
     mpath = Path(manifest) if manifest else root.manifest_path
-    mrows: dict[str, manifest_mod.ManifestRow] | None = None
     mfile = str(manifest) if manifest else root.manifest_path.name
     if manifest or mpath.is_file():
         try:
-            mrows = manifest_mod.read(mpath)
+            return manifest_mod.read(mpath), mfile
         except DniaError as exc:
             report.error("manifest.unreadable", str(exc), file=mfile)
-    if mrows is not None:
-        check_manifest(report, records, facts, mrows, mfile)
-    expected_rate = _manifest_rate(mrows) if mrows else None
-    rate = _check_sample_rates(
-        report, records, facts, rel, expected_rate, f"the sample rate of {mfile}"
-    )
-    if len(records) == RELEASE_SIZE:
-        check_release_counts(report, records)
-    report.summary = _summary(root, ann.layout, records, facts, rate, mfile if mrows else None)
-    return report
+    return None, mfile
 
 
 def _check_readable(path: Path) -> None:

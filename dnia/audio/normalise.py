@@ -41,6 +41,7 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from dnia import manifest as manifest_mod
 from dnia.audio.normalise_clip import (
@@ -352,13 +353,7 @@ def normalise_root(
         target, an output folder that would overwrite ROOT) or a root that
         cannot be read (exit code 2).
     """
-    _check_target(target_db)
-    if not (math.isfinite(tolerance_db) and 0 < tolerance_db <= 0.1):
-        raise DniaError(f"tolerance {tolerance_db} dB: expected a value in (0, 0.1]")
-    if out is not None and in_place:
-        raise DniaError("give either --out DIR or --in-place, not both")
-    if out is None and not in_place and not dry_run:
-        raise DniaError("give --out DIR (write a normalised copy) or --in-place")
+    _check_arguments(target_db, tolerance_db, out=out, in_place=in_place, dry_run=dry_run)
     root = open_root(path)
     records = root.records()
     if not root.audio_dir.is_dir():
@@ -367,14 +362,7 @@ def normalise_root(
     out_root = _check_out(root, Path(out)) if out is not None else None
     with contextlib.ExitStack() as stack:
         if not dry_run:
-            if mode == "in-place":
-                stack.enter_context(root_lock(root.path, "normalise --in-place"))
-            elif out_root is not None:
-                try:
-                    out_root.mkdir(parents=True, exist_ok=True)
-                except OSError as exc:
-                    _raise_write_error(exc)
-                stack.enter_context(root_lock(out_root, "normalise --out"))
+            _lock_written_root(stack, root, out_root, mode)
         return _normalise_locked(
             root,
             records,
@@ -390,6 +378,38 @@ def normalise_root(
             show_progress=show_progress,
         )
     raise AssertionError("unreachable")  # pragma: no cover - the with block returns
+
+
+def _check_arguments(
+    target_db: float,
+    tolerance_db: float,
+    *,
+    out: str | Path | None,
+    in_place: bool,
+    dry_run: bool,
+) -> None:
+    """Raise :class:`DniaError` for a bad target or tolerance, or not one of --out / --in-place."""
+    _check_target(target_db)
+    if not (math.isfinite(tolerance_db) and 0 < tolerance_db <= 0.1):
+        raise DniaError(f"tolerance {tolerance_db} dB: expected a value in (0, 0.1]")
+    if out is not None and in_place:
+        raise DniaError("give either --out DIR or --in-place, not both")
+    if out is None and not in_place and not dry_run:
+        raise DniaError("give --out DIR (write a normalised copy) or --in-place")
+
+
+def _lock_written_root(
+    stack: contextlib.ExitStack, root: Root, out_root: Path | None, mode: str
+) -> None:
+    """Hold the lock of the root the run writes (ROOT in place, else OUT, made first)."""
+    if mode == "in-place":
+        stack.enter_context(root_lock(root.path, "normalise --in-place"))
+    elif out_root is not None:
+        try:
+            out_root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            _raise_write_error(exc)
+        stack.enter_context(root_lock(out_root, "normalise --out"))
 
 
 def _normalise_locked(
@@ -439,20 +459,7 @@ def _normalise_locked(
         )
     )
 
-    report = Report(strict=strict)
-    for res in results:
-        for severity, check, message in res.findings:
-            report.add(severity, check, message, clip_id=res.clip_id, file=res.rel, row=res.row)
-    named = {r.audio_name for r in records}
-    for p in root.audio_files():
-        if p.name not in named:
-            report.warning(
-                "audio.extra",
-                f"{root.audio_dir.name}/{p.name}: no annotation row names this file; "
-                "not normalised" + ("" if mode == "in-place" else " and not copied"),
-                file=f"{root.audio_dir.name}/{p.name}",
-            )
-
+    report = _findings(results, root, records, mode=mode, strict=strict)
     run = NormaliseRun(
         report=report,
         results=results,
@@ -468,19 +475,49 @@ def _normalise_locked(
             _write_root_files(run, root, records, backup=backup)
         except OSError as exc:
             _raise_write_error(exc)
-    report.summary = {
-        "root": str(root.path),
-        "mode": mode,
-        "out": str(out_root) if out_root else None,
-        "dry_run": dry_run,
-        "target_dbfs": target_db,
-        "peak": "true" if true_peak else "sample",
-        "tolerance_db": tolerance_db,
-        "clips": len(results),
-        **run.counts,
-        "files_written": sum(1 for r in results if r.written),
-    }
+    report.summary = _summary(run, tolerance_db)
     return run
+
+
+def _summary(run: NormaliseRun, tolerance_db: float) -> dict[str, Any]:
+    """The report's summary: what was asked, and the clips per action."""
+    return {
+        "root": str(run.root),
+        "mode": run.mode,
+        "out": str(run.out_root) if run.out_root else None,
+        "dry_run": run.dry_run,
+        "target_dbfs": run.target_db,
+        "peak": "true" if run.true_peak else "sample",
+        "tolerance_db": tolerance_db,
+        "clips": len(run.results),
+        **run.counts,
+        "files_written": sum(1 for r in run.results if r.written),
+    }
+
+
+def _findings(
+    results: Sequence[ClipResult],
+    root: Root,
+    records: Sequence[ClipRecord],
+    *,
+    mode: str,
+    strict: bool,
+) -> Report:
+    """The report of a run: every clip's findings, then the audio files no row names."""
+    report = Report(strict=strict)
+    for res in results:
+        for severity, check, message in res.findings:
+            report.add(severity, check, message, clip_id=res.clip_id, file=res.rel, row=res.row)
+    named = {r.audio_name for r in records}
+    for p in root.audio_files():
+        if p.name not in named:
+            report.warning(
+                "audio.extra",
+                f"{root.audio_dir.name}/{p.name}: no annotation row names this file; "
+                "not normalised" + ("" if mode == "in-place" else " and not copied"),
+                file=f"{root.audio_dir.name}/{p.name}",
+            )
+    return report
 
 
 def _raise_write_error(exc: OSError) -> None:

@@ -133,35 +133,9 @@ def normalise_bytes(
         Never raises for bad audio: problems come back as findings.
     """
     facts = measure_bytes(data, name)
-    if not facts.readable or facts.problems:
-        # An unreadable file is reported as such, whatever else is wrong with it.
-        problems = sorted(facts.problems, key=lambda p: p[0] != "audio.unreadable")
-        check, message = problems[0] if problems else ("audio.unreadable", "cannot decode")
-        return skipped_outcome(facts, check, f"{name}: {message}; left as is", facts.peak_dbfs)
-    if facts.subtype not in GAIN_SUBTYPES:
-        return skipped_outcome(
-            facts,
-            "audio.subtype",
-            f"{name}: {facts.subtype} samples cannot take a gain without a lossy re-encode; "
-            f"left as is (expected one of {', '.join(GAIN_SUBTYPES)})",
-            facts.peak_dbfs,
-        )
-    if facts.nonfinite:
-        return skipped_outcome(
-            facts,
-            "audio.nonfinite",
-            f"{name}: {facts.nonfinite} NaN or Inf samples; left as is (expected finite samples)",
-            facts.peak_dbfs,
-        )
-    if facts.silent:
-        level = "all zero" if facts.peak_dbfs is None else f"peak {facts.peak_dbfs:.1f} dBFS"
-        return skipped_outcome(
-            facts,
-            "audio.silent",
-            f"{name}: all-silent ({level}, below {SILENT_BELOW_DBFS:g} dBFS); left as is "
-            "(a gain would only raise the noise; expected speech)",
-            facts.peak_dbfs,
-        )
+    unusable = _unusable(facts, name)
+    if unusable is not None:
+        return unusable
 
     samples, _, subtype = read_native(data)
     peak = measure_peak(samples, subtype, true=true_peak)
@@ -182,18 +156,8 @@ def normalise_bytes(
         return ClipOutcome(
             UNCHANGED, facts, facts, peak_db, peak_db, 0.0, findings, clipped_samples=n_clipped
         )
-
-    gain = gain_for(peak, target_db)
-    new = apply_gain(samples, subtype, gain)
-    output = encode_like(data, new, subtype)
-    after = measure_bytes(output, name)
-    after_peak_db: float | None = None
-    if after.readable and not after.problems:
-        if true_peak:
-            decoded, _, _ = read_native(output)
-            after_peak_db = to_dbfs(measure_peak(decoded, subtype, true=True))
-        else:
-            after_peak_db = after.peak_dbfs
+    output = encode_like(data, apply_gain(samples, subtype, gain_for(peak, target_db)), subtype)
+    after, after_peak_db = _measure_output(output, name, subtype, true_peak)
     same_shape = (
         after.readable
         and not after.problems
@@ -224,3 +188,54 @@ def normalise_bytes(
         output,
         clipped_samples=n_clipped,
     )
+
+
+def _unusable(facts: AudioFacts, name: str) -> ClipOutcome | None:
+    """The ``skipped`` outcome of a file no gain may be applied to, else None.
+
+    Unreadable or damaged, a subtype a gain cannot be applied to without a
+    lossy re-encode, NaN/Inf samples, or all-silent.
+    """
+    if not facts.readable or facts.problems:
+        # An unreadable file is reported as such, whatever else is wrong with it.
+        problems = sorted(facts.problems, key=lambda p: p[0] != "audio.unreadable")
+        check, message = problems[0] if problems else ("audio.unreadable", "cannot decode")
+        return skipped_outcome(facts, check, f"{name}: {message}; left as is", facts.peak_dbfs)
+    if facts.subtype not in GAIN_SUBTYPES:
+        return skipped_outcome(
+            facts,
+            "audio.subtype",
+            f"{name}: {facts.subtype} samples cannot take a gain without a lossy re-encode; "
+            f"left as is (expected one of {', '.join(GAIN_SUBTYPES)})",
+            facts.peak_dbfs,
+        )
+    if facts.nonfinite:
+        return skipped_outcome(
+            facts,
+            "audio.nonfinite",
+            f"{name}: {facts.nonfinite} NaN or Inf samples; left as is (expected finite samples)",
+            facts.peak_dbfs,
+        )
+    if facts.silent:
+        level = "all zero" if facts.peak_dbfs is None else f"peak {facts.peak_dbfs:.1f} dBFS"
+        return skipped_outcome(
+            facts,
+            "audio.silent",
+            f"{name}: all-silent ({level}, below {SILENT_BELOW_DBFS:g} dBFS); left as is "
+            "(a gain would only raise the noise; expected speech)",
+            facts.peak_dbfs,
+        )
+    return None
+
+
+def _measure_output(
+    output: bytes, name: str, subtype: str, true_peak: bool
+) -> tuple[AudioFacts, float | None]:
+    """Facts of the normalised bytes and their peak (dBFS; None where they do not decode)."""
+    after = measure_bytes(output, name)
+    if not after.readable or after.problems:
+        return after, None
+    if true_peak:
+        decoded, _, _ = read_native(output)
+        return after, to_dbfs(measure_peak(decoded, subtype, true=True))
+    return after, after.peak_dbfs
