@@ -15,8 +15,12 @@ from dnia.download import (
     ENV_DRIVE_BASE,
     ENV_GITHUB_BASE,
     GITHUB_RAW_BASE,
+    DownloadResult,
     default_target,
+    download_release,
 )
+from dnia.errors import EXIT_OK
+from dnia.ingest import finish_root
 
 
 @click.command(
@@ -120,9 +124,6 @@ def download(
     2 for no network, an HTTP error, an HTML page instead of a file, a full
     disk or a folder that is not writable.
     """
-    from dnia.download import download_release
-    from dnia.ingest import finish_root
-
     root = Path(to) if to else default_target()
     click.echo(f"root        {root}")
     result = download_release(
@@ -138,15 +139,25 @@ def download(
     )
     for note in result.notes:
         click.echo(f"note        {note}")
+    sys.exit(_finish(root, result, annotation_only=annotation_only, strict=strict, jobs=jobs))
+
+
+def _finish(
+    root: Path, result: DownloadResult, *, annotation_only: bool, strict: bool, jobs: int
+) -> int:
+    """Write the manifest, validate and print the outcome of a download; the exit code.
+
+    A root already laid out from the recorded archive is left as it is (exit 0).
+    """
     if result.archive == "present":
         click.echo(
             f"done        already downloaded; 'dnia validate {root}' checks it, --force "
             "downloads again"
         )
-        sys.exit(0)
+        return EXIT_OK
     report, written = finish_root(root, jobs=jobs)
     ignore: tuple[str, ...] = ()
     if annotation_only:
         ignore = ("audio.missing",)
         click.echo("note        audio not downloaded (--annotation-only)")
-    sys.exit(print_outcome(root, report, written, strict=strict, ignore=ignore))
+    return print_outcome(root, report, written, strict=strict, ignore=ignore)

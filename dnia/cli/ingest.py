@@ -10,7 +10,8 @@ import click
 from dnia.cli.common import handle_errors, jobs_option
 from dnia.download import default_target
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
-from dnia.ingest import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO
+from dnia.ingest import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, finish_root
+from dnia.ingest import ingest as run_ingest
 
 WHERE = (
     "Where data goes: --to ROOT; without it $DNIA_DATA_DIR when set, else the per-user "
@@ -35,7 +36,7 @@ def print_outcome(
     root: Path, report, written: int | None, *, strict: bool, ignore: tuple[str, ...] = ()
 ) -> int:
     """Print the manifest line, the validation summary and how to use the root; the exit code."""
-    from dnia.validate import render_summary
+    from dnia.validate import render_summary  # deferred: numpy, pyarrow via dnia.validate
 
     if written is not None:
         click.echo(f"manifest    {root / 'data_manifest.csv'} ({written} clips)")
@@ -141,9 +142,6 @@ def ingest(
     Exit 0 when the root was laid out (validation findings are printed;
     --strict makes errors exit 1), 2 when SOURCE is refused or unreadable.
     """
-    from dnia.ingest import finish_root
-    from dnia.ingest import ingest as run_ingest
-
     root = Path(to) if to else default_target()
     result = run_ingest(
         source,

@@ -34,7 +34,7 @@ from dnia.download.settings import (
 from dnia.download.transfer import ensure_writable, fetch, make_session
 from dnia.fsutil import atomic_write_text, fsync_dir, sha256_file
 from dnia.ingest import ingest, laid_out_by_dnia
-from dnia.root import ANNOTATION, AUDIO_DIR
+from dnia.root import ANNOTATION, Root
 
 # --- the release -----------------------------------------------------------------------------
 
@@ -193,23 +193,19 @@ class _Job:
     result: DownloadResult
     say: Callable[[str], None]
     force: bool
+    #: ``ROOT/annotation.csv`` and ``ROOT/audio``.
+    installed: Path = field(init=False)
+    audio_dir: Path = field(init=False)
     #: Whether ``ROOT/annotation.csv`` is there with the pinned sha256 as the run begins.
     have_release_annotation: bool = field(init=False)
 
     def __post_init__(self) -> None:
+        paths = Root(self.root)
+        self.installed = paths.annotation_path
+        self.audio_dir = paths.audio_dir
         self.have_release_annotation = (
             self.installed.is_file() and sha256_file(self.installed) == ANNOTATION_SHA256
         )
-
-    @property
-    def installed(self) -> Path:
-        """``ROOT/annotation.csv``."""
-        return self.root / ANNOTATION
-
-    @property
-    def audio_dir(self) -> Path:
-        """``ROOT/audio``."""
-        return self.root / AUDIO_DIR
 
 
 def _refuse_what_is_theirs(job: _Job, annotation_only: bool) -> None:

@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import warnings
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
 
+import dnia
 from dnia.cli import main
 from dnia.download import ANNOTATION_SHA256, RECORD_NAME
 from dnia.root import open_root
@@ -88,8 +91,6 @@ def test_download_end_to_end(server, tmp_path, shared_dnia, release_zip, release
     assert len(open_root(root).records()) == 500
 
     # ... and loaded.
-    import dnia
-
     with pytest.warns(UserWarning, match=r"cues.parquet not found"):  # no cues computed yet
         ds = dnia.load_dataset("dnia", data_dir=root, split="train", cache_dir=tmp_path / "cache")
     assert ds.num_rows == 500
@@ -244,8 +245,6 @@ def test_env_chooses_hosts_and_target(server, tmp_path, shared_dnia, release_zip
 
 
 def test_default_target_is_the_user_data_folder(server, tmp_path, shared_dnia, release_zip):
-    import os
-
     _host(server, shared_dnia / "annotation.csv", release_zip)
     res = _run(server, "--annotation-only")
     assert res.exit_code == 0, res.output
@@ -253,10 +252,6 @@ def test_default_target_is_the_user_data_folder(server, tmp_path, shared_dnia, r
     assert (expected / "annotation.csv").is_file()
     assert f"root        {expected}" in res.output
     # load_dataset("dnia") with no data_dir and no DNIA_DATA_DIR finds it there.
-    import warnings
-
-    import dnia
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # no audio was downloaded: MissingAudioWarning
         ds = dnia.load_dataset("dnia", split="train", cache_dir=tmp_path / "cache")
@@ -264,8 +259,6 @@ def test_default_target_is_the_user_data_folder(server, tmp_path, shared_dnia, r
 
 
 def test_help_says_where_data_goes():
-    import os
-
     res = CliRunner().invoke(main, ["download", "--help"])
     text = " ".join(res.output.split())
     assert res.exit_code == 0
