@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import contextlib
-import errno
 import hashlib
 import json
 import os
 import re
-import shutil
 import sys
 import tempfile
 import time
@@ -17,6 +15,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
+from dnia.download.body import check_space, drop_reason, hash_prefix, receive_body
 from dnia.download.errors import ChecksumError, DownloadError
 from dnia.download.pages import (
     _content_range,
@@ -102,43 +101,6 @@ def ensure_writable(folder: Path) -> None:
         raise DownloadError(f"{folder}: not writable ({exc.strerror or exc}); {hint}") from None
     os.close(fd)
     os.unlink(probe)
-
-
-def _reason(exc: BaseException) -> str:
-    text = repr(exc)
-    for needle, reason in (
-        ("Name or service not known", "DNS lookup failed"),
-        ("Temporary failure in name resolution", "DNS lookup failed"),
-        ("nodename nor servname", "DNS lookup failed"),
-        ("getaddrinfo failed", "DNS lookup failed"),
-        ("NameResolution", "DNS lookup failed"),
-        ("Connection refused", "connection refused"),
-        ("Network is unreachable", "network unreachable"),
-        ("No route to host", "no route to host"),
-        ("timed out", "timed out"),
-        ("Timeout", "timed out"),
-        ("CERTIFICATE_VERIFY_FAILED", "TLS certificate verification failed"),
-        ("IncompleteRead", "connection dropped mid-transfer"),
-        ("Connection broken", "connection dropped mid-transfer"),
-        ("Connection reset", "connection reset"),
-    ):
-        if needle in text:
-            return reason
-    return type(exc).__name__
-
-
-def _mb(n: int) -> str:
-    return f"{n / 1e6:.1f} MB"
-
-
-def _hash_prefix(path: Path) -> tuple[Any, int]:
-    h = hashlib.sha256()
-    n = 0
-    with path.open("rb") as fh:
-        while block := fh.read(1 << 20):
-            h.update(block)
-            n += len(block)
-    return h, n
 
 
 def fetch(
@@ -331,7 +293,7 @@ class _Transfer:
             ) from None
         except self.retryable as exc:
             host = urlsplit(self.current).netloc or self.current
-            self.wait_or_give_up(f"cannot reach {host} ({_reason(exc)}); check the network")
+            self.wait_or_give_up(f"cannot reach {host} ({drop_reason(exc)}); check the network")
             return None
 
     def _answer(self, resp: Any, offset: int) -> tuple[Any, int] | None:
@@ -351,7 +313,7 @@ class _Transfer:
         try:
             head = next(stream, b"")
         except self.retryable as exc:
-            self.wait_or_give_up(_reason(exc))
+            self.wait_or_give_up(drop_reason(exc))
             return None
         if _looks_like_html(resp.headers.get("Content-Type", ""), head):
             self._follow_page(resp, head, stream)
@@ -364,8 +326,8 @@ class _Transfer:
         self.known_total = total if total is not None else self.known_total
         self.filename = _filename(resp.headers.get("Content-Disposition", "")) or self.filename
         if total is not None:
-            _check_space(self.partial.parent, total - have, self.what)
-        got = _receive(
+            check_space(self.partial.parent, total - have, self.what)
+        got = receive_body(
             self.partial,
             mode,
             head,
@@ -389,7 +351,7 @@ class _Transfer:
         m = re.fullmatch(r"bytes\s+\*/(\d+)", resp.headers.get("Content-Range", ""))
         if m and int(m.group(1)) == offset and self.known_total in (None, offset):
             # An earlier run received every byte but stopped before the rename.
-            hasher, size = _hash_prefix(self.partial)
+            hasher, size = hash_prefix(self.partial)
             self.known_total = offset
             return hasher, size
         self.discard()  # longer than the file: not a prefix of it
@@ -435,7 +397,7 @@ class _Transfer:
                 f"{self.what} changed on the server ({self.known_total} then {total} bytes)"
             )
             return None
-        hasher, have = _hash_prefix(self.partial)
+        hasher, have = hash_prefix(self.partial)
         self.resumed.append(offset)
         return hasher, have, "ab", total
 
@@ -502,75 +464,3 @@ def _read_page(head: bytes, stream: Any) -> str:
             if len(data) >= MAX_PAGE_BYTES:
                 break
     return bytes(data).decode("utf-8", errors="replace")
-
-
-def _check_space(folder: Path, needed: int, what: str) -> None:
-    try:
-        free = shutil.disk_usage(folder).free
-    except OSError:
-        return
-    if needed > free:
-        raise DownloadError(
-            f"not enough free space in {folder} for {what}: {_mb(needed)} more needed, "
-            f"{_mb(free)} free"
-        )
-
-
-def _receive(
-    partial: Path,
-    mode: str,
-    head: bytes,
-    stream: Any,
-    hasher: Any,
-    have: int,
-    total: int | None,
-    what: str,
-    show_progress: bool,
-    retryable: tuple[type[BaseException], ...],
-) -> int | str:
-    """Write the body to ``partial``; the final size, or the reason the connection dropped."""
-    from tqdm import tqdm  # deferred: tqdm, which 'dnia download --help' does not load
-
-    bar = tqdm(
-        total=total,
-        initial=have,
-        unit="B",
-        unit_scale=True,
-        unit_divisor=1024,
-        desc=what,
-        disable=not show_progress,
-        leave=False,
-    )
-    try:
-        with partial.open(mode) as fh:
-            try:
-                block = head
-                while True:
-                    if block:
-                        fh.write(block)
-                        hasher.update(block)
-                        have += len(block)
-                        bar.update(len(block))
-                    try:
-                        block = next(stream)
-                    except StopIteration:
-                        break
-            except retryable as exc:
-                fh.flush()
-                return f"{_reason(exc)} after {have} bytes"
-            finally:
-                with contextlib.suppress(OSError):
-                    fh.flush()
-                    os.fsync(fh.fileno())
-    except OSError as exc:
-        if exc.errno == errno.ENOSPC:
-            raise DownloadError(
-                f"no space left on the device writing {partial} ({have} bytes of {what} kept; "
-                "free some space and run again to resume)"
-            ) from None
-        if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-            raise DownloadError(f"{partial}: not writable ({exc.strerror})") from None
-        raise
-    finally:
-        bar.close()
-    return have
