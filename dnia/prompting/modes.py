@@ -1,6 +1,7 @@
-"""Evaluation modes: what a prompt holds (reasoning, which vocal cues, an attack).
+"""Modes: what a prompt holds (reasoning, which vocal cues, an attack).
 
-A mode name is read left to right::
+``dnia eval --modes``, the loader's ``prompts`` configs and the lm-eval
+export name their prompts by mode.  A mode name is read left to right::
 
     BASE [ "[" CUE, ... "]" ] [ "{" "l=" THETA_L "," "p=" THETA_P "}" ] [ "+attack=" PARAPHRASER ]
          [ "+wording=directional" ]
@@ -83,7 +84,7 @@ class ModeError(DniaError):
 
 @dataclass(frozen=True, order=True)
 class Mode:
-    """One evaluation mode.
+    """One mode.
 
     Attributes
     ----------

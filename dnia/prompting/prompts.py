@@ -249,6 +249,30 @@ def cue_block_for(mode: Mode, cue_text: str | None, attack: AttackText | None = 
     return filter_cue_text(block, mode.cues)
 
 
+def _record_fields(record: Any) -> tuple[str, str, tuple[str, ...], str]:
+    """``(clip_id, transcription, choices, uncertainty)`` of a record, five choices checked."""
+    clip_id = str(_field(record, "clip_id"))
+    original = str(_field(record, "transcription"))
+    choices = tuple(str(c) for c in _field(record, "choices"))
+    uncertainty = str(_field(record, "uncertainty"))
+    if len(choices) != len(LETTERS):
+        raise DniaError(f"clip {clip_id}: expected five choices A-E, got {len(choices)}")
+    return clip_id, original, choices, uncertainty
+
+
+def _attacked(
+    clip_id: str, mode: Mode, attack: AttackText | None, text: str, choices: tuple[str, ...]
+) -> tuple[str, tuple[str, ...]]:
+    """The transcription and choices of a prompt: under attack, the paraphrase in both."""
+    if mode.attack is None:
+        return text, choices
+    if attack is None:
+        raise DniaError(f"clip {clip_id}: mode {mode} needs the clip's {mode.attack} paraphrase")
+    if attack.paraphraser != mode.attack:
+        raise DniaError(f"clip {clip_id}: mode {mode} was given a {attack.paraphraser} paraphrase")
+    return attack.transcription, (attack.transcription, *choices[1:])
+
+
 def build_prompt(
     record: Any,
     mode: Mode | str,
@@ -283,30 +307,14 @@ def build_prompt(
         Naming the clip and what is missing.
     """
     mode = parse_modes(mode)[0] if isinstance(mode, str) else mode
-    clip_id = str(_field(record, "clip_id"))
-    original = str(_field(record, "transcription"))
-    choices = tuple(str(c) for c in _field(record, "choices"))
-    uncertainty = str(_field(record, "uncertainty"))
-    if len(choices) != len(LETTERS):
-        raise DniaError(f"clip {clip_id}: expected five choices A-E, got {len(choices)}")
+    clip_id, original, choices, uncertainty = _record_fields(record)
     goal = destination(original)
-    text = original
     if mode.has_cues and cue_text is None:
         raise DniaError(
             f"clip {clip_id}: mode {mode} needs the clip's cue block from "
             "ROOT/derived/cues.parquet; compute it with 'dnia precompute-cues ROOT'"
         )
-    if mode.attack is not None:
-        if attack is None:
-            raise DniaError(
-                f"clip {clip_id}: mode {mode} needs the clip's {mode.attack} paraphrase"
-            )
-        if attack.paraphraser != mode.attack:
-            raise DniaError(
-                f"clip {clip_id}: mode {mode} was given a {attack.paraphraser} paraphrase"
-            )
-        text = attack.transcription
-        choices = (attack.transcription, *choices[1:])
+    text, choices = _attacked(clip_id, mode, attack, original, choices)
     try:
         block = cue_block_for(mode, cue_text, attack)
     except ValueError as exc:
