@@ -178,40 +178,71 @@ def plot_clip(
     features:
         Pitch tracker settings for the F0 contour.
     """
-    import matplotlib
+    import matplotlib  # deferred: matplotlib
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib
 
     if not frames:
         raise DniaError(f"{clip_id}: no frames rows to plot")
     series = series_from_rows(frames, duration_s)
     segs = sorted(segments, key=lambda s: s["segment_index"])
-    lt = float(cues["loudness_threshold"])
-    pt = float(cues["pitch_threshold_hz"])
     edge = float(cues["edge_exclusion_s"])
+    audio = (samples, int(sample_rate)) if samples is not None and sample_rate else None
+    fig, axes = _figure(plt, _listing(segs, edge), dpi)
+    ax_w, ax_l, ax_dl, ax_p, ax_dp = axes
+    _draw_waveform(ax_w, segs, audio)
+    ax_w.set_title(
+        title or f"{clip_id}: waveform, per-second loudness and pitch, Algorithm 1 cues",
+        fontsize=11,
+        loc="left",
+    )
+    _draw_loudness(
+        ax_l, ax_dl, series, float(cues["loudness_threshold"]), edge, _cue(cues, "loudness")
+    )
+    _draw_pitch(
+        ax_p,
+        ax_dp,
+        series,
+        audio,
+        features,
+        (float(cues["pitch_threshold_hz"]), edge, _cue(cues, "pitch")),
+    )
+    _style_axes(axes, duration_s, edge, matplotlib.ticker.MultipleLocator)
+    out_path = Path(out_path)
+    with atomic_open(out_path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
+    plt.close(fig)
+    return out_path
 
-    def cue_of(kind: str) -> Change | None:
-        t = cues.get(f"{kind}_time")
-        if t is None:
-            return None
-        return Change(float(t), float(cues[f"{kind}_delta"]), str(cues[f"{kind}_direction"]))
 
-    loud_cue, pitch_cue = cue_of("loudness"), cue_of("pitch")
+def _cue(cues: Mapping[str, Any], kind: str) -> Change | None:
+    """The ``loudness`` or ``pitch`` cue of a ``cues`` row (``None`` when there is none)."""
+    t = cues.get(f"{kind}_time")
+    if t is None:
+        return None
+    return Change(float(t), float(cues[f"{kind}_delta"]), str(cues[f"{kind}_direction"]))
 
+
+def _listing(segs: Sequence[Mapping[str, Any]], edge: float) -> str:
+    """The text under the figure: the sub-instructions, numbered, with their spans."""
     lines = [
         f"{i + 1:>2}. [{s['start']:.3f}, {s['end']:.3f}] ({s['duration_s']:.2f} s)"
         f"{'  LONG' if s['is_long'] else ''}  {s['text']}"
         for i, s in enumerate(segs)
     ]
     wrapped = [textwrap.fill(line, 150, subsequent_indent=" " * 8) for line in lines]
-    listing = "\n".join(
+    return "\n".join(
         [
             f"Sub-instructions (orange: is_long).  Grey: the first and last {edge:g} s; "
             "a change involving a second there is ignored by Algorithm 1.",
             *wrapped,
         ]
     )
+
+
+def _figure(plt: Any, listing: str, dpi: int) -> tuple[Any, list[Any]]:
+    """The figure: five panels sharing the time axis, ``listing`` under them."""
     n_text = listing.count("\n") + 1
     panel_h = 9.0  # inches of the five panels
     text_h = 0.16 * n_text + 0.3
@@ -230,64 +261,84 @@ def plot_clip(
     axes = [fig.add_subplot(gs[0])]
     for i in range(1, 5):
         axes.append(fig.add_subplot(gs[i], sharex=axes[0]))
-    ax_w, ax_l, ax_dl, ax_p, ax_dp = axes
     fig.text(
         0.07, (text_h + 0.02) / total, listing, va="top", ha="left", fontsize=8, family="monospace"
     )
+    return fig, axes
 
-    # 1. waveform and segment spans
+
+def _draw_waveform(
+    ax: Any, segs: Sequence[Mapping[str, Any]], audio: tuple[np.ndarray, int] | None
+) -> None:
+    """Panel 1: the waveform (``audio``: samples and Hz, or none) and the segment spans."""
     for i, s in enumerate(segs):
         color = _LONG if s["is_long"] else _SPAN[i % 2]
-        ax_w.axvspan(s["start"], s["end"], color=color, alpha=0.55 if s["is_long"] else 0.8, lw=0)
-        ax_w.axvline(s["start"], color="#6baed6", lw=0.6)
-        ax_w.text(
+        ax.axvspan(s["start"], s["end"], color=color, alpha=0.55 if s["is_long"] else 0.8, lw=0)
+        ax.axvline(s["start"], color="#6baed6", lw=0.6)
+        ax.text(
             (s["start"] + s["end"]) / 2,
             0.97,
             str(i + 1),
-            transform=ax_w.get_xaxis_transform(),
+            transform=ax.get_xaxis_transform(),
             ha="center",
             va="top",
             fontsize=8,
             fontweight="bold",
         )
-    if samples is not None and sample_rate:
-        t, lo, hi = _envelope(np.asarray(samples, dtype=np.float32), int(sample_rate))
-        ax_w.fill_between(t, lo, hi, color="#1f3b5c", lw=0.3)
+    if audio is not None:
+        samples, sample_rate = audio
+        t, lo, hi = _envelope(np.asarray(samples, dtype=np.float32), sample_rate)
+        ax.fill_between(t, lo, hi, color="#1f3b5c", lw=0.3)
         peak = float(np.max(np.abs(samples))) if np.size(samples) else 1.0
-        ax_w.set_ylim(-1.08 * max(peak, 1e-3), 1.25 * max(peak, 1e-3))
+        ax.set_ylim(-1.08 * max(peak, 1e-3), 1.25 * max(peak, 1e-3))
     else:
-        ax_w.text(0.5, 0.5, "audio not available", transform=ax_w.transAxes, ha="center")
-    ax_w.set_ylabel("amplitude")
-    ax_w.set_title(
-        title or f"{clip_id}: waveform, per-second loudness and pitch, Algorithm 1 cues",
-        fontsize=11,
-        loc="left",
-    )
+        ax.text(0.5, 0.5, "audio not available", transform=ax.transAxes, ha="center")
+    ax.set_ylabel("amplitude")
 
-    # 2-3. loudness
-    _steps(ax_l, series, series.loudness, color="#2ca02c", lw=2, label="mean frame RMS per second")
-    _mark_cue(ax_l, series, series.loudness, loud_cue, "loudness")
-    ax_l.set_ylabel("loudness\n(RMS)")
-    ax_l.set_ylim(bottom=0)
-    ax_l.legend(loc="upper right", fontsize=7, framealpha=0.85)
-    _changes(ax_dl, series, series.loudness, lt, edge, loud_cue, "")
-    ax_dl.set_ylabel("|Δ loudness|")
 
-    # 4-5. pitch
-    if samples is not None and sample_rate:
-        times, f0 = pitch_track(np.asarray(samples), int(sample_rate), features)
-        ax_p.plot(
+def _draw_loudness(
+    ax: Any, ax_delta: Any, series: SecondSeries, threshold: float, edge: float, cue: Change | None
+) -> None:
+    """Panels 2 and 3: the per-second loudness, and its changes against ``threshold``."""
+    _steps(ax, series, series.loudness, color="#2ca02c", lw=2, label="mean frame RMS per second")
+    _mark_cue(ax, series, series.loudness, cue, "loudness")
+    ax.set_ylabel("loudness\n(RMS)")
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
+    _changes(ax_delta, series, series.loudness, threshold, edge, cue, "")
+    ax_delta.set_ylabel("|Δ loudness|")
+
+
+def _draw_pitch(
+    ax: Any,
+    ax_delta: Any,
+    series: SecondSeries,
+    audio: tuple[np.ndarray, int] | None,
+    features: FeatureSettings | None,
+    detection: tuple[float, float, Change | None],
+) -> None:
+    """Panels 4 and 5: the F0 contour and per-second pitch, and its changes.
+
+    ``detection`` is the threshold (Hz), the edge (s) and the cue.
+    """
+    threshold, edge, cue = detection
+    if audio is not None:
+        times, f0 = pitch_track(np.asarray(audio[0]), audio[1], features)
+        ax.plot(
             times, f0, ".", ms=1.8, color="#9467bd", alpha=0.6, label="Praat F0 (voiced frames)"
         )
-    _steps(ax_p, series, series.pitch_hz, color="#4b0082", lw=2, label="mean voiced F0 per second")
-    _mark_cue(ax_p, series, series.pitch_hz, pitch_cue, "pitch")
-    ax_p.set_ylabel("pitch (Hz)")
-    ax_p.set_ylim(0, (features or FeatureSettings()).pitch_ceiling_hz * 1.05)
-    ax_p.legend(loc="upper right", fontsize=7, framealpha=0.85)
-    _changes(ax_dp, series, series.pitch_hz, pt, edge, pitch_cue, "Hz")
-    ax_dp.set_ylabel("|Δ pitch| (Hz)")
-    ax_dp.set_xlabel("time (s)")
+    _steps(ax, series, series.pitch_hz, color="#4b0082", lw=2, label="mean voiced F0 per second")
+    _mark_cue(ax, series, series.pitch_hz, cue, "pitch")
+    ax.set_ylabel("pitch (Hz)")
+    ax.set_ylim(0, (features or FeatureSettings()).pitch_ceiling_hz * 1.05)
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
+    _changes(ax_delta, series, series.pitch_hz, threshold, edge, cue, "Hz")
+    ax_delta.set_ylabel("|Δ pitch| (Hz)")
+    ax_delta.set_xlabel("time (s)")
 
+
+def _style_axes(axes: list[Any], duration_s: float, edge: float, locator: Any) -> None:
+    """The shared look: edges shaded, limits, grid, tick labels on the last panel only."""
     for ax in axes:
         _shade_edges(ax, duration_s, edge)
         ax.set_xlim(0, duration_s)
@@ -296,15 +347,7 @@ def plot_clip(
         ax.yaxis.label.set_size(9)
     for ax in axes[:-1]:
         ax.tick_params(labelbottom=False)
-    ax_dp.xaxis.set_major_locator(
-        matplotlib.ticker.MultipleLocator(1.0 if duration_s <= 40 else 5.0)
-    )
-
-    out_path = Path(out_path)
-    with atomic_open(out_path, "wb") as fh:
-        fig.savefig(fh, format="png", dpi=dpi)
-    plt.close(fig)
-    return out_path
+    axes[-1].xaxis.set_major_locator(locator(1.0 if duration_s <= 40 else 5.0))
 
 
 def plot_root_clip(root: Any, clip_id: str, out_path: str | Path, *, dpi: int = 120) -> Path:

@@ -162,22 +162,10 @@ def build_segments(
     spans = sub_instruction_spans(text)
     if not spans:
         return []
-    duration = max(0.0, float(duration_s))
+    edges = _edges(spans, words, max(0.0, float(duration_s)))
     n = len(spans)
-    ends = word_end_estimates(words, duration)
-    bounds = [ends[b - 1] for _, b in spans[:-1]]
-    edges = [0.0, *bounds, duration]
-    # Monotone, inside the clip.
-    for i in range(1, len(edges)):
-        edges[i] = min(max(edges[i], edges[i - 1]), duration)
-    # Milliseconds, as the cue block prints them (aligners resolve 10-20 ms).
-    edges = [round(e, 3) for e in edges]
     flags = mark_long([edges[i + 1] - edges[i] for i in range(n)], long_ratio)
-    if has_aligned_word(words):
-        known = [True, *(word_is_aligned(words[b - 1]) for _, b in spans[:-1]), True]
-        timing = [ALIGNED if known[i] and known[i + 1] else INTERPOLATED for i in range(n)]
-    else:
-        timing = [SPREAD] * n
+    timing = _timings(spans, words)
     return [
         Segment(
             index=i,
@@ -191,6 +179,31 @@ def build_segments(
         )
         for i, (a, b) in enumerate(spans)
     ]
+
+
+def _edges(spans: Sequence[tuple[int, int]], words: Sequence[Any], duration: float) -> list[float]:
+    """The ``len(spans) + 1`` segment edges in seconds: 0, each boundary, ``duration``.
+
+    A boundary is the end of the last word before it (estimated where the
+    aligner gave none), kept monotone and inside the clip, in milliseconds.
+    """
+    ends = word_end_estimates(words, duration)
+    bounds = [ends[b - 1] for _, b in spans[:-1]]
+    edges = [0.0, *bounds, duration]
+    # Monotone, inside the clip.
+    for i in range(1, len(edges)):
+        edges[i] = min(max(edges[i], edges[i - 1]), duration)
+    # Milliseconds, as the cue block prints them (aligners resolve 10-20 ms).
+    return [round(e, 3) for e in edges]
+
+
+def _timings(spans: Sequence[tuple[int, int]], words: Sequence[Any]) -> list[str]:
+    """Each segment's ``timing``: both ends aligned, one interpolated, or all spread."""
+    n = len(spans)
+    if not has_aligned_word(words):
+        return [SPREAD] * n
+    known = [True, *(word_is_aligned(words[b - 1]) for _, b in spans[:-1]), True]
+    return [ALIGNED if known[i] and known[i + 1] else INTERPOLATED for i in range(n)]
 
 
 def word_end_estimates(words: Sequence[Any], duration_s: float) -> list[float]:
