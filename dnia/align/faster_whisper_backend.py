@@ -34,15 +34,17 @@ at 0 so the temperature fallback is reproducible).
 
 from __future__ import annotations
 
+import json
 import os
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dnia.align.base import AlignedWord, Aligner, Alignment, release_words
+from dnia.align.base import AlignedWord, Aligner, Alignment
 from dnia.align.options import check_compute_type, check_device, check_positive, default_threads
-from dnia.align.signal import MODEL_RATE, duration_s, to_model_rate
+from dnia.align.signal import MODEL_RATE, align_input, duration_s, to_model_rate
 from dnia.align.whisper_models import (
     hub_downloads_allowed,
     load_error,
@@ -56,7 +58,7 @@ from dnia.align.words import (
     map_to_release,
     missing_notes,
 )
-from dnia.errors import DependencyError, DniaError
+from dnia.errors import DependencyError
 
 #: Mel frames per second (hop 160 at 16 kHz) and encoder frames per second.
 FRAMES_PER_SECOND = 100
@@ -117,10 +119,10 @@ class FasterWhisperAligner(Aligner):
         check_positive("beam_size", beam_size)
         check_positive("median_filter_width", median_filter_width)
         try:
-            import ctranslate2
-            from faster_whisper import WhisperModel
-            from faster_whisper.audio import pad_or_trim
-            from faster_whisper.tokenizer import Tokenizer
+            import ctranslate2  # deferred: ctranslate2
+            from faster_whisper import WhisperModel  # deferred: faster_whisper
+            from faster_whisper.audio import pad_or_trim  # deferred: faster_whisper
+            from faster_whisper.tokenizer import Tokenizer  # deferred: faster_whisper
         except ImportError as exc:
             raise DependencyError(
                 f"the faster-whisper aligner needs faster-whisper ({exc.name} is not "
@@ -283,11 +285,7 @@ class FasterWhisperAligner(Aligner):
             (more than 440 tokens in 30 s) or the model gave it a near-zero
             probability (:func:`drop_unsupported`), with a note.
         """
-        if not isinstance(text, str):
-            raise DniaError(f"text must be a string, got {type(text).__name__}")
-        x = to_model_rate(audio, sample_rate)
-        dur = duration_s(x, MODEL_RATE)
-        words = release_words(text)
+        x, dur, words = align_input(audio, sample_rate, text)
         if not words:
             return self._alignment([], dur)
         tokens = self._word_tokens(words)
@@ -417,9 +415,6 @@ def _make_monotonic(words: list[AlignedWord]) -> None:
 
 def _model_config(location: str) -> dict[str, Any]:
     """The ``config.json`` of a local CTranslate2 model folder ({} if unreadable)."""
-    import json
-    from pathlib import Path
-
     try:
         return json.loads((Path(location) / "config.json").read_text())
     except (OSError, ValueError):

@@ -25,7 +25,7 @@ def check_device(device: str) -> str:
     if device not in ("cpu", "cuda"):
         raise DniaError(f"device must be 'cpu' or 'cuda', got {device!r}")
     if device == "cuda":
-        import ctranslate2
+        import ctranslate2  # deferred: ctranslate2 (only asked for CUDA)
 
         if ctranslate2.get_cuda_device_count() == 0:
             raise DependencyError(

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from dnia.align.base import AlignedWord, Aligner, Alignment, release_words
-from dnia.align.signal import MODEL_RATE, duration_s, to_int16, to_model_rate
+from dnia.align.base import AlignedWord, Aligner, Alignment
+from dnia.align.signal import MODEL_RATE, align_input, to_int16
 from dnia.align.words import ALIGNED, MISSING
 from dnia.errors import DependencyError, DniaError
 
@@ -95,7 +95,7 @@ class PocketSphinxAligner(Aligner):
         if device != "cpu":
             raise DniaError(f"the pocketsphinx aligner runs on the CPU only, got device {device!r}")
         try:
-            import pocketsphinx
+            import pocketsphinx  # deferred: pocketsphinx
         except ImportError:
             raise DependencyError(
                 "the pocketsphinx aligner needs pocketsphinx (not installed); pip install dnia[asr]"
@@ -166,11 +166,7 @@ class PocketSphinxAligner(Aligner):
             in seconds inside the clip; out-of-dictionary and punctuation-only
             words ``"missing"``, each with a note.
         """
-        if not isinstance(text, str):
-            raise DniaError(f"text must be a string, got {type(text).__name__}")
-        x = to_model_rate(audio, sample_rate)
-        dur = duration_s(x, MODEL_RATE)
-        words = release_words(text)
+        x, dur, words = align_input(audio, sample_rate, text)
         aligned = [AlignedWord(w, None, None, None, MISSING) for w in words]
         notes: list[str] = []
         tokens: list[str] = []  # what pocketsphinx aligns, in order

@@ -50,7 +50,7 @@ def ensure_punkt(language: str = "english") -> str:
         :data:`INSTALLED` when NLTK finds ``punkt_tab`` already, else
         :data:`UNTRAINED` (after writing the untrained parameter files).
     """
-    import nltk
+    import nltk  # deferred: nltk (whisperx's dependency)
 
     resource = f"tokenizers/punkt_tab/{language}/"
     try:

@@ -13,7 +13,8 @@ from math import gcd
 
 import numpy as np
 
-from dnia.errors import AudioError
+from dnia.align.base import release_words
+from dnia.errors import AudioError, DniaError
 
 #: The sample rate every bundled model expects, Hz.
 MODEL_RATE = 16_000
@@ -61,7 +62,7 @@ def to_model_rate(audio: np.ndarray, sample_rate: int, rate: int = MODEL_RATE) -
     sample_rate = int(sample_rate)
     if sample_rate == rate:
         return np.ascontiguousarray(x)
-    from scipy.signal import resample_poly
+    from scipy.signal import resample_poly  # deferred: scipy
 
     g = gcd(sample_rate, rate)
     y = resample_poly(x.astype(np.float64), rate // g, sample_rate // g)
@@ -76,3 +77,21 @@ def to_int16(audio: np.ndarray) -> np.ndarray:
 def duration_s(audio: np.ndarray, sample_rate: int) -> float:
     """Length of ``audio`` in seconds."""
     return float(len(audio)) / float(sample_rate)
+
+
+def align_input(
+    audio: np.ndarray, sample_rate: int, text: str, rate: int = MODEL_RATE
+) -> tuple[np.ndarray, float, list[str]]:
+    """What ``Aligner.align`` works on: the samples at ``rate`` Hz, their seconds, the words.
+
+    Raises
+    ------
+    DniaError
+        ``text`` is not a string.
+    AudioError
+        See :func:`check_audio`.
+    """
+    if not isinstance(text, str):
+        raise DniaError(f"text must be a string, got {type(text).__name__}")
+    x = to_model_rate(audio, sample_rate, rate)
+    return x, duration_s(x, rate), release_words(text)

@@ -39,10 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from dnia.align.base import AlignedWord, Aligner, Alignment, release_words
+from dnia.align.base import AlignedWord, Aligner, Alignment
 from dnia.align.options import check_compute_type, check_device, check_positive, default_threads
 from dnia.align.punkt import ensure_punkt
-from dnia.align.signal import MODEL_RATE, duration_s, to_model_rate
+from dnia.align.signal import MODEL_RATE, align_input, duration_s, to_model_rate
 from dnia.align.whisper_models import (
     hub_downloads_allowed,
     load_error,
@@ -85,8 +85,8 @@ def _quiet_import_whisperx() -> Any:
     """Import whisperx's alignment module (torch, transformers), hiding import-time warnings."""
     try:
         with quiet():
-            import whisperx
-            import whisperx.alignment  # torch, torchaudio, transformers, nltk
+            import whisperx  # deferred: whisperx
+            import whisperx.alignment  # deferred: torch, torchaudio, transformers, nltk
     except ImportError as exc:
         raise DependencyError(
             f"the whisperx aligner needs whisperx ({exc.name} is not installed); "
@@ -97,8 +97,8 @@ def _quiet_import_whisperx() -> Any:
 
 def torchaudio_checkpoint(bundle_name: str, model_dir: str | None) -> Path | None:
     """Where torch's hub keeps the checkpoint of a torchaudio wav2vec2 bundle (None: not one)."""
-    import torch
-    import torchaudio
+    import torch  # deferred: torch
+    import torchaudio  # deferred: torchaudio
 
     if bundle_name not in torchaudio.pipelines.__all__:
         return None
@@ -167,7 +167,7 @@ class WhisperXAligner(Aligner):
         self.model_dir = None if model_dir is None else os.fspath(model_dir)
         self.whisper_source = resolve_whisper_model(model)
         self._whisperx = _quiet_import_whisperx()
-        import torch
+        import torch  # deferred: torch
 
         if threads is not None:
             torch.set_num_threads(threads)
@@ -229,7 +229,7 @@ class WhisperXAligner(Aligner):
             src = self.whisper_source
             try:
                 with quiet():  # lightning sets its loggers' levels when imported
-                    import whisperx.asr  # noqa: F401
+                    import whisperx.asr  # noqa: F401  # deferred: whisperx's ASR (lightning)
                 with quiet():
                     self._asr = self._whisperx.load_model(
                         src.location,
@@ -341,11 +341,7 @@ class WhisperXAligner(Aligner):
             ``[0, duration_s]``; words whisperx gave no time are ``"missing"``
             with a note.
         """
-        if not isinstance(text, str):
-            raise DniaError(f"text must be a string, got {type(text).__name__}")
-        x = to_model_rate(audio, sample_rate)
-        dur = duration_s(x, MODEL_RATE)
-        words = release_words(text)
+        x, dur, words = align_input(audio, sample_rate, text)
         if not words:
             return self._alignment([], dur)
         transcript = None

@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from dnia.errors import DniaError
+from dnia.errors import DependencyError, DniaError
 
 #: The name of the pitch tracker, as the provenance records it.
 PITCH_TRACKER = "praat-parselmouth to_pitch_ac"
@@ -168,7 +168,7 @@ def per_second_loudness(
 def _resample(x: np.ndarray, sample_rate: int, target: int) -> tuple[np.ndarray, int]:
     if sample_rate <= target:
         return np.asarray(x, dtype=np.float64), sample_rate
-    from scipy.signal import resample_poly
+    from scipy.signal import resample_poly  # deferred: scipy
 
     g = math.gcd(int(sample_rate), int(target))
     y = resample_poly(np.asarray(x, dtype=np.float64), target // g, sample_rate // g)
@@ -189,10 +189,8 @@ def pitch_track(
     settings = settings or FeatureSettings()
     x = _check_audio(samples, sample_rate)
     try:
-        import parselmouth
+        import parselmouth  # deferred: Praat
     except ImportError:  # pragma: no cover - a core dependency
-        from dnia.errors import DependencyError
-
         raise DependencyError(
             "the pitch tracker needs praat-parselmouth: pip install praat-parselmouth"
         ) from None
