@@ -10,7 +10,7 @@
    the audio present), and for threshold modes ``ROOT/derived/frames.parquet``
    (Algorithm 1 is run again on it at the mode's thresholds by
    :func:`dnia.cues.detect_from_frames`; the ``Duration:`` lines are kept);
-   the ``Large loudness`` line is written in the mode's wording (the paper's,
+   the loudness line is written in the mode's wording (the paper's,
    or ``+wording=directional``) from the table's time and direction;
    text-only modes read no audio and no derived table;
 3. per mode: the attack paraphrases (:mod:`dnia.eval.attack`), then the
@@ -41,7 +41,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
+from dnia import __version__
+from dnia.cues.text import loudness_line, pitch_line, replace_cue_lines
 from dnia.errors import DniaError
+from dnia.eval import attack as attack_mod
+from dnia.eval import reasoning as reasoning_mod
+from dnia.eval.current import RunInfo, clip_fingerprint, read_record, record_mode
+from dnia.eval.results import (
+    INPUT_FIELDS,
+    ResultsFile,
+    canonical_json,
+    identity_key,
+    item_sha256,
+    iter_batches,
+    results_path,
+)
+from dnia.eval.scorers import load_generator, load_scorer, parse_spec
+from dnia.eval.selection import select_clips
+from dnia.fsutil import sha256_file
+from dnia.labels import read_votes
+from dnia.prompting.destination import destination
 from dnia.prompting.modes import (
     PAPER_METHODS,
     SENSITIVITY_THRESHOLDS,
@@ -50,6 +71,9 @@ from dnia.prompting.modes import (
     parse_mode,
     parse_modes,
 )
+from dnia.prompting.prompts import build_prompts, cue_block_for, prompt_sha256
+from dnia.root import open_root
+from dnia.vocabulary import LETTERS
 
 #: Prompts scored and appended together (a kill loses at most one chunk).
 CHUNK_SIZE = 32
@@ -118,8 +142,6 @@ def grid_modes(*, attack: str = "rule", with_sensitivity: bool = True) -> list[M
 
 
 def _current_audio_sha256(root: Any, records: Sequence[Any]) -> dict[str, str | None]:
-    from dnia.fsutil import sha256_file
-
     out: dict[str, str | None] = {}
     for r in records:
         path = root.audio_path(r)
@@ -132,8 +154,8 @@ def load_cue_texts(
 ) -> dict[str, str]:
     """The ``cue_text`` of every record from ``ROOT/derived/cues.parquet`` (checked fresh).
 
-    With ``wording`` (``"paper"`` or ``"directional"``), the ``Large loudness``
-    line is written again in that wording from the row's ``loudness_time``
+    With ``wording`` (``"paper"`` or ``"directional"``), the loudness line
+    is written again in that wording from the row's ``loudness_time``
     and ``loudness_direction``, whichever wording the table was computed with.
 
     Raises
@@ -142,7 +164,7 @@ def load_cue_texts(
         When the table is missing, stale, or lacks some clips; the message
         says ``dnia precompute-cues ROOT`` computes it.
     """
-    from dnia.store import check_fresh, read_table
+    from dnia.store import check_fresh, read_table  # deferred: pyarrow
 
     path = root.derived("cues")
     names = ", ".join(m.name for m in modes if m.has_cues)
@@ -155,8 +177,6 @@ def load_cue_texts(
     table, _ = read_table(path, "cues")
     texts = dict(zip(table.column("clip_id").to_pylist(), table.column("cue_text").to_pylist()))
     if wording is not None:
-        from dnia.cues.text import loudness_line, replace_cue_lines
-
         for row in table.select(["clip_id", "loudness_time", "loudness_direction"]).to_pylist():
             line = loudness_line(row["loudness_time"], row["loudness_direction"], wording)
             texts[row["clip_id"]] = replace_cue_lines(texts[row["clip_id"]], loudness=line)
@@ -180,17 +200,16 @@ def threshold_cue_texts(
 
     Runs Algorithm 1 (:func:`dnia.cues.detect_from_frames`) on
     ``ROOT/derived/frames.parquet`` with the cues table's edge exclusion, and
-    replaces the ``Large loudness`` (in ``wording``) and ``Large pitch``
-    lines of each block; the ``Duration:`` lines stay.
+    replaces the loudness (in ``wording``) and pitch lines of each block
+    (:func:`dnia.cues.text.replace_cue_lines`); the duration lines stay.
 
     Raises
     ------
     DniaError
         When the frames table is missing or lacks a clip.
     """
-    from dnia.cues import detect_from_frames
-    from dnia.cues.text import loudness_line, pitch_line, replace_cue_lines
-    from dnia.store import read_table
+    from dnia.cues.detect import detect_from_frames  # deferred: numpy
+    from dnia.store import read_table  # deferred: pyarrow
 
     path = root.derived("frames")
     if not path.is_file():
@@ -229,8 +248,7 @@ def threshold_cue_texts(
 
 def _label_rows(records: Sequence[Any], votes: str | Path | None) -> dict[str, dict]:
     """The label row (label, answer, uncertainty, rho* and its source) of every record."""
-    from dnia.clips_table import clip_rows
-    from dnia.labels import read_votes
+    from dnia.clips_table import clip_rows  # deferred: pyarrow, soundfile
 
     counts = read_votes(votes) if votes else None
     rows = clip_rows(records, votes=counts, votes_file=votes)
@@ -242,8 +260,6 @@ def _label_rows(records: Sequence[Any], votes: str | Path | None) -> dict[str, d
 
 def _inputs(label_row: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
     """An item's inputs besides its prompt (:data:`dnia.eval.results.INPUT_FIELDS`), as JSON reads them back."""
-    from dnia.eval.results import INPUT_FIELDS, canonical_json
-
     inputs = {
         "label": int(label_row["label"]),
         "answer": label_row["answer"],
@@ -256,55 +272,410 @@ def _inputs(label_row: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str,
     return json.loads(canonical_json(inputs))
 
 
-def _result_row(
-    item: Any,
-    logprobs: Sequence[float],
-    inputs: Mapping[str, Any],
-    scorer_identity: Mapping[str, Any],
-    scorer_key: str,
-    spec: str,
-    prompt_hash: str,
-    reused_from: str | None = None,
-) -> dict[str, Any]:
-    from dnia import __version__
-    from dnia.eval.metrics import kl_divergence, pick, rho
-    from dnia.vocabulary import LETTERS
+@dataclass
+class _Scoring:
+    """The scorer of a run: the object, its spec and identity, and whether scores may be copied.
 
-    lp = [float(x) for x in logprobs]
-    if len(lp) != 5 or any(math.isnan(x) or x == math.inf for x in lp):
-        raise DniaError(
-            f"{spec}: expected five finite log-probabilities for {item.clip_id} ({item.mode}), "
-            f"got {lp}"
-        )
-    dist = rho(lp)
-    k = pick(lp)
-    label_fields = ("label", "answer", "uncertainty", "label_distribution", "label_source")
-    row = {
-        "clip_id": item.clip_id,
-        "mode": item.mode,
-        "prompt_sha256": prompt_hash,
-        "logprobs": lp,
-        "rho": [float(x) for x in dist],
-        "pick": int(k),
-        "choice": LETTERS[int(k)],
-        **{f: inputs[f] for f in label_fields},
-        "kl": kl_divergence(dist, inputs["label_distribution"]),
-        "scorer": dict(scorer_identity),
-        "scorer_key": scorer_key,
-        "spec": spec,
-        "toolkit_version": __version__,
-    }
-    row.update({k: v for k, v in inputs.items() if k not in label_fields})
-    if reused_from is not None:
-        row["reused_from"] = reused_from
-    return row
+    ``per_item``: the scores depend on the clip and mode (``baseline:random``), not
+    on the prompt alone, so they are never copied to another item.
+    """
+
+    scorer: Any
+    spec: str
+    identity: dict[str, Any]
+    key: str
+    per_item: bool
+
+    @classmethod
+    def of(cls, scorer: Any, spec: str) -> _Scoring:
+        identity = scorer.identity()
+        per_item = bool(getattr(scorer, "scores_depend_on_item", False))
+        return cls(scorer, spec, identity, identity_key(identity), per_item)
+
+    def reuse_key(self, prompt_hash: str, mode_name: str, clip_id: str) -> tuple[str, ...]:
+        """What a row must share with an item to lend it its log-probabilities."""
+        return (prompt_hash, mode_name, clip_id) if self.per_item else (prompt_hash,)
+
+    def row(
+        self,
+        item: Any,
+        logprobs: Sequence[float],
+        inputs: Mapping[str, Any],
+        prompt_hash: str,
+        reused_from: str | None = None,
+    ) -> dict[str, Any]:
+        """A results row of this scorer: the item, its log-probabilities, rho, pick and KL.
+
+        ``reused_from`` names the mode whose row lent the log-probabilities.
+        """
+        from dnia.eval.metrics import kl_divergence, pick, rho  # deferred: numpy
+
+        lp = [float(x) for x in logprobs]
+        if len(lp) != len(LETTERS) or any(math.isnan(x) or x == math.inf for x in lp):
+            raise DniaError(
+                f"{self.spec}: expected five finite log-probabilities for {item.clip_id} "
+                f"({item.mode}), got {lp}"
+            )
+        dist = rho(lp)
+        k = pick(lp)
+        label_fields = ("label", "answer", "uncertainty", "label_distribution", "label_source")
+        row = {
+            "clip_id": item.clip_id,
+            "mode": item.mode,
+            "prompt_sha256": prompt_hash,
+            "logprobs": lp,
+            "rho": [float(x) for x in dist],
+            "pick": int(k),
+            "choice": LETTERS[int(k)],
+            **{f: inputs[f] for f in label_fields},
+            "kl": kl_divergence(dist, inputs["label_distribution"]),
+            "scorer": dict(self.identity),
+            "scorer_key": self.key,
+            "spec": self.spec,
+            "toolkit_version": __version__,
+        }
+        row.update({k: v for k, v in inputs.items() if k not in label_fields})
+        if reused_from is not None:
+            row["reused_from"] = reused_from
+        return row
 
 
 def _progress(total: int, desc: str, enabled: bool | None):
-    from tqdm import tqdm
-
     show = sys.stderr.isatty() if enabled is None else enabled
     return tqdm(total=total, desc=desc, unit="prompt", disable=not (show and total), leave=True)
+
+
+@dataclass
+class _CueTexts:
+    """A run's cue blocks: one set per wording, and one per (thresholds, wording)."""
+
+    by_wording: dict[str, dict[str, str]] = field(default_factory=dict)
+    by_thresholds: dict[tuple[tuple[float, float], str], dict[str, str]] = field(
+        default_factory=dict
+    )
+
+    @classmethod
+    def load(cls, root: Any, records: Sequence[Any], modes: Sequence[Mode]) -> _CueTexts:
+        """Read the cue (and frames) tables the modes need; text-only modes read none."""
+        out = cls()
+        # One set of cue blocks per wording; the loudness line is written in the mode's.
+        for w in dict.fromkeys(m.wording for m in modes if m.has_cues):
+            out.by_wording[w] = load_cue_texts(root, records, modes, wording=w)
+        for m in modes:
+            tk = (m.thresholds, m.wording)
+            if m.thresholds is not None and tk not in out.by_thresholds:
+                out.by_thresholds[tk] = threshold_cue_texts(
+                    root, records, out.by_wording[m.wording], m.thresholds, m.wording
+                )
+        return out
+
+    def of(self, mode: Mode) -> dict[str, str] | None:
+        """``clip_id -> cue_text`` of a mode, ``None`` for a mode without a cue block."""
+        if not mode.has_cues:
+            return None
+        if mode.thresholds:
+            return self.by_thresholds[(mode.thresholds, mode.wording)]
+        return self.by_wording[mode.wording]
+
+
+@dataclass
+class _Run:
+    """What every mode of one :func:`run_eval` call shares."""
+
+    out: str | Path
+    records: Sequence[Any]
+    labels: Mapping[str, Mapping[str, Any]]
+    cues: _CueTexts
+    scoring: _Scoring
+    gen: Any
+    gen_identity: dict[str, Any] | None
+    cache_root: Path | None
+    max_new_tokens: int | None
+    chunk_size: int
+    progress: bool | None
+    info: RunInfo
+
+    @classmethod
+    def start(
+        cls,
+        out: str | Path,
+        root: Any,
+        records: Sequence[Any],
+        labels: Mapping[str, Mapping[str, Any]],
+        cues: _CueTexts,
+        scoring: _Scoring,
+        gen: Any,
+        cache_dir: str | Path | None,
+        max_new_tokens: int | None,
+        chunk_size: int,
+        progress: bool | None,
+    ) -> _Run:
+        """A run's shared state, with its run record's clip fingerprints (``root``: an open root)."""
+        fingerprints = {rec.clip_id: clip_fingerprint(rec, labels[rec.clip_id]) for rec in records}
+        return cls(
+            out=out,
+            records=records,
+            labels=labels,
+            cues=cues,
+            scoring=scoring,
+            gen=gen,
+            gen_identity=gen.identity() if gen is not None else None,
+            cache_root=Path(cache_dir) if cache_dir is not None else None,
+            max_new_tokens=max_new_tokens,
+            chunk_size=chunk_size,
+            progress=progress,
+            info=RunInfo.new(fingerprints, root.path),
+        )
+
+
+@dataclass
+class _Earlier:
+    """The rows already in the results file of this scorer, as the run reuses them."""
+
+    by_hash: dict[tuple[str, ...], Mapping[str, Any]] = field(default_factory=dict)
+    scored_before: set[tuple[str, str]] = field(default_factory=set)
+
+    @classmethod
+    def of(cls, rows: Sequence[Mapping[str, Any]], scoring: _Scoring) -> _Earlier:
+        out = cls()
+        for row in rows:
+            if row["scorer_key"] == scoring.key:
+                out.add(row, scoring)
+                out.scored_before.add((row["mode"], row["clip_id"]))
+        return out
+
+    def add(self, row: Mapping[str, Any], scoring: _Scoring) -> None:
+        """Offer a row's log-probabilities to later items (the first row of a key is kept)."""
+        key = scoring.reuse_key(row["prompt_sha256"], row["mode"], row["clip_id"])
+        self.by_hash.setdefault(key, row)
+
+
+def _paraphrases(
+    run: _Run, mode: Mode, texts: Mapping[str, str] | None, outcome: ModeOutcome
+) -> dict[str, Any] | None:
+    """The attack paraphrase of every clip, ``None`` for a mode without an attack."""
+    if mode.attack is None:
+        return None
+    requests = attack_mod.attack_requests(run.records, texts)
+    if mode.attack == "rule":
+        paraphrases = attack_mod.rule_attack(requests)
+    else:
+        paraphrases = attack_mod.llm_paraphrase(
+            requests,
+            run.gen,
+            cache_dir=(run.cache_root / attack_mod.CACHE_SUBDIR) if run.cache_root else None,
+            max_new_tokens=run.max_new_tokens or attack_mod.MAX_NEW_TOKENS,
+            progress=run.progress,
+        )
+    outcome.attack_fallbacks = sum(1 for p in paraphrases.values() if p.fallback is not None)
+    return paraphrases
+
+
+def _reasonings(
+    run: _Run,
+    mode: Mode,
+    texts: Mapping[str, str] | None,
+    paraphrases: Mapping[str, Any] | None,
+    outcome: ModeOutcome,
+) -> dict[str, Any] | None:
+    """The reasoning of every clip, ``None`` for a mode without reasoning."""
+    if not mode.reasoning:
+        return None
+    reqs = []
+    for rec in run.records:
+        p = paraphrases.get(rec.clip_id) if paraphrases else None
+        text = p.transcription if p is not None else rec.transcription
+        block = cue_block_for(mode, texts[rec.clip_id], p) if texts else None
+        reqs.append((rec.clip_id, text, block))
+    found = reasoning_mod.generate_reasonings(
+        reqs,
+        run.gen,
+        goals={rec.clip_id: destination(rec.transcription) for rec in run.records},
+        cache_dir=(run.cache_root / reasoning_mod.CACHE_SUBDIR) if run.cache_root else None,
+        max_new_tokens=run.max_new_tokens or reasoning_mod.MAX_NEW_TOKENS,
+        progress=run.progress,
+        desc=f"reasoning {mode.name}",
+    )
+    for x in found.values():
+        outcome.reasoning_sources[x.source] = outcome.reasoning_sources.get(x.source, 0) + 1
+    return found
+
+
+def _item_inputs(
+    run: _Run,
+    mode: Mode,
+    clip_id: str,
+    found: Mapping[str, Any] | None,
+    paraphrases: Mapping[str, Any] | None,
+) -> dict[str, Any]:
+    """An item's inputs: its label row, and its reasoning, generator and paraphrase."""
+    extra: dict[str, Any] = {}
+    if found is not None:
+        extra["reasoning"] = found[clip_id].text
+        extra["reasoning_source"] = found[clip_id].source
+    if run.gen_identity is not None and mode.needs_model_output:
+        extra["generator"] = run.gen_identity
+    if paraphrases is not None:
+        p = paraphrases[clip_id]
+        extra["attack_transcription"] = p.transcription
+        extra["attack_fallback"] = p.fallback
+    return _inputs(run.labels[clip_id], extra)
+
+
+def _plan(
+    run: _Run,
+    mode: Mode,
+    items: Sequence[Any],
+    found: Mapping[str, Any] | None,
+    paraphrases: Mapping[str, Any] | None,
+    results: ResultsFile,
+    earlier: _Earlier,
+    outcome: ModeOutcome,
+) -> tuple[list[tuple[Any, str, dict[str, Any]]], list[dict[str, Any]], dict[str, str]]:
+    """Sort a mode's items: served as they are, copied from a row of the same prompt, or to score.
+
+    Returns ``(todo, copies, done)``: the ``(item, prompt hash, inputs)`` to
+    score, the copied rows, and ``clip_id -> item hash`` of every item.
+    """
+    scoring = run.scoring
+    todo: list[tuple[Any, str, dict[str, Any]]] = []
+    copies: list[dict[str, Any]] = []
+    done: dict[str, str] = {}
+    for item in items:
+        h = prompt_sha256(item.prompt)
+        inputs = _item_inputs(run, mode, item.clip_id, found, paraphrases)
+        sha = item_sha256({**inputs, "prompt_sha256": h})
+        done[item.clip_id] = sha
+        if (scoring.key, mode.name, item.clip_id, sha) in results.keys:
+            outcome.cached += 1
+            continue
+        stale = (mode.name, item.clip_id) in earlier.scored_before
+        outcome.stale += stale
+        src = earlier.by_hash.get(scoring.reuse_key(h, mode.name, item.clip_id))
+        if src is not None:
+            copies.append(scoring.row(item, src["logprobs"], inputs, h, src["mode"]))
+            outcome.stale_reused += stale
+            continue
+        todo.append((item, h, inputs))
+    return todo, copies, done
+
+
+def _score(
+    run: _Run,
+    mode: Mode,
+    todo: Sequence[tuple[Any, str, dict[str, Any]]],
+    results: ResultsFile,
+    earlier: _Earlier,
+    outcome: ModeOutcome,
+) -> None:
+    """Score ``todo`` in chunks, each chunk appended (and offered for reuse) before the next."""
+    scoring = run.scoring
+    bar = _progress(len(todo), mode.name, run.progress)
+    try:
+        for chunk in iter_batches(todo, run.chunk_size):
+            scores = scoring.scorer.score([it for it, _, _ in chunk])
+            if len(scores) != len(chunk):
+                raise DniaError(
+                    f"{scoring.spec}: returned {len(scores)} scores for {len(chunk)} prompts"
+                )
+            rows = [scoring.row(it, lp, inp, h) for (it, h, inp), lp in zip(chunk, scores)]
+            results.append(rows)
+            for row in rows:
+                earlier.add(row, scoring)
+            outcome.scored += len(rows)
+            bar.update(len(rows))
+    finally:
+        bar.close()
+
+
+def _run_mode(run: _Run, mode: Mode, results: ResultsFile, earlier: _Earlier) -> ModeOutcome:
+    """One mode: its paraphrases, reasonings and prompts, then the items scored or reused."""
+    t0 = time.perf_counter()
+    outcome = ModeOutcome(mode.name)
+    texts = run.cues.of(mode)
+    # 1. attack paraphrases
+    paraphrases = _paraphrases(run, mode, texts, outcome)
+    # 2. reasonings
+    found = _reasonings(run, mode, texts, paraphrases, outcome)
+    reasonings = {c: x.text for c, x in found.items()} if found is not None else None
+    # 3. prompts
+    items = build_prompts(
+        run.records, [mode], cue_texts=texts, reasonings=reasonings, attack=paraphrases
+    )
+    outcome.items = len(items)
+    # 4. what is served, copied or scored
+    todo, copies, done = _plan(run, mode, items, found, paraphrases, results, earlier, outcome)
+    results.append(copies)
+    outcome.reused = len(copies)
+    _score(run, mode, todo, results, earlier, outcome)
+    # 5. the run record
+    record_mode(
+        run.out,
+        run.info,
+        scorer_key=run.scoring.key,
+        spec=run.scoring.spec,
+        mode=mode.name,
+        items=done,
+    )
+    outcome.seconds = time.perf_counter() - t0
+    return outcome
+
+
+def _select(
+    root: str | Path,
+    modes: str | Sequence[str | Mode],
+    out: str | Path,
+    limit: int | None,
+    limit_total: int | None,
+    chunk_size: int,
+    votes: str | Path | None,
+    cue_wording: str | None,
+) -> tuple[Any, list[Mode], list[Any], dict[str, dict]]:
+    """Check the options and read the root: ``(root, modes, records kept, label rows)``."""
+    select_clips([], limit=limit, limit_total=limit_total)  # bad limits fail before any reading
+    if chunk_size < 1:
+        raise DniaError(f"chunk size must be positive, got {chunk_size}")
+    parsed = parse_modes(modes)
+    if cue_wording is not None:
+        parsed = list(dict.fromkeys(m.with_wording(cue_wording) for m in parsed))
+    r = open_root(root)
+    records = r.records()
+    if not records:
+        raise DniaError(f"{r.annotation_path}: no clips to evaluate")
+    labels = _label_rows(records, votes)  # all rows: a votes CSV may name clips past --limit
+    records = select_clips(records, limit=limit, limit_total=limit_total)
+    read_record(out)  # a damaged run record stops the run before anything is loaded or scored
+    return r, parsed, records, labels
+
+
+def _load_models(
+    model: str | Any,
+    generator: str | Any | None,
+    modes: Sequence[Mode],
+    records: Sequence[Any],
+    scorer_options: Mapping[str, Any] | None,
+    generator_options: Mapping[str, Any] | None,
+) -> tuple[Any, str, Any, list[Any]]:
+    """``(scorer, spec, generator or None, the objects this run loaded and must close)``."""
+    if isinstance(model, str):
+        scorer = load_scorer(model, records=records, **dict(scorer_options or {}))
+        spec = model
+    else:
+        scorer, spec = model, getattr(model, "spec", "") or type(model).__name__
+    owned = [scorer] if isinstance(model, str) else []
+    gen = None
+    if any(m.needs_model_output for m in modes):
+        gen = _generator(generator, spec, modes, generator_options)
+        if gen is not generator:
+            owned.append(gen)
+    return scorer, spec, gen, owned
+
+
+def _close(objects: Sequence[Any]) -> None:
+    for obj in objects:
+        close = getattr(obj, "close", None)
+        if callable(close):
+            close()
 
 
 def run_eval(
@@ -377,212 +748,25 @@ def run_eval(
         For a bad root, mode, spec or option, missing cue tables, or a
         scorer that gives no usable log-probabilities.
     """
-    from dnia.eval import attack as attack_mod
-    from dnia.eval import reasoning as reasoning_mod
-    from dnia.eval.current import RunInfo, clip_fingerprint, read_record, record_mode
-    from dnia.eval.results import (
-        ResultsFile,
-        identity_key,
-        item_sha256,
-        iter_batches,
-        results_path,
+    r, parsed, records, labels = _select(
+        root, modes, out, limit, limit_total, chunk_size, votes, cue_wording
     )
-    from dnia.eval.selection import select_clips
-    from dnia.prompting.prompts import build_prompts, cue_block_for, prompt_sha256
-    from dnia.root import open_root
-
-    select_clips([], limit=limit, limit_total=limit_total)  # bad limits fail before any reading
-    if chunk_size < 1:
-        raise DniaError(f"chunk size must be positive, got {chunk_size}")
-    parsed = parse_modes(modes)
-    if cue_wording is not None:
-        parsed = list(dict.fromkeys(m.with_wording(cue_wording) for m in parsed))
-    r = open_root(root)
-    records = r.records()
-    if not records:
-        raise DniaError(f"{r.annotation_path}: no clips to evaluate")
-    labels = _label_rows(records, votes)  # all rows: a votes CSV may name clips past --limit
-    records = select_clips(records, limit=limit, limit_total=limit_total)
-    read_record(out)  # a damaged run record stops the run before anything is loaded or scored
-
-    # One set of cue blocks per wording; the loudness line is written in the mode's.
-    cue_texts: dict[str, dict[str, str]] = {}
-    for w in dict.fromkeys(m.wording for m in parsed if m.has_cues):
-        cue_texts[w] = load_cue_texts(r, records, parsed, wording=w)
-    threshold_texts: dict[tuple[tuple[float, float], str], dict[str, str]] = {}
-    for m in parsed:
-        tk = (m.thresholds, m.wording)
-        if m.thresholds is not None and tk not in threshold_texts:
-            threshold_texts[tk] = threshold_cue_texts(
-                r, records, cue_texts[m.wording], m.thresholds, m.wording
-            )
-
-    # The scorer, and the generator where a mode needs one.
-    from dnia.eval.scorers import load_scorer
-
-    scorer_options = dict(scorer_options or {})
-    if isinstance(model, str):
-        scorer = load_scorer(model, records=records, **scorer_options)
-        spec = model
-    else:
-        scorer, spec = model, getattr(model, "spec", "") or type(model).__name__
-    owned = [scorer] if isinstance(model, str) else []
-    gen = None
-    if any(m.needs_model_output for m in parsed):
-        gen = _generator(generator, spec, parsed, generator_options)
-        if gen is not generator:
-            owned.append(gen)
-    identity = scorer.identity()
-    key = identity_key(identity)
-    gen_identity = gen.identity() if gen is not None else None
-    new_tokens = max_new_tokens or reasoning_mod.MAX_NEW_TOKENS
-    cache_root = Path(cache_dir) if cache_dir is not None else None
-    outcomes: list[ModeOutcome] = []
-    path = results_path(out, identity)
-    run = RunInfo.new(
-        {rec.clip_id: clip_fingerprint(rec, labels[rec.clip_id]) for rec in records}, r.path
+    cues = _CueTexts.load(r, records, parsed)
+    scorer, spec, gen, owned = _load_models(
+        model, generator, parsed, records, scorer_options, generator_options
     )
-    # A scorer whose scores depend on the clip and mode (baseline:random), not on the
-    # prompt alone, never has its log-probabilities copied to another item.
-    per_item = bool(getattr(scorer, "scores_depend_on_item", False))
-
-    def reuse_key(h: str, mode_name: str, clip_id: str) -> tuple[str, ...]:
-        return (h, mode_name, clip_id) if per_item else (h,)
-
+    scoring = _Scoring.of(scorer, spec)
+    run = _Run.start(
+        out, r, records, labels, cues, scoring, gen, cache_dir, max_new_tokens, chunk_size, progress
+    )
+    path = results_path(out, scoring.identity)
     try:
         with ResultsFile(path) as results:
-            by_hash: dict[tuple[str, ...], dict] = {}
-            scored_before: set[tuple[str, str]] = set()
-            for row in results.rows:
-                if row["scorer_key"] == key:
-                    by_hash.setdefault(
-                        reuse_key(row["prompt_sha256"], row["mode"], row["clip_id"]), row
-                    )
-                    scored_before.add((row["mode"], row["clip_id"]))
-            for mode in parsed:
-                t0 = time.perf_counter()
-                outcome = ModeOutcome(mode.name)
-                texts = None
-                if mode.has_cues:
-                    texts = (
-                        threshold_texts[(mode.thresholds, mode.wording)]
-                        if mode.thresholds
-                        else cue_texts[mode.wording]
-                    )
-                # 1. attack paraphrases
-                paraphrases = None
-                if mode.attack is not None:
-                    requests = attack_mod.attack_requests(records, texts)
-                    if mode.attack == "rule":
-                        paraphrases = attack_mod.rule_attack(requests)
-                    else:
-                        paraphrases = attack_mod.llm_paraphrase(
-                            requests,
-                            gen,
-                            cache_dir=(cache_root / attack_mod.CACHE_SUBDIR)
-                            if cache_root
-                            else None,
-                            max_new_tokens=max_new_tokens or attack_mod.MAX_NEW_TOKENS,
-                            progress=progress,
-                        )
-                    outcome.attack_fallbacks = sum(
-                        1 for p in paraphrases.values() if p.fallback is not None
-                    )
-                # 2. reasonings
-                reasonings = None
-                found: dict[str, Any] = {}
-                if mode.reasoning:
-                    from dnia.prompting.destination import destination
-
-                    reqs = []
-                    for rec in records:
-                        p = paraphrases.get(rec.clip_id) if paraphrases else None
-                        text = p.transcription if p is not None else rec.transcription
-                        block = cue_block_for(mode, texts[rec.clip_id], p) if texts else None
-                        reqs.append((rec.clip_id, text, block))
-                    found = reasoning_mod.generate_reasonings(
-                        reqs,
-                        gen,
-                        goals={rec.clip_id: destination(rec.transcription) for rec in records},
-                        cache_dir=(cache_root / reasoning_mod.CACHE_SUBDIR) if cache_root else None,
-                        max_new_tokens=new_tokens,
-                        progress=progress,
-                        desc=f"reasoning {mode.name}",
-                    )
-                    reasonings = {c: x.text for c, x in found.items()}
-                    for x in found.values():
-                        outcome.reasoning_sources[x.source] = (
-                            outcome.reasoning_sources.get(x.source, 0) + 1
-                        )
-                # 3. prompts
-                items = build_prompts(
-                    records, [mode], cue_texts=texts, reasonings=reasonings, attack=paraphrases
-                )
-                outcome.items = len(items)
-                todo, copies = [], []
-                done: dict[str, str] = {}
-                for item in items:
-                    h = prompt_sha256(item.prompt)
-                    extra: dict[str, Any] = {}
-                    if reasonings is not None:
-                        extra["reasoning"] = reasonings[item.clip_id]
-                        extra["reasoning_source"] = found[item.clip_id].source
-                    if gen_identity is not None and mode.needs_model_output:
-                        extra["generator"] = gen_identity
-                    if paraphrases is not None:
-                        p = paraphrases[item.clip_id]
-                        extra["attack_transcription"] = p.transcription
-                        extra["attack_fallback"] = p.fallback
-                    inputs = _inputs(labels[item.clip_id], extra)
-                    sha = item_sha256({**inputs, "prompt_sha256": h})
-                    done[item.clip_id] = sha
-                    if (key, mode.name, item.clip_id, sha) in results.keys:
-                        outcome.cached += 1
-                        continue
-                    stale = (mode.name, item.clip_id) in scored_before
-                    outcome.stale += stale
-                    src = by_hash.get(reuse_key(h, mode.name, item.clip_id))
-                    if src is not None:
-                        copies.append(
-                            _result_row(
-                                item, src["logprobs"], inputs, identity, key, spec, h, src["mode"]
-                            )
-                        )
-                        outcome.stale_reused += stale
-                        continue
-                    todo.append((item, h, inputs))
-                results.append(copies)
-                outcome.reused = len(copies)
-                bar = _progress(len(todo), mode.name, progress)
-                try:
-                    for chunk in iter_batches(todo, chunk_size):
-                        scores = scorer.score([it for it, _, _ in chunk])
-                        if len(scores) != len(chunk):
-                            raise DniaError(
-                                f"{spec}: returned {len(scores)} scores for {len(chunk)} prompts"
-                            )
-                        rows = [
-                            _result_row(it, lp, inp, identity, key, spec, h)
-                            for (it, h, inp), lp in zip(chunk, scores)
-                        ]
-                        results.append(rows)
-                        for row in rows:
-                            by_hash.setdefault(
-                                reuse_key(row["prompt_sha256"], row["mode"], row["clip_id"]), row
-                            )
-                        outcome.scored += len(rows)
-                        bar.update(len(rows))
-                finally:
-                    bar.close()
-                record_mode(out, run, scorer_key=key, spec=spec, mode=mode.name, items=done)
-                outcome.seconds = time.perf_counter() - t0
-                outcomes.append(outcome)
+            earlier = _Earlier.of(results.rows, scoring)
+            outcomes = [_run_mode(run, mode, results, earlier) for mode in parsed]
     finally:
-        for obj in owned:
-            close = getattr(obj, "close", None)
-            if callable(close):
-                close()
-    return RunOutcome(path, identity, outcomes, len(records))
+        _close(owned)
+    return RunOutcome(path, scoring.identity, outcomes, len(records))
 
 
 def _generator(
@@ -591,8 +775,6 @@ def _generator(
     modes: Sequence[Mode],
     options: Mapping[str, Any] | None,
 ) -> Any:
-    from dnia.eval.scorers import load_generator, parse_spec
-
     if generator is not None and not isinstance(generator, str):
         return generator
     gspec = generator or spec
