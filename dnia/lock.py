@@ -38,8 +38,42 @@ LOCK_NAME = ".dnia.lock"
 _HELD: dict[Path, list[int]] = {}
 
 
+#: The errors of a non-blocking :func:`flocked` when another process holds the lock.
+BUSY_ERRNOS = (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES)
+
+
 class RootLocked(DniaError):
     """Another command is writing into the same root (exit 2)."""
+
+
+@contextlib.contextmanager
+def flocked(path: str | os.PathLike, *, blocking: bool = True) -> Iterator[int]:
+    """Hold an exclusive ``flock`` on the file ``path`` (created if missing) for the block.
+
+    Parameters
+    ----------
+    path:
+        The lock file; its folder must exist.  The file is left in place.
+    blocking:
+        Wait for another holder to release it (``True``), or fail at once.
+
+    Yields
+    ------
+    int
+        The lock file's open descriptor (closed, so the lock released, after the block).
+
+    Raises
+    ------
+    OSError
+        From opening the file, or, not blocking, with an errno of
+        :data:`BUSY_ERRNOS` when another process holds the lock.
+    """
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if blocking else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        yield fd
+    finally:
+        os.close(fd)
 
 
 def _holder(path: Path) -> str:
@@ -58,14 +92,18 @@ def _holder(path: Path) -> str:
     return "another process"
 
 
-def _acquire(path: Path, command: str) -> int:
+def _acquire(path: Path, command: str) -> tuple[contextlib.ExitStack, int]:
+    """Take the lock file ``path`` and write the holder's name into it.
+
+    Returns the stack that holds the lock (closing it releases the lock) and
+    the lock file's descriptor.
+    """
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        stack = contextlib.ExitStack()
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fd = stack.enter_context(flocked(path, blocking=False))
         except OSError as exc:
-            os.close(fd)
-            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            if exc.errno in BUSY_ERRNOS:
                 raise RootLocked(
                     f"{path.parent}: another command is writing into this root: "
                     f"{_holder(path)}; wait for it to finish (its lock is {path})"
@@ -79,7 +117,7 @@ def _acquire(path: Path, command: str) -> int:
             same = False
         if same:
             break
-        os.close(fd)
+        stack.close()
     info = {
         "command": command,
         "pid": os.getpid(),
@@ -88,7 +126,7 @@ def _acquire(path: Path, command: str) -> int:
     }
     os.ftruncate(fd, 0)
     os.write(fd, (json.dumps(info) + "\n").encode())
-    return fd
+    return stack, fd
 
 
 @contextlib.contextmanager
@@ -118,7 +156,7 @@ def root_lock(root: str | os.PathLike, command: str) -> Iterator[None]:
         return
     path = key / LOCK_NAME
     try:
-        fd = _acquire(path, command)
+        stack, fd = _acquire(path, command)
     except OSError as exc:
         why = {
             errno.EACCES: "permission denied",
@@ -138,7 +176,7 @@ def root_lock(root: str | os.PathLike, command: str) -> Iterator[None]:
         del _HELD[key]
         with contextlib.suppress(OSError):
             os.unlink(path)  # still ours: we hold the flock, so nobody replaced it
-        os.close(fd)
+        stack.close()
 
 
 @contextlib.contextmanager

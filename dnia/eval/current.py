@@ -42,6 +42,8 @@ from typing import Any
 
 from dnia.errors import DniaError
 from dnia.eval.results import RESULTS_DIR, canonical_json, row_key
+from dnia.fsutil import atomic_write_text
+from dnia.lock import flocked
 
 RECORD_NAME = "current.json"
 #: The record's format number (a record of another number is refused, naming it).
@@ -104,15 +106,10 @@ class RunInfo:
 
 @contextlib.contextmanager
 def _locked(path: Path) -> Iterator[None]:
-    import fcntl
-
+    """Hold ``path.lock`` (waiting for it) while the record ``path`` is rewritten."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path.with_name(path.name + ".lock"), os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)  # short: held only to rewrite the record
+    with flocked(path.with_name(path.name + ".lock")):  # short: held only to rewrite the record
         yield
-    finally:
-        os.close(fd)
 
 
 def _check_shape(data: Mapping[str, Any]) -> None:
@@ -195,8 +192,6 @@ def record_mode(
         scorer["modes"][mode] = {"run": run.run_id, "items": dict(items)}
         used = {m["run"] for s in data["scorers"].values() for m in s["modes"].values()}
         data["runs"] = {k: v for k, v in data["runs"].items() if k in used}
-        from dnia.fsutil import atomic_write_text
-
         text = json.dumps(data, ensure_ascii=False, separators=(",", ":"))
         atomic_write_text(path, text + "\n")
 

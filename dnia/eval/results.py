@@ -59,7 +59,6 @@ which of them the report uses is the run record's business
 from __future__ import annotations
 
 import contextlib
-import errno
 import hashlib
 import json
 import os
@@ -69,6 +68,7 @@ from pathlib import Path
 from typing import Any
 
 from dnia.errors import DniaError
+from dnia.lock import BUSY_ERRNOS, flocked
 
 RESULTS_DIR = "results"
 
@@ -225,7 +225,7 @@ class AppendLog:
         self.what = what
         self.rows: list[dict] = []
         self.keys: set[Hashable] = set()
-        self._lock_fd: int | None = None
+        self._lock_stack: contextlib.ExitStack | None = None  # holds the flock of path.lock
         self._fh = None
 
     def __enter__(self) -> AppendLog:
@@ -242,27 +242,24 @@ class AppendLog:
         self.close()
 
     def _lock(self) -> None:
-        import fcntl
-
         lock_path = self.path.with_name(self.path.name + ".lock")
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        stack = contextlib.ExitStack()
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            stack.enter_context(flocked(lock_path, blocking=False))
         except OSError as exc:
-            os.close(fd)
-            if exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+            if exc.errno in BUSY_ERRNOS:
                 raise DniaError(
                     f"{self.path}: another {self.what} is writing this file; wait for it "
                     "or use another output folder"
                 ) from None
             raise
-        self._lock_fd = fd
+        self._lock_stack = stack
 
     def _unlock(self) -> None:
-        if self._lock_fd is not None:
+        if self._lock_stack is not None:
             with contextlib.suppress(OSError):
-                os.close(self._lock_fd)
-            self._lock_fd = None
+                self._lock_stack.close()
+            self._lock_stack = None
 
     def _open(self) -> None:
         data = self.path.read_bytes() if self.path.exists() else b""

@@ -10,7 +10,7 @@ agreeing clips (Figure 3a) and the confidence changes dC.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -275,6 +275,19 @@ def change_pairs(modes: Sequence[str]) -> list[tuple[str, str]]:
     return pairs
 
 
+def _paired_modes(
+    grouped: Mapping[tuple[str, str], list[dict]],
+    modes: Mapping[str, list[str]],
+    pairs: Callable[[Sequence[str]], list[tuple[str, str]]],
+) -> Iterator[tuple[str, str, str, dict[str, dict], dict[str, dict]]]:
+    """(model, mode a, mode b, a's rows by clip, b's rows by clip) for each model's ``pairs``."""
+    for model, names in modes.items():
+        for a, b in pairs(names):
+            ra = {r["clip_id"]: r for r in grouped[(model, a)]}
+            rb = {r["clip_id"]: r for r in grouped[(model, b)]}
+            yield model, a, b, ra, rb
+
+
 def _changes(
     grouped: Mapping[tuple[str, str], list[dict]],
     modes: Mapping[str, list[str]],
@@ -283,29 +296,26 @@ def _changes(
 ) -> list[dict]:
     """dC = C(vocal) - C(text) per pair of modes and group, on the clips both modes scored."""
     out = []
-    for model, names in modes.items():
-        for text, vocal in change_pairs(names):
-            rt = {r["clip_id"]: r for r in grouped[(model, text)]}
-            rv = {r["clip_id"]: r for r in grouped[(model, vocal)]}
-            common = [rv[c] for c in rv if c in rt]
-            for g, rs in _group_members(common).items():
-                if not rs:
-                    continue
-                change = metrics.confidence_change(
-                    [rt[r["clip_id"]]["confidence"] for r in rs],
-                    [r["confidence"] for r in rs],
-                    seed=seed,
-                    resamples=resamples,
-                )
-                out.append(
-                    {
-                        "model": model,
-                        "text_mode": text,
-                        "vocal_mode": vocal,
-                        "group": g,
-                        "change": change,
-                    }
-                )
+    for model, text, vocal, rt, rv in _paired_modes(grouped, modes, change_pairs):
+        common = [rv[c] for c in rv if c in rt]
+        for g, rs in _group_members(common).items():
+            if not rs:
+                continue
+            change = metrics.confidence_change(
+                [rt[r["clip_id"]]["confidence"] for r in rs],
+                [r["confidence"] for r in rs],
+                seed=seed,
+                resamples=resamples,
+            )
+            out.append(
+                {
+                    "model": model,
+                    "text_mode": text,
+                    "vocal_mode": vocal,
+                    "group": g,
+                    "change": change,
+                }
+            )
     return out
 
 
@@ -352,29 +362,26 @@ def _mcnemar_pairs(
 ) -> list[dict]:
     """McNemar tests of each model's pairs of modes, on the clips both scored."""
     out = []
-    for model, names in modes.items():
-        for a, b in _pairs_for(names):
-            ra = {r["clip_id"]: r for r in grouped[(model, a)]}
-            rb = {r["clip_id"]: r for r in grouped[(model, b)]}
-            common = [c for c in ra if c in rb]
-            if not common:
-                continue
-            ca = [ra[c]["pick"] == ra[c]["label"] for c in common]
-            cb = [rb[c]["pick"] == rb[c]["label"] for c in common]
-            t = metrics.mcnemar(ca, cb)
-            out.append(
-                {
-                    "model": model,
-                    "mode_a": a,
-                    "mode_b": b,
-                    "n": t.n,
-                    "wr_a": sum(ca) / len(ca),
-                    "wr_b": sum(cb) / len(cb),
-                    "only_a_right": t.only_a,
-                    "only_b_right": t.only_b,
-                    "statistic": t.statistic,
-                    "p_value": t.p_value,
-                    "method": t.method,
-                }
-            )
+    for model, a, b, ra, rb in _paired_modes(grouped, modes, _pairs_for):
+        common = [c for c in ra if c in rb]
+        if not common:
+            continue
+        ca = [ra[c]["pick"] == ra[c]["label"] for c in common]
+        cb = [rb[c]["pick"] == rb[c]["label"] for c in common]
+        t = metrics.mcnemar(ca, cb)
+        out.append(
+            {
+                "model": model,
+                "mode_a": a,
+                "mode_b": b,
+                "n": t.n,
+                "wr_a": sum(ca) / len(ca),
+                "wr_b": sum(cb) / len(cb),
+                "only_a_right": t.only_a,
+                "only_b_right": t.only_b,
+                "statistic": t.statistic,
+                "p_value": t.p_value,
+                "method": t.method,
+            }
+        )
     return out
