@@ -31,9 +31,12 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
+
 from dnia.errors import NothingToDoError
 from dnia.export.built import concat_splits, derived_available, load_built, uncertainty_names
 from dnia.export.folder import ExportResult, check_out, staged_folder
+from dnia.root import Root, open_root
 
 LANGUAGE = "English"
 
@@ -79,15 +82,14 @@ def export_lhotse(
     **_: Any,
 ) -> ExportResult:
     """Write lhotse recordings and supervisions manifests for the DNIA root ``root``."""
-    from dnia.root import Root, open_root
-
     rootp = Path(open_root(root).path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
     names = ["clips"] + (["words"] if "words" in derived_available(rootp) else [])
     built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
     result = ExportResult(out=outp, format="lhotse", notes=[t for _, t in built["clips"].messages])
-    words_by_clip: dict[str, list[dict]] = defaultdict(list)
+    words_by_clip: dict[str, list[dict]] | None = None
     if "words" in built:
+        words_by_clip = defaultdict(list)
         for w in concat_splits(built["words"]).to_pylist():
             words_by_clip[w["clip_id"]].append(w)
     else:
@@ -95,55 +97,15 @@ def export_lhotse(
             f"{Root(rootp).derived('words')} not found: supervisions carry no word alignment; "
             f"compute it with 'dnia precompute-cues {rootp}'"
         )
+    _require_audio(rootp, built["clips"].splits.values())
     audio_dir = Root(rootp).audio_dir
-    clips = built["clips"].splits.values()
-    if not any(a is not None for table in clips for a in table.column("audio").to_pylist()):
-        n = sum(table.num_rows for table in clips)
-        raise NothingToDoError(
-            f"{audio_dir}: nothing to export: no clip has audio (none of the {n} clips of "
-            f"{Root(rootp).annotation_path} has its file there); lhotse manifests list "
-            "recordings, so copy the release's WAV files there or run 'dnia download'"
-        )
     skipped = 0
     untimed_total = 0
     with staged_folder(outp) as tmp:
         for split, table in built["clips"].splits.items():
-            cols = table.to_pydict()
-            kinds = uncertainty_names(cols["uncertainty"])
-            recs, sups = [], []
-            for i, cid in enumerate(cols["clip_id"]):
-                sr, ch, dur = cols["sample_rate"][i], cols["channels"][i], cols["duration_s"][i]
-                if cols["audio"][i] is None or not sr or not ch or dur is None:
-                    skipped += 1
-                    continue
-                rec = recording(cid, (audio_dir / cols["audio_name"][i]).resolve(), sr, ch, dur)
-                custom = {
-                    "uncertainty": kinds[i],
-                    "choices": cols["choices"][i],
-                    "answer": cols["answer"][i],
-                    "label": cols["label"][i],
-                    "label_distribution": cols["label_distribution"][i],
-                    "label_source": cols["label_source"][i],
-                    "split": cols["split"][i],
-                    "cue_text": cols["cue_text"][i] if "cue_text" in cols else None,
-                }
-                sup: dict[str, Any] = {
-                    "id": cid,
-                    "recording_id": cid,
-                    "start": 0.0,
-                    "duration": rec["duration"],
-                    "channel": rec["channel_ids"][0] if ch == 1 else rec["channel_ids"],
-                    "text": cols["transcription"][i],
-                    "language": LANGUAGE,
-                    "custom": custom,
-                }
-                if "words" in built:
-                    items, untimed = word_alignment(words_by_clip.get(cid, []))
-                    custom["words_without_times"] = untimed
-                    untimed_total += untimed
-                    sup["alignment"] = {"word": items}
-                recs.append(rec)
-                sups.append(sup)
+            recs, sups, untimed = _manifests(table, audio_dir, words_by_clip)
+            skipped += table.num_rows - len(recs)
+            untimed_total += untimed
             for kind, rows in (("recordings", recs), ("supervisions", sups)):
                 name = f"dnia_{kind}_{split}.jsonl.gz"
                 _write_jsonl_gz(tmp / name, rows)
@@ -156,3 +118,66 @@ def export_lhotse(
             f"{untimed_total} words without times (status missing) are left out of the alignments"
         )
     return result
+
+
+def _require_audio(rootp: Path, clips: Iterable[pa.Table]) -> None:
+    """Raise :class:`NothingToDoError` when no clip has audio (a manifest lists recordings)."""
+    clips = list(clips)
+    if not any(a is not None for table in clips for a in table.column("audio").to_pylist()):
+        n = sum(table.num_rows for table in clips)
+        raise NothingToDoError(
+            f"{Root(rootp).audio_dir}: nothing to export: no clip has audio (none of the {n} "
+            f"clips of {Root(rootp).annotation_path} has its file there); lhotse manifests list "
+            "recordings, so copy the release's WAV files there or run 'dnia download'"
+        )
+
+
+def _manifests(
+    table: pa.Table, audio_dir: Path, words_by_clip: Mapping[str, list[dict]] | None
+) -> tuple[list[dict], list[dict], int]:
+    """The recordings and supervisions of one split's clips with audio, and the untimed words.
+
+    ``words_by_clip`` is None without a ``words`` table (no alignments then).
+    """
+    cols = table.to_pydict()
+    kinds = uncertainty_names(cols["uncertainty"])
+    recs, sups, untimed_total = [], [], 0
+    for i, cid in enumerate(cols["clip_id"]):
+        sr, ch, dur = cols["sample_rate"][i], cols["channels"][i], cols["duration_s"][i]
+        if cols["audio"][i] is None or not sr or not ch or dur is None:
+            continue
+        rec = recording(cid, (audio_dir / cols["audio_name"][i]).resolve(), sr, ch, dur)
+        sup = _supervision(cols, i, kinds[i], rec)
+        if words_by_clip is not None:
+            items, untimed = word_alignment(words_by_clip.get(cid, []))
+            sup["custom"]["words_without_times"] = untimed
+            untimed_total += untimed
+            sup["alignment"] = {"word": items}
+        recs.append(rec)
+        sups.append(sup)
+    return recs, sups, untimed_total
+
+
+def _supervision(cols: Mapping[str, list[Any]], i: int, kind: str | None, rec: dict) -> dict:
+    """The lhotse SupervisionSegment dict of row ``i`` (the whole recording ``rec``)."""
+    cid = cols["clip_id"][i]
+    custom = {
+        "uncertainty": kind,
+        "choices": cols["choices"][i],
+        "answer": cols["answer"][i],
+        "label": cols["label"][i],
+        "label_distribution": cols["label_distribution"][i],
+        "label_source": cols["label_source"][i],
+        "split": cols["split"][i],
+        "cue_text": cols["cue_text"][i] if "cue_text" in cols else None,
+    }
+    return {
+        "id": cid,
+        "recording_id": cid,
+        "start": 0.0,
+        "duration": rec["duration"],
+        "channel": rec["channel_ids"][0] if cols["channels"][i] == 1 else rec["channel_ids"],
+        "text": cols["transcription"][i],
+        "language": LANGUAGE,
+        "custom": custom,
+    }

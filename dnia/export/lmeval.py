@@ -37,9 +37,13 @@ import re
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from dnia.errors import DniaError
 from dnia.export.built import concat_splits, load_built, uncertainty_names
 from dnia.export.folder import ExportResult, check_out, staged_folder
+from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT
+from dnia.root import open_root
 from dnia.vocabulary import LETTERS
 
 UTILS_MODULE = "dnia_lmeval_utils"
@@ -53,8 +57,6 @@ def task_slug(mode: str) -> str:
 
 
 def _yaml(data: dict[str, Any]) -> str:
-    import yaml
-
     return yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=100)
 
 
@@ -163,15 +165,26 @@ def export_lmeval(
     split:
         Only the clips of this split (default: every clip, as the paper).
     """
-    from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT
-    from dnia.root import open_root
-
     opened = open_root(root)
     rootp = Path(opened.path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
     built = load_built(rootp, ["prompts"], votes_path=votes_path, prompt_modes=modes, jobs=jobs)[
         "prompts"
     ]
+    rows = _prompt_rows(built, split, rootp)
+    # Annotation order within each task (the splits come one after another), so lm-eval's
+    # --limit N takes the clips dnia eval --limit N takes: the first N of each LU/VU group.
+    order = {rec.clip_id: i for i, rec in enumerate(opened.records())}
+    rows.sort(key=lambda row: order.get(row["clip_id"], len(order)))
+    by_task, groups, members = _tasks(rows)
+    result = ExportResult(out=outp, format="lm-eval", notes=[t for _, t in built.messages])
+    with staged_folder(outp) as tmp:
+        _write_folder(tmp, by_task, groups, members, outp.name, result)
+    return result
+
+
+def _prompt_rows(built: Any, split: str | None, rootp: Path) -> list[dict[str, Any]]:
+    """The rows of the ``prompts`` config: of ``split``, or of every split."""
     if split is not None:
         if split not in built.splits:
             raise DniaError(
@@ -183,10 +196,13 @@ def export_lmeval(
     rows = table.to_pylist()
     if not rows:
         raise DniaError(f"{rootp}: no prompts to export (no clips in the chosen split)")
-    # Annotation order within each task (the splits come one after another), so lm-eval's
-    # --limit N takes the clips dnia eval --limit N takes: the first N of each LU/VU group.
-    order = {rec.clip_id: i for i, rec in enumerate(opened.records())}
-    rows.sort(key=lambda row: order.get(row["clip_id"], len(order)))
+    return rows
+
+
+def _tasks(
+    rows: list[dict[str, Any]],
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, str], dict[str, list[str]]]:
+    """The docs of each task, the prompt mode of each group, and the tasks of each group."""
     kinds = uncertainty_names([r["uncertainty"] for r in rows])
     by_task: dict[str, list[dict[str, Any]]] = {}
     groups: dict[str, str] = {}
@@ -209,21 +225,30 @@ def export_lmeval(
                 "label_distribution": row["label_distribution"],
             }
         )
+    return by_task, groups, members
+
+
+def _write_folder(
+    tmp: Path,
+    by_task: dict[str, list[dict[str, Any]]],
+    groups: dict[str, str],
+    members: dict[str, list[str]],
+    out_name: str,
+    result: ExportResult,
+) -> None:
+    """Write the tasks' data and YAML, the groups, the utils module and the README into ``tmp``."""
     description = SYSTEM_PROMPT + JOIN
-    result = ExportResult(out=outp, format="lm-eval", notes=[t for _, t in built.messages])
-    with staged_folder(outp) as tmp:
-        (tmp / "data").mkdir()
-        for task, docs in by_task.items():
-            with (tmp / "data" / f"{task}.jsonl").open("w", encoding="utf-8") as fh:
-                for d in docs:
-                    fh.write(json.dumps(d, ensure_ascii=False) + "\n")
-            (tmp / f"{task}.yaml").write_text(task_yaml(task, description), encoding="utf-8")
-            result.files += [f"data/{task}.jsonl", f"{task}.yaml"]
-            result.counts[task] = len(docs)
-        for group, tasks in members.items():
-            (tmp / f"{group}.yaml").write_text(group_yaml(group, tasks), encoding="utf-8")
-            result.files.append(f"{group}.yaml")
-        (tmp / f"{UTILS_MODULE}.py").write_text(_utils_source(list(by_task)), encoding="utf-8")
-        (tmp / "README.md").write_text(_readme(groups, outp.name), encoding="utf-8")
-        result.files += [f"{UTILS_MODULE}.py", "README.md"]
-    return result
+    (tmp / "data").mkdir()
+    for task, docs in by_task.items():
+        with (tmp / "data" / f"{task}.jsonl").open("w", encoding="utf-8") as fh:
+            for d in docs:
+                fh.write(json.dumps(d, ensure_ascii=False) + "\n")
+        (tmp / f"{task}.yaml").write_text(task_yaml(task, description), encoding="utf-8")
+        result.files += [f"data/{task}.jsonl", f"{task}.yaml"]
+        result.counts[task] = len(docs)
+    for group, tasks in members.items():
+        (tmp / f"{group}.yaml").write_text(group_yaml(group, tasks), encoding="utf-8")
+        result.files.append(f"{group}.yaml")
+    (tmp / f"{UTILS_MODULE}.py").write_text(_utils_source(list(by_task)), encoding="utf-8")
+    (tmp / "README.md").write_text(_readme(groups, out_name), encoding="utf-8")
+    result.files += [f"{UTILS_MODULE}.py", "README.md"]
