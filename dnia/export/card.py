@@ -75,6 +75,7 @@ from dnia.export.card_origin import (
     sample_ground_truth,
     votes_text,
 )
+from dnia.loader import CITATION
 from dnia.vocabulary import LETTERS
 
 __all__ = [
@@ -158,6 +159,7 @@ def read_sections(path: Path) -> dict[str, str]:
 
 def origin_values(origin: Origin, clips: pa.Table) -> dict[str, str]:
     """The placeholders of the origin templates, computed from ``origin`` and the clips."""
+    # deferred: the dnia.download package loads dnia.ingest and the transfer code (tqdm)
     from dnia.download.settings import ANNOTATION_COMMIT, ANNOTATION_PATH, ANNOTATION_REPO
 
     ids = clips.column("clip_id").to_pylist()
@@ -308,7 +310,7 @@ def configs_table(built: Mapping[str, Any]) -> str:
 
 def feature_text(feature: Any) -> str:
     """A ``datasets`` feature in a few words (``class label: LU, VU``, ``list of float64``)."""
-    import datasets
+    import datasets  # deferred: datasets
 
     if isinstance(feature, datasets.ClassLabel):
         return "class label: " + ", ".join(f"{i} = {n}" for i, n in enumerate(feature.names))
@@ -416,7 +418,6 @@ def render(
     DniaError
         When a template is missing or holds a bad placeholder or section.
     """
-    from dnia.loader import CITATION
 
     clips = concat_splits(built["clips"])
     origin = identify(clips)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from dnia.errors import DniaError
 from dnia.export.card_origin import OTHER, RELEASE, SAMPLE, Origin
@@ -81,9 +82,8 @@ def _size_category(n: int) -> str:
 
 def _parquet_bytes(table: pa.Table) -> int:
     """Bytes of the Parquet shards :mod:`dnia.export.hf` writes for ``table`` (not written)."""
-    import pyarrow.parquet as pq
 
-    from dnia.export.hf import AUDIO_ROW_GROUP, shards
+    from dnia.export.hf import AUDIO_ROW_GROUP, shards  # cycle: hf imports card, card this
 
     group = AUDIO_ROW_GROUP if "audio" in table.column_names else None
     total = 0
@@ -113,9 +113,8 @@ def dataset_infos(
     DniaError
         When ``folder`` lacks a split's Parquet files.
     """
-    import datasets
-    import pyarrow.parquet as pq
-    from datasets.info import DatasetInfosDict
+    import datasets  # deferred: datasets
+    from datasets.info import DatasetInfosDict  # deferred: datasets
 
     infos = {}
     for name, b in built.items():
@@ -165,7 +164,7 @@ def metadata(
     folder:
         The export folder holding the Parquet files, where already written.
     """
-    from huggingface_hub import DatasetCardData
+    from huggingface_hub import DatasetCardData  # deferred: huggingface_hub (with datasets)
 
     own = ORIGIN_META[origin.kind]
     configs = []

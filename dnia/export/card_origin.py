@@ -20,6 +20,10 @@ import pyarrow as pa
 
 from dnia.errors import DniaError
 from dnia.export.built import uncertainty_names
+from dnia.fsutil import sha256_file
+from dnia.paths import sample_root
+from dnia.root import open_root
+from dnia.sources import ClipRecord
 
 #: The origins an export can have (:func:`identify`), each with ``cards/origin_<kind>.md``.
 RELEASE, SAMPLE, OTHER = "release", "sample", "other"
@@ -72,7 +76,6 @@ def row_sha256(clips: pa.Table) -> dict[str, str]:
     annotation row the clip was read from (the release manifest's
     ``annotation_sha256``).
     """
-    from dnia.sources import ClipRecord
 
     kinds = uncertainty_names(clips.column("uncertainty").to_pylist())
     out = {}
@@ -98,7 +101,7 @@ def _release_manifest() -> tuple[dict[str, str], dict[str, str]]:
 
     Both are empty where the release manifest is not installed.
     """
-    from dnia.manifest import read, release_manifest_path
+    from dnia.manifest import read, release_manifest_path  # deferred: soundfile
 
     path = release_manifest_path()
     if not path.is_file():
@@ -113,9 +116,6 @@ def _release_manifest() -> tuple[dict[str, str], dict[str, str]]:
 @lru_cache(maxsize=1)
 def _sample_facts() -> tuple[dict[str, str], dict[str, str]]:
     """The embedded sample's row checksums and audio sha256, by clip id."""
-    from dnia.fsutil import sha256_file
-    from dnia.paths import sample_root
-    from dnia.root import open_root
 
     root = open_root(sample_root())
     rows, audio = {}, {}
@@ -162,7 +162,6 @@ def identify(clips: pa.Table) -> Origin:
 
 def sample_ground_truth(clip_ids: Sequence[str]) -> list[dict[str, str]]:
     """The rows of the embedded sample's ``ground_truth.csv`` of ``clip_ids``, in file order."""
-    from dnia.paths import sample_root
 
     path = sample_root() / "ground_truth.csv"
     try:

@@ -55,7 +55,7 @@ import pyarrow as pa
 from dnia.errors import DniaError
 from dnia.export.built import concat_splits, derived_available, load_built
 from dnia.export.folder import ExportResult, check_out, staged_folder
-from dnia.root import open_root
+from dnia.root import Root, open_root
 from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY, conform, field_doc
 from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
@@ -152,8 +152,6 @@ def _mime(path: Path) -> str:
 
 
 def _audio_columns(root: Path, clips: pa.Table, audio: str) -> dict[str, list[Any]]:
-    from dnia.root import Root
-
     audio_dir = Root(root).audio_dir
     names = clips.column("audio_name").to_pylist()
     present = [v is not None for v in clips.column("audio").to_pylist()]

@@ -27,8 +27,11 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from dnia.export import card
 from dnia.export.built import derived_available, load_built
 from dnia.export.folder import ExportResult, check_out, staged_folder
+from dnia.loader import prompts_available
+from dnia.root import open_root
 
 #: Rows per Parquet row group for tables holding audio (the Hub's viewer reads row groups).
 AUDIO_ROW_GROUP = 100
@@ -86,9 +89,6 @@ def export_hf(
         A missing root, a broken annotation, stale derived tables, or an
         ``out`` that may not be written (see :func:`~dnia.export.folder.check_out`).
     """
-    from dnia.export import card
-    from dnia.loader import prompts_available
-    from dnia.root import open_root
 
     rootp = Path(open_root(root).path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
