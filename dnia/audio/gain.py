@@ -104,7 +104,7 @@ def true_peak(samples: np.ndarray, subtype: str, oversample: int = TRUE_PEAK_OVE
     base = peak_of(samples, subtype)
     if samples.shape[0] < 2 or oversample == 1:
         return base
-    from scipy.signal import resample_poly
+    from scipy.signal import resample_poly  # deferred: scipy
 
     x = samples.astype(np.float64) / full_scale(subtype)
     y = resample_poly(x, oversample, 1, axis=0)

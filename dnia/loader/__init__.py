@@ -79,6 +79,7 @@ from dnia.loader.configs import (
 )
 from dnia.loader.where import find_root
 from dnia.paths import cache_dir
+from dnia.schema import columns_text, with_descriptions
 
 if TYPE_CHECKING:  # datasets is imported only when a table is loaded
     from datasets import Dataset, DatasetDict, IterableDataset, IterableDatasetDict
@@ -114,9 +115,7 @@ __all__ = [
 
 def _info(name: str, features: Any, root: Path) -> Any:
     """The ``DatasetInfo``: the card facts and, per column, its unit and description."""
-    import datasets
-
-    from dnia.schema import columns_text, with_descriptions
+    import datasets  # deferred: datasets
 
     columns = columns_text(with_descriptions(features.arrow_schema, name))
     return datasets.DatasetInfo(
@@ -154,7 +153,7 @@ def _check_kwargs(kwargs: Mapping[str, Any]) -> None:
 def _require_torchcodec() -> None:
     """Raise :class:`DependencyError` unless ``datasets`` can decode audio (torchcodec + FFmpeg)."""
     try:
-        from torchcodec.decoders import AudioDecoder  # noqa: F401
+        from torchcodec.decoders import AudioDecoder  # deferred: torchcodec, a probe  # noqa: F401
     except Exception as exc:  # ImportError, or RuntimeError/OSError when FFmpeg is absent
         reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise DependencyError(
@@ -361,7 +360,7 @@ def _open_entry(
     kwargs: Mapping[str, Any],
 ) -> Any:
     """Open a cache entry's memory-mapped Arrow files as ``datasets`` objects."""
-    import datasets
+    import datasets  # deferred: datasets
 
     files: dict[str, str] = dict(meta["splits"])
     in_memory = bool(kwargs.get("keep_in_memory", False))
@@ -382,7 +381,7 @@ def _open_tables(
     kwargs: Mapping[str, Any],
 ) -> Any:
     """``datasets`` objects over in-memory tables (when the cache cannot be written)."""
-    import datasets
+    import datasets  # deferred: datasets
 
     def opener(s: str) -> Any:
         return datasets.Dataset(built.splits[s], split=datasets.NamedSplit(s))
@@ -398,7 +397,7 @@ def _finish(
     decode_audio: bool,
     kwargs: Mapping[str, Any],
 ) -> Any:
-    import datasets
+    import datasets  # deferred: datasets
 
     if decode_audio and request.name == "clips":
         _require_torchcodec()
@@ -421,7 +420,7 @@ def _finish(
 
 def _select_split(names: list[str], opener: Any, request: _Request, spec: str) -> Any:
     """One split, or a ``datasets`` split spec (``"train[:10]"``, ``"train+test"``, ``"test[50%:]"``)."""
-    import datasets
+    import datasets  # deferred: datasets
 
     def unknown() -> DniaError:
         return DniaError(

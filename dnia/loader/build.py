@@ -47,7 +47,7 @@ class BuiltConfig:
 
     @property
     def features(self) -> Any:
-        import datasets
+        import datasets  # deferred: datasets
 
         first = next(iter(self.splits.values()))
         return datasets.Features.from_arrow_schema(first.schema)

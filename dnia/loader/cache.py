@@ -25,6 +25,9 @@ import pyarrow as pa
 
 from dnia import __version__
 from dnia.errors import DniaError
+from dnia.fsutil import sha256_file
+from dnia.parallel import map_ordered
+from dnia.root import Root
 
 if TYPE_CHECKING:
     from dnia.loader.build import BuiltConfig
@@ -61,8 +64,6 @@ def _audio_stats(audio_dir: Path) -> dict[str, list[int]]:
 
 
 def _file_sha256(path: Path) -> str:
-    from dnia.fsutil import sha256_file
-
     try:
         return sha256_file(path)
     except OSError as exc:
@@ -121,8 +122,6 @@ class _Request:
     prompt_modes: tuple[str, ...] | None = None
 
     def fingerprint(self) -> str:
-        from dnia.root import Root
-
         r = Root(self.root)
         code = list(_CODE_OF["clips"])
         if self.name == "prompts":
@@ -155,7 +154,7 @@ def _facts_to_json(f: Any) -> dict[str, Any]:
 
 
 def _facts_from_json(d: Mapping[str, Any]) -> Any:
-    from dnia.audio.facts import AudioFacts
+    from dnia.audio.facts import AudioFacts  # deferred: soundfile
 
     d = dict(d)
     d["problems"] = [tuple(p) for p in d.get("problems") or []]
@@ -170,8 +169,6 @@ def measure_cached(
     Facts are remembered in ``cache/audio_facts.json`` keyed by the file's
     size, modification and change times and inode.
     """
-    from dnia.parallel import map_ordered
-    from dnia.root import Root
 
     r = Root(root)
     stats = _audio_stats(r.audio_dir)
@@ -197,7 +194,7 @@ def measure_cached(
                 pass
         todo.append((rec, path, st))
     if todo:
-        from dnia.audio.facts import measure
+        from dnia.audio.facts import measure  # deferred: soundfile
 
         measured = map_ordered(measure, [p for _, p, _ in todo], jobs=jobs, desc="measuring")
         for (rec, _, st), facts in zip(todo, measured):

@@ -8,6 +8,7 @@ from pathlib import Path
 from dnia.errors import DniaError, RootError
 from dnia.loader.configs import DATASET_NAMES, SAMPLE_NAME
 from dnia.paths import ENV_DATA_DIR, data_dir_candidates, download_dir, sample_root
+from dnia.root import open_root
 
 
 def find_root(path: str | os.PathLike = "dnia", data_dir: str | os.PathLike | None = None) -> Path:
@@ -55,8 +56,6 @@ def find_root(path: str | os.PathLike = "dnia", data_dir: str | os.PathLike | No
 
 
 def _checked(where: Path, how: str) -> Path:
-    from dnia.root import open_root
-
     where = where.expanduser()
     if (
         not (where / "annotation.csv").is_file()
