@@ -43,3 +43,23 @@ def _isolated_user_dirs(tmp_path_factory: pytest.TempPathFactory, monkeypatch: p
     monkeypatch.setenv("XDG_DATA_HOME", str(home / "data"))
     monkeypatch.delenv("DNIA_DATA_DIR", raising=False)
     yield
+
+
+@pytest.fixture
+def private_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
+    """Point the dnia cache at a fresh folder so a test neither sees nor fills the user's.
+
+    Autouse in the loader and export tests (their conftest.py asks for it).
+    """
+    cache = tmp_path_factory.mktemp("dnia-cache")
+    monkeypatch.setenv("DNIA_CACHE_DIR", str(cache))
+    monkeypatch.setenv("HF_DATASETS_CACHE", str(cache / "hf"))
+    return cache
+
+
+@pytest.fixture
+def early_copy(early_release: Path, tmp_path: Path) -> Path:
+    """A writable copy of the early release (6 rows, 3 real clips)."""
+    from tests.loader.derived import copy_root  # deferred: dnia.store, only where it is asked for
+
+    return copy_root(early_release, tmp_path / "early")
