@@ -32,8 +32,9 @@ made, never when this package is imported (its other names load on first use).
 
 Adding an aligner:
 
-1. write a subclass of :class:`Aligner` (``name``, ``align``, ``provenance``)
-   in a module of its own, importing its heavy packages in ``__init__``;
+1. write a subclass of :class:`Aligner` (``name``, ``align``, ``provenance``,
+   ``cache_rules`` if needed) in a module of its own, importing its heavy
+   packages in ``__init__``;
 2. add one line to :data:`~dnia.align.registry.ALIGNER_TABLE`:
    ``"name": AlignerEntry("module:Class", (its option names), help="...")``.
 

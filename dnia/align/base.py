@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -61,6 +61,9 @@ class Aligner(ABC):
 
     #: The ``--aligner`` name: ``whisperx``, ``faster-whisper`` or ``pocketsphinx``.
     name: str = ""
+    #: Rules that change the words without being an option, part of a words table's
+    #: cache key: words computed before a rule changed are aligned again.
+    cache_rules: ClassVar[dict[str, Any]] = {}
 
     @abstractmethod
     def align(self, audio: np.ndarray, sample_rate: int, text: str) -> Alignment:

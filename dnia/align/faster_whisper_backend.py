@@ -38,7 +38,7 @@ import json
 import os
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -98,6 +98,7 @@ class FasterWhisperAligner(Aligner):
     """
 
     name = "faster-whisper"
+    cache_rules: ClassVar[dict[str, Any]] = {"min_word_score": MIN_WORD_SCORE}
 
     def __init__(
         self,

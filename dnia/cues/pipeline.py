@@ -47,8 +47,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
-from dnia.align.faster_whisper_backend import MIN_WORD_SCORE
-from dnia.align.registry import DEFAULT_ALIGNER, forget_aligners
+from dnia.align.registry import ALIGNER_TABLE, DEFAULT_ALIGNER, forget_aligners
 from dnia.cues.clip import CueSettings
 from dnia.cues.segments import has_aligned_word
 from dnia.cues.worker import ClipTask, aligner_for, one_line, run_clip
@@ -86,12 +85,18 @@ ClipStatus = Literal["computed", "up-to-date", "failed", "no-audio", "kept"]
 def _backend_rules(aligner: str) -> dict[str, Any]:
     """A backend's rules that change its words without being an option (part of the key).
 
-    So words computed before a rule existed are aligned again: faster-whisper's
-    :data:`~dnia.align.faster_whisper_backend.MIN_WORD_SCORE`.
+    Its class's :attr:`~dnia.align.base.Aligner.cache_rules` (faster-whisper's
+    :data:`~dnia.align.faster_whisper_backend.MIN_WORD_SCORE`), so words
+    computed before a rule existed are aligned again; none when the name is
+    unknown or its module cannot be imported (making the aligner says why).
     """
-    if aligner == "faster-whisper":
-        return {"min_word_score": MIN_WORD_SCORE}
-    return {}
+    entry = ALIGNER_TABLE.get(aligner)
+    if entry is None:
+        return {}
+    try:
+        return dict(entry.load().cache_rules)
+    except ImportError:
+        return {}
 
 
 def align_request(aligner: str, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
