@@ -21,12 +21,15 @@ and the converted model.
 from __future__ import annotations
 
 import csv
+import json
 import shutil
 from pathlib import Path
 
 import click
 
 from dnia.cli.common import handle_errors
+from dnia.outputs import OutputRefused, check_output, write_marker, written_by
+from dnia.paths import sample_root
 
 #: The VU clip whose cues the demo shows (a pitch rise and a slowed phrase).
 DEMO_CLIP = "VU_004"
@@ -50,7 +53,6 @@ def _check_demo_folder(base: Path) -> None:
     OUT/eval: in a folder of the user's own (say, one holding a root named
     ``sample``) that would overwrite their files.
     """
-    from dnia.outputs import OutputRefused, check_output, write_marker, written_by
 
     check_output(base, option="--out")
     if base.is_dir() and any(base.iterdir()) and not written_by(base, MARKER_COMMAND):
@@ -66,7 +68,6 @@ def _check_demo_folder(base: Path) -> None:
 
 def _copy_sample(dest: Path) -> Path:
     """Copy the embedded sample to ``dest`` (again only where a file differs)."""
-    from dnia.paths import sample_root
 
     src = sample_root()
     for path in sorted(src.rglob("*")):
@@ -81,7 +82,7 @@ def _copy_sample(dest: Path) -> Path:
 
 
 def _validate(root: Path, title: str) -> None:
-    from dnia.validate import validate_root
+    from dnia.validate import validate_root  # deferred: soundfile
 
     report = validate_root(root, jobs=1)
     click.echo(report.render(limit=20))
@@ -89,7 +90,7 @@ def _validate(root: Path, title: str) -> None:
 
 
 def _cue_block(sample: Path) -> None:
-    from dnia.store import read_table
+    from dnia.store import read_table  # deferred: pyarrow
 
     cues, _ = read_table(sample / "derived" / "cues.parquet", "cues")
     block = next(r["cue_text"] for r in cues.to_pylist() if r["clip_id"] == DEMO_CLIP)
@@ -110,7 +111,7 @@ def _cue_block(sample: Path) -> None:
 
 
 def _load() -> None:
-    from dnia import list_configs, load_dataset
+    from dnia import list_configs, load_dataset  # deferred: pyarrow via dnia.loader
 
     ds = load_dataset("dnia-sample")
     click.echo(repr(ds))
@@ -131,8 +132,8 @@ def _load() -> None:
 
 
 def _evaluate(sample: Path, out: Path, model: str | None) -> Path:
-    from dnia.eval.report import write_report
-    from dnia.eval.runner import run_eval
+    from dnia.eval.report import write_report  # deferred: numpy
+    from dnia.eval.runner import run_eval  # deferred: torch and numpy via the scorers
 
     specs = ["baseline:keyword"] + ([model] if model else [])
     for spec in specs:
@@ -146,7 +147,6 @@ def _evaluate(sample: Path, out: Path, model: str | None) -> Path:
 
 def _print_winning_rates(summary_path: Path) -> None:
     """Winning rate (correct / clips) per model, mode and LU/VU, from the report's summary."""
-    import json
 
     cells = json.loads(summary_path.read_text(encoding="utf-8"))["cells"]
     table: dict[tuple[str, str], dict[str, str]] = {}
@@ -188,7 +188,7 @@ def demo(out: str, model: str, no_model: bool) -> None:
     the model cache); a second run reuses what the first computed.  OUT must
     be new, empty or an earlier demo's folder (it holds .dnia-output.json).
     """
-    from dnia.audio.normalise import normalise_root
+    from dnia.audio.normalise import normalise_root  # deferred: numpy
 
     total = 5
     base = Path(out)

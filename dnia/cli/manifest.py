@@ -5,6 +5,9 @@ from __future__ import annotations
 import click
 
 from dnia.cli.common import handle_errors, jobs_option, root_argument
+from dnia.lock import lock_if_inside
+from dnia.outputs import check_output
+from dnia.root import open_root
 
 
 @click.command("manifest")
@@ -25,10 +28,7 @@ def manifest(root: str, out: str | None, jobs: int) -> None:
     whose file is absent.  The file is written atomically.  Reads the
     annotation and the audio; changes nothing else.
     """
-    from dnia import manifest as m
-    from dnia.lock import lock_if_inside
-    from dnia.outputs import check_output
-    from dnia.root import open_root
+    from dnia import manifest as m  # deferred: soundfile
 
     r = open_root(root)
     target = out or r.manifest_path

@@ -5,6 +5,9 @@ from __future__ import annotations
 import click
 
 from dnia.cli.common import handle_errors, root_argument
+from dnia.errors import DniaError
+from dnia.lock import root_lock
+from dnia.root import open_root
 
 
 @click.command("split")
@@ -69,11 +72,15 @@ def split(
     of the task and inflate scores.  Grouped splits keep the strata close to,
     not exactly at, the ratios.
     """
-    from dnia.split import DEFAULT_RATIOS, SplitSpec, parse_columns, parse_ratios, split_root
+    from dnia.split import (  # deferred: pyarrow
+        DEFAULT_RATIOS,
+        SplitSpec,
+        parse_columns,
+        parse_ratios,
+        split_root,
+    )
 
     if ratios is not None and folds is not None:
-        from dnia.errors import DniaError
-
         raise DniaError("give either --ratios or --folds, not both")
     spec = SplitSpec(
         seed=seed,
@@ -82,8 +89,6 @@ def split(
         stratify=None if stratify is None else parse_columns(stratify),
         group_by=group_by,
     )
-    from dnia.lock import root_lock
-    from dnia.root import open_root
 
     with root_lock(open_root(root).path, "split"):
         result = split_root(root, spec)
