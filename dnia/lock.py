@@ -38,8 +38,12 @@ LOCK_NAME = ".dnia.lock"
 _HELD: dict[Path, list[int]] = {}
 
 
-#: The errors of a non-blocking :func:`flocked` when another process holds the lock.
-BUSY_ERRNOS = (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES)
+#: The errors of a non-blocking ``flock`` when another process holds the lock.
+_BUSY_ERRNOS = (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES)
+
+
+class LockBusy(Exception):
+    """A non-blocking :func:`flocked` found the lock held by another process."""
 
 
 class RootLocked(DniaError):
@@ -64,13 +68,20 @@ def flocked(path: str | os.PathLike, *, blocking: bool = True) -> Iterator[int]:
 
     Raises
     ------
+    LockBusy
+        Not blocking, when another process holds the lock.
     OSError
-        From opening the file, or, not blocking, with an errno of
-        :data:`BUSY_ERRNOS` when another process holds the lock.
+        From opening the file (no permission, a read-only file system, ...):
+        never taken for a busy lock, whatever its errno.
     """
     fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX if blocking else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX if blocking else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if not blocking and exc.errno in _BUSY_ERRNOS:
+                raise LockBusy(str(path)) from exc
+            raise
         yield fd
     finally:
         os.close(fd)
@@ -102,13 +113,11 @@ def _acquire(path: Path, command: str) -> tuple[contextlib.ExitStack, int]:
         stack = contextlib.ExitStack()
         try:
             fd = stack.enter_context(flocked(path, blocking=False))
-        except OSError as exc:
-            if exc.errno in BUSY_ERRNOS:
-                raise RootLocked(
-                    f"{path.parent}: another command is writing into this root: "
-                    f"{_holder(path)}; wait for it to finish (its lock is {path})"
-                ) from None
-            raise
+        except LockBusy:
+            raise RootLocked(
+                f"{path.parent}: another command is writing into this root: "
+                f"{_holder(path)}; wait for it to finish (its lock is {path})"
+            ) from None
         # The previous holder may have removed the file between our open and
         # our flock: then we hold a lock on a file nobody else can see; retry.
         try:

@@ -68,7 +68,7 @@ from pathlib import Path
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.lock import BUSY_ERRNOS, flocked
+from dnia.lock import LockBusy, flocked
 
 RESULTS_DIR = "results"
 
@@ -246,13 +246,11 @@ class AppendLog:
         stack = contextlib.ExitStack()
         try:
             stack.enter_context(flocked(lock_path, blocking=False))
-        except OSError as exc:
-            if exc.errno in BUSY_ERRNOS:
-                raise DniaError(
-                    f"{self.path}: another {self.what} is writing this file; wait for it "
-                    "or use another output folder"
-                ) from None
-            raise
+        except LockBusy:
+            raise DniaError(
+                f"{self.path}: another {self.what} is writing this file; wait for it "
+                "or use another output folder"
+            ) from None
         self._lock_stack = stack
 
     def _unlock(self) -> None:
