@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib
 import json
 import os
 import shutil
@@ -25,7 +26,7 @@ import pyarrow as pa
 
 from dnia import __version__
 from dnia.errors import DniaError
-from dnia.fsutil import sha256_file
+from dnia.fsutil import atomic_write_text, sha256_file
 from dnia.parallel import map_ordered
 from dnia.root import Root
 
@@ -76,8 +77,6 @@ def _code_stamp(modules: Iterable[str]) -> list[Any]:
     for name in modules:
         mod = sys.modules.get(name)
         if mod is None:
-            import importlib
-
             try:
                 mod = importlib.import_module(name)
             except ImportError:
@@ -202,8 +201,6 @@ def measure_cached(
             facts.path = str(r.audio_path(rec))
             memo[rec.audio_name] = {"stat": st, "facts": _facts_to_json(facts)}
         if memo_path:
-            from dnia.fsutil import atomic_write_text
-
             keep = {k: v for k, v in memo.items() if k in stats}
             with contextlib.suppress(OSError):
                 atomic_write_text(memo_path, json.dumps(keep, sort_keys=True))
