@@ -24,6 +24,10 @@ copy has them, a speaker's clips in both train and test let a model learn the
 voice rather than the task, and scores come out inflated.  Groups are placed
 largest first, each where it brings the per-stratum counts closest to the
 ideal; the proportions are then close, not exact.
+
+The module is over 500 lines because a split is one algorithm, read in one
+place: the spec and its checks, the strata, the allocation and the files it
+writes share the same terms and error messages.
 """
 
 from __future__ import annotations

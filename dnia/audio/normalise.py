@@ -26,6 +26,11 @@ written, crash-safely, by :mod:`dnia.audio.normalise_files`.
 Re-running after a kill finishes the job and gives the same audio bytes as
 an uninterrupted run.  The root written (ROOT in place, OUT otherwise) is
 locked for the run (:mod:`dnia.lock`): a second run on it stops at once.
+
+The module is over 500 lines because it holds the whole run over a root (the
+checks of ``--out`` and ``--in-place``, the lock, the audit and the files it
+writes); the work on one clip is in :mod:`dnia.audio.normalise_clip` and the
+file swaps in :mod:`dnia.audio.normalise_files`.
 """
 
 from __future__ import annotations

@@ -36,6 +36,10 @@ Warnings
     with the same parameters are kept: nothing says they are stale).
 Audio
     Multi-channel audio is averaged to mono, and the report says so.
+
+The module is over 500 lines because it holds the run's bookkeeping (what to
+reuse from earlier tables, the outcome of each clip, the warnings); the work on
+one clip is in :mod:`dnia.cues.worker` and the writing in :mod:`dnia.cues.writer`.
 """
 
 from __future__ import annotations

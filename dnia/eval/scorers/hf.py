@@ -44,6 +44,10 @@ Greedy decoding (temperature 0).  Where the tokenizer has a chat template
 the prompt is the user message (and ``system`` the system message) of that
 template with the generation prompt added; otherwise the text is ``system``,
 a blank line, and the prompt.  Batches are left-padded.
+
+The module is over 500 lines because the scorer (its prefix cache and
+batching) and the generator (its chat template) work on the same loaded model
+side by side; loading a model is in :mod:`dnia.eval.scorers.hf_loading`.
 """
 
 from __future__ import annotations
