@@ -44,8 +44,7 @@ and its help read the table.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from dnia.align.registry import (
     ALIGNER_TABLE,
@@ -55,6 +54,7 @@ from dnia.align.registry import (
     cached_aligner,
     get_aligner,
 )
+from dnia.lazy import LazyExports
 
 if TYPE_CHECKING:
     from dnia.align.base import AlignedWord, Aligner, Alignment, WordStatus, release_words
@@ -67,34 +67,21 @@ if TYPE_CHECKING:
         normalise_word,
     )
 
-#: The names loaded on first use (numpy and pyarrow), and their modules.
-_LAZY: dict[str, str] = {
-    "AlignedWord": "dnia.align.base",
-    "Aligner": "dnia.align.base",
-    "Alignment": "dnia.align.base",
-    "WordStatus": "dnia.align.base",
-    "release_words": "dnia.align.base",
-    "words_provenance": "dnia.align.table",
-    "words_table_rows": "dnia.align.table",
-    "BackendWord": "dnia.align.words",
-    "fill_missing_times": "dnia.align.words",
-    "interpolate_missing": "dnia.align.words",
-    "map_to_release": "dnia.align.words",
-    "normalise_word": "dnia.align.words",
+#: The names loaded on first use (numpy and pyarrow), by the module that defines them.
+_NAMES: dict[str, tuple[str, ...]] = {
+    "dnia.align.base": ("AlignedWord", "Aligner", "Alignment", "WordStatus", "release_words"),
+    "dnia.align.table": ("words_provenance", "words_table_rows"),
+    "dnia.align.words": (
+        "BackendWord",
+        "fill_missing_times",
+        "interpolate_missing",
+        "map_to_release",
+        "normalise_word",
+    ),
 }
-
-
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_LAZY})
+_EXPORTS = LazyExports(__name__, _NAMES)
+__getattr__ = _EXPORTS.getattr
+__dir__ = _EXPORTS.dir
 
 
 __all__ = [

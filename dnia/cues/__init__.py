@@ -32,8 +32,9 @@ matplotlib and the aligners are imported by the functions that use them.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from dnia.lazy import LazyExports
 
 if TYPE_CHECKING:  # the names for type checkers; at run time __getattr__ imports them
     from dnia.cues.clip import ClipCues, CueSettings, audio_clip_cues, clip_cues
@@ -84,22 +85,9 @@ _NAMES: dict[str, tuple[str, ...]] = {
         "replace_cue_lines",
     ),
 }
-_MODULE_OF = {name: module for module, names in _NAMES.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    """A public name, imported from its module on first use (PEP 562)."""
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_MODULE_OF))
-
+_EXPORTS = LazyExports(__name__, _NAMES)
+__getattr__ = _EXPORTS.getattr
+__dir__ = _EXPORTS.dir
 
 __all__ = [
     "CUE_KINDS",

@@ -104,6 +104,8 @@ def test_the_type_checking_imports_are_the_lazy_table():
     assert seen == dnia.cues._NAMES
     assert sorted(dnia.cues.__all__) == sorted(n for names in seen.values() for n in names)
     for name in dnia.cues.__all__:
-        assert getattr(dnia.cues, name) is getattr(sys.modules[dnia.cues._MODULE_OF[name]], name)
+        assert getattr(dnia.cues, name) is getattr(
+            sys.modules[dnia.cues._EXPORTS.module_of[name]], name
+        )
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         dnia.cues.nothing  # noqa: B018
