@@ -10,13 +10,14 @@ from typing import Any
 import click
 
 from dnia.cli.common import handle_errors, root_argument
+from dnia.cues.kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.results import identity_key
 from dnia.eval.runner import grid_modes, run_eval
 from dnia.eval.scorers import GENERATORS, SCORERS, join_words
 from dnia.lock import lock_if_inside
 from dnia.outputs import check_output
-from dnia.prompting.modes import CUE_KINDS, parse_modes
+from dnia.prompting.modes import parse_modes
 from dnia.root import open_root
 
 _MODES_HELP = (
@@ -339,14 +340,15 @@ def run(root: str, modes: str, cue_subset: str | None, attack: str | None, **kw:
     parsed = parse_modes(modes)
     if cue_subset is not None:
         subset = [c.strip().lower() for c in cue_subset.split(",") if c.strip()]
-        bad = [c for c in subset if c not in CUE_KINDS]
+        kinds = paper_order()
+        bad = [c for c in subset if c not in kinds]
         if bad or not subset:
             raise DniaError(
-                f"--cues {cue_subset!r}: expected some of {', '.join(CUE_KINDS)}, comma-separated"
+                f"--cues {cue_subset!r}: expected some of {', '.join(kinds)}, comma-separated"
             )
         if not any(m.has_cues for m in parsed):
             raise DniaError("--cues applies to cue modes: add cues or cues-noreason to --modes")
-        parsed = [m.with_cues(subset) if m.cues == CUE_KINDS else m for m in parsed]
+        parsed = [m.with_cues(subset) if m.cues == kinds else m for m in parsed]
     if attack:
         extended = []
         for m in parsed:

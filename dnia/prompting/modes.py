@@ -46,10 +46,6 @@ from dataclasses import dataclass
 from dnia.cues.kinds import ablation_subsets, paper_order
 from dnia.errors import DniaError
 
-#: The vocal cues in the paper's ablation-table order, as :mod:`dnia.cues.kinds` stands
-#: at import; the code here calls :func:`dnia.cues.kinds.paper_order`.
-CUE_KINDS: tuple[str, ...] = paper_order()
-
 #: The paraphrasers of the adversarial attack.
 ATTACKS: tuple[str, ...] = ("rule", "llm")
 

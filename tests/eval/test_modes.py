@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from dnia.cues.kinds import paper_order
 from dnia.prompting.modes import (
-    CUE_KINDS,
     Mode,
     ModeError,
     ablation_modes,
@@ -14,17 +14,19 @@ from dnia.prompting.modes import (
     split_mode_list,
 )
 
+PAPER_ORDER = paper_order()
+
 
 @pytest.mark.parametrize(
     ("name", "reasoning", "cues", "canonical"),
     [
         ("transcript", False, (), "transcript"),
         ("reasoning", True, (), "reasoning"),
-        ("cues", True, CUE_KINDS, "cues"),
-        ("cues-noreason", False, CUE_KINDS, "cues-noreason"),
+        ("cues", True, PAPER_ORDER, "cues"),
+        ("cues-noreason", False, PAPER_ORDER, "cues-noreason"),
         ("cues[loudness, pitch]", True, ("pitch", "loudness"), "cues[pitch,loudness]"),
         ("CUES-NOREASON[duration]", False, ("duration",), "cues-noreason[duration]"),
-        ("cues[duration,loudness,pitch]", True, CUE_KINDS, "cues"),
+        ("cues[duration,loudness,pitch]", True, PAPER_ORDER, "cues"),
         ("cues[]", True, (), "reasoning"),
         ("cues-noreason[]", False, (), "transcript"),
     ],

@@ -12,9 +12,10 @@ import math
 from typing import Any
 
 from dnia import vocabulary
+from dnia.cues.kinds import paper_order
 from dnia.eval import metrics
 from dnia.eval.report.compute import GROUPS, ReportData, mode_or_none
-from dnia.prompting.modes import CUE_KINDS, Mode, ablation_modes
+from dnia.prompting.modes import Mode, ablation_modes
 
 METHOD_LABELS: dict[str, str] = {
     "transcript": "Transcription Only LLM",
@@ -63,7 +64,7 @@ def ablation_rows(data: ReportData, model: str) -> list[list[Any]]:
         return []
     out = []
     for subset in ABLATION_SUBSETS:
-        marks = ["yes" if c in subset else "no" for c in CUE_KINDS]
+        marks = ["yes" if c in subset else "no" for c in paper_order()]
         without = Mode(False, subset).name
         with_r = Mode(True, subset).name
         cells = [data.cell(model, without, g) for g in GROUPS] + [
