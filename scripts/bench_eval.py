@@ -57,8 +57,13 @@ DEFAULT_ANNOTATION = REPO.parent / "shared" / "dnia" / "annotation.csv"
 TASK = "dnia_bench"
 
 
-def write_task(folder: Path, prompts: list[str], labels: list[int]) -> None:
-    """An lm-eval task folder: the prompts as JSONL and a multiple_choice YAML over A..E."""
+def write_task(folder: Path, prompts: list[str], labels: list[int]) -> Path:
+    """An lm-eval task folder: the prompts as JSONL and a multiple_choice YAML over A..E.
+
+    context = the prompt, choices ``A``..``E``, target delimiter ``" "``: lm-eval
+    scores the continuation ``" A"`` .. ``" E"`` after the prompt.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
     data = folder / "items.jsonl"
     with data.open("w", encoding="utf-8") as fh:
         for prompt, label in zip(prompts, labels):
@@ -82,6 +87,7 @@ def write_task(folder: Path, prompts: list[str], labels: list[int]) -> None:
         "    higher_is_better: true\n",
         encoding="utf-8",
     )
+    return folder
 
 
 def pick(logprobs: list[float]) -> int:

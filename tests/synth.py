@@ -7,14 +7,27 @@ Nothing here comes from the DNIA release; the real files are read from
 from __future__ import annotations
 
 import csv
+import importlib.util
 import io
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import soundfile as sf
 
 REPO = Path(__file__).resolve().parent.parent
+
+
+def load_script(name: str) -> Any:
+    """``scripts/<name>.py`` of the repository as a module (executed once per call)."""
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    assert spec is not None and spec.loader is not None, name
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 #: The real release files (never copied into the repository).
 SHARED_DNIA = REPO.parent / "shared" / "dnia"
 

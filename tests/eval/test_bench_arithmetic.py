@@ -7,11 +7,9 @@ the architecture of SmolLM2, by counting the operations of real forward passes.
 
 from __future__ import annotations
 
-import importlib.util
-
 import pytest
 
-from tests.synth import REPO
+from tests.synth import load_script
 
 torch = pytest.importorskip("torch")
 transformers = pytest.importorskip("transformers")
@@ -20,10 +18,7 @@ transformers = pytest.importorskip("transformers")
 @pytest.fixture(scope="module")
 def bench():
     """``scripts/bench_eval.py`` as a module, executed once for these tests."""
-    spec = importlib.util.spec_from_file_location("bench_eval", REPO / "scripts" / "bench_eval.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("bench_eval")
 
 
 @pytest.fixture(scope="module")

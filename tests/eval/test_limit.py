@@ -15,6 +15,7 @@ from dnia.eval.results import read_rows, results_files
 from dnia.eval.selection import select_clips
 from dnia.paths import sample_root
 from dnia.sources import read_annotation
+from tests.synth import load_script
 
 
 def clip_ids(out: Path) -> list[str]:
@@ -119,13 +120,7 @@ def test_lm_eval_limit_selects_the_clips_dnia_eval_limit_selects(tmp_path, tiny_
 
 
 def test_bench_eval_selects_the_clips_dnia_eval_selects(shared_dnia):
-    import importlib.util
-
-    from tests.synth import REPO
-
-    spec = importlib.util.spec_from_file_location("bench_eval", REPO / "scripts" / "bench_eval.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = load_script("bench_eval")
     annotation = shared_dnia / "annotation.csv"
     records = read_annotation(annotation)
     for limit, total in ((3, None), (None, 3), (300, None)):

@@ -1,71 +1,25 @@
 """Parity with lm-evaluation-harness: the same prompts and model give the same five
-log-probabilities (lm-eval's hf model, a multiple_choice task written here)."""
+log-probabilities (lm-eval's hf model, the multiple_choice task scripts/bench_eval.py writes and runs)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
 
 from dnia.eval.scorers import load_scorer
 from dnia.sources import read_annotation
-from dnia.vocabulary import LETTERS
+from tests.synth import load_script
 
-TASK = "dnia_parity"
-
-
-def write_task(folder: Path, prompts: list[str], labels: list[int]) -> Path:
-    """An lm-eval task folder: a JSONL of prompts and a YAML multiple_choice task over A..E.
-
-    context = the prompt, choices ``A``..``E``, target delimiter ``" "``: lm-eval
-    scores the continuation ``" A"`` .. ``" E"`` after the prompt.
-    """
-    folder.mkdir(parents=True, exist_ok=True)
-    data = folder / "items.jsonl"
-    with data.open("w", encoding="utf-8") as fh:
-        for prompt, label in zip(prompts, labels):
-            fh.write(json.dumps({"prompt": prompt, "label": label}) + "\n")
-    choices = ", ".join(f'"{c}"' for c in LETTERS)
-    (folder / f"{TASK}.yaml").write_text(
-        f"task: {TASK}\n"
-        "dataset_path: json\n"
-        "dataset_kwargs:\n"
-        "  data_files:\n"
-        f"    test: {data}\n"
-        f"  cache_dir: {folder / 'hf-datasets'}\n"
-        "test_split: test\n"
-        "output_type: multiple_choice\n"
-        "doc_to_text: prompt\n"
-        f"doc_to_choice: [{choices}]\n"
-        "doc_to_target: label\n"
-        'target_delimiter: " "\n'
-        "metric_list:\n"
-        "  - metric: acc\n"
-        "    aggregation: mean\n"
-        "    higher_is_better: true\n",
-        encoding="utf-8",
-    )
-    return folder
+#: The benchmark's lm-eval task: the same folder the bench times lm-eval on.
+BENCH = load_script("bench_eval")
+write_task = BENCH.write_task
 
 
 def lmeval_logprobs(model_folder: Path, task_folder: Path, n: int, batch_size: int = 1):
-    """lm-eval's five log-likelihoods per document, in document order."""
-    import lm_eval
-    from lm_eval.tasks import TaskManager
-
-    results = lm_eval.simple_evaluate(
-        model="hf",
-        model_args=f"pretrained={model_folder},dtype=float32",
-        tasks=[TASK],
-        task_manager=TaskManager(include_path=str(task_folder)),
-        log_samples=True,
-        batch_size=batch_size,
-        device="cpu",
-    )
-    samples = sorted(results["samples"][TASK], key=lambda s: s["doc_id"])
-    assert [s["doc_id"] for s in samples] == list(range(n))
-    return [[float(r[0][0]) for r in s["resps"]] for s in samples]
+    """lm-eval's five log-likelihoods per document, in document order (the bench's run)."""
+    logprobs, *_timings = BENCH.run_lmeval(str(model_folder), task_folder, n, batch_size, threads=1)
+    return logprobs
 
 
 @pytest.mark.slow
