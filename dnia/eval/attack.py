@@ -53,6 +53,10 @@ Two paraphrasers:
     (another count of lines, nothing left) the clip falls back to the rule
     paraphrase and is marked ``fallback="rule"`` (the report counts them).
     Answers are cached per clip, generator and prompt (:mod:`dnia.eval.gencache`).
+
+The module is over 500 lines because the two paraphrasers are one attack: the
+rule-based one's rewriting rules and the LLM one's prompt, parsing and cache
+work on the same sub-instruction pieces and give the same :class:`Paraphrase`.
 """
 
 from __future__ import annotations

@@ -7,22 +7,22 @@ import json
 import logging
 import math
 import os
-import signal
 import subprocess
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
 import pytest
 
 from dnia.errors import DniaError, StaleTableError
+from dnia.eval.cue_texts import load_cue_texts, threshold_cue_texts
 from dnia.eval.report import write_report
 from dnia.eval.results import read_rows, results_files
-from dnia.eval.runner import grid_modes, run_eval, threshold_cue_texts
+from dnia.eval.runner import grid_modes, run_eval
 from dnia.prompting.modes import parse_mode
 from dnia.root import open_root
 from tests.eval.cue_root import TEXTS, make_cue_root
+from tests.eval.kill import kill_when_written
 from tests.eval.tiny_models import CountingGenerator, build_long_tiny
 from tests.synth import REPO
 
@@ -101,15 +101,7 @@ def test_kill_a_real_run_midway_and_resume(shared_dnia, tiny_folder, tmp_path):
     expected = {r["clip_id"]: r for r in rows_of(tmp_path / "whole")}
     out = tmp_path / "killed"
     proc = subprocess.Popen([*cmd, "--out", str(out)], env=env, cwd=REPO)
-    path = None
-    deadline = time.monotonic() + 300
-    while proc.poll() is None and time.monotonic() < deadline:
-        files = results_files(out)
-        if files and files[0].read_bytes().count(b"\n") >= 32:
-            path = files[0]
-            os.kill(proc.pid, signal.SIGKILL)
-            break
-        time.sleep(0.005)
+    path = kill_when_written(proc, out, 32)
     proc.wait()
     assert path is not None, "the run finished before it could be killed"
     partial = len(read_rows(path))
@@ -164,8 +156,6 @@ def test_cue_and_threshold_modes(tmp_path):
         assert hashes[("cues-noreason", cid)] != hashes[("cues-noreason[pitch]", cid)]
     r = open_root(root)
     records = r.records()
-    from dnia.eval.runner import load_cue_texts
-
     texts = load_cue_texts(r, records, [parse_mode("cues")])
     high = threshold_cue_texts(r, records, texts, (0.05, 300.0))
     # The step at 7 s is an increase; the paper's wording names it a decrease.
