@@ -69,8 +69,12 @@ def train_tokenizer(vocab_size: int = 400):
     )
 
 
-def build_tiny_gpt2(tokenizer, seed: int = 0):
-    """A random GPT-2 sized for unit tests (fp32, eval mode)."""
+def build_tiny_gpt2(tokenizer, seed: int = 0, initializer_range: float = 0.2):
+    """A random 2-layer, 64-wide GPT-2 with 4096 positions for unit tests (fp32, eval mode).
+
+    ``initializer_range`` is the standard deviation of its random weights (GPT-2's own
+    default is 0.02).
+    """
     import torch
     from transformers import GPT2Config, GPT2LMHeadModel
 
@@ -81,7 +85,7 @@ def build_tiny_gpt2(tokenizer, seed: int = 0):
         n_embd=64,
         n_layer=2,
         n_head=4,
-        initializer_range=0.2,
+        initializer_range=initializer_range,
         bos_token_id=tokenizer.bos_token_id,
         eos_token_id=tokenizer.eos_token_id,
     )

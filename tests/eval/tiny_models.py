@@ -14,28 +14,17 @@ from pathlib import Path
 
 import pytest
 
-from tests.eval.conftest import train_tokenizer
+from tests.eval.conftest import build_tiny_gpt2, train_tokenizer
 
 
 def build_long_tiny(folder: Path) -> Path:
     """Save a 2-layer, 64-wide GPT-2 with 4096 positions and its tokenizer into ``folder``."""
     pytest.importorskip("torch", reason="the hf: backend needs torch (pip install 'dnia[eval]')")
     import torch
-    from transformers import GPT2Config, GPT2LMHeadModel
 
     torch.set_num_threads(min(2, int(os.environ.get("OMP_NUM_THREADS", "2"))))
     tokenizer = train_tokenizer()
-    torch.manual_seed(1)
-    config = GPT2Config(
-        vocab_size=len(tokenizer),
-        n_positions=4096,
-        n_embd=64,
-        n_layer=2,
-        n_head=4,
-        bos_token_id=tokenizer.bos_token_id,
-        eos_token_id=tokenizer.eos_token_id,
-    )
-    GPT2LMHeadModel(config).eval().save_pretrained(folder)
+    build_tiny_gpt2(tokenizer, seed=1, initializer_range=0.02).save_pretrained(folder)
     tokenizer.save_pretrained(folder)
     return folder
 

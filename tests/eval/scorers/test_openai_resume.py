@@ -4,16 +4,15 @@ compare with an uninterrupted run; the API key is in nothing written."""
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from dnia.eval.results import read_rows, results_files
 from dnia.eval.scorers.hf import HfScorer
+from tests.eval.kill import kill_when_written
 from tests.eval.scorers.openai_server import FakeOpenAI
 from tests.synth import REPO
 
@@ -65,15 +64,7 @@ def test_kill_dnia_eval_against_the_server_and_resume(tiny_lm, shared_dnia, tmp_
             [*cmd, "--out", str(out)], env=env, cwd=REPO,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         )  # fmt: skip
-        path = None
-        deadline = time.monotonic() + 300
-        while proc.poll() is None and time.monotonic() < deadline:
-            files = results_files(out)
-            if files and files[0].read_bytes().count(b"\n") >= 32:
-                path = files[0]
-                os.kill(proc.pid, signal.SIGKILL)
-                break
-            time.sleep(0.005)
+        path = kill_when_written(proc, out, 32)
         killed_out, killed_err = proc.communicate()
         assert path is not None, "the run finished before it could be killed"
         partial = len(read_rows(path))
