@@ -35,9 +35,10 @@ import re
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 from dnia.errors import AnnotationError
-from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
+from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES, Letter, Uncertainty
 
 #: The column names of the release annotation, as the reader looks them up.
 REQUIRED_COLUMNS: tuple[str, ...] = ("audio_name", "type", "transcription", "choices", "annotation")
@@ -80,10 +81,10 @@ class ClipRecord:
 
     clip_id: str
     audio_name: str
-    uncertainty: str
+    uncertainty: Uncertainty
     transcription: str
     choices: tuple[str, ...]
-    answer: str
+    answer: Letter
     row: int
     extra: dict[str, str] = field(default_factory=dict, compare=False)
 
@@ -433,10 +434,10 @@ def _parse_row(
         ClipRecord(
             clip_id=clip_id or "",
             audio_name=audio_name,
-            uncertainty=uncertainty,
+            uncertainty=cast(Uncertainty, uncertainty),  # checked above
             transcription=" ".join(get("transcription").split()),
             choices=choices,
-            answer=answer,
+            answer=cast(Letter, answer),  # checked above
             row=row,
             extra=extra,
         ),
