@@ -6,11 +6,14 @@ import errno
 import functools
 import sys
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
 from dnia.errors import EXIT_USAGE, DniaError
+
+if TYPE_CHECKING:
+    from dnia.findings import Report
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -70,3 +73,22 @@ jobs_option = click.option(
     show_default=True,
     help="Worker processes; 0 means one per CPU core.",
 )
+
+
+#: ``--limit``: how many findings the table shows (``dnia validate``, ``dnia normalise``).
+limit_option = click.option(
+    "--limit",
+    type=click.IntRange(min=1),
+    default=50,
+    show_default=True,
+    help="Findings shown in the table (the JSON has all).",
+)
+
+
+def finish_report(report: Report, json_path: str | None) -> None:
+    """Print the verdict line, write the JSON report if asked, and exit with the report's code."""
+    n_err, n_warn = len(report.errors), len(report.warnings)
+    click.echo(f"{'OK' if report.ok else 'FAILED'}: {n_err} errors, {n_warn} warnings")
+    if json_path:
+        report.write_json(json_path)
+    sys.exit(report.exit_code)

@@ -6,8 +6,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from dnia.cli.common import handle_errors, jobs_option, root_argument
-from dnia.cli.validate import finish_report, limit_option
+from dnia.cli.common import finish_report, handle_errors, jobs_option, limit_option, root_argument
 from dnia.outputs import check_output
 
 if TYPE_CHECKING:  # numpy: imported only when the command runs

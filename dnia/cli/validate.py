@@ -2,31 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-
 import click
 
-from dnia.cli.common import handle_errors, jobs_option, root_argument
-from dnia.findings import Report
+from dnia.cli.common import finish_report, handle_errors, jobs_option, limit_option, root_argument
 from dnia.outputs import check_output
-
-#: ``--limit``: how many findings the table shows (``dnia validate``, ``dnia normalise``).
-limit_option = click.option(
-    "--limit",
-    type=click.IntRange(min=1),
-    default=50,
-    show_default=True,
-    help="Findings shown in the table (the JSON has all).",
-)
-
-
-def finish_report(report: Report, json_path: str | None) -> None:
-    """Print the verdict line, write the JSON report if asked, and exit with the report's code."""
-    n_err, n_warn = len(report.errors), len(report.warnings)
-    click.echo(f"{'OK' if report.ok else 'FAILED'}: {n_err} errors, {n_warn} warnings")
-    if json_path:
-        report.write_json(json_path)
-    sys.exit(report.exit_code)
 
 
 @click.command("validate")
