@@ -5,7 +5,7 @@ from __future__ import annotations
 import errno
 import functools
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
@@ -92,3 +92,48 @@ def finish_report(report: Report, json_path: str | None) -> None:
     if json_path:
         report.write_json(json_path)
     sys.exit(report.exit_code)
+
+
+class TableChoice(click.Choice):
+    """A ``click.Choice`` whose names are read from a registry each time they are used.
+
+    So a name registered after the command module was imported (a test's, a
+    plugin's) is accepted, and one removed is refused.
+    """
+
+    def __init__(self, names: Callable[[], Sequence[str]]) -> None:
+        self._names = names
+        super().__init__(tuple(names()))
+
+    @property  # type: ignore[override]
+    def choices(self) -> tuple[str, ...]:
+        return tuple(self._names())
+
+    @choices.setter
+    def choices(self, value: Any) -> None:
+        """Ignored: the choices are always the registry's."""
+
+
+class TableHelpOption(click.Option):
+    """A ``click.Option`` whose help is written from a registry each time help is shown."""
+
+    def __init__(self, *args: Any, help_from: Callable[[], str], **kwargs: Any) -> None:
+        self._help_from = help_from
+        super().__init__(*args, help=help_from(), **kwargs)
+
+    def get_help_record(self, ctx: click.Context) -> tuple[str, str] | None:
+        self.help = self._help_from()
+        return super().get_help_record(ctx)
+
+
+class TableHelpCommand(click.Command):
+    """A ``click.Command`` whose help is written from a registry each time it is shown."""
+
+    def __init__(self, *args: Any, help_from: Callable[[], str], **kwargs: Any) -> None:
+        self._help_from = help_from
+        kwargs.pop("help", None)  # click.command passes the function's docstring
+        super().__init__(*args, help=help_from(), **kwargs)
+
+    def format_help_text(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        self.help = self._help_from()
+        super().format_help_text(ctx, formatter)

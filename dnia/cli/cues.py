@@ -8,31 +8,19 @@ from typing import TYPE_CHECKING, Any
 import click
 
 from dnia.align.registry import DEFAULT_ALIGNER, aligner_choices, aligner_help
-from dnia.cli.common import handle_errors, jobs_option, root_argument
+from dnia.cli.common import (
+    TableChoice,
+    TableHelpOption,
+    handle_errors,
+    jobs_option,
+    root_argument,
+)
 from dnia.lock import root_lock
 from dnia.root import open_root
 
 if TYPE_CHECKING:
     from dnia.cues.clip import CueSettings
     from dnia.cues.pipeline import ClipOutcome
-
-
-class AlignerChoice(click.Choice):
-    """``--aligner``'s choices, read from :data:`dnia.align.registry.ALIGNER_TABLE` when used.
-
-    So an aligner registered after this module was imported is accepted too.
-    """
-
-    def __init__(self) -> None:
-        super().__init__(aligner_choices())
-
-    @property  # type: ignore[override]
-    def choices(self) -> tuple[str, ...]:
-        return tuple(aligner_choices())
-
-    @choices.setter
-    def choices(self, value: Any) -> None:
-        pass  # click.Choice.__init__ sets them; the table is the source
 
 
 def _threshold_option(flag: str, default: float, help_: str) -> Any:
@@ -46,10 +34,11 @@ def _threshold_option(flag: str, default: float, help_: str) -> Any:
 @root_argument
 @click.option(
     "--aligner",
-    type=AlignerChoice(),
+    cls=TableHelpOption,
+    type=TableChoice(aligner_choices),
     default=DEFAULT_ALIGNER,
     show_default=True,
-    help=aligner_help(),
+    help_from=aligner_help,
 )
 @click.option(
     "--model", default=None, help="Whisper model name or local folder (aligner's default)."

@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from dnia.cli.common import handle_errors, root_argument
+from dnia.cli.common import TableHelpOption, handle_errors, root_argument
 from dnia.cues.kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.results import identity_key
@@ -67,7 +67,15 @@ def _generator_help() -> str:
 def _what_options() -> list[Callable[[Any], Any]]:
     """What to evaluate and where: --model, --out, --generator, --limit, --limit-total."""
     return [
-        click.option("--model", "-m", "model", required=True, metavar="SPEC", help=_model_help()),
+        click.option(
+            "--model",
+            "-m",
+            "model",
+            cls=TableHelpOption,
+            required=True,
+            metavar="SPEC",
+            help_from=_model_help,
+        ),
         click.option(
             "--out",
             "-o",
@@ -76,7 +84,7 @@ def _what_options() -> list[Callable[[Any], Any]]:
             type=click.Path(file_okay=False),
             help="Output folder: results/<scorer>.jsonl (resumable) and report/.",
         ),
-        click.option("--generator", metavar="SPEC", help=_generator_help()),
+        click.option("--generator", cls=TableHelpOption, metavar="SPEC", help_from=_generator_help),
         click.option(
             "--limit",
             type=click.IntRange(min=1),

@@ -13,7 +13,13 @@ from typing import Any
 
 import click
 
-from dnia.cli.common import handle_errors, jobs_option, root_argument
+from dnia.cli.common import (
+    TableChoice,
+    TableHelpCommand,
+    handle_errors,
+    jobs_option,
+    root_argument,
+)
 from dnia.export import FORMATS
 from dnia.export import export as run_export
 from dnia.prompting.modes import split_mode_list
@@ -44,21 +50,6 @@ _HELP = """Export the DNIA root ROOT for other tools into the folder --out.
 """
 
 
-class _FormatChoice(click.Choice):
-    """The names of :data:`FORMATS` as the table holds them when the command runs."""
-
-    def __init__(self) -> None:
-        super().__init__(tuple(FORMATS))
-
-    @property  # type: ignore[override]
-    def choices(self) -> tuple[str, ...]:
-        return tuple(FORMATS)
-
-    @choices.setter
-    def choices(self, value: Any) -> None:
-        """Ignored: the choices are always the table's."""
-
-
 def _formats_help() -> str:
     """The help's list of formats: the name, then its lines of :data:`FORMATS`, aligned."""
     lines = []
@@ -66,6 +57,11 @@ def _formats_help() -> str:
         for i, line in enumerate(fmt.help):
             lines.append((f"{name:<{_NAME_WIDTH - 1}} " if i == 0 else " " * _NAME_WIDTH) + line)
     return "\n".join(lines)
+
+
+def _command_help() -> str:
+    """``dnia export --help``'s text, with the formats :data:`FORMATS` holds now."""
+    return inspect.cleandoc(_HELP).replace("{formats}", _formats_help())
 
 
 def _options(fmt: str, given: dict[str, Any]) -> dict[str, Any]:
@@ -81,12 +77,12 @@ def _options(fmt: str, given: dict[str, Any]) -> dict[str, Any]:
     return options
 
 
-@click.command("export", help=inspect.cleandoc(_HELP).replace("{formats}", _formats_help()))
+@click.command("export", cls=TableHelpCommand, help_from=_command_help)
 @root_argument
 @click.option(
     "--format",
     "fmt",
-    type=_FormatChoice(),
+    type=TableChoice(lambda: tuple(FORMATS)),
     required=True,
     help="What to write (described above).",
 )

@@ -93,3 +93,15 @@ def test_precompute_cues_runs_a_registered_aligner(scripted, tmp_path):
     assert {r["timing"] for r in segments.to_pylist()} == {"aligned"}
     cues = read_table(root / "derived" / "cues.parquet", "cues")[0].to_pylist()
     assert len(cues) == 10 and all("Duration" in c["cue_text"] for c in cues)
+
+
+def _help(*args: str) -> str:
+    res = CliRunner().invoke(main, [*args, "--help"])
+    assert res.exit_code == 0, res.output
+    return " ".join(res.output.split())  # the text as read, whatever the wrapping
+
+
+def test_the_help_follows_the_table_when_it_is_shown(scripted, monkeypatch):
+    assert "scripted times words by a script" in _help("precompute-cues")
+    monkeypatch.delitem(ALIGNER_TABLE, scripted)
+    assert "scripted" not in _help("precompute-cues")

@@ -172,3 +172,10 @@ def test_a_scorer_backend_registered_at_run_time_evaluates_through_the_cli(tmp_p
     assert (out / "report" / "report.md").is_file()
     # Registered for the test only: a generator backend it is not.
     assert "fixed" not in scorers.GENERATORS
+    # --model's help is written from the table when it is shown.
+    shown = " ".join(CliRunner().invoke(main, ["eval", "run", "--help"]).output.split())
+    assert "fixed:LETTER" in shown
+    monkeypatch.delitem(scorers.SCORERS, "fixed")
+    assert "fixed:LETTER" not in " ".join(
+        CliRunner().invoke(main, ["eval", "run", "--help"]).output.split()
+    )

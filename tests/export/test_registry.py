@@ -96,3 +96,14 @@ def test_the_help_lists_every_format() -> None:
     assert res.exit_code == 0
     for name, fmt in FORMATS.items():
         assert f"{name:<8} {fmt.help[0]}" in res.output
+
+
+def test_the_help_follows_the_table_when_it_is_shown(
+    ids_format: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    shown = CliRunner().invoke(main, ["export", "--help"]).output
+    assert f"{ids_format:<8} clip_ids.txt" in shown
+    monkeypatch.delitem(FORMATS, ids_format)
+    assert (
+        f"{ids_format:<8} clip_ids.txt" not in CliRunner().invoke(main, ["export", "--help"]).output
+    )
