@@ -53,15 +53,18 @@ def paper_order() -> tuple[str, ...]:
     return tuple(k.name for k in KINDS)
 
 
+def _in_block_order() -> list[CueKind]:
+    return sorted(KINDS, key=lambda k: k.position)
+
+
 def block_order() -> tuple[str, ...]:
     """The kinds' names in the order their lines appear in the cue block."""
-    return tuple(k.name for k in sorted(KINDS, key=lambda k: k.position))
+    return tuple(k.name for k in _in_block_order())
 
 
 def line_prefixes() -> dict[str, str]:
     """``kind -> line prefix``, in cue-block order."""
-    by_name = {k.name: k.prefix for k in KINDS}
-    return {name: by_name[name] for name in block_order()}
+    return {k.name: k.prefix for k in _in_block_order()}
 
 
 def prefix(kind: str) -> str:
