@@ -37,6 +37,7 @@ def clip_rows(
     splits: Mapping[str, str] | None = None,
     eps: float = EPS,
     votes_file: str | Path | None = None,
+    distributions: Mapping[str, tuple[list[float], str]] | None = None,
 ) -> list[dict]:
     """Rows of the clips table.
 
@@ -53,6 +54,12 @@ def clip_rows(
         Split name by clip id.
     eps:
         Smoothing mass for the label distribution.
+    votes_file:
+        Where ``votes`` came from, for error messages.
+    distributions:
+        rho* and its ``label_source`` by clip id, made from the votes by
+        another rule (the Dawid-Skene posterior of :mod:`dnia.annotate.evidence`);
+        it replaces the counts rule for the clips it names.
 
     Raises
     ------
@@ -62,8 +69,13 @@ def clip_rows(
     facts = facts or {}
     votes = votes or {}
     splits = splits or {}
+    distributions = distributions or {}
     _check_votes_known(records, votes, votes_file)
-    return [_clip_row(r, facts.get(r.clip_id), votes.get(r.clip_id), splits, eps) for r in records]
+    rows = [_clip_row(r, facts.get(r.clip_id), votes.get(r.clip_id), splits, eps) for r in records]
+    for row in rows:
+        if row["clip_id"] in distributions:
+            row["label_distribution"], row["label_source"] = distributions[row["clip_id"]]
+    return rows
 
 
 def _check_votes_known(

@@ -19,7 +19,7 @@ the 20 annotators' votes, so:
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from dnia.errors import AnnotationError
@@ -78,8 +78,31 @@ def distribution_from_votes(counts: Sequence[int], eps: float = EPS) -> tuple[li
     return dist, f"votes, smoothed eps={eps:g}"
 
 
+#: One vote: (clip id, annotator, the release letter chosen).
+Vote = tuple[str, str, str]
+
+
+def vote_counts(votes: Iterable[Vote]) -> dict[str, list[int]]:
+    """Counts over A..E by clip id, in first-seen clip order."""
+    counts: dict[str, list[int]] = {}
+    for clip, _, choice in votes:
+        counts.setdefault(clip, [0] * 5)[LETTERS.index(choice)] += 1
+    return counts
+
+
 def read_votes(path: str | Path) -> dict[str, list[int]]:
     """Read a votes CSV (``clip_id,annotator,choice``) into counts per clip.
+
+    Raises
+    ------
+    AnnotationError
+        As :func:`read_vote_rows`.
+    """
+    return vote_counts(read_vote_rows(path))
+
+
+def read_vote_rows(path: str | Path) -> list[Vote]:
+    """Read a votes CSV (``clip_id,annotator,choice``, further columns ignored), one tuple per vote.
 
     Raises
     ------
@@ -103,7 +126,7 @@ def read_votes(path: str | Path) -> dict[str, list[int]]:
             file=str(path),
             row=1,
         )
-    counts: dict[str, list[int]] = {}
+    votes: list[Vote] = []
     seen: set[tuple[str, str]] = set()
     for row_no, row in enumerate(reader, start=2):
         clip = (row[names["clip_id"]] or "").strip()
@@ -128,5 +151,5 @@ def read_votes(path: str | Path) -> dict[str, list[int]]:
                 field="annotator",
             )
         seen.add((clip, annotator))
-        counts.setdefault(clip, [0] * 5)[LETTERS.index(choice)] += 1
-    return counts
+        votes.append((clip, annotator, choice))
+    return votes

@@ -74,6 +74,18 @@ jobs_option = click.option(
     help="Worker processes; 0 means one per CPU core.",
 )
 
+#: ``--rho``: how votes become the label distributions (``dnia export``, ``dnia eval``).
+rho_option = click.option(
+    "--rho",
+    type=click.Choice(("votes", "dawid-skene")),
+    default="votes",
+    show_default=True,
+    help="How votes (--votes, else ROOT/votes/) become label_distribution: votes "
+    "(normalised counts, smoothed where a count is zero) or dawid-skene (the "
+    "Dawid-Skene posterior, weighing each listener by their estimated reliability). "
+    "Clips without votes keep their majority label.",
+)
+
 
 #: ``--limit``: how many findings the table shows (``dnia validate``, ``dnia normalise``).
 limit_option = click.option(

@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from dnia.cli.common import TableHelpOption, handle_errors, root_argument
+from dnia.cli.common import TableHelpOption, handle_errors, rho_option, root_argument
 from dnia.cues.kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.results import identity_key
@@ -144,8 +144,10 @@ def _run_options() -> list[Callable[[Any], Any]]:
         click.option(
             "--votes",
             type=click.Path(dir_okay=False, exists=True),
-            help="A votes CSV (clip_id,annotator,choice) for the human label distributions.",
+            help="A votes CSV (clip_id,annotator,choice) for the human label distributions "
+            "(default: ROOT/votes/, the dnia annotate database, where it holds votes).",
         ),
+        rho_option,
         click.option(
             "--cue-wording",
             type=click.Choice(["paper", "directional"]),
@@ -223,6 +225,7 @@ def _run_locked(
         max_new_tokens=kw.get("max_new_tokens"),
         cache_dir=kw.get("cache_dir"),
         votes=kw.get("votes"),
+        rho=kw.get("rho") or "votes",
         progress=kw.get("progress"),
         cue_wording=kw.get("cue_wording"),
     )

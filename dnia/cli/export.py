@@ -18,6 +18,7 @@ from dnia.cli.common import (
     TableHelpCommand,
     handle_errors,
     jobs_option,
+    rho_option,
     root_argument,
 )
 from dnia.export import FORMATS
@@ -124,8 +125,10 @@ def _options(fmt: str, given: dict[str, Any]) -> dict[str, Any]:
     "votes_path",
     type=click.Path(dir_okay=False, path_type=str),
     default=None,
-    help="A votes CSV (clip_id,annotator,choice) for the label distributions.",
+    help="A votes CSV (clip_id,annotator,choice) for the label distributions "
+    "(default: ROOT/votes/, the dnia annotate database, where it holds votes).",
 )
+@rho_option
 @jobs_option
 @handle_errors
 def export(
@@ -137,11 +140,12 @@ def export(
     modes: str | None,
     split: str | None,
     votes_path: str | None,
+    rho: str,
     jobs: int,
 ) -> None:
     """Export the DNIA root ROOT for other tools into the folder --out (help: ``_HELP``)."""
     options: dict[str, Any] = {"force": force, "votes_path": votes_path, "jobs": jobs}
-    options.update(_options(fmt, {"audio": audio, "modes": modes, "split": split}))
+    options.update(_options(fmt, {"audio": audio, "modes": modes, "split": split, "rho": rho}))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = run_export(root, fmt, out, **options)

@@ -5,7 +5,8 @@
 1. read ``ROOT/annotation.csv`` (strictly; ``--limit N`` keeps the first N
    clips of each LU/VU group, ``--limit-total N`` the first N clips:
    :mod:`dnia.eval.selection`), and the human label distributions rho* (:mod:`dnia.clips_table`,
-   :mod:`dnia.labels`; a votes CSV if given);
+   :mod:`dnia.labels`; from a votes CSV if given, else from the root's own
+   ``votes/``: :mod:`dnia.annotate.evidence`);
 2. for cue modes, read ``ROOT/derived/cues.parquet`` (checked fresh against
    the audio present), and for threshold modes ``ROOT/derived/frames.parquet``
    (Algorithm 1 is run again on it at the mode's thresholds by
@@ -50,6 +51,7 @@ from typing import Any
 from tqdm import tqdm
 
 from dnia import __version__
+from dnia.annotate.evidence import check_rho, label_inputs
 from dnia.errors import DniaError
 from dnia.eval import attack as attack_mod
 from dnia.eval import reasoning as reasoning_mod
@@ -66,7 +68,6 @@ from dnia.eval.results import (
 )
 from dnia.eval.scorers import load_generator, load_scorer, parse_spec
 from dnia.eval.selection import select_clips
-from dnia.labels import read_votes
 from dnia.prompting.destination import destination
 from dnia.prompting.modes import (
     PAPER_METHODS,
@@ -146,12 +147,20 @@ def grid_modes(*, attack: str = "rule", with_sensitivity: bool = True) -> list[M
 # --- inputs ---------------------------------------------------------------------------------
 
 
-def _label_rows(records: Sequence[Any], votes: str | Path | None) -> dict[str, dict]:
-    """The label row (label, answer, uncertainty, rho* and its source) of every record."""
+def _label_rows(
+    root: Any, records: Sequence[Any], votes: str | Path | None, rho: str
+) -> dict[str, dict]:
+    """The label row (label, answer, uncertainty, rho* and its source) of every record.
+
+    The votes are ``votes`` (a CSV) if given, else the root's own
+    (``ROOT/votes/``, :mod:`dnia.annotate.evidence`).
+    """
     from dnia.clips_table import clip_rows  # deferred: pyarrow, soundfile
 
-    counts = read_votes(votes) if votes else None
-    rows = clip_rows(records, votes=counts, votes_file=votes)
+    evidence, dists = label_inputs(root.path, votes, rho)
+    counts = evidence.counts() if evidence else None
+    origin = evidence.origin if evidence else votes
+    rows = clip_rows(records, votes=counts, votes_file=origin, distributions=dists)
     return {row["clip_id"]: row for row in rows}
 
 
@@ -495,13 +504,14 @@ def _select(
     limit: int | None,
     limit_total: int | None,
     chunk_size: int,
-    votes: str | Path | None,
+    votes: tuple[str | Path | None, str],
     cue_wording: str | None,
 ) -> tuple[Any, list[Mode], list[Any], dict[str, dict]]:
     """Check the options and read the root: ``(root, modes, records kept, label rows)``."""
     select_clips([], limit=limit, limit_total=limit_total)  # bad limits fail before any reading
     if chunk_size < 1:
         raise DniaError(f"chunk size must be positive, got {chunk_size}")
+    check_rho(votes[1])
     parsed = parse_modes(modes)
     if cue_wording is not None:
         parsed = list(dict.fromkeys(m.with_wording(cue_wording) for m in parsed))
@@ -509,7 +519,7 @@ def _select(
     records = r.records()
     if not records:
         raise DniaError(f"{r.annotation_path}: no clips to evaluate")
-    labels = _label_rows(records, votes)  # all rows: a votes CSV may name clips past --limit
+    labels = _label_rows(r, records, *votes)  # all rows: votes may name clips past --limit
     records = select_clips(records, limit=limit, limit_total=limit_total)
     read_record(out)  # a damaged run record stops the run before anything is loaded or scored
     return r, parsed, records, labels
@@ -562,6 +572,7 @@ def run_eval(
     chunk_size: int = CHUNK_SIZE,
     progress: bool | None = None,
     cue_wording: str | None = None,
+    rho: str = "votes",
 ) -> RunOutcome:
     """Evaluate a model on a DNIA root in some modes; results in ``out/results/``.
 
@@ -598,7 +609,8 @@ def run_eval(
         Where reasonings and LLM paraphrases are cached (``reasoning/`` and
         ``attack/`` inside it); default ``dnia.paths.cache_dir()``.
     votes:
-        A votes CSV (``clip_id,annotator,choice``) for rho*.
+        A votes CSV (``clip_id,annotator,choice``) for rho*; default the
+        root's own votes (``ROOT/votes/``, :mod:`dnia.annotate.evidence`).
     chunk_size:
         Prompts per scorer call and per append.
     progress:
@@ -608,6 +620,9 @@ def run_eval(
         every cue mode (:meth:`Mode.with_wording`; the mode names say it);
         ``None`` keeps each mode's own (the paper's unless its name has
         ``+wording=directional``).
+    rho:
+        How votes become rho*: ``"votes"`` (normalised counts) or
+        ``"dawid-skene"`` (the Dawid-Skene posterior; needs votes).
 
     Raises
     ------
@@ -616,7 +631,7 @@ def run_eval(
         scorer that gives no usable log-probabilities.
     """
     r, parsed, records, labels = _select(
-        root, modes, out, limit, limit_total, chunk_size, votes, cue_wording
+        root, modes, out, limit, limit_total, chunk_size, (votes, rho), cue_wording
     )
     cues = CueTexts.load(r, records, parsed)
     scorer, spec, gen, owned = _load_models(

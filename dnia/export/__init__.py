@@ -42,7 +42,7 @@ class ExportFormat:
     options:
         The ``dnia export`` options the function takes as keywords besides
         ``force``, ``votes_path`` and ``jobs`` (every format takes those):
-        ``audio``, ``modes``, ``split``.
+        ``audio``, ``modes``, ``split``, ``rho``.
     help:
         Its lines in the help of ``dnia export`` (plain text).
     """
@@ -61,7 +61,7 @@ class ExportFormat:
 FORMATS: dict[str, ExportFormat] = {
     "hf": ExportFormat(
         "dnia.export.hf:export_hf",
-        ("modes",),
+        ("modes", "rho"),
         (
             "README.md dataset card (YAML configs:, figures from the data) and",
             "data/<config>/<split>-<i>-of-<n>.parquet (shards of ~500 MB at",
@@ -72,7 +72,7 @@ FORMATS: dict[str, ExportFormat] = {
     ),
     "jsonl": ExportFormat(
         "dnia.export.jsonl:export_jsonl",
-        ("audio",),
+        ("audio", "rho"),
         (
             "clips.jsonl (one record per clip: transcription, choice_A..E,",
             "answer, label, p_A..E, votes_A..E, audio facts, cue_text, the",
@@ -83,7 +83,7 @@ FORMATS: dict[str, ExportFormat] = {
     ),
     "lm-eval": ExportFormat(
         "dnia.export.lmeval:export_lmeval",
-        ("modes", "split"),
+        ("modes", "split", "rho"),
         (
             "a task folder for lm-evaluation-harness (multiple_choice, the",
             "paper's prompts): lm-eval run --model hf",
@@ -92,7 +92,7 @@ FORMATS: dict[str, ExportFormat] = {
     ),
     "lhotse": ExportFormat(
         "dnia.export.lhotse_manifests:export_lhotse",
-        (),
+        ("rho",),
         (
             "dnia_recordings_<split>.jsonl.gz and dnia_supervisions_<split>.jsonl.gz",
             "with the word alignments, for lhotse.load_manifest",
@@ -100,7 +100,7 @@ FORMATS: dict[str, ExportFormat] = {
     ),
     "csv": ExportFormat(
         "dnia.export.csv_tables:export_csv",
-        ("audio",),
+        ("audio", "rho"),
         ("the same tables and columns as jsonl, as CSV, with schema.json",),
     ),
 }

@@ -38,6 +38,7 @@ def load_built(
     *,
     embed_audio: bool = False,
     votes_path: str | os.PathLike | None = None,
+    rho: str = "votes",
     prompt_modes: Sequence[str] | None = None,
     jobs: int | None = 1,
 ) -> dict[str, Any]:
@@ -50,6 +51,7 @@ def load_built(
             name,
             embed_audio=embed_audio and name == "clips",
             votes_path=votes_path,
+            rho=rho,
             prompt_modes=prompt_modes,
             jobs=jobs,
             cache=cache,

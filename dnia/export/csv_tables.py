@@ -64,6 +64,7 @@ def export_csv(
     audio: str = "path",
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    rho: str = "votes",
     jobs: int | None = 1,
     **_: Any,
 ) -> ExportResult:
@@ -76,5 +77,6 @@ def export_csv(
         audio=audio,
         force=force,
         votes_path=votes_path,
+        rho=rho,
         jobs=jobs,
     )

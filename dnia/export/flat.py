@@ -282,6 +282,7 @@ def export_flat(
     audio: str = "path",
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    rho: str = "votes",
     jobs: int | None = 1,
 ) -> ExportResult:
     """Write the flat tables of the DNIA root ``root`` into ``out``, one file per table.
@@ -301,7 +302,7 @@ def export_flat(
     rootp = Path(open_root(root).path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
     names = ["clips", *derived_available(rootp)]
-    built = load_built(rootp, names, votes_path=votes_path, jobs=jobs)
+    built = load_built(rootp, names, votes_path=votes_path, rho=rho, jobs=jobs)
     tables = flat_tables(rootp, built, audio)
     result = ExportResult(out=outp, format=fmt)
     for b in built.values():

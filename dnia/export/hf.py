@@ -68,6 +68,7 @@ def export_hf(
     *,
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    rho: str = "votes",
     modes: list[str] | None = None,
     jobs: int | None = 1,
 ) -> ExportResult:
@@ -82,6 +83,9 @@ def export_hf(
     modes:
         Prompt modes of the ``prompts`` config; default those that need no
         model output (``dnia export --modes``).
+    votes_path, rho:
+        The votes (a CSV; default the root's own ``votes/``) and the rule
+        that makes rho* of them (:mod:`dnia.annotate.evidence`).
 
     Raises
     ------
@@ -100,6 +104,7 @@ def export_hf(
         names,
         embed_audio=True,
         votes_path=votes_path,
+        rho=rho,
         prompt_modes=modes,
         jobs=jobs,
     )

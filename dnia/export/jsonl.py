@@ -53,6 +53,7 @@ def export_jsonl(
     audio: str = "path",
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    rho: str = "votes",
     jobs: int | None = 1,
     **_: Any,
 ) -> ExportResult:
@@ -65,5 +66,6 @@ def export_jsonl(
         audio=audio,
         force=force,
         votes_path=votes_path,
+        rho=rho,
         jobs=jobs,
     )

@@ -153,6 +153,7 @@ def export_lmeval(
     split: str | None = None,
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    rho: str = "votes",
     jobs: int | None = 1,
     **_: Any,
 ) -> ExportResult:
@@ -168,9 +169,9 @@ def export_lmeval(
     opened = open_root(root)
     rootp = Path(opened.path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
-    built = load_built(rootp, ["prompts"], votes_path=votes_path, prompt_modes=modes, jobs=jobs)[
-        "prompts"
-    ]
+    built = load_built(
+        rootp, ["prompts"], votes_path=votes_path, rho=rho, prompt_modes=modes, jobs=jobs
+    )["prompts"]
     rows = _prompt_rows(built, split, rootp)
     # Annotation order within each task (the splits come one after another), so lm-eval's
     # --limit N takes the clips dnia eval --limit N takes: the first N of each LU/VU group.

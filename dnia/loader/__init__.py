@@ -29,11 +29,19 @@ with :func:`dnia.audio.decode` (soundfile, float32, never downmixed), or pass
 torchcodec and FFmpeg's libraries.  A clip whose file is absent has audio
 ``None`` (with a :class:`MissingAudioWarning`).
 
+Labels: ``label_distribution`` (rho*) comes from votes wherever a clip has
+some: a votes CSV given as ``votes_path``, else the root's own ``votes/``
+(``votes/votes.sqlite``, the database ``dnia annotate`` fills, or
+``votes/votes.csv``), as normalised counts or, with ``rho="dawid-skene"``,
+as the Dawid-Skene posterior (:mod:`dnia.annotate.evidence`).  Other clips
+keep the smoothed one-hot of their majority label; ``label_source`` says
+which rule made each row.
+
 Cache: each config is built once into Arrow files under
 ``dnia.paths.cache_dir() / "datasets"`` and memory-mapped afterwards.  The
 cache key covers everything a table is built from (the annotation's bytes,
 the size, modification and change times and inode of every audio file, the
-derived tables', the votes file's bytes, the toolkit's code), so a changed
+derived tables', the votes and the rho rule, the toolkit's code), so a changed
 file is rebuilt, never served stale.  Audio is measured (sha256, duration,
 level) once per file and remembered by the same file facts.
 """
@@ -49,6 +57,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, overload
 
+from dnia.annotate.evidence import check_rho
 from dnia.errors import DependencyError, DniaError
 from dnia.loader.build import (
     PROMPT_COLUMNS,
@@ -249,7 +258,7 @@ def load_dataset(
     **kwargs:
         See :data:`KWARGS`: ``cache_dir``, ``keep_in_memory``,
         ``download_mode``, ``num_proc``, ``embed_audio``, ``votes_path``,
-        ``prompt_modes``.
+        ``rho``, ``prompt_modes``.
 
     Returns
     -------
@@ -292,6 +301,7 @@ def load_dataset(
             embed_audio=request.embed_audio,
             votes_path=request.votes_path,
             prompt_modes=request.prompt_modes,
+            rho=request.rho,
             jobs=kwargs.get("num_proc") or 1,
             cache=rcache,
         )
@@ -332,6 +342,7 @@ def _request(root: Path, name: str, kwargs: Mapping[str, Any]) -> _Request:
         embed_audio=bool(kwargs.get("embed_audio", False)),
         votes_path=Path(votes).resolve() if votes else None,
         prompt_modes=tuple(modes) if modes else None,
+        rho=check_rho(str(kwargs.get("rho") or "votes")),
     )
 
 

@@ -11,8 +11,8 @@ from typing import Any
 
 import pyarrow as pa
 
+from dnia.annotate.evidence import label_inputs
 from dnia.errors import DependencyError, DniaError, StaleTableError
-from dnia.labels import read_votes
 from dnia.loader.cache import measure_cached
 from dnia.loader.configs import CONFIGS, DEFAULT_CONFIG, LONE_SPLIT, SPLIT_ORDER
 from dnia.prompting.modes import ablation_modes, parse_modes
@@ -158,10 +158,14 @@ def build_config(
     prompt_modes: Sequence[str] | None = None,
     jobs: int | None = 1,
     cache: Path | None = None,
+    rho: str = "votes",
 ) -> BuiltConfig:
     """Build config ``name`` of the DNIA root ``root`` as Arrow tables (no ``datasets`` cache).
 
     This is what :func:`load_dataset` caches and what ``dnia export`` writes.
+    The label distributions come from ``votes_path`` (a votes CSV) if given,
+    else from the root's own ``votes/``, by the rule ``rho`` (``"votes"`` or
+    ``"dawid-skene"``: :mod:`dnia.annotate.evidence`).
 
     Raises
     ------
@@ -177,8 +181,8 @@ def build_config(
     src = _Sources.read(open_root(root), jobs=jobs, cache=cache)
     messages: list[tuple[str, str]] = []
     if name in ("clips", "prompts"):
-        votes = read_votes(votes_path) if votes_path is not None else None
-        table = _clips_based(src, name, embed_audio, votes, votes_path, prompt_modes, messages)
+        labels = label_inputs(src.path, votes_path, rho)
+        table = _clips_based(src, name, embed_audio, labels, prompt_modes, messages)
     else:
         table = _derived_config(src, name, messages)
     return BuiltConfig(
@@ -226,16 +230,24 @@ def _clips_based(
     src: _Sources,
     name: str,
     embed_audio: bool,
-    votes: Mapping[str, Sequence[int]] | None,
-    votes_path: str | os.PathLike | None,
+    labels: tuple[Any, Mapping[str, tuple[list[float], str]] | None],
     prompt_modes: Sequence[str] | None,
     messages: list[tuple[str, str]],
 ) -> pa.Table:
-    """The ``clips`` or ``prompts`` config: both start from the clips table and the cues."""
+    """The ``clips`` or ``prompts`` config: both start from the clips table and the cues.
+
+    ``labels`` is what :func:`dnia.annotate.evidence.label_inputs` gives.
+    """
     from dnia.clips_table import clips_table  # deferred: soundfile via dnia.audio.facts
 
+    evidence, dists = labels
     base = clips_table(
-        src.records, facts=src.facts, votes=votes, splits=src.split_of, votes_file=votes_path
+        src.records,
+        facts=src.facts,
+        votes=evidence.counts() if evidence else None,
+        splits=src.split_of,
+        votes_file=evidence.origin if evidence else None,
+        distributions=dists,
     )
     cues = _read_derived(src.path, "cues", src.current)
     if name == "prompts":

@@ -2,7 +2,8 @@
 
 The cache key covers everything a table is built from (the annotation's
 bytes, the size, modification and change times and inode of every audio
-file, the derived tables', the votes file's bytes, the toolkit's code), so a
+file, the derived tables', the votes (the explicit CSV's or the root's
+``votes/``, and the rho rule), the toolkit's code), so a
 changed file is rebuilt, never served stale.  Audio is measured (sha256,
 duration, level) once per file and remembered by the same file facts.
 """
@@ -25,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import pyarrow as pa
 
 from dnia import __version__
+from dnia.annotate.evidence import read_evidence
 from dnia.errors import DniaError
 from dnia.fsutil import atomic_write_text, sha256_file
 from dnia.parallel import map_ordered
@@ -105,11 +107,15 @@ _CODE_OF: dict[str, tuple[str, ...]] = {
         "dnia.loader.configs",
         "dnia.clips_table",
         "dnia.labels",
+        "dnia.annotate.evidence",
         "dnia.sources",
         "dnia.schema",
         "dnia.audio.facts",
     ),
 }
+
+#: The configs whose rows carry the label distributions.
+_VOTED = ("clips", "prompts")
 
 
 @dataclass(frozen=True)
@@ -119,6 +125,7 @@ class _Request:
     embed_audio: bool = False
     votes_path: Path | None = None
     prompt_modes: tuple[str, ...] | None = None
+    rho: str = "votes"
 
     def fingerprint(self) -> str:
         r = Root(self.root)
@@ -133,11 +140,18 @@ class _Request:
             "root": str(self.root),
             "annotation": _file_sha256(r.annotation_path),
             "audio": sorted(_audio_stats(r.audio_dir).items()),
-            "votes": _file_sha256(self.votes_path) if self.votes_path else None,
+            "votes": _votes_key(self.root, self.votes_path) if self.name in _VOTED else None,
+            "rho": self.rho,
             "derived": {d: _stat_key(r.derived(d)) for d in _DERIVED_OF[self.name]},
         }
         blob = json.dumps(key, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()
+
+
+def _votes_key(root: Path, votes_path: Path | None) -> list[str] | None:
+    """What the label distributions are made from: the votes file and a hash of its votes."""
+    evidence = read_evidence(root, votes_path)
+    return [str(evidence.origin), evidence.fingerprint()] if evidence else None
 
 
 def _root_cache(base: Path, root: Path) -> Path:

@@ -40,7 +40,10 @@ KWARGS: dict[str, str] = {
     "num_proc": "processes that measure the audio when the cache is built (default 1)",
     "streaming": "return an IterableDataset(Dict) over the same tables",
     "embed_audio": "store each clip's audio bytes in the table instead of its path",
-    "votes_path": "a votes CSV (clip_id,annotator,choice) for the label distributions",
+    "votes_path": "a votes CSV (clip_id,annotator,choice) for the label distributions "
+    "(default: the root's own votes/, where it has some)",
+    "rho": "how votes become label_distribution: 'votes' (normalised counts, the default) "
+    "or 'dawid-skene' (the Dawid-Skene posterior)",
     "prompt_modes": "the prompt modes of the prompts config (default: those that need no model)",
 }
 
