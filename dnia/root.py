@@ -6,6 +6,7 @@
     <root>/audio/<clip>.wav      the release's audio, read only unless --in-place
     <root>/data_manifest.csv     one row per clip: what the copy holds
     <root>/derived/*.parquet     what the toolkit computed, with provenance
+    <root>/votes/votes.sqlite    the listening study's votes (dnia annotate), never derived
 """
 
 from __future__ import annotations

@@ -31,6 +31,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "download": ("dnia.cli.download", "download", "Download and verify the DNIA release."),
     "ingest": ("dnia.cli.ingest", "ingest", "Lay out a DNIA root from an archive or folder."),
     "eval": ("dnia.cli.eval", "eval_group", "Evaluate an LLM as in the paper."),
+    "annotate": (
+        "dnia.cli.annotate",
+        "annotate_group",
+        "Run a listening study in the browser; collect votes.",
+    ),
     "demo": ("dnia.cli.demo", "demo", "Run the main job on the embedded sample."),
 }
 

@@ -23,7 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("audio", "manifest"),
     ("validate", "align", "download", "ingest"),
     ("cues", "clips_table", "split"),
-    ("prompting",),
+    ("prompting", "annotate"),
     ("loader", "export"),
     ("eval",),
     ("cli", "__main__"),

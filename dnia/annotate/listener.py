@@ -1,0 +1,237 @@
+"""The listener's routes: instructions, one clip at a time, the vote, the audio.
+
+=================================  ====================================================
+``GET  /a/TOKEN``                  the instructions (first visit) or straight on to the
+                                   first clip without a vote (``resume``)
+``GET  /a/TOKEN/instructions``     the instructions again
+``GET  /a/TOKEN/next``             redirect (303) to the clip to judge next, or ``done``
+``GET  /a/TOKEN/c/CLIP``           the clip page (the current clip or one already judged)
+``GET  /a/TOKEN/audio/CLIP``       the clip's WAV file (HTTP Range requests answered 206)
+``POST /a/TOKEN/vote``             ``{clip_id, choice, listened_s, seconds_to_vote}``
+``POST /a/TOKEN/timeout``          ``{clip_id, listened_s}``: the time ran out
+``GET  /a/TOKEN/done``             nothing left to hear
+=================================  ====================================================
+
+A listener may open, hear and vote on only the clip last served to them
+and the clips they have judged; every id is looked up in the study's
+annotation, never used as a path.  A revoked or unknown link gets 403/404.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import Request
+from starlette.responses import FileResponse, RedirectResponse, Response
+
+from dnia.annotate.assign import next_clip, option_order
+from dnia.annotate.store import Annotator, Judged, VoteStore
+from dnia.annotate.study import Study
+from dnia.annotate.tokens import form_token
+from dnia.annotate.web import (
+    Refused,
+    answer,
+    json_body,
+    page,
+    seconds_field,
+    secured,
+    string_field,
+)
+from dnia.vocabulary import LETTERS
+
+
+@dataclass
+class Listener:
+    """The routes of one study, bound to its store."""
+
+    study: Study
+    store: VoteStore
+    secret: str
+
+    # --- who is asking ----------------------------------------------------------------
+
+    async def who(self, request: Request) -> Annotator:
+        """The listener whose token the path holds (404 unknown, 403 revoked)."""
+        token = request.path_params["token"]
+        person = await run_in_threadpool(self.store.annotator, token)
+        if person is None:
+            raise Refused(404, "this link is not part of the study")
+        if person.revoked:
+            raise Refused(403, "this link has been revoked; ask the study's organiser")
+        return person
+
+    def base(self, request: Request) -> str:
+        return f"/a/{request.path_params['token']}"
+
+    def known_clip(self, clip_id: Any) -> str:
+        if not isinstance(clip_id, str) or clip_id not in self.study.records:
+            raise Refused(404, f"no clip {str(clip_id)[:60]!r} in this study")
+        return clip_id
+
+    async def judged(self, person: Annotator) -> list[Judged]:
+        return await run_in_threadpool(self.store.judged, person.id)
+
+    def may_open(self, person: Annotator, clip_id: str, judged: list[Judged]) -> bool:
+        return clip_id == person.current_clip or any(j.clip_id == clip_id for j in judged)
+
+    # --- pages ------------------------------------------------------------------------
+
+    async def home(self, request: Request) -> Response:
+        person = await self.who(request)
+        judged = await self.judged(person)
+        if judged:
+            return RedirectResponse(f"{self.base(request)}/next", status_code=303)
+        return self._instructions(request, person, 0)
+
+    async def instructions(self, request: Request) -> Response:
+        person = await self.who(request)
+        return self._instructions(request, person, len(await self.judged(person)))
+
+    def _instructions(self, request: Request, person: Annotator, done: int) -> Response:
+        return page(
+            "instructions.html",
+            name=person.name,
+            done=done,
+            total=len(self.study.records),
+            paragraphs=self.study.settings.instruction_paragraphs(),
+            next_url=f"{self.base(request)}/next",
+        )
+
+    async def next(self, request: Request) -> Response:
+        person = await self.who(request)
+        clip = await run_in_threadpool(self._assign, person)
+        where = f"/c/{clip}" if clip else "/done"
+        return RedirectResponse(self.base(request) + where, status_code=303)
+
+    def _assign(self, person: Annotator) -> str | None:
+        """The clip to serve ``person`` now (remembered as their current clip)."""
+        judged = {j.clip_id for j in self.store.judged(person.id)}
+        counts = self.store.counts()
+        cap = self.study.settings.votes_per_clip
+        current = person.current_clip
+        if (
+            current in self.study.records
+            and current not in judged
+            and (cap is None or counts.get(current, 0) < cap)
+        ):
+            return current
+        clip = next_clip(
+            self.study.clip_ids,
+            seed=person.seed,
+            judged=judged,
+            counts=counts,
+            votes_per_clip=cap,
+        )
+        if clip is not None:
+            self.store.set_current(person.id, clip)
+        return clip
+
+    async def clip(self, request: Request) -> Response:
+        person = await self.who(request)
+        clip_id = self.known_clip(request.path_params["clip_id"])
+        judged = await self.judged(person)
+        if not self.may_open(person, clip_id, judged):
+            return RedirectResponse(f"{self.base(request)}/next", status_code=303)
+        return self._clip_page(request, person, clip_id, judged)
+
+    def _clip_page(
+        self, request: Request, person: Annotator, clip_id: str, judged: list[Judged]
+    ) -> Response:
+        settings = self.study.settings
+        record = self.study.records[clip_id]
+        order = option_order(person.seed, clip_id, shuffle=settings.shuffle_options)
+        mine = next((j for j in judged if j.clip_id == clip_id), None)
+        ids = [j.clip_id for j in judged]
+        before = ids[: ids.index(clip_id)] if mine else ids
+        base = self.base(request)
+        back = f"{base}/c/{before[-1]}" if before else None
+        data = {
+            "clip_id": clip_id,
+            "vote_url": f"{base}/vote",
+            "timeout_url": f"{base}/timeout",
+            "back_url": back,
+            "form_token": form_token(self.secret, person.token_hash),
+            "heard": mine is not None,
+            "time_limit_s": settings.time_limit_s,
+        }
+        return page(
+            "clip.html",
+            done=len(judged),
+            total=len(self.study.records),
+            audio_url=f"{base}/audio/{clip_id}",
+            instructions_url=f"{base}/instructions",
+            transcript=record.transcription if settings.transcript else None,
+            options=[{"letter": x, "text": record.choices[LETTERS.index(x)]} for x in order],
+            heard=mine is not None,
+            current=mine.choice if mine else None,
+            back_url=back,
+            data=data,
+        )
+
+    async def done(self, request: Request) -> Response:
+        person = await self.who(request)
+        judged = await self.judged(person)
+        back = f"{self.base(request)}/c/{judged[-1].clip_id}" if judged else None
+        return page(
+            "done.html",
+            name=person.name,
+            done=len(judged),
+            total=len(self.study.records),
+            back_url=back,
+        )
+
+    async def audio(self, request: Request) -> Response:
+        person = await self.who(request)
+        clip_id = self.known_clip(request.path_params["clip_id"])
+        if not self.may_open(person, clip_id, await self.judged(person)):
+            raise Refused(403, f"clip {clip_id} is not yours to hear now")
+        response = FileResponse(self.study.audio[clip_id], media_type="audio/wav")
+        return secured(response)
+
+    # --- votes ------------------------------------------------------------------------
+
+    async def vote(self, request: Request) -> Response:
+        person = await self.who(request)
+        body = await json_body(request, self.secret, person.token_hash)
+        clip_id = self.known_clip(body.get("clip_id"))
+        choice = string_field(body, "choice")
+        if choice not in LETTERS:
+            raise Refused(422, f"choice {choice[:10]!r}: expected one letter A-E")
+        listened = seconds_field(body, "listened_s")
+        to_vote = seconds_field(body, "seconds_to_vote")
+        if not self.may_open(person, clip_id, await self.judged(person)):
+            raise Refused(409, f"clip {clip_id} was not served to you")
+        settings = self.study.settings
+        await run_in_threadpool(
+            lambda: self.store.cast(
+                person.id,
+                clip_id,
+                choice,
+                shown_order=option_order(person.seed, clip_id, shuffle=settings.shuffle_options),
+                listened_s=listened,
+                seconds_to_vote=to_vote,
+                settings=settings.stored(),
+            )
+        )
+        return answer({"ok": True, "next": f"{self.base(request)}/next"})
+
+    async def timeout(self, request: Request) -> Response:
+        person = await self.who(request)
+        body = await json_body(request, self.secret, person.token_hash)
+        clip_id = self.known_clip(body.get("clip_id"))
+        listened = seconds_field(body, "listened_s")
+        if not self.may_open(person, clip_id, await self.judged(person)):
+            raise Refused(409, f"clip {clip_id} was not served to you")
+        settings = self.study.settings
+        await run_in_threadpool(
+            lambda: self.store.time_out(
+                person.id,
+                clip_id,
+                shown_order=option_order(person.seed, clip_id, shuffle=settings.shuffle_options),
+                listened_s=listened,
+                settings=settings.stored(),
+            )
+        )
+        return answer({"ok": True, "next": f"{self.base(request)}/next"})

@@ -1,0 +1,116 @@
+"""A listening study: the root's clips, the study's settings and the default instructions."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dnia.errors import DniaError
+from dnia.root import open_root
+from dnia.sources import ClipRecord
+
+#: The instructions of the first page, close to the paper's study ("careful listening and
+#: unbiased selection, with a constraint of a maximum of one minute per clip").  Paragraphs are
+#: separated by blank lines; ``{time_limit}`` is replaced by the limit in words.
+DEFAULT_INSTRUCTIONS = """\
+Thank you for taking part. You will hear short spoken navigation instructions, the kind a \
+person gives a robot that asks for the way. After each one, choose what the robot should do next.
+
+Listen carefully, with headphones if you can, to the whole instruction before you choose. \
+The options unlock when the clip has played to the end once; you may replay it as often as you like.
+
+Choose the option you believe is the most accurate and efficient next step, judging by what \
+you hear: the words and also how they are said. There are no right or wrong answers, and the \
+order of the options means nothing. If the speaker does not sound sure enough to follow, \
+"ask another person" is a fine answer.
+
+{time_limit}
+
+Keys: space plays and pauses, 1 to 5 choose an option, backspace goes back to the previous clip \
+to change your answer. You can close the page at any time; your link brings you back where you stopped.
+"""
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """How the study is run (stored with every vote).
+
+    Attributes
+    ----------
+    votes_per_clip:
+        K: a clip with K votes is served no more (the paper had 20 listeners); None: no cap.
+    time_limit_s:
+        Seconds a listener has per clip before it is recorded as timed out and
+        the next one loads (the paper: one minute); None: no limit.
+    transcript:
+        Show the release transcription under the player (the paper's
+        listeners judged what they heard: hidden by default).
+    shuffle_options:
+        Show A-D in an order shuffled per listener and clip (E always last).
+    """
+
+    votes_per_clip: int | None = 20
+    time_limit_s: float | None = 60.0
+    transcript: bool = False
+    shuffle_options: bool = True
+    instructions: str = field(default=DEFAULT_INSTRUCTIONS, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.votes_per_clip is not None and self.votes_per_clip < 1:
+            raise DniaError(f"votes per clip must be at least 1, got {self.votes_per_clip}")
+        if self.time_limit_s is not None and self.time_limit_s <= 0:
+            raise DniaError(f"the time limit must be positive, got {self.time_limit_s} s")
+
+    def stored(self) -> dict[str, Any]:
+        """What is stored with each vote: every setting but the instructions' text."""
+        out = asdict(self)
+        out.pop("instructions")
+        return out
+
+    def instruction_paragraphs(self) -> list[str]:
+        """The instructions as paragraphs, the time limit spelled out."""
+        if self.time_limit_s is None:
+            limit = "There is no time limit."
+        else:
+            limit = (
+                f"You have at most {self.time_limit_s:g} seconds per clip; when the time is "
+                "up the next clip loads."
+            )
+        text = self.instructions.replace("{time_limit}", limit)
+        return [" ".join(p.split()) for p in text.split("\n\n") if p.strip()]
+
+
+@dataclass(frozen=True)
+class Study:
+    """The clips a study serves: the root's annotation rows whose audio file exists."""
+
+    root: Path
+    records: dict[str, ClipRecord]
+    audio: dict[str, Path]
+    settings: StudySettings
+
+    @classmethod
+    def of_root(cls, root: str | Path, settings: StudySettings | None = None) -> Study:
+        """Read ``root``'s annotation; keep the clips that have audio.
+
+        Raises
+        ------
+        DniaError
+            A missing root, a broken annotation, or no clip with audio.
+        """
+        r = open_root(root)
+        records = r.records()
+        folder = r.audio_dir.resolve()
+        audio = {rec.clip_id: r.audio_path(rec).resolve() for rec in records}
+        # Only files inside ROOT/audio/ are ever served, whatever a row's file name says.
+        audio = {c: p for c, p in audio.items() if p.is_file() and folder in p.parents}
+        if not audio:
+            raise DniaError(f"{r.audio_dir}: no clip of {r.annotation_path} has audio to listen to")
+        kept = {rec.clip_id: rec for rec in records if rec.clip_id in audio}
+        return cls(Path(r.path).resolve(), kept, audio, settings or StudySettings())
+
+    @property
+    def clip_ids(self) -> list[str]:
+        """The clips, in annotation order."""
+        return list(self.records)
