@@ -89,12 +89,14 @@ CLIPS = pa.schema(
             "label_source",
             pa.string(),
             "Which rule made label_distribution: 'majority, smoothed eps=0.05' (one label), "
-            "'votes' or 'votes, smoothed eps=0.05' (a votes CSV); null without either.",
+            "'votes' or 'votes, smoothed eps=0.05' (listeners' vote counts), 'dawid-skene' or "
+            "'dawid-skene, smoothed eps=0.05' (their Dawid-Skene posterior); null without either.",
         ),
         _field(
             "votes",
             pa.list_(pa.int32()),
-            "Annotators' vote counts over A..E from a votes CSV; null without one.",
+            "Listeners' vote counts over A..E (the root's votes/ or a votes CSV); null where the "
+            "clip has no votes.",
             unit="votes",
         ),
         _field(

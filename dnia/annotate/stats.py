@@ -162,7 +162,7 @@ def _reliability_line(annotators: Mapping[str, Mapping[str, object]]) -> str:
         if a["reliability"] is not None
     )
     if not known:
-        return "reliability (Dawid-Skene): n/a (needs 2 or more annotators)"
+        return "reliability (Dawid-Skene): n/a (not fitted: --no-reliability, or fewer than 2 annotators)"
     median = statistics.median(r for r, _ in known)
     return (
         f"reliability (Dawid-Skene): min {known[0][0]:.3f} ({known[0][1]}), "
@@ -344,6 +344,40 @@ def _timeouts(timeouts: Mapping[str, int] | None) -> dict[str, int]:
         if n:
             out[str(clip)] = n
     return out
+
+
+def count_agreement(
+    counts: Mapping[str, Sequence[int]],
+    *,
+    uncertainty: Mapping[str, str | None],
+    release: Mapping[str, str | None],
+) -> dict[str, Any]:
+    """The figures that need only each clip's vote counts (what a dataset card holds).
+
+    Parameters
+    ----------
+    counts:
+        clip -> votes for A..E.
+    uncertainty, release:
+        As :func:`agreement_stats`.
+
+    Returns
+    -------
+    dict
+        ``n_votes``, ``n_clips``, ``alpha`` (all/LU/VU), ``fleiss`` (as
+        :class:`AgreementStats`), ``mean_entropy_bits``, ``majority``.
+    """
+    counts = {clip: [int(c) for c in row] for clip, row in counts.items() if sum(row) > 0}
+    kappa, fleiss_clips, fleiss_n = _fleiss_from_counts(list(counts.values()))
+    entropy = [entropy_bits(row) for row in counts.values()]
+    return {
+        "n_votes": sum(sum(row) for row in counts.values()),
+        "n_clips": len(counts),
+        "alpha": _alpha_by_group(counts, uncertainty),
+        "fleiss": {"kappa": kappa, "clips": fleiss_clips, "votes_per_clip": fleiss_n},
+        "mean_entropy_bits": statistics.fmean(entropy) if entropy else None,
+        "majority": _majority(counts, release),
+    }
 
 
 def agreement_stats(

@@ -237,8 +237,8 @@ def votes_text(clips: pa.Table) -> str:
     if not have:
         return f"`votes` is null on all {n} rows, and the answers were chosen by no listener"
     return (
-        f"`votes` holds counts on {have} of {n} rows, from the votes file given to the "
-        "export, not from a DNIA listening study"
+        f"`votes` holds listeners' vote counts on {have} of {n} rows (from the root's "
+        "`votes/` or a votes file given to the export; agreement figures under Figures)"
     )
 
 
