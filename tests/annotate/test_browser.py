@@ -1,0 +1,286 @@
+"""The listening study in a real browser: headless Chromium against ``dnia annotate serve``.
+
+One listener goes through the instructions, hears two clips to their end
+(muted, seeking near the end while playing), votes with a click and with a
+key, goes back with Backspace to change a vote, comes back in a fresh browser
+context and resumes at a clip without a vote; ``dnia annotate export`` then
+holds exactly the votes cast.  A second test shows a transcript holding
+markup with ``--transcript`` and checks it is shown escaped.
+
+Skipped where Chromium (``/usr/bin/chromium``, Debian's package) or
+Playwright for Python (the dev extra) is missing; ``playwright install`` is
+not needed.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.annotate.study_roots import SAMPLE, Server, dnia, invite, sample_root
+
+sync_api = pytest.importorskip(
+    "playwright.sync_api", reason="playwright is not installed (pip install -e '.[dev]')"
+)
+
+CHROMIUM = shutil.which("chromium")
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        CHROMIUM is None, reason="no chromium on PATH (Debian: apt install chromium)"
+    ),
+]
+
+#: Chromium's flags: no sandbox (containers), no GPU, nothing fetched, audio may start unprompted.
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--autoplay-policy=no-user-gesture-required",
+]
+
+#: Milliseconds to wait for a page, a redirect or the audio's ``ended`` event.
+WAIT_MS = 20_000
+
+ALL_ENABLED = "() => [...document.querySelectorAll('button.option')].every(b => !b.disabled)"
+
+MARKUP = 'Turn left at the <b>bold</b> & "quotes" sign, then stop.'
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    """A headless Chromium for the module's tests."""
+    with sync_api.sync_playwright() as p:
+        chromium = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield chromium
+        chromium.close()
+
+
+class Problems:
+    """Uncaught JavaScript errors and console errors of every page of a context."""
+
+    def __init__(self, context: Any) -> None:
+        self.seen: list[str] = []
+        context.on("page", self.watch)
+
+    def watch(self, page: Any) -> None:
+        page.on("pageerror", lambda error: self.seen.append(f"page error: {error}"))
+        page.on("console", self.console)
+
+    def console(self, msg: Any) -> None:
+        if msg.type == "error" and not msg.location.get("url", "").endswith("/favicon.ico"):
+            self.seen.append(f"console error: {msg.text} at {msg.location}")
+
+
+def clip_of(url: str) -> str:
+    """The clip id of a clip page's URL (``.../a/TOKEN/c/CLIP``)."""
+    m = re.search(r"/c/([^/?#]+)$", url)
+    assert m, f"not a clip page: {url}"
+    return m.group(1)
+
+
+def options(page: Any) -> list[dict[str, Any]]:
+    """The option buttons in page order: their letter, disabled and chosen state."""
+    return page.eval_on_selector_all(
+        "button.option",
+        "bs => bs.map(b => ({letter: b.dataset.choice, disabled: b.disabled,"
+        " chosen: b.classList.contains('chosen')}))",
+    )
+
+
+def listen_to_end(page: Any) -> None:
+    """Play the clip muted, seek near its end while it plays, wait for the options to unlock."""
+    page.wait_for_function(
+        "() => { const p = document.getElementById('player');"
+        " return p.readyState >= 1 && isFinite(p.duration); }",
+        timeout=WAIT_MS,
+    )
+    page.evaluate(
+        "async () => { const p = document.getElementById('player'); p.muted = true;"
+        " await p.play(); p.currentTime = p.duration - 0.3; }"
+    )
+    page.wait_for_function(ALL_ENABLED, timeout=WAIT_MS)
+
+
+def next_clip_page(page: Any, leaving: str) -> str:
+    """Wait for a clip page other than ``leaving`` to load; return its clip id."""
+    page.wait_for_url(lambda u: "/c/" in u and clip_of(u) != leaving, timeout=WAIT_MS)
+    page.wait_for_load_state("load")
+    return clip_of(page.url)
+
+
+def check_fresh_clip(page: Any) -> list[str]:
+    """A clip not yet judged: five locked options A-E (E last); return the letters shown."""
+    shown = options(page)
+    letters = [o["letter"] for o in shown]
+    assert len(shown) == 5, shown
+    assert sorted(letters) == list("ABCDE") and letters[-1] == "E", letters
+    assert all(o["disabled"] for o in shown), f"options unlocked before the clip was heard: {shown}"
+    assert not any(o["chosen"] for o in shown), shown
+    return letters
+
+
+def transcription(root: Path, clip_id: str) -> str:
+    """The annotation's transcription of ``clip_id``."""
+    with (root / "annotation.csv").open(encoding="utf-8", newline="") as f:
+        for row in csv.DictReader(f):
+            if Path(row["audio_name"]).stem == clip_id:
+                return row["transcription"]
+    raise AssertionError(f"{clip_id} is not in {root}/annotation.csv")
+
+
+def exported(root: Path, out: Path) -> dict[str, dict[str, str]]:
+    """``dnia annotate export``'s rows, by clip id."""
+    dnia("annotate", "export", str(root), "--out", str(out))
+    rows = list(csv.DictReader(io.StringIO(out.read_text(encoding="utf-8"))))
+    by_clip = {r["clip_id"]: r for r in rows}
+    assert len(by_clip) == len(rows), rows
+    return by_clip
+
+
+def test_listener_votes_goes_back_and_resumes(browser: Any, tmp_path: Path) -> None:
+    root = sample_root(tmp_path / "root")
+    token = invite(root, "listener-1")
+    with Server(root, "--time-limit-s", "0") as server:
+        link = f"{server.base}/a/{token}"
+        context = browser.new_context()
+        problems = Problems(context)
+        page = context.new_page()
+
+        # 1. The instructions, then the first clip.
+        page.goto(link)
+        assert "Listen carefully" in page.inner_text("main")
+        page.click("#start")
+        first = next_clip_page(page, leaving="")
+
+        # 2. Five locked options; no transcript by default.
+        shown_first = check_fresh_clip(page)
+        assert page.locator("#transcript").count() == 0
+        assert transcription(root, first) not in page.inner_text("body")
+        assert page.inner_text("#progress") == "0 of 10"
+
+        # 3. Heard to the end, one option clicked.
+        listen_to_end(page)
+        letter_first = shown_first[0]
+        page.click(f"button.option[data-choice='{letter_first}']")
+        second = next_clip_page(page, leaving=first)
+        assert page.inner_text("#progress") == "1 of 10"
+
+        # 4. The second clip: heard, then key 2.
+        shown_second = check_fresh_clip(page)
+        listen_to_end(page)
+        letter_second = shown_second[1]
+        page.keyboard.press("2")
+        third = next_clip_page(page, leaving=second)
+        assert third not in (first, second)
+        assert page.inner_text("#progress") == "2 of 10"
+
+        # 5. Backspace: the second clip again, open without listening, its vote marked; changed.
+        page.keyboard.press("Backspace")
+        assert next_clip_page(page, leaving=third) == second
+        again = options(page)
+        assert [o["letter"] for o in again] == shown_second
+        assert not any(o["disabled"] for o in again), again
+        assert [o["letter"] for o in again if o["chosen"]] == [letter_second]
+        assert page.get_attribute("#back", "href").endswith(f"/c/{first}")
+        changed = next(x for x in shown_second if x != letter_second)
+        page.click(f"button.option[data-choice='{changed}']")
+        assert next_clip_page(page, leaving=second) == third
+        assert problems.seen == []
+        context.close()
+
+        # 6. A fresh browser resumes at the clip without a vote.
+        context = browser.new_context()
+        problems = Problems(context)
+        page = context.new_page()
+        page.goto(link)
+        page.wait_for_url(lambda u: "/c/" in u, timeout=WAIT_MS)
+        assert clip_of(page.url) == third
+        assert page.inner_text("#progress") == "2 of 10"
+        check_fresh_clip(page)
+        assert problems.seen == []
+        context.close()
+
+        # 7. The export holds the two votes, the second one changed.
+        votes = exported(root, tmp_path / "votes.csv")
+    assert sorted(votes) == sorted([first, second])
+    assert votes[first]["choice"] == letter_first
+    assert votes[second]["choice"] == changed
+    for clip, shown in ((first, shown_first), (second, shown_second)):
+        row = votes[clip]
+        assert row["annotator"] == "listener-1"
+        assert row["shown_order"] == "".join(shown), row
+        assert float(row["seconds_to_vote"]) > 0, row
+    assert float(votes[first]["listened_s"]) > 0, votes[first]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="a changed vote stores the revisit's listened_s (0 when not replayed) over the first visit's",
+)
+def test_changed_vote_keeps_the_listening(browser: Any, tmp_path: Path) -> None:
+    root = sample_root(tmp_path / "root")
+    token = invite(root, "listener-1")
+    with Server(root, "--time-limit-s", "0") as server:
+        context = browser.new_context()
+        page = context.new_page()
+        page.goto(f"{server.base}/a/{token}")
+        page.click("#start")
+        first = next_clip_page(page, leaving="")
+        listen_to_end(page)
+        page.keyboard.press("1")
+        second = next_clip_page(page, leaving=first)
+        page.keyboard.press("Backspace")
+        assert next_clip_page(page, leaving=second) == first
+        page.keyboard.press("2")
+        next_clip_page(page, leaving=first)
+        context.close()
+        votes = exported(root, tmp_path / "votes.csv")
+    assert list(votes) == [first]
+    assert float(votes[first]["listened_s"]) > 0, votes[first]
+
+
+def markup_root(base: Path) -> tuple[Path, str]:
+    """A one-clip root whose transcription holds markup; the root and the clip id."""
+    with (SAMPLE / "annotation.csv").open(encoding="utf-8", newline="") as f:
+        reader = csv.DictReader(f)
+        fields = list(reader.fieldnames or [])
+        row = next(reader)
+    row["transcription"] = MARKUP
+    (base / "audio").mkdir(parents=True)
+    shutil.copy2(SAMPLE / "audio" / row["audio_name"], base / "audio" / row["audio_name"])
+    with (base / "annotation.csv").open("w", encoding="utf-8", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields, lineterminator="\n")
+        writer.writeheader()
+        writer.writerow(row)
+    return base, Path(row["audio_name"]).stem
+
+
+def test_transcript_is_shown_escaped(browser: Any, tmp_path: Path) -> None:
+    root, clip = markup_root(tmp_path / "root")
+    token = invite(root, "listener-1")
+    with Server(root, "--time-limit-s", "0", "--transcript") as server:
+        context = browser.new_context()
+        problems = Problems(context)
+        page = context.new_page()
+        page.goto(f"{server.base}/a/{token}")
+        page.click("#start")
+        assert next_clip_page(page, leaving="") == clip
+        assert page.inner_text("#transcript") == MARKUP
+        assert page.locator("#transcript b").count() == 0
+        assert page.locator("#transcript *").count() == 0
+        assert "&lt;b&gt;bold&lt;/b&gt; &amp;" in page.inner_html("#transcript")
+        check_fresh_clip(page)
+        assert problems.seen == []
+        context.close()
