@@ -290,7 +290,11 @@ class VoteStore:
         seconds_to_vote: float | None,
         settings: Mapping[str, Any],
     ) -> None:
-        """Record (or change) a listener's vote on a clip; committed when this returns."""
+        """Record (or change) a listener's vote on a clip; committed when this returns.
+
+        A changed vote replaces the choice, the time and ``seconds_to_vote``;
+        ``listened_s`` keeps the largest of the visits' (seconds).
+        """
         if choice not in LETTERS:
             raise StoreError(f"clip {clip_id}: choice {choice!r}; expected one letter A-E")
         now = time.time()
@@ -304,7 +308,13 @@ class VoteStore:
             "settings": json.dumps(dict(settings), sort_keys=True),
         }
         row = {"annotator_id": annotator_id, "clip_id": clip_id, "first_voted_at": now, **values}
-        self._write(self._upsert(VOTES, row, ["annotator_id", "clip_id"], values))
+        insert = self._insert(VOTES).values(**row)
+        # A vote changed on a revisit (heard again or not) keeps the most listened in one
+        # visit: a revisit needs no replay, and a retried request must not count twice.
+        old, new = sa.func.coalesce(VOTES.c.listened_s, 0.0), insert.excluded.listened_s
+        update = {**values, "listened_s": sa.case((new > old, new), else_=VOTES.c.listened_s)}
+        keys = ["annotator_id", "clip_id"]
+        self._write(insert.on_conflict_do_update(index_elements=keys, set_=update))
 
     def time_out(
         self,

@@ -12,7 +12,8 @@
     submitted vote updates the row): ``choice`` (the release letter A-E;
     null for a presentation that timed out), ``timed_out``, ``shown_order``
     (the letters as shown, e.g. ``CADBE``), ``listened_s`` (seconds of audio
-    played, the sum of the player's played ranges), ``seconds_to_vote``
+    played in one visit of the clip's page, the sum of the player's played
+    ranges; a vote changed on a revisit keeps the largest visit's), ``seconds_to_vote``
     (from the clip's page loading to the vote), ``first_voted_at`` and
     ``voted_at`` (Unix seconds, UTC; the first and the latest vote),
     ``settings`` (the study's settings as JSON, stored with every vote).

@@ -222,13 +222,9 @@ def test_listener_votes_goes_back_and_resumes(browser: Any, tmp_path: Path) -> N
         assert row["annotator"] == "listener-1"
         assert row["shown_order"] == "".join(shown), row
         assert float(row["seconds_to_vote"]) > 0, row
-    assert float(votes[first]["listened_s"]) > 0, votes[first]
+        assert float(row["listened_s"]) > 0, row  # the changed vote keeps the first visit's
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a changed vote stores the revisit's listened_s (0 when not replayed) over the first visit's",
-)
 def test_changed_vote_keeps_the_listening(browser: Any, tmp_path: Path) -> None:
     root = sample_root(tmp_path / "root")
     token = invite(root, "listener-1")
@@ -248,7 +244,7 @@ def test_changed_vote_keeps_the_listening(browser: Any, tmp_path: Path) -> None:
         context.close()
         votes = exported(root, tmp_path / "votes.csv")
     assert list(votes) == [first]
-    assert float(votes[first]["listened_s"]) > 0, votes[first]
+    assert float(votes[first]["listened_s"]) > 0, votes[first]  # the first visit's, kept
 
 
 def markup_root(base: Path) -> tuple[Path, str]:

@@ -116,3 +116,20 @@ def test_opening_a_store_that_does_not_exist_is_a_clear_error(tmp_path: Path) ->
     assert not (tmp_path / "votes").exists()
     with pytest.raises(StoreError, match="cannot open"):
         VoteStore("postgresql+psycopg://nobody@127.0.0.1:1/none")
+
+
+def test_a_changed_vote_keeps_the_most_listened_visit(tmp_path: Path) -> None:
+    store = VoteStore.for_root(tmp_path)
+    a = store.annotator(store.invite("a"))
+    assert a is not None
+    for listened in (8.0, 0.0, 8.0, 3.0):  # heard once, then changed, retried, changed again
+        store.cast(
+            a.id,
+            "LU_001",
+            "B",
+            shown_order="ABCDE",
+            listened_s=listened,
+            seconds_to_vote=1.0,
+            settings={},
+        )
+    assert next(store.rows())["listened_s"] == 8.0
