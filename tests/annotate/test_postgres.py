@@ -1,0 +1,258 @@
+"""The vote store and the served study on a real PostgreSQL server (psycopg 3).
+
+A throwaway cluster is made with Debian's ``initdb`` (as the ``postgres``
+user when the tests run as root: initdb refuses root), started on a free
+port of 127.0.0.1 with ``pg_ctl`` and stopped at the end of the module.  The
+tests are skipped, saying why, where PostgreSQL's binaries or psycopg are
+missing.
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import itertools
+import json
+import os
+import pwd
+import re
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from dnia.annotate.store import StoreError, VoteStore, database_url
+from tests.annotate.study_roots import Server, dnia, free_port, invite, sample_root
+
+CLIP_DATA = re.compile(r'<script type="application/json" id="clip-data">(.*?)</script>', re.S)
+SETTINGS = {"votes_per_clip": None, "time_limit_s": None}
+_numbers = itertools.count()
+
+
+def _pg_bin() -> Path:
+    found = sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"))
+    if not found or not Path(found[-1]).with_name("pg_ctl").is_file():
+        pytest.skip("PostgreSQL's initdb/pg_ctl are not installed (/usr/lib/postgresql/*/bin)")
+    return Path(found[-1]).parent
+
+
+def _as_owner() -> tuple[list[str], tuple[int, int] | None]:
+    """The command prefix that runs as the cluster's owner, and that owner's uid/gid to chown to."""
+    if os.geteuid() != 0:
+        return [], None
+    try:
+        owner = pwd.getpwnam("postgres")
+    except KeyError:
+        pytest.skip("running as root and there is no 'postgres' user for initdb")
+    if shutil.which("runuser") is None:
+        pytest.skip("running as root and runuser is not installed")
+    return ["runuser", "-u", "postgres", "--"], (owner.pw_uid, owner.pw_gid)
+
+
+def _run(cmd: list[str]) -> None:
+    """Run ``cmd``; on failure raise with its output (initdb and pg_ctl say why on stderr)."""
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)}: rc {done.returncode}: {done.stderr.strip()[-500:]}")
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[str]:
+    """``postgresql://postgres@127.0.0.1:PORT``: a fresh cluster, stopped after the module."""
+    psycopg = pytest.importorskip("psycopg", reason="psycopg 3 is not installed")
+    bin_dir = _pg_bin()
+    prefix, owner = _as_owner()
+    # /tmp rather than pytest's tmp_path: the postgres user must be able to reach the folder.
+    data = Path(tempfile.mkdtemp(prefix="dnia-pg-"))
+    if owner:
+        os.chown(data, *owner)
+    port = free_port()
+    pg_ctl = str(bin_dir / "pg_ctl")
+    started = False
+    try:
+        cmd = [str(bin_dir / "initdb"), "-D", str(data), "-A", "trust", "-U", "postgres"]
+        _run([*prefix, *cmd])
+        opts = f"-k {data} -p {port} -c listen_addresses=127.0.0.1"
+        log = str(data / "server.log")
+        started = True  # stop it in the end even where "start" fails half-way
+        _run([*prefix, pg_ctl, "-D", str(data), "-o", opts, "-l", log, "-w", "start"])
+        url = f"postgresql://postgres@127.0.0.1:{port}"
+        with psycopg.connect(f"{url}/postgres", connect_timeout=10) as con:
+            con.execute("SELECT 1")
+        yield url
+    finally:
+        if started:
+            stop = [pg_ctl, "-D", str(data), "-m", "fast", "-w", "stop"]
+            subprocess.run([*prefix, *stop], capture_output=True, check=False)
+        shutil.rmtree(data, ignore_errors=True)
+
+
+@pytest.fixture
+def pg_url(cluster: str) -> str:
+    """A new, empty database of the cluster (one per test)."""
+    import psycopg  # deferred: the module fixture skipped already where it is missing
+
+    name = f"dnia_{next(_numbers)}"
+    with psycopg.connect(f"{cluster}/postgres", autocommit=True) as con:
+        con.execute(f"CREATE DATABASE {name}")
+    return f"{cluster}/{name}"
+
+
+@pytest.fixture
+def store(tmp_path: Path, pg_url: str) -> Iterator[VoteStore]:
+    s = VoteStore(database_url(tmp_path / "root", pg_url))
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+def test_the_url_uses_psycopg_3(store: VoteStore) -> None:
+    assert store.engine.dialect.name == "postgresql"
+    assert store.engine.dialect.driver == "psycopg"
+
+
+def test_invite_look_up_and_revoke(store: VoteStore) -> None:
+    token = store.invite("alice")
+    bob = store.invite("bob")
+    person = store.annotator(token)
+    assert person is not None
+    assert (person.name, person.revoked, person.current_clip) == ("alice", False, None)
+    assert store.annotator(bob).name == "bob"  # type: ignore[union-attr]
+    assert store.annotator(token[::-1]) is None
+    assert store.annotator("not a token") is None
+    with pytest.raises(StoreError, match="'alice' is already invited"):
+        store.invite("alice")
+
+    store.set_current(person.id, "LU_001")
+    assert store.annotator(token).current_clip == "LU_001"  # type: ignore[union-attr]
+
+    store.revoke("alice")
+    assert store.annotator(token).revoked is True  # type: ignore[union-attr]
+    assert store.annotator(bob).revoked is False  # type: ignore[union-attr]
+    with pytest.raises(StoreError, match="'alice' is already revoked"):
+        store.revoke("alice")
+    with pytest.raises(StoreError, match="'carol' is not invited"):
+        store.revoke("carol")
+    assert [p["name"] for p in store.annotators()] == ["alice", "bob"]
+
+
+def _cast(store: VoteStore, who: int, clip: str, choice: str) -> None:
+    store.cast(
+        who,
+        clip,
+        choice,
+        shown_order="ABCDE",
+        listened_s=2.5,
+        seconds_to_vote=3.0,
+        settings=SETTINGS,
+    )
+
+
+def test_a_vote_cast_twice_is_one_row_with_the_second_letter(store: VoteStore) -> None:
+    alice = store.annotator(store.invite("alice"))
+    assert alice is not None
+    _cast(store, alice.id, "LU_001", "A")
+    first = store.judged(alice.id)[0].first_voted_at
+    _cast(store, alice.id, "LU_001", "C")
+    rows = list(store.rows())
+    assert [(r["clip_id"], r["annotator"], r["choice"]) for r in rows] == [("LU_001", "alice", "C")]
+    assert rows[0]["voted_at"] >= first
+    assert json.loads(rows[0]["settings"]) == SETTINGS
+    judged = store.judged(alice.id)
+    assert [(j.clip_id, j.choice) for j in judged] == [("LU_001", "C")]
+    assert judged[0].first_voted_at == first
+    with pytest.raises(StoreError, match="clip LU_001: choice 'F'"):
+        _cast(store, alice.id, "LU_001", "F")
+
+
+def test_a_timeout_never_replaces_a_vote(store: VoteStore) -> None:
+    alice = store.annotator(store.invite("alice"))
+    assert alice is not None
+    _cast(store, alice.id, "LU_001", "B")
+    store.time_out(alice.id, "LU_001", shown_order="ABCDE", listened_s=60.0, settings=SETTINGS)
+    store.time_out(alice.id, "VU_001", shown_order="ABCDE", listened_s=60.0, settings=SETTINGS)
+    assert store.votes() == [("LU_001", "alice", "B")]
+    assert store.timeouts() == {"VU_001": 1}
+    assert store.counts() == {"LU_001": 1}
+    assert [(j.clip_id, j.choice) for j in store.judged(alice.id)] == [
+        ("LU_001", "B"),
+        ("VU_001", None),
+    ]
+    # A vote after the timeout replaces the timeout.
+    _cast(store, alice.id, "VU_001", "E")
+    assert store.timeouts() == {}
+    assert store.counts() == {"LU_001": 1, "VU_001": 1}
+
+
+def test_counts_judged_and_rows_of_two_listeners(store: VoteStore) -> None:
+    a = store.annotator(store.invite("alice"))
+    b = store.annotator(store.invite("bob"))
+    assert a is not None and b is not None
+    _cast(store, a.id, "VU_002", "D")
+    _cast(store, a.id, "LU_001", "A")
+    _cast(store, b.id, "LU_001", "B")
+    assert store.counts() == {"LU_001": 2, "VU_002": 1}
+    assert [j.clip_id for j in store.judged(a.id)] == ["VU_002", "LU_001"]
+    assert [j.clip_id for j in store.judged(b.id)] == ["LU_001"]
+    assert store.votes() == [
+        ("LU_001", "alice", "A"),
+        ("LU_001", "bob", "B"),
+        ("VU_002", "alice", "D"),
+    ]
+    progress = {p["name"]: p["votes"] for p in store.annotators()}
+    assert progress == {"alice": 2, "bob": 1}
+
+
+def test_admin_token_rotates_and_the_secret_stays(store: VoteStore) -> None:
+    first = store.rotate_admin_token()
+    assert store.is_admin(first)
+    second = store.rotate_admin_token()
+    assert second != first
+    assert store.is_admin(second)
+    assert not store.is_admin(first)
+    assert not store.is_admin("")
+    secret = store.secret()
+    assert secret and store.secret() == secret
+    store.put("note", "x")
+    assert store.get("note") == "x"
+    assert store.get("missing") is None
+
+
+def test_a_study_served_from_postgres_is_exported_and_counted(tmp_path: Path, pg_url: str) -> None:
+    root = sample_root(tmp_path / "root")
+    token = invite(root, "alice", "--db", pg_url)
+    server = Server(root, "--db", pg_url, "--time-limit-s", "0")
+    with server, httpx.Client(base_url=server.base, timeout=10.0, follow_redirects=True) as client:
+        page = client.get(f"/a/{token}/next")
+        assert page.status_code == 200 and "/c/" in page.url.path
+        found = CLIP_DATA.search(page.text)
+        assert found, page.text[:300]
+        data = json.loads(found.group(1))
+        body = {"clip_id": data["clip_id"], "choice": "D", "listened_s": 4.0}
+        headers = {"Content-Type": "application/json", "X-DNIA-Form": data["form_token"]}
+        r = client.post(data["vote_url"], content=json.dumps(body), headers=headers)
+        assert r.status_code == 200, r.text
+        assert r.json() == {"ok": True, "next": f"/a/{token}/next"}
+    # Nothing went to the default SQLite file: the votes are in PostgreSQL only.
+    assert not (root / "votes" / "votes.sqlite").exists()
+
+    out = tmp_path / "votes.csv"
+    done = dnia("annotate", "export", str(root), "--out", str(out), "--db", pg_url)
+    assert "1 votes on 1 clips by 1 listeners" in done.stdout
+    with out.open(newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["clip_id"], r["annotator"], r["choice"], r["listened_s"]) for r in rows] == [
+        (data["clip_id"], "alice", "D", "4.000")
+    ]
+
+    figures = tmp_path / "stats.json"
+    shown = dnia("annotate", "stats", str(root), "--db", pg_url, "--json", str(figures))
+    assert shown.stdout.strip()
+    stats = json.loads(figures.read_text(encoding="utf-8"))
+    assert (stats["n_votes"], stats["n_clips"], stats["n_annotators"]) == (1, 1, 1)
+    assert stats["votes_per_clip"] == {data["clip_id"]: 1}
