@@ -93,6 +93,22 @@ class VoteEvidence:
         return hashlib.sha256(blob).hexdigest()
 
 
+def _read_only_uri(path: Path) -> str:
+    """The URI that reads ``path`` without writing anything beside it.
+
+    A WAL database has its ``-wal`` file while any connection has it open (a
+    study being served, or one that crashed).  Then the reader joins it
+    read-only and sees every committed vote.  Without that file nobody has
+    the database open, and ``immutable=1`` reads the file as it is, without
+    creating the ``-wal`` and ``-shm`` companions a read-only WAL reader
+    would otherwise leave in ``votes/``.
+    """
+    uri = path.resolve().as_uri()
+    if Path(f"{path}-wal").exists():
+        return f"{uri}?mode=ro"
+    return f"{uri}?mode=ro&immutable=1"
+
+
 def read_db_votes(path: str | Path) -> list[Vote]:
     """Every vote in a ``dnia annotate`` SQLite database, opened read-only.
 
@@ -103,7 +119,7 @@ def read_db_votes(path: str | Path) -> list[Vote]:
     """
     path = Path(path)
     try:
-        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)
+        con = sqlite3.connect(_read_only_uri(path), uri=True, timeout=30)
     except sqlite3.Error as exc:
         raise AnnotationError(
             f"{path}: cannot open the votes database ({exc})", file=str(path)

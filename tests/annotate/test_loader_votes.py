@@ -69,6 +69,8 @@ def test_a_root_with_votes_gives_their_distribution_with_no_option(voted: Path) 
     )
     assert vu["votes"] == [0, 0, 0, 0, 5]
     assert vu["label_distribution"] == pytest.approx([EPS / 4] * 4 + [1 - EPS])
+    # Reading a database nobody has open leaves nothing beside it (no -wal, -shm).
+    assert sorted(p.name for p in (voted / "votes").iterdir()) == ["votes.sqlite"]
     others = [r for c, r in rows.items() if c not in ("LU_001", "VU_001")]
     assert others and all(r["label_source"].startswith("majority") for r in others)
     assert all(r["votes"] is None for r in others)

@@ -18,6 +18,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from dnia.annotate.store import VoteStore
 from dnia.cli import main
 from tests.safety.conftest import copy_sample, dnia, one_line_error, tree
 
@@ -26,8 +27,19 @@ def _furnish(root: Path) -> Path:
     """Give the root everything a root may hold: originals, votes, a manifest."""
     (root / ".originals" / "audio").mkdir(parents=True)
     shutil.copy2(root / "audio" / "LU_001.wav", root / ".originals" / "audio" / "LU_001.wav")
-    (root / "votes").mkdir()
-    (root / "votes" / "votes.sqlite").write_bytes(b"SQLite format 3\x00 the study's only copy")
+    store = VoteStore.for_root(root)  # a real study's only copy: one listener, one vote
+    person = store.annotator(store.invite("listener"))
+    assert person is not None
+    store.cast(
+        person.id,
+        "LU_001",
+        "B",
+        shown_order="ABCDE",
+        listened_s=9.0,
+        seconds_to_vote=12.0,
+        settings={},
+    )
+    store.close()
     proc = dnia("manifest", str(root), "-j", "1")
     assert proc.returncode == 0, proc.stderr
     return root
