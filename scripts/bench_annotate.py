@@ -1,37 +1,38 @@
-"""Benchmark ``dnia annotate serve``: votes per second and latency under 20 listeners at once.
+"""Benchmark ``dnia annotate serve``: votes per second and vote latency with 20 listeners.
 
 Measures, in one run, on temporary roots of ``--clips`` clips (the embedded
 sample's clips copied under new ids) with ``--listeners`` invited listeners
-and ``--votes-per-clip 0 --time-limit-s 0``:
+and ``--votes-per-clip 0 --time-limit-s 0``, each listener a client process
+of its own (httpx) looping over ``GET /a/TOKEN/next`` (followed to the clip
+page) then ``POST /a/TOKEN/vote`` for ``--seconds`` s:
 
 1. the app as shipped (SQLite in WAL mode, ``synchronous=FULL``, one
-   uvicorn process): ``--listeners`` client threads (httpx) each loop for
-   ``--seconds`` s over ``GET /a/TOKEN/next`` (followed to the clip page)
-   then ``POST /a/TOKEN/vote`` (then a pause of ``--pause-s`` s, default 0:
-   a closed loop that keeps the server saturated, so the latencies include
-   the queue of 20 listeners' requests; a pause of a few seconds is closer
-   to people listening); reported: votes per second sustained, the
-   p50/p99 latency of the vote POST and, separately, of the next + clip
-   page GET, and the requests that did not answer 200;
-2. the obvious alternative, the same app and the same load where each vote
-   is a plain SQLite commit without WAL (``journal_mode=DELETE``,
-   ``synchronous=FULL``): the server is started with a ``sitecustomize``
-   (on ``PYTHONPATH``) that swaps the store's connection pragmas; and, for
-   scale, a raw ``sqlite3`` INSERT + COMMIT loop of ``--listeners`` threads
-   in WAL and in DELETE mode;
-3. ``dnia.annotate.admin.study_stats`` (with the Dawid-Skene reliability) on
-   ``--listeners`` x ``--clips`` votes put in a store directly with
-   ``VoteStore.cast`` (the fill time is shown too).
+   uvicorn process), **saturated**: no pause between votes, so every
+   listener always has a request in flight; this gives the votes per second
+   one server process sustains, and latencies that are mostly the queue of
+   20 requests;
+2. the obvious alternative under the same saturated load: the same app where
+   each vote is a plain SQLite commit without WAL (``journal_mode=DELETE``,
+   ``synchronous=FULL``; the server is started with a ``sitecustomize`` on
+   ``PYTHONPATH`` that swaps the store's connection pragmas), and for scale a
+   raw ``sqlite3`` INSERT + COMMIT loop of ``--listeners`` threads in WAL and
+   in DELETE mode;
+3. the app as shipped at **study pace**: each listener thinks a random
+   0.5-1.5 x ``--pause-s`` s (default 2 s, ten times faster than people
+   who hear a 20 s clip before they vote) between votes; the p99 latency of
+   a vote here is the study's goal (under 50 ms: a study never waits on the
+   server);
+4. ``dnia.annotate.admin.study_stats`` (with the Dawid-Skene reliability) on
+   ``--listeners`` x ``--clips`` votes put in a store with ``VoteStore.cast``.
 
-A small table is printed, then the ratio WAL / DELETE of the app's votes
-per second last.  Goal (the study's brief): p99 vote latency under 50 ms.
-Timings on a shared machine are noisy.
+Prints a table, the goal, and the ratio WAL / DELETE of the saturated votes
+per second last.  Timings on a shared machine are noisy; the clients share
+its cores with the server.
 
 Usage::
 
-    .venv/bin/python scripts/bench_annotate.py               # 500 clips, 20 listeners, 20 s
+    .venv/bin/python scripts/bench_annotate.py               # 500 clips, 20 listeners, 20 s per run
     .venv/bin/python scripts/bench_annotate.py --seconds 5   # a quick run
-    .venv/bin/python scripts/bench_annotate.py --pause-s 1   # each listener votes about once a second
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -132,15 +133,22 @@ def invite_all(root: Path, n: int) -> list[str]:
 
 
 def one_listener(
-    base: str, token: str, seed: int, until: float, pause_s: float, load: Load
-) -> None:
-    """Next page, vote, wait ``pause_s`` s, repeat until ``until`` (``time.perf_counter`` s)."""
+    base: str, token: str, seed: int, until: float, pause_s: float
+) -> tuple[int, int, list[float], list[float]]:
+    """Next page, vote, think, repeat until ``until`` (``time.time()`` s, shared by processes).
+
+    The think time after each vote is uniform in ``[0.5, 1.5] * pause_s`` and
+    the first request waits a random part of ``pause_s``, so listeners do not
+    march in step.  Returns (votes, failed requests, vote latencies, page latencies).
+    """
     rng = random.Random(seed)
+    if pause_s:
+        time.sleep(rng.uniform(0, pause_s))
     votes = failed = 0
     vote_s: list[float] = []
     page_s: list[float] = []
     with httpx.Client(base_url=base, timeout=30.0, follow_redirects=True) as client:
-        while time.perf_counter() < until:
+        while time.time() < until:
             t0 = time.perf_counter()
             page = client.get(f"/a/{token}/next")
             t1 = time.perf_counter()
@@ -160,8 +168,12 @@ def one_listener(
             else:
                 failed += 1
             if pause_s:
-                time.sleep(pause_s)
-    load.merge(votes, failed, vote_s, page_s)
+                time.sleep(rng.uniform(0.5, 1.5) * pause_s)
+    return votes, failed, vote_s, page_s
+
+
+def _warm(_: int) -> None:
+    """Start a client process before the clock runs."""
 
 
 def drive(
@@ -180,16 +192,19 @@ def drive(
                 os.environ[k] = v
     load = Load()
     try:
-        start = time.perf_counter()
-        until = start + seconds
-        with ThreadPoolExecutor(len(tokens)) as pool:
+        # One client process per listener: threads of one process would queue on its GIL
+        # and count that wait as the server's.
+        with ProcessPoolExecutor(len(tokens)) as pool:
+            list(pool.map(_warm, range(len(tokens))))
+            start = time.time()
+            until = start + seconds
             jobs = [
-                pool.submit(one_listener, server.base, t, i, until, pause_s, load)
+                pool.submit(one_listener, server.base, t, i, until, pause_s)
                 for i, t in enumerate(tokens)
             ]
             for job in jobs:
-                job.result()
-        load.elapsed_s = time.perf_counter() - start
+                load.merge(*job.result())
+        load.elapsed_s = time.time() - start
     finally:
         server.stop()
     return load
@@ -281,8 +296,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--pause-s",
         type=float,
-        default=0.0,
-        help="seconds each listener waits after a vote (default 0: as fast as the server answers)",
+        default=2.0,
+        help="mean seconds a listener thinks between votes in the study-pace run (default 2: "
+        "ten times faster than people hearing a 20 s clip)",
     )
     ap.add_argument("--raw-inserts", type=int, default=200, help="raw commits per thread")
     args = ap.parse_args(argv)
@@ -290,9 +306,9 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="dnia-bench-annotate-") as tmp:
         base = Path(tmp)
         wal_root = big_root(base / "wal", args.clips)
-        load_wal = drive(
-            wal_root, invite_all(wal_root, args.listeners), args.seconds, args.pause_s, {}
-        )
+        wal_tokens = invite_all(wal_root, args.listeners)
+        load_wal = drive(wal_root, wal_tokens, args.seconds, 0.0, {})
+        load_pace = drive(wal_root, wal_tokens, args.seconds, args.pause_s, {})
         wal_mode = journal_mode(wal_root / "votes" / "votes.sqlite")
 
         custom = base / "sitecustomize"
@@ -306,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             store_module._on_sqlite_connect = original
         path = os.pathsep.join([str(custom), *filter(None, [os.environ.get("PYTHONPATH")])])
-        load_del = drive(del_root, tokens, args.seconds, args.pause_s, {"PYTHONPATH": path})
+        load_del = drive(del_root, tokens, args.seconds, 0.0, {"PYTHONPATH": path})
         del_mode = journal_mode(del_root / "votes" / "votes.sqlite")
 
         raw_wal = raw_inserts(base, "WAL", args.listeners, args.raw_inserts)
@@ -314,15 +330,17 @@ def main(argv: list[str] | None = None) -> int:
         fill_s, stats_s, n_votes = stats_time(wal_root, base, args.listeners)
 
     print(
-        f"{args.clips} clips, {args.listeners} listeners, {args.seconds:g} s of load per run, "
-        f"{args.pause_s:g} s pause after each vote"
+        f"{args.clips} clips, {args.listeners} listeners (one client process each), "
+        f"{args.seconds:g} s of load per run; saturated: no pause between votes; study pace: "
+        f"{args.pause_s:g} s mean think time"
     )
     print(
         f"{'':<24} {'votes':>7} {'votes/s':>8} {'vote p50':>9} {'vote p99':>9} "
         f"{'page p50':>9} {'page p99':>9} {'failed':>6}   (latencies in ms)"
     )
-    print(row(f"app, {wal_mode}", load_wal))
-    print(row(f"app, {del_mode}", load_del))
+    print(row(f"app, {wal_mode}, saturated", load_wal))
+    print(row(f"app, {del_mode}, saturated", load_del))
+    print(row(f"app, {wal_mode}, study pace", load_pace))
     print(
         f"raw sqlite3 commits/s, {args.listeners} threads: WAL {raw_wal:.0f}, DELETE {raw_del:.0f}"
     )
@@ -330,10 +348,13 @@ def main(argv: list[str] | None = None) -> int:
         f"study_stats on {n_votes} votes: {stats_s:.2f} s "
         f"(filled with VoteStore.cast in {fill_s:.1f} s, {n_votes / fill_s:.0f} votes/s)"
     )
-    p99 = pct(load_wal.vote_s, 99)
-    print(f"goal p99 vote latency < 50 ms: {'met' if p99 < 50 else 'NOT met'} ({p99:.1f} ms)")
+    p99 = pct(load_pace.vote_s, 99)
+    print(
+        f"goal p99 vote latency < 50 ms at study pace: {'met' if p99 < 50 else 'NOT met'} "
+        f"({p99:.1f} ms)"
+    )
     ratio = (load_wal.votes / load_wal.elapsed_s) / (load_del.votes / load_del.elapsed_s)
-    print(f"ratio WAL / DELETE, app votes per second: {ratio:.2f}")
+    print(f"ratio WAL / DELETE, saturated votes per second: {ratio:.2f}")
     return 0
 
 

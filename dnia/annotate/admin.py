@@ -7,12 +7,19 @@
 ==================================  ===============================================
 
 A wrong token gets 404, the same as a page that does not exist.
+
+The figures (Dawid-Skene takes seconds on thousands of votes) are computed
+in a separate worker process, so a reload of the admin page never holds up
+a listener's vote, and again only when the votes have changed.
 """
 
 from __future__ import annotations
 
+import asyncio
+import multiprocessing
 from collections.abc import Mapping
-from dataclasses import dataclass
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
 from typing import Any
 
 from starlette.concurrency import run_in_threadpool
@@ -34,13 +41,37 @@ def study_stats(
     ``records`` (the annotation's rows by clip id) give each clip's LU/VU tag
     and release label.
     """
+    return figures_of(
+        store.votes(), store.timeouts(), *clip_facts(records), with_reliability=with_reliability
+    )
+
+
+def clip_facts(
+    records: Mapping[str, ClipRecord],
+) -> tuple[dict[str, str | None], dict[str, str | None]]:
+    """Each clip's LU/VU tag and release label letter (None: unlabelled)."""
+    return (
+        {c: r.uncertainty for c, r in records.items()},
+        {c: (r.answer or None) for c, r in records.items()},
+    )
+
+
+def figures_of(
+    votes: Any,
+    timeouts: Mapping[str, int],
+    uncertainty: Mapping[str, str | None],
+    release: Mapping[str, str | None],
+    *,
+    with_reliability: bool = True,
+) -> Any:
+    """:func:`dnia.annotate.stats.agreement_stats` of plain data (what the worker process runs)."""
     from dnia.annotate.stats import agreement_stats  # deferred: numpy, krippendorff, statsmodels
 
     return agreement_stats(
-        store.votes(),
-        uncertainty={c: r.uncertainty for c, r in records.items()},
-        release={c: (r.answer or None) for c, r in records.items()},
-        timeouts=store.timeouts(),
+        votes,
+        uncertainty=uncertainty,
+        release=release,
+        timeouts=timeouts,
         with_reliability=with_reliability,
     )
 
@@ -51,6 +82,35 @@ class Admin:
 
     study: Study
     store: VoteStore
+    _pool: ProcessPoolExecutor | None = None
+    _last: tuple[Any, Any] | None = None
+    _lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+
+    async def figures(self) -> Any:
+        """The agreement figures now: from the worker process, or remembered if no vote changed."""
+        votes, timeouts = await run_in_threadpool(
+            lambda: (tuple(self.store.votes()), self.store.timeouts())
+        )
+        key = (votes, tuple(sorted(timeouts.items())))
+        async with self._lock:
+            if self._last is not None and self._last[0] == key:
+                return self._last[1]
+            if self._pool is None:
+                # spawn, not fork: the server has threads, and a forked child could inherit a held lock
+                self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            uncertainty, release = clip_facts(self.study.records)
+            loop = asyncio.get_running_loop()
+            stats = await loop.run_in_executor(
+                self._pool, figures_of, list(votes), timeouts, uncertainty, release
+            )
+            self._last = (key, stats)
+            return stats
+
+    def close(self) -> None:
+        """Stop the worker process."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
     async def check(self, request: Request) -> str:
         token = request.path_params["token"]
@@ -61,7 +121,7 @@ class Admin:
     async def home(self, request: Request) -> Response:
         base = await self.check(request)
         people = await run_in_threadpool(self.store.annotators)
-        stats = await run_in_threadpool(study_stats, self.study.records, self.store)
+        stats = await self.figures()
         for p in people:
             p["last"] = iso_utc(p["last_vote_at"])
         return page(
@@ -86,5 +146,5 @@ class Admin:
 
     async def stats_json(self, request: Request) -> Response:
         await self.check(request)
-        stats = await run_in_threadpool(study_stats, self.study.records, self.store)
+        stats = await self.figures()
         return answer(stats.to_dict())

@@ -9,6 +9,9 @@ fetched from elsewhere, so it works offline.
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import AsyncIterator
+
 from starlette.applications import Starlette
 from starlette.exceptions import HTTPException
 from starlette.middleware import Middleware
@@ -53,10 +56,19 @@ def create_app(study: Study, store: VoteStore) -> Starlette:
         Route("/admin/{token}/stats.json", api(admin.stats_json)),
         Mount("/static", StaticFiles(directory=str(HERE / "static")), name="static"),
     ]
+
+    @contextlib.asynccontextmanager
+    async def lifespan(_app: Starlette) -> AsyncIterator[None]:
+        try:
+            yield
+        finally:
+            admin.close()
+
     app = Starlette(
         routes=routes,
         exception_handlers={HTTPException: _http_error},
         middleware=[Middleware(SecurityHeaders)],
+        lifespan=lifespan,
     )
     app.state.study = study
     app.state.store = store

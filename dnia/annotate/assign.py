@@ -13,6 +13,7 @@ Each listener has a random ``seed`` (kept with them in the store).  From it:
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import random
 from collections.abc import Collection, Mapping, Sequence
@@ -20,7 +21,9 @@ from collections.abc import Collection, Mapping, Sequence
 from dnia.vocabulary import LETTERS
 
 
+@functools.lru_cache(maxsize=1 << 17)
 def _rank(seed: str, clip_id: str) -> str:
+    """A listener's place for a clip in their own order (remembered: it never changes)."""
     return hashlib.sha256(f"{seed}\x1f{clip_id}".encode()).hexdigest()
 
 

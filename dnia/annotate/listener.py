@@ -19,7 +19,8 @@ annotation, never used as a path.  A revoked or unknown link gets 403/404.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from typing import Any
 
 from starlette.concurrency import run_in_threadpool
@@ -49,18 +50,38 @@ class Listener:
     study: Study
     store: VoteStore
     secret: str
+    #: Votes per clip as last read, and when (``time.monotonic()`` seconds).
+    _counts: dict[str, int] = field(default_factory=dict)
+    _counts_at: float = float("-inf")
+
+    #: Seconds the vote counts that order the clips may be old (another server's votes).
+    COUNTS_MAX_AGE_S = 1.0
 
     # --- who is asking ----------------------------------------------------------------
 
-    async def who(self, request: Request) -> Annotator:
-        """The listener whose token the path holds (404 unknown, 403 revoked)."""
-        token = request.path_params["token"]
-        person = await run_in_threadpool(self.store.annotator, token)
+    def _person(self, token: str) -> Annotator:
+        """The listener whose link holds ``token`` (404 unknown, 403 revoked)."""
+        person = self.store.annotator(token)
         if person is None:
             raise Refused(404, "this link is not part of the study")
         if person.revoked:
             raise Refused(403, "this link has been revoked; ask the study's organiser")
         return person
+
+    def _visit(self, token: str) -> tuple[Annotator, list[Judged]]:
+        person = self._person(token)
+        return person, self.store.judged(person.id)
+
+    async def visit(self, request: Request) -> tuple[Annotator, list[Judged]]:
+        """The listener asking and the clips they judged, in one trip to the database thread."""
+        return await run_in_threadpool(self._visit, request.path_params["token"])
+
+    def counts(self) -> dict[str, int]:
+        """Votes per clip, re-read when older than :attr:`COUNTS_MAX_AGE_S`."""
+        now = time.monotonic()
+        if now - self._counts_at > self.COUNTS_MAX_AGE_S:
+            self._counts, self._counts_at = self.store.counts(), now
+        return self._counts
 
     def base(self, request: Request) -> str:
         return f"/a/{request.path_params['token']}"
@@ -70,24 +91,29 @@ class Listener:
             raise Refused(404, f"no clip {str(clip_id)[:60]!r} in this study")
         return clip_id
 
-    async def judged(self, person: Annotator) -> list[Judged]:
-        return await run_in_threadpool(self.store.judged, person.id)
-
     def may_open(self, person: Annotator, clip_id: str, judged: list[Judged]) -> bool:
         return clip_id == person.current_clip or any(j.clip_id == clip_id for j in judged)
+
+    def _mine(self, token: str, clip_id: str) -> tuple[Annotator, bool, str | None]:
+        """The listener, whether ``clip_id`` is theirs to hear or judge (409 if not), and
+        whether they judged it before with which choice: two single-row queries."""
+        person = self._person(token)
+        seen, choice = self.store.judged_choice(person.id, clip_id)
+        if not seen and clip_id != person.current_clip:
+            raise Refused(409, f"clip {clip_id} was not served to you")
+        return person, seen, choice
 
     # --- pages ------------------------------------------------------------------------
 
     async def home(self, request: Request) -> Response:
-        person = await self.who(request)
-        judged = await self.judged(person)
+        person, judged = await self.visit(request)
         if judged:
             return RedirectResponse(f"{self.base(request)}/next", status_code=303)
         return self._instructions(request, person, 0)
 
     async def instructions(self, request: Request) -> Response:
-        person = await self.who(request)
-        return self._instructions(request, person, len(await self.judged(person)))
+        person, judged = await self.visit(request)
+        return self._instructions(request, person, len(judged))
 
     def _instructions(self, request: Request, person: Annotator, done: int) -> Response:
         return page(
@@ -100,15 +126,15 @@ class Listener:
         )
 
     async def next(self, request: Request) -> Response:
-        person = await self.who(request)
-        clip = await run_in_threadpool(self._assign, person)
+        clip = await run_in_threadpool(self._assign, request.path_params["token"])
         where = f"/c/{clip}" if clip else "/done"
         return RedirectResponse(self.base(request) + where, status_code=303)
 
-    def _assign(self, person: Annotator) -> str | None:
-        """The clip to serve ``person`` now (remembered as their current clip)."""
-        judged = {j.clip_id for j in self.store.judged(person.id)}
-        counts = self.store.counts()
+    def _assign(self, token: str) -> str | None:
+        """The clip to serve the listener of ``token`` now (remembered as their current clip)."""
+        person, done = self._visit(token)
+        judged = {j.clip_id for j in done}
+        counts = self.counts()
         cap = self.study.settings.votes_per_clip
         current = person.current_clip
         if (
@@ -124,14 +150,13 @@ class Listener:
             counts=counts,
             votes_per_clip=cap,
         )
-        if clip is not None:
+        if clip is not None and clip != current:
             self.store.set_current(person.id, clip)
         return clip
 
     async def clip(self, request: Request) -> Response:
-        person = await self.who(request)
         clip_id = self.known_clip(request.path_params["clip_id"])
-        judged = await self.judged(person)
+        person, judged = await self.visit(request)
         if not self.may_open(person, clip_id, judged):
             return RedirectResponse(f"{self.base(request)}/next", status_code=303)
         return self._clip_page(request, person, clip_id, judged)
@@ -171,8 +196,7 @@ class Listener:
         )
 
     async def done(self, request: Request) -> Response:
-        person = await self.who(request)
-        judged = await self.judged(person)
+        person, judged = await self.visit(request)
         back = f"{self.base(request)}/c/{judged[-1].clip_id}" if judged else None
         return page(
             "done.html",
@@ -183,17 +207,21 @@ class Listener:
         )
 
     async def audio(self, request: Request) -> Response:
-        person = await self.who(request)
         clip_id = self.known_clip(request.path_params["clip_id"])
-        if not self.may_open(person, clip_id, await self.judged(person)):
-            raise Refused(403, f"clip {clip_id} is not yours to hear now")
+        try:
+            await run_in_threadpool(self._mine, request.path_params["token"], clip_id)
+        except Refused as exc:
+            if exc.status != 409:
+                raise
+            raise Refused(403, f"clip {clip_id} is not yours to hear now") from None
         response = FileResponse(self.study.audio[clip_id], media_type="audio/wav")
         return secured(response)
 
     # --- votes ------------------------------------------------------------------------
 
     async def vote(self, request: Request) -> Response:
-        person = await self.who(request)
+        token = request.path_params["token"]
+        person = await run_in_threadpool(self._person, token)
         body = await json_body(request, self.secret, person.token_hash)
         clip_id = self.known_clip(body.get("clip_id"))
         choice = string_field(body, "choice")
@@ -201,37 +229,43 @@ class Listener:
             raise Refused(422, f"choice {choice[:10]!r}: expected one letter A-E")
         listened = seconds_field(body, "listened_s")
         to_vote = seconds_field(body, "seconds_to_vote")
-        if not self.may_open(person, clip_id, await self.judged(person)):
-            raise Refused(409, f"clip {clip_id} was not served to you")
-        settings = self.study.settings
-        await run_in_threadpool(
-            lambda: self.store.cast(
-                person.id,
-                clip_id,
-                choice,
-                shown_order=option_order(person.seed, clip_id, shuffle=settings.shuffle_options),
-                listened_s=listened,
-                seconds_to_vote=to_vote,
-                settings=settings.stored(),
-            )
-        )
+        await run_in_threadpool(self._cast, token, clip_id, choice, listened, to_vote)
         return answer({"ok": True, "next": f"{self.base(request)}/next"})
 
+    def _cast(
+        self, token: str, clip_id: str, choice: str, listened: float | None, to_vote: float | None
+    ) -> None:
+        """Check the clip is the listener's to judge, then commit the vote."""
+        person, seen, before = self._mine(token, clip_id)
+        settings = self.study.settings
+        self.store.cast(
+            person.id,
+            clip_id,
+            choice,
+            shown_order=option_order(person.seed, clip_id, shuffle=settings.shuffle_options),
+            listened_s=listened,
+            seconds_to_vote=to_vote,
+            settings=settings.stored(),
+        )
+        if not seen or before is None:  # a new vote, not a changed one
+            self._counts[clip_id] = self._counts.get(clip_id, 0) + 1
+
     async def timeout(self, request: Request) -> Response:
-        person = await self.who(request)
+        token = request.path_params["token"]
+        person = await run_in_threadpool(self._person, token)
         body = await json_body(request, self.secret, person.token_hash)
         clip_id = self.known_clip(body.get("clip_id"))
         listened = seconds_field(body, "listened_s")
-        if not self.may_open(person, clip_id, await self.judged(person)):
-            raise Refused(409, f"clip {clip_id} was not served to you")
-        settings = self.study.settings
-        await run_in_threadpool(
-            lambda: self.store.time_out(
-                person.id,
-                clip_id,
-                shown_order=option_order(person.seed, clip_id, shuffle=settings.shuffle_options),
-                listened_s=listened,
-                settings=settings.stored(),
-            )
-        )
+        await run_in_threadpool(self._time_out, token, clip_id, listened)
         return answer({"ok": True, "next": f"{self.base(request)}/next"})
+
+    def _time_out(self, token: str, clip_id: str, listened: float | None) -> None:
+        person, _, _ = self._mine(token, clip_id)
+        settings = self.study.settings
+        self.store.time_out(
+            person.id,
+            clip_id,
+            shown_order=option_order(person.seed, clip_id, shuffle=settings.shuffle_options),
+            listened_s=listened,
+            settings=settings.stored(),
+        )

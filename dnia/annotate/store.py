@@ -19,7 +19,7 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import sqlalchemy as sa
 from sqlalchemy.dialects import postgresql, sqlite
@@ -52,9 +52,8 @@ class Annotator:
     current_clip: str | None
 
 
-@dataclass(frozen=True)
-class Judged:
-    """One clip a listener has judged: their choice (None: timed out) and when first."""
+class Judged(NamedTuple):
+    """One clip a listener has judged: their choice (None: timed out) and when first (Unix s)."""
 
     clip_id: str
     choice: str | None
@@ -349,7 +348,14 @@ class VoteStore:
             .where(v.annotator_id == annotator_id)
             .order_by(v.first_voted_at, v.id)
         )
-        return [Judged(r.clip_id, r.choice, r.first_voted_at) for r in self._read(query)]
+        return [Judged._make(r) for r in self._read(query)]
+
+    def judged_choice(self, annotator_id: int, clip_id: str) -> tuple[bool, str | None]:
+        """Whether a listener has judged ``clip_id``, and their choice (None: timed out)."""
+        v = VOTES.c
+        query = sa.select(v.choice).where(v.annotator_id == annotator_id, v.clip_id == clip_id)
+        rows = self._read(query)
+        return (True, rows[0].choice) if rows else (False, None)
 
     def counts(self) -> dict[str, int]:
         """Votes per clip (timed-out presentations not counted)."""
