@@ -24,6 +24,7 @@ from typing import Any
 
 import pytest
 
+from dnia.annotate.store import VoteStore
 from tests.annotate.study_roots import SAMPLE, Server, dnia, invite, sample_root
 
 sync_api = pytest.importorskip(
@@ -280,3 +281,34 @@ def test_transcript_is_shown_escaped(browser: Any, tmp_path: Path) -> None:
         check_fresh_clip(page)
         assert problems.seen == []
         context.close()
+
+
+def test_a_clip_not_voted_in_time_times_out_and_the_next_loads(
+    browser: Any, tmp_path: Path
+) -> None:
+    root = sample_root(tmp_path / "root")
+    token = invite(root, "listener-1")
+    with Server(root, "--time-limit-s", "2") as server:
+        context = browser.new_context()
+        problems = Problems(context)
+        page = context.new_page()
+        page.goto(f"{server.base}/a/{token}")
+        page.click("#start")
+        first = next_clip_page(page, leaving="")
+        page.wait_for_function(
+            "() => /\\d+ s left/.test(document.getElementById('timer').textContent)",
+            timeout=WAIT_MS,
+        )
+        second = next_clip_page(page, leaving=first)  # nobody voted: the timer moved on
+        assert second != first
+        assert problems.seen == []
+        context.close()
+        stats = dnia(
+            "annotate", "stats", str(root), "--json", str(tmp_path / "s.json"), check=False
+        )
+    assert stats.returncode == 1 and "no votes yet" in stats.stderr + stats.stdout
+    export = dnia("annotate", "export", str(root), "--out", str(tmp_path / "v.csv"), check=False)
+    assert export.returncode == 1 and not (tmp_path / "v.csv").exists()
+    store = VoteStore.for_root(root, create=False)  # the timeouts are recorded, not as votes
+    assert first in store.timeouts() and store.votes() == []
+    store.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -12,9 +13,10 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from dnia.annotate.serve import is_loopback
 from dnia.annotate.store import VoteStore
 from dnia.cli import main
-from tests.annotate.study_roots import sample_root
+from tests.annotate.study_roots import free_port, sample_root
 
 SETTINGS = {"votes_per_clip": 20}
 
@@ -148,3 +150,31 @@ def test_annotate_help_loads_none_of_the_extra() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_serve_refuses_a_busy_port_in_one_line(root: Path) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        res = run("annotate", "serve", root, "--port", port)
+    assert res.exit_code == 2 and f"cannot listen on 127.0.0.1:{port}" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_serving_beyond_this_machine_warns(root: Path) -> None:
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.20")
+    port = free_port()
+    cmd = [sys.executable, "-m", "dnia.cli", "annotate", "serve", str(root), "--host", "0.0.0.0"]
+    proc = subprocess.Popen(
+        [*cmd, "--port", str(port)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        lines = [proc.stdout.readline() for _ in range(3)]
+    finally:
+        proc.kill()
+        proc.wait(10)
+    assert lines[0].startswith("serving 10 clips of") and "admin page: http://0.0.0.0:" in lines[1]
+    assert lines[2].startswith("warning: --host 0.0.0.0 serves the study to every machine")
