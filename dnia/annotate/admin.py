@@ -100,9 +100,13 @@ class Admin:
                 self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
             uncertainty, release = clip_facts(self.study.records)
             loop = asyncio.get_running_loop()
-            stats = await loop.run_in_executor(
-                self._pool, figures_of, list(votes), timeouts, uncertainty, release
-            )
+            try:
+                stats = await loop.run_in_executor(
+                    self._pool, figures_of, list(votes), timeouts, uncertainty, release
+                )
+            except Exception as exc:  # the worker died or the fit failed: say so, start afresh
+                self.close()
+                raise Refused(503, f"the figures could not be computed ({exc})") from None
             self._last = (key, stats)
             return stats
 

@@ -168,6 +168,7 @@ class Listener:
         record = self.study.records[clip_id]
         order = option_order(person.seed, clip_id, shuffle=settings.shuffle_options)
         mine = next((j for j in judged if j.clip_id == clip_id), None)
+        heard = mine is not None and mine.choice is not None  # voted: no need to hear it again
         ids = [j.clip_id for j in judged]
         before = ids[: ids.index(clip_id)] if mine else ids
         base = self.base(request)
@@ -178,7 +179,7 @@ class Listener:
             "timeout_url": f"{base}/timeout",
             "back_url": back,
             "form_token": form_token(self.secret, person.token_hash),
-            "heard": mine is not None,
+            "heard": heard,
             "time_limit_s": settings.time_limit_s,
         }
         return page(
@@ -189,7 +190,7 @@ class Listener:
             instructions_url=f"{base}/instructions",
             transcript=record.transcription if settings.transcript else None,
             options=[{"letter": x, "text": record.choices[LETTERS.index(x)]} for x in order],
-            heard=mine is not None,
+            heard=heard,
             current=mine.choice if mine else None,
             back_url=back,
             data=data,

@@ -52,7 +52,10 @@ MAX_BODY = 4096
 
 
 class Refused(Exception):
-    """A request the app answers with a 4xx status and a one-line reason."""
+    """A request the app answers with a one-line reason and a 4xx status.
+
+    (503 where the database or the figures' worker failed.)
+    """
 
     def __init__(self, status: int, reason: str) -> None:
         super().__init__(reason)
