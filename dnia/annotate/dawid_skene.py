@@ -25,10 +25,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from dnia.errors import DniaError
+from dnia.labels import Vote
 from dnia.vocabulary import LETTERS
-
-Vote = tuple[str, str, str]
-"""One vote: ``(clip_id, annotator, choice)`` with ``choice`` a letter ``"A"`` .. ``"E"``."""
 
 
 @dataclass(frozen=True)

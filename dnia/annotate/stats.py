@@ -26,8 +26,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from dnia.annotate.dawid_skene import Vote, check_votes, dawid_skene
+from dnia.annotate.dawid_skene import check_votes, dawid_skene
 from dnia.errors import DniaError
+from dnia.labels import Vote
 from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
 #: How many of the highest-entropy clips :meth:`AgreementStats.lines` names.
