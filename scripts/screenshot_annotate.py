@@ -20,23 +20,17 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from tests.annotate.study_roots import Server, invite, sample_root  # noqa: E402
-
-#: Chromium's flags: no sandbox (containers), no GPU, nothing fetched, audio may start unprompted.
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--autoplay-policy=no-user-gesture-required",
-]
+from tests.annotate.study_roots import (  # noqa: E402
+    CHROMIUM_ARGS,
+    Server,
+    invite,
+    listen_to_end,
+    sample_root,
+)
 
 #: The page's size, CSS pixels (width, height).
 VIEWPORT = (1000, 760)
@@ -51,23 +45,6 @@ def chromium_path() -> str:
     if path is None:
         sys.exit("screenshot_annotate: no chromium on PATH (Debian: apt install chromium)")
     return path
-
-
-def play_to_end(page: Any) -> None:
-    """Play the clip muted, seek near its end while it plays, wait for the options to unlock."""
-    page.wait_for_function(
-        "() => { const p = document.getElementById('player');"
-        " return p.readyState >= 1 && isFinite(p.duration); }",
-        timeout=WAIT_MS,
-    )
-    page.evaluate(
-        "async () => { const p = document.getElementById('player'); p.muted = true;"
-        " await p.play(); p.currentTime = p.duration - 0.3; }"
-    )
-    page.wait_for_function(
-        "() => [...document.querySelectorAll('button.option')].every(b => !b.disabled)",
-        timeout=WAIT_MS,
-    )
 
 
 def screenshot(out: Path) -> Path:
@@ -85,7 +62,7 @@ def screenshot(out: Path) -> Path:
             page = browser.new_page(viewport={"width": width, "height": height})
             page.goto(f"{server.base}/a/{token}/next")
             page.wait_for_url(lambda u: "/c/" in u, timeout=WAIT_MS)
-            play_to_end(page)
+            listen_to_end(page, WAIT_MS)
             # The controls show where playback stopped and the mute: rewind, unmute (it is paused).
             page.evaluate(
                 "() => new Promise(done => { const p = document.getElementById('player');"

@@ -6,7 +6,11 @@
   as many as asked, each row its source row with the new id;
 * :class:`Server`: ``python -m dnia.cli annotate serve ROOT`` in a
   subprocess on a free port of 127.0.0.1, with its admin link read from
-  its output; :meth:`Server.kill` sends SIGKILL.
+  its output; :meth:`Server.kill` sends SIGKILL;
+* :func:`cast_votes`: votes put straight into a root's store;
+* :func:`listen_to_end` and :data:`CHROMIUM_ARGS`: what the browser test and
+  ``scripts/screenshot_annotate.py`` share (a Playwright page is passed in;
+  nothing here imports Playwright).
 """
 
 from __future__ import annotations
@@ -23,7 +27,9 @@ import sys
 import time
 import urllib.request
 from pathlib import Path
+from typing import Any
 
+from dnia.annotate.store import VoteStore
 from tests.synth import REPO
 
 SAMPLE = REPO / "dnia" / "sample"
@@ -146,3 +152,56 @@ def invite(root: Path, name: str, *extra: str) -> str:
     """Invite ``name`` through the CLI; return the link's token."""
     out = dnia("annotate", "invite", str(root), name, *extra).stdout.strip()
     return out.rsplit("/a/", 1)[1]
+
+
+def cast_votes(root: Path, plan: dict[str, dict[str, str]], order: str = "ABCDE") -> None:
+    """Invite each listener of ``plan`` and cast ``plan[listener][clip] = letter`` in ``root``."""
+    store = VoteStore.for_root(root)
+    try:
+        for name, votes in plan.items():
+            person = store.annotator(store.invite(name))
+            assert person is not None
+            for clip, letter in votes.items():
+                store.cast(
+                    person.id,
+                    clip,
+                    letter,
+                    shown_order=order,
+                    listened_s=3.25,
+                    seconds_to_vote=4.5,
+                    settings={"votes_per_clip": 20},
+                )
+    finally:
+        store.close()
+
+
+#: Chromium's flags: no sandbox (containers), no GPU, nothing fetched, audio may start unprompted.
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--autoplay-policy=no-user-gesture-required",
+]
+
+#: JavaScript: whether every option button of a clip page is enabled.
+ALL_ENABLED = "() => [...document.querySelectorAll('button.option')].every(b => !b.disabled)"
+
+
+def listen_to_end(page: Any, timeout_ms: float = 20_000) -> None:
+    """Play the clip muted, seek near its end while it plays, wait for the options to unlock.
+
+    (A seek while paused fires no ``ended``, so the seek comes after ``play()``.)
+    """
+    page.wait_for_function(
+        "() => { const p = document.getElementById('player');"
+        " return p.readyState >= 1 && isFinite(p.duration); }",
+        timeout=timeout_ms,
+    )
+    page.evaluate(
+        "async () => { const p = document.getElementById('player'); p.muted = true;"
+        " await p.play(); p.currentTime = p.duration - 0.3; }"
+    )
+    page.wait_for_function(ALL_ENABLED, timeout=timeout_ms)

@@ -25,7 +25,15 @@ from typing import Any
 import pytest
 
 from dnia.annotate.store import VoteStore
-from tests.annotate.study_roots import SAMPLE, Server, dnia, invite, sample_root
+from tests.annotate.study_roots import (
+    CHROMIUM_ARGS,
+    SAMPLE,
+    Server,
+    dnia,
+    invite,
+    listen_to_end,
+    sample_root,
+)
 
 sync_api = pytest.importorskip(
     "playwright.sync_api", reason="playwright is not installed (pip install -e '.[dev]')"
@@ -40,21 +48,8 @@ pytestmark = [
     ),
 ]
 
-#: Chromium's flags: no sandbox (containers), no GPU, nothing fetched, audio may start unprompted.
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--autoplay-policy=no-user-gesture-required",
-]
-
 #: Milliseconds to wait for a page, a redirect or the audio's ``ended`` event.
 WAIT_MS = 20_000
-
-ALL_ENABLED = "() => [...document.querySelectorAll('button.option')].every(b => !b.disabled)"
 
 MARKUP = 'Turn left at the <b>bold</b> & "quotes" sign, then stop.'
 
@@ -98,20 +93,6 @@ def options(page: Any) -> list[dict[str, Any]]:
         "bs => bs.map(b => ({letter: b.dataset.choice, disabled: b.disabled,"
         " chosen: b.classList.contains('chosen')}))",
     )
-
-
-def listen_to_end(page: Any) -> None:
-    """Play the clip muted, seek near its end while it plays, wait for the options to unlock."""
-    page.wait_for_function(
-        "() => { const p = document.getElementById('player');"
-        " return p.readyState >= 1 && isFinite(p.duration); }",
-        timeout=WAIT_MS,
-    )
-    page.evaluate(
-        "async () => { const p = document.getElementById('player'); p.muted = true;"
-        " await p.play(); p.currentTime = p.duration - 0.3; }"
-    )
-    page.wait_for_function(ALL_ENABLED, timeout=WAIT_MS)
 
 
 def next_clip_page(page: Any, leaving: str) -> str:

@@ -6,15 +6,15 @@ from pathlib import Path
 
 from dnia.annotate.stats import krippendorff_alpha
 from dnia.export import export
-from tests.annotate.study_roots import sample_root
-from tests.annotate.test_loader_votes import PLAN, _fill
+from tests.annotate.study_roots import cast_votes, sample_root
+from tests.annotate.test_loader_votes import PLAN
 
 
 def test_the_card_holds_the_agreement_figures_of_the_roots_votes(
     tmp_path: Path, private_cache: Path
 ) -> None:
     root = sample_root(tmp_path / "root")
-    _fill(root, PLAN)
+    cast_votes(root, PLAN)
     out = tmp_path / "hf"
     export(root, "hf", out)
     card = (out / "README.md").read_text(encoding="utf-8")

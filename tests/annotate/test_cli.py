@@ -14,9 +14,8 @@ import pytest
 from click.testing import CliRunner
 
 from dnia.annotate.serve import is_loopback
-from dnia.annotate.store import VoteStore
 from dnia.cli import main
-from tests.annotate.study_roots import free_port, sample_root
+from tests.annotate.study_roots import cast_votes, free_port, sample_root
 
 SETTINGS = {"votes_per_clip": 20}
 
@@ -28,25 +27,6 @@ def run(*args: object) -> object:
 @pytest.fixture
 def root(tmp_path: Path) -> Path:
     return sample_root(tmp_path / "root")
-
-
-def _votes(root: Path, plan: dict[str, dict[str, str]]) -> None:
-    """Cast ``plan[annotator][clip] = letter`` straight into the root's store."""
-    store = VoteStore.for_root(root)
-    for name, votes in plan.items():
-        person = store.annotator(store.invite(name))
-        assert person is not None
-        for clip, letter in votes.items():
-            store.cast(
-                person.id,
-                clip,
-                letter,
-                shown_order="BADCE",
-                listened_s=3.25,
-                seconds_to_vote=4.5,
-                settings=SETTINGS,
-            )
-    store.close()
 
 
 def test_invite_prints_a_link_and_annotators_lists_and_revokes(root: Path) -> None:
@@ -77,7 +57,9 @@ def test_commands_on_a_root_without_votes_say_so(root: Path, tmp_path: Path) -> 
 
 
 def test_export_writes_the_votes_csv_the_loader_reads(root: Path, tmp_path: Path) -> None:
-    _votes(root, {"alice": {"LU_001": "B", "VU_001": "E"}, "bob, jr.": {"LU_001": "C"}})
+    cast_votes(
+        root, {"alice": {"LU_001": "B", "VU_001": "E"}, "bob, jr.": {"LU_001": "C"}}, "BADCE"
+    )
     out = tmp_path / "votes.csv"
     res = run("annotate", "export", root, "--out", out)
     assert res.exit_code == 0, res.output
@@ -120,7 +102,7 @@ def test_stats_reports_agreement_and_writes_json(root: Path, tmp_path: Path) -> 
         "b": {"LU_001": "A", "LU_002": "B", "VU_001": "C", "VU_002": "E"},
         "c": {"LU_001": "A", "LU_002": "B", "VU_001": "D", "VU_002": "A"},
     }
-    _votes(root, plan)
+    cast_votes(root, plan)
     out = tmp_path / "stats.json"
     res = run("annotate", "stats", root, "--json", out)
     assert res.exit_code == 0, res.output

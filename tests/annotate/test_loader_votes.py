@@ -11,11 +11,10 @@ from click.testing import CliRunner
 
 from dnia import load_dataset
 from dnia.annotate.evidence import read_evidence, smooth_posterior
-from dnia.annotate.store import VoteStore
 from dnia.cli import main
 from dnia.errors import DniaError
 from dnia.labels import EPS
-from tests.annotate.study_roots import sample_root
+from tests.annotate.study_roots import cast_votes, sample_root
 
 pytestmark = pytest.mark.filterwarnings("ignore::dnia.loader.MissingDerivedWarning")
 
@@ -29,24 +28,6 @@ PLAN = {
 }
 
 
-def _fill(root: Path, plan: dict[str, dict[str, str]]) -> None:
-    store = VoteStore.for_root(root)
-    for name, votes in plan.items():
-        person = store.annotator(store.invite(name))
-        assert person is not None
-        for clip, letter in votes.items():
-            store.cast(
-                person.id,
-                clip,
-                letter,
-                shown_order="ABCDE",
-                listened_s=1.0,
-                seconds_to_vote=2.0,
-                settings={},
-            )
-    store.close()
-
-
 def _rows(ds: object) -> dict[str, dict]:
     table = ds["train"]  # type: ignore[index]
     return {r["clip_id"]: r for r in table}
@@ -55,7 +36,7 @@ def _rows(ds: object) -> dict[str, dict]:
 @pytest.fixture
 def voted(tmp_path: Path, private_cache: Path) -> Path:
     root = sample_root(tmp_path / "root")
-    _fill(root, PLAN)
+    cast_votes(root, PLAN)
     return root
 
 
@@ -78,7 +59,7 @@ def test_a_root_with_votes_gives_their_distribution_with_no_option(voted: Path) 
 
 def test_a_new_vote_reaches_the_next_load_and_a_csv_overrides(voted: Path, tmp_path: Path) -> None:
     assert _rows(load_dataset("dnia", data_dir=str(voted)))["LU_001"]["votes"] == [0, 3, 2, 0, 0]
-    _fill(voted, {"l6": {"LU_001": "A", "LU_002": "D"}})
+    cast_votes(voted, {"l6": {"LU_001": "A", "LU_002": "D"}})
     rows = _rows(load_dataset("dnia", data_dir=str(voted)))
     assert rows["LU_001"]["votes"] == [1, 3, 2, 0, 0]  # the cache did not serve the old table
     assert rows["LU_001"]["label_source"] == "votes, smoothed eps=0.05"
