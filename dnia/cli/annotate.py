@@ -193,7 +193,7 @@ def serve_command(
         store.close()
 
 
-@annotate_group.command("export")
+@annotate_group.command("export", short_help="Write every vote as the votes CSV the loader reads.")
 @root_argument
 @click.option(
     "--out", "out", required=True, type=click.Path(dir_okay=False), help="The CSV to write."
@@ -232,7 +232,7 @@ def export_votes(root: str, out: str, force: bool, db: str | None) -> None:
     click.echo(f"wrote {path}: {len(rows)} votes on {clips} clips by {people} listeners")
 
 
-@annotate_group.command("stats")
+@annotate_group.command("stats", short_help="How far the listeners agree so far.")
 @root_argument
 @click.option(
     "--json", "json_path", type=click.Path(dir_okay=False), help="Also write the figures as JSON."
