@@ -12,6 +12,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -59,14 +60,32 @@ def _signal_name(code: int | None) -> str:
         return f"signal {-code}"
 
 
+def _exit_codes(processes: Sequence[Any], wait_s: float = 5.0) -> dict[int, int | None]:
+    """pid -> exit code of the pool's processes, waiting up to ``wait_s`` s in all.
+
+    The pool's own thread reaps its workers at the same time: a ``join`` that
+    loses that race sees no exit code although the process is gone, and the
+    code appears on the shared process object a moment later, so it is read
+    again until it is there (or the time is up: a worker still running).
+    """
+    deadline = time.monotonic() + wait_s
+    for p in processes:
+        p.join(timeout=max(0.0, min(1.0, deadline - time.monotonic())))
+    exits: dict[int, int | None] = {}
+    for p in processes:
+        code = p.exitcode
+        while code is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+            code = p.exitcode
+        exits[p.pid] = code
+    return exits
+
+
 def _died(
     pool: ProcessPoolExecutor, state: Any, items: Sequence, done: int, label: Callable[[Any], str]
 ) -> WorkerDied:
     """Which item a dead worker held, from the pids the workers wrote and their exit codes."""
-    exits: dict[int, int | None] = {}
-    for p in list(getattr(pool, "_processes", {}).values()):
-        p.join(timeout=1)
-        exits[p.pid] = p.exitcode
+    exits = _exit_codes(list(getattr(pool, "_processes", {}).values()))
     running = [(i, state[i]) for i in range(done, len(items)) if state[i] > 0]
     # Workers the pool itself stopped after the death end with SIGTERM; the dead one did not.
     culprits = [(i, pid) for i, pid in running if exits.get(pid) != -signal.SIGTERM]
