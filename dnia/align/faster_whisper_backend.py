@@ -29,7 +29,8 @@ where its last word ended.
 
 ``transcribe`` is faster-whisper's own transcription with
 ``word_timestamps=True`` (beam 5, English, CTranslate2's random seed fixed
-at 0 so the temperature fallback is reproducible).
+at 0 so the temperature fallback is reproducible) and an optional
+``initial_prompt`` (``dnia transcribe`` gives the paper's).
 """
 
 from __future__ import annotations
@@ -202,7 +203,9 @@ class FasterWhisperAligner(Aligner):
 
     # -- transcription ---------------------------------------------------------------------
 
-    def _transcribe16(self, x: np.ndarray) -> tuple[list[BackendWord], str]:
+    def _transcribe16(
+        self, x: np.ndarray, initial_prompt: str | None = None
+    ) -> tuple[list[BackendWord], str]:
         self._ct2.set_random_seed(0)
         segments, _info = self.model.transcribe(
             x,
@@ -211,6 +214,7 @@ class FasterWhisperAligner(Aligner):
             beam_size=self.beam_size,
             word_timestamps=True,
             vad_filter=False,
+            initial_prompt=initial_prompt or None,
         )
         words: list[BackendWord] = []
         texts: list[str] = []
@@ -222,15 +226,19 @@ class FasterWhisperAligner(Aligner):
                     words.append(BackendWord(text, float(w.start), float(w.end), w.probability))
         return words, " ".join(t for t in texts if t)
 
-    def transcribe(self, audio: np.ndarray, sample_rate: int) -> Alignment:
+    def transcribe(
+        self, audio: np.ndarray, sample_rate: int, initial_prompt: str | None = None
+    ) -> Alignment:
         """The model's own transcription with word times (seconds), one word per Whisper word.
 
         The words are Whisper's (punctuation attached), not release words;
-        ``transcript`` holds the text.
+        ``transcript`` holds the text.  ``initial_prompt`` is faster-whisper's
+        (text the decoder sees as if said before the clip: its style, such as
+        hesitations, carries over); None or ``""`` gives none.
         """
         x = to_model_rate(audio, sample_rate)
         dur = duration_s(x, MODEL_RATE)
-        words, text = self._transcribe16(x)
+        words, text = self._transcribe16(x, initial_prompt)
         aligned = [
             AlignedWord(w.text, _clamp(w.start, dur), _clamp(w.end, dur), w.score, ALIGNED)
             for w in words
