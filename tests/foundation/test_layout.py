@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("sources", "schema", "findings", "outputs"),
     ("root", "labels", "store"),
     ("audio", "manifest"),
-    ("validate", "align", "download", "ingest"),
+    ("validate", "align", "transcribe", "download", "ingest"),
     ("cues", "clips_table", "split"),
     ("prompting", "annotate"),
     ("loader", "export"),

@@ -1,0 +1,59 @@
+"""Whisper's own transcript of each clip, and dnia's one WER definition.
+
+::
+
+    from dnia.transcribe import transcribe_root, pooled_wer
+    report = transcribe_root("dnia-root")          # tiny.en, the paper's prompt, beam 5
+    print(report.pooled_wer, report.hesitations_kept)
+
+:mod:`dnia.transcribe.wer` holds the WER definition (lowercase, punctuation
+removed, hesitation tokens removed from both sides, word-level edit distance,
+pooled over clips) that ``dnia transcribe``, the tests and the benchmarks all
+use, and the paper's initial prompt.  :func:`transcribe_root` writes
+``ROOT/derived/transcripts.parquet`` (docs/tables.md).  The WER names import
+nothing heavy; the others load numpy and pyarrow on first use.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from dnia.lazy import LazyExports
+from dnia.transcribe.wer import (
+    HESITATIONS,
+    PAPER_PROMPT,
+    hesitations_in,
+    normalise_words,
+    pooled_from_counts,
+    pooled_wer,
+    word_edits,
+)
+
+if TYPE_CHECKING:
+    from dnia.transcribe.report import ClipOutcome, TranscribeReport
+    from dnia.transcribe.runner import CHECKPOINT_S, FillRefused, transcribe_root
+
+__all__ = [
+    "CHECKPOINT_S",
+    "HESITATIONS",
+    "PAPER_PROMPT",
+    "ClipOutcome",
+    "FillRefused",
+    "TranscribeReport",
+    "hesitations_in",
+    "normalise_words",
+    "pooled_from_counts",
+    "pooled_wer",
+    "transcribe_root",
+    "word_edits",
+]
+
+_EXPORTS = LazyExports(
+    __name__,
+    {
+        "dnia.transcribe.report": ("ClipOutcome", "TranscribeReport"),
+        "dnia.transcribe.runner": ("CHECKPOINT_S", "FillRefused", "transcribe_root"),
+    },
+)
+__getattr__ = _EXPORTS.getattr
+__dir__ = _EXPORTS.dir
