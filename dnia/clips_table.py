@@ -101,8 +101,13 @@ def _clip_row(
     splits: Mapping[str, str],
     eps: float,
 ) -> dict:
-    """The clips-table row of one record, its audio facts ``f`` and vote ``counts``."""
-    label = label_index(r.answer)
+    """The clips-table row of one record, its audio facts ``f`` and vote ``counts``.
+
+    A clip without a label (new recordings) takes the majority of its votes;
+    a tie between the most-voted options leaves it without one.
+    """
+    answer = r.answer or majority_of(counts)
+    label = label_index(answer)
     dist: list[float] | None = None
     source: str | None = None
     if counts is not None:
@@ -116,7 +121,7 @@ def _clip_row(
         "uncertainty": r.uncertainty,
         "transcription": r.transcription,
         "choices": list(r.choices),
-        "answer": r.answer or None,
+        "answer": answer,
         "label": label,
         "label_distribution": dist,
         "label_source": source,
@@ -128,6 +133,16 @@ def _clip_row(
         "peak_dbfs": audio.peak_dbfs if audio else None,
         "split": splits.get(r.clip_id),
     }
+
+
+def majority_of(counts: Sequence[int] | None) -> str | None:
+    """The letter most votes chose; None without votes or when two options tie for most."""
+    if not counts or max(counts) <= 0:
+        return None
+    top = max(counts)
+    if list(counts).count(top) > 1:
+        return None
+    return LETTERS[list(counts).index(top)]
 
 
 def label_index(answer: str | None) -> int | None:

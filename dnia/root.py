@@ -15,12 +15,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dnia.errors import RootError
+from dnia.outputs import written_by
 from dnia.sources import Annotation, ClipRecord, parse_annotation
 
 ANNOTATION = "annotation.csv"
 AUDIO_DIR = "audio"
 MANIFEST = "data_manifest.csv"
 DERIVED_DIR = "derived"
+
+#: The marker fields by which ``dnia ingest --recordings`` says it wrote the annotation
+#: itself (``ROOT/.dnia-output.json``: command ``ingest``, annotation ``recordings``).
+RECORDINGS_MARKER: dict[str, str] = {"command": "ingest", "annotation": "recordings"}
 
 #: File extensions counted as audio when listing a root's audio folder.
 AUDIO_EXTENSIONS: tuple[str, ...] = (".wav", ".flac", ".ogg", ".aiff", ".aif")
@@ -67,9 +72,24 @@ class Root:
             if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in AUDIO_EXTENSIONS
         )
 
+    @property
+    def owns_annotation(self) -> bool:
+        """Whether dnia wrote this root's annotation (``dnia ingest --recordings``).
+
+        Such an annotation may hold clips without a transcription, choices,
+        type or label yet, and ``transcribe --fill`` and ``options`` write
+        into it; a release's annotation is read only and must be complete.
+        """
+        fields = {k: v for k, v in RECORDINGS_MARKER.items() if k != "command"}
+        return written_by(self.path, RECORDINGS_MARKER["command"], **fields)
+
     def parse(self) -> Annotation:
-        """Parse the annotation, collecting problems (see :func:`dnia.sources.parse_annotation`)."""
-        return parse_annotation(self.annotation_path)
+        """Parse the annotation, collecting problems (see :func:`dnia.sources.parse_annotation`).
+
+        On a root dnia owns the annotation of (:attr:`owns_annotation`), clips
+        not labelled yet are records with None and empty fields.
+        """
+        return parse_annotation(self.annotation_path, unlabelled=self.owns_annotation)
 
     def records(self) -> list[ClipRecord]:
         """The annotation's records, read strictly: what every command but ``validate`` uses.

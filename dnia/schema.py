@@ -51,10 +51,15 @@ def _field(
 _CLIP_ID = "Clip id: the audio file name without its extension (LU_001, VU_002)."
 _UNCERTAINTY = (
     "The clip's uncertainty type: 'LU' (language uncertainty) or 'VU' (vocal-tone "
-    "uncertainty); a ClassLabel (0 LU, 1 VU) in datasets."
+    "uncertainty); a ClassLabel (0 LU, 1 VU) in datasets; null on a clip of new recordings "
+    "whose type is not filled in yet."
 )
 _CHOICES = "The five next-step options, A to E in order, without their letter prefixes."
-_ANSWER = "The human-chosen option as a letter 'A'..'E'; null where the clip has no label yet."
+_ANSWER = (
+    "The human-chosen option as a letter 'A'..'E'; on new recordings without one, the "
+    "majority of the listeners' votes; null where the clip has no label yet (nor a single "
+    "most-voted option)."
+)
 _LABEL = (
     "The human-chosen option as an index 0..4 (A=0 .. E=4, the letter is in 'answer'); a "
     "ClassLabel(names=['A'..'E']) in datasets; null where the clip has no label yet."
@@ -74,7 +79,7 @@ CLIPS = pa.schema(
             "The audio file name as the annotation gives it, in ROOT/audio/ (LU_001.wav).",
             nullable=False,
         ),
-        _field("uncertainty", pa.string(), _UNCERTAINTY, nullable=False),
+        _field("uncertainty", pa.string(), _UNCERTAINTY),
         _field(
             "transcription",
             pa.string(),
@@ -360,7 +365,7 @@ PROMPTS = pa.schema(
             "The prompt mode (transcript, cues-noreason, ..; see 'dnia eval --help').",
             nullable=False,
         ),
-        _field("uncertainty", pa.string(), _UNCERTAINTY, nullable=False),
+        _field("uncertainty", pa.string(), _UNCERTAINTY),
         _field(
             "prompt",
             pa.string(),
@@ -379,6 +384,124 @@ PROMPTS = pa.schema(
         _field("label", pa.int8(), _LABEL),
         _field("label_distribution", pa.list_(pa.float64()), _DISTRIBUTION, unit="probability"),
         _field("split", pa.string(), _SPLIT),
+    ]
+)
+
+#: ``derived/transcripts.parquet`` (``dnia transcribe``): Whisper's own transcript of each clip.
+TRANSCRIPT_WORD = pa.struct(
+    [
+        ("word", pa.string()),
+        ("start", pa.float64()),
+        ("end", pa.float64()),
+        ("probability", pa.float64()),
+    ]
+)
+
+TRANSCRIPTS = pa.schema(
+    [
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field(
+            "text",
+            pa.string(),
+            "Whisper's transcript of the clip, its segments joined with single spaces.",
+            nullable=False,
+        ),
+        _field(
+            "words",
+            pa.list_(TRANSCRIPT_WORD),
+            "Whisper's words in order: the word as decoded (punctuation attached), its start "
+            "and end in seconds from the clip's start, and its probability (0..1).",
+            nullable=False,
+        ),
+        _field(
+            "model",
+            pa.string(),
+            "The Whisper model (tiny.en, small, or the folder given).",
+            nullable=False,
+        ),
+        _field(
+            "initial_prompt",
+            pa.string(),
+            "The initial prompt given to Whisper (the paper's by default); null without one.",
+        ),
+        _field("beam_size", pa.int16(), "Beam width of the decoding.", nullable=False),
+        _field(
+            "reference_words",
+            pa.int32(),
+            "Words of the annotation's transcription after the WER normalisation "
+            "(dnia.transcribe.wer); null where the annotation has no transcription.",
+            unit="words",
+        ),
+        _field(
+            "edits",
+            pa.int32(),
+            "Word-level edit distance (substitutions + deletions + insertions) between the "
+            "normalised annotation transcription and this transcript; null without a reference.",
+            unit="words",
+        ),
+        _field(
+            "wer",
+            pa.float64(),
+            "edits / reference_words for this clip (pool edits and reference_words over clips "
+            "for a corpus WER); null without a reference.",
+            unit="ratio",
+        ),
+        _field(
+            "hesitations",
+            pa.list_(pa.string()),
+            "The hesitation tokens (um, uh, hmm, ..: dnia.transcribe.wer.HESITATIONS) Whisper "
+            "kept in this transcript, lowercased, in order.",
+            nullable=False,
+        ),
+        _field(
+            "audio_sha256",
+            pa.string(),
+            "sha256 of the audio file the transcript was computed from, hex.",
+            nullable=False,
+        ),
+    ]
+)
+
+#: ``derived/options.parquet`` (``dnia options``): the paper's stage 1 per clip.
+OPTIONS = pa.schema(
+    [
+        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+        _field("reasoning", pa.string(), "The generator's reasoning.", nullable=False),
+        _field(
+            "choices",
+            pa.list_(pa.string()),
+            "The five generated next-step options, A to E, without letter prefixes; E is "
+            "always 'Ask another person near you for direction'.",
+            nullable=False,
+        ),
+        _field(
+            "generator", pa.string(), "The generator spec (hf:smollm2, openai:..).", nullable=False
+        ),
+        _field(
+            "prompt_sha256",
+            pa.string(),
+            "sha256 of the generation prompt (system prompt and user prompt), hex.",
+            nullable=False,
+        ),
+        _field(
+            "shape",
+            pa.string(),
+            "Which generation prompt of the paper: 'cue' (with the clip's cue block) or 'no-cue'.",
+            nullable=False,
+        ),
+        _field(
+            "attempts",
+            pa.int16(),
+            "Generations it took to pass the mechanical checks (1 = the first).",
+            nullable=False,
+        ),
+        _field(
+            "warnings",
+            pa.list_(pa.string()),
+            "What the checks noticed but do not enforce (e.g. A does not paraphrase the "
+            "instruction).",
+            nullable=False,
+        ),
     ]
 )
 
@@ -424,6 +547,8 @@ SCHEMAS: dict[str, pa.Schema] = {
     "cues": CUES,
     "splits": SPLITS,
     "prompts": PROMPTS,
+    "transcripts": TRANSCRIPTS,
+    "options": OPTIONS,
 }
 
 

@@ -32,7 +32,7 @@ import csv
 import hashlib
 import io
 import re
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import cast
@@ -66,13 +66,17 @@ class ClipRecord:
     audio_name:
         The file name as the annotation gives it (``LU_001.wav``).
     uncertainty:
-        ``"LU"`` (language uncertainty) or ``"VU"`` (vocal-tone uncertainty).
+        ``"LU"`` (language uncertainty) or ``"VU"`` (vocal-tone uncertainty);
+        None on a clip of new recordings whose type nobody has filled in yet.
     transcription:
-        The release transcription (what the paper's prompts use).
+        The release transcription (what the paper's prompts use); ``""`` on a
+        clip of new recordings not transcribed yet.
     choices:
-        The five next-step options, A to E, without their letter prefixes.
+        The five next-step options, A to E, without their letter prefixes;
+        ``()`` on a clip of new recordings whose options are not generated yet.
     answer:
-        The human-chosen letter, ``"A"`` .. ``"E"``.
+        The human-chosen letter, ``"A"`` .. ``"E"``; None on a clip of new
+        recordings without a label (its votes may give one).
     row:
         The spreadsheet row number in the annotation file (header = 1).
     extra:
@@ -81,17 +85,32 @@ class ClipRecord:
 
     clip_id: str
     audio_name: str
-    uncertainty: Uncertainty
+    uncertainty: Uncertainty | None
     transcription: str
     choices: tuple[str, ...]
-    answer: Letter
+    answer: Letter | None
     row: int
     extra: dict[str, str] = field(default_factory=dict, compare=False)
 
     @property
-    def label(self) -> int:
-        """The answer as an index 0-4 (A=0)."""
-        return LETTERS.index(self.answer)
+    def label(self) -> int | None:
+        """The answer as an index 0-4 (A=0); None without a label."""
+        return None if self.answer is None else LETTERS.index(self.answer)
+
+    @property
+    def missing(self) -> tuple[str, ...]:
+        """What the clip lacks, of ``transcription``, ``choices``, ``type``, ``label``.
+
+        Empty for every clip of a release; a clip of new recordings
+        (``dnia ingest --recordings``) starts with all four.
+        """
+        lacks = (
+            ("transcription", not self.transcription),
+            ("choices", not self.choices),
+            ("type", self.uncertainty is None),
+            ("label", self.answer is None),
+        )
+        return tuple(name for name, lacking in lacks if lacking)
 
     def content_sha256(self) -> str:
         """A checksum of the row's content, independent of layout and line ends.
@@ -103,10 +122,10 @@ class ClipRecord:
         """
         parts = [
             self.audio_name,
-            self.uncertainty,
+            self.uncertainty or "",
             self.transcription,
             "\x1e".join(self.choices),
-            self.answer,
+            self.answer or "",
         ]
         return hashlib.sha256("\x1f".join(parts).encode("utf-8")).hexdigest()
 
@@ -296,14 +315,16 @@ def _decode(data: bytes, file: str) -> tuple[str, list[RowProblem]]:
         return data.decode("utf-8-sig", errors="replace"), [problem]
 
 
-def parse_annotation_text(text: str, file: str = "annotation.csv") -> Annotation:
+def parse_annotation_text(
+    text: str, file: str = "annotation.csv", *, unlabelled: bool = False
+) -> Annotation:
     """Parse annotation CSV text; see :func:`parse_annotation` for the rules."""
     # No field can be longer than the text: every row is read, however long a field.
     with _field_limit(len(text) + 1):
-        return _parse_text(text, file)
+        return _parse_text(text, file, unlabelled)
 
 
-def _parse_text(text: str, file: str) -> Annotation:
+def _parse_text(text: str, file: str, unlabelled: bool = False) -> Annotation:
     problems: list[RowProblem] = []
     records: list[ClipRecord] = []
     if text.startswith("\ufeff"):
@@ -362,7 +383,7 @@ def _parse_text(text: str, file: str) -> Annotation:
             )
             if len(fields) < len(header):
                 continue
-        record, row_problems = _parse_row(fields, index, extra_cols, row_number, file)
+        record, row_problems = _parse_row(fields, index, extra_cols, row_number, file, unlabelled)
         problems.extend(row_problems)
         if record is not None:
             records.append(record)
@@ -375,6 +396,7 @@ def _parse_row(
     extra_cols: Iterable[tuple[str, int]],
     row: int,
     file: str,
+    unlabelled: bool = False,
 ) -> tuple[ClipRecord | None, list[RowProblem]]:
     def get(name: str) -> str:
         return fields[index[name]]
@@ -413,19 +435,7 @@ def _parse_row(
             f"{audio_name!r} has no extension; expected a file name such as LU_001.wav",
         )
 
-    uncertainty = get("type").strip().upper()
-    if uncertainty not in UNCERTAINTY_TYPES:
-        bad("type", f"{get('type')!r}; expected LU or VU")
-
-    answer = get("annotation").strip().upper()
-    if answer not in LETTERS:
-        bad("annotation", f"{get('annotation')!r}; expected one letter A-E")
-
-    choices: tuple[str, ...] = ()
-    try:
-        choices = parse_choices(get("choices"))
-    except ValueError as exc:
-        bad("choices", str(exc))
+    uncertainty, answer, choices = _label_fields(get, bad, unlabelled)
 
     if problems:
         return None, problems
@@ -434,10 +444,10 @@ def _parse_row(
         ClipRecord(
             clip_id=clip_id or "",
             audio_name=audio_name,
-            uncertainty=cast(Uncertainty, uncertainty),  # checked above
+            uncertainty=cast("Uncertainty | None", uncertainty),  # checked above
             transcription=" ".join(get("transcription").split()),
             choices=choices,
-            answer=cast(Letter, answer),  # checked above
+            answer=cast("Letter | None", answer),  # checked above
             row=row,
             extra=extra,
         ),
@@ -445,13 +455,45 @@ def _parse_row(
     )
 
 
-def parse_annotation(path: str | Path) -> Annotation:
+def _label_fields(
+    get: Callable[[str], str], bad: Callable[[str, str], None], unlabelled: bool
+) -> tuple[str | None, str | None, tuple[str, ...]]:
+    """A row's type, label and choices, each checked; ``bad`` hears of each problem.
+
+    On new recordings (``unlabelled``) an empty field means "not there yet"
+    (None, or no choices); anything written in it is checked as always.
+    """
+    uncertainty: str | None = get("type").strip().upper()
+    if unlabelled and not uncertainty:
+        uncertainty = None
+    elif uncertainty not in UNCERTAINTY_TYPES:
+        bad("type", f"{get('type')!r}; expected LU or VU")
+    answer: str | None = get("annotation").strip().upper()
+    if unlabelled and not answer:
+        answer = None
+    elif answer not in LETTERS:
+        bad("annotation", f"{get('annotation')!r}; expected one letter A-E")
+    choices: tuple[str, ...] = ()
+    if not (unlabelled and not get("choices").strip()):
+        try:
+            choices = parse_choices(get("choices"))
+        except ValueError as exc:
+            bad("choices", str(exc))
+    return uncertainty, answer, choices
+
+
+def parse_annotation(path: str | Path, *, unlabelled: bool = False) -> Annotation:
     """Read an annotation CSV, collecting every problem instead of stopping.
 
     Parameters
     ----------
     path:
         The CSV file, in either public layout.
+    unlabelled:
+        Accept rows whose ``type``, ``annotation`` or ``choices`` field is
+        empty, as clips not labelled yet (None, None, ``()``): the annotation
+        of new recordings that ``dnia ingest --recordings`` created.  A
+        release's annotation is read with False: an empty field is a problem.
 
     Returns
     -------
@@ -476,7 +518,7 @@ def parse_annotation(path: str | Path) -> Annotation:
             f"{path}: cannot read the annotation ({exc.strerror or exc})", file=str(path)
         ) from None
     text, problems = _decode(data, str(path))
-    ann = parse_annotation_text(text, str(path))
+    ann = parse_annotation_text(text, str(path), unlabelled=unlabelled)
     ann.path = path
     ann.problems[:0] = problems
     return ann

@@ -438,7 +438,14 @@ def count_table(
     for r, s in zip(records, splits):
         row = table.setdefault((r.uncertainty, r.answer), dict.fromkeys(names, 0))
         row[s] += 1
-    order = {(u, a): (UNCERTAINTY_TYPES.index(u), LETTERS.index(a)) for (u, a) in table}
+    # Clips of new recordings without a type or label yet sort after the others.
+    order = {
+        (u, a): (
+            UNCERTAINTY_TYPES.index(u) if u else len(UNCERTAINTY_TYPES),
+            LETTERS.index(a) if a else len(LETTERS),
+        )
+        for (u, a) in table
+    }
     return dict(sorted(table.items(), key=lambda kv: order[kv[0]]))
 
 
@@ -453,7 +460,7 @@ def render_counts(
     totals = dict.fromkeys(names, 0)
     for (u, a), row in table.items():
         cells = "".join(f"{row[n]:>{width + 1}}" for n in names)
-        lines.append(f"{u:<5}{a:<6}{cells}{sum(row.values()):>{width + 1}}")
+        lines.append(f"{u or '-':<5}{a or '-':<6}{cells}{sum(row.values()):>{width + 1}}")
         for n in names:
             totals[n] += row[n]
     cells = "".join(f"{totals[n]:>{width + 1}}" for n in names)

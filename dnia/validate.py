@@ -12,14 +12,20 @@ annotation
     other command refuses such an annotation), ``annotation.type_prefix``
     (LU/VU disagreeing with the file name's prefix), ``annotation.fallback``
     (option E is not the ask-another-person fallback),
-    ``annotation.transcription`` (empty).
+    ``annotation.transcription`` (empty).  On a root of new recordings
+    (``dnia ingest --recordings``) what a clip does not have yet is a
+    warning, one per clip and field, saying which command fills it:
+    ``annotation.missing_transcription`` (``dnia transcribe --fill``),
+    ``annotation.missing_choices`` (``dnia options``),
+    ``annotation.missing_type`` (the organiser fills the ``type`` column),
+    ``annotation.missing_label`` (listeners' votes, ``dnia annotate``).
 audio
     ``audio.missing``, ``audio.unreadable`` (also an empty file),
     ``audio.truncated``, ``audio.container`` (the bytes are another format
     than the extension says: an MP3 named ``.wav``), ``audio.channels`` (not mono), ``audio.sample_rate`` (more than one rate in
     the root, or not the manifest's), ``audio.duration`` (outside 10-30 s, a
     warning), ``audio.headroom`` (sample peak off the -2 dBFS the release
-    claims by more than 0.1 dB), ``audio.clipping`` (runs of full-scale
+    claims by more than 0.1 dB; a warning on new recordings), ``audio.clipping`` (runs of full-scale
     samples), ``audio.silent``, ``audio.nonfinite`` (NaN or Inf in a float
     file), ``audio.extra`` (a file in ``audio/`` no row names, a warning).
 manifest
@@ -35,6 +41,10 @@ release
     paper's counts: 285 LU, 215 VU; labels A 66, B 154, C 95, D 96, E 89.
 
 Severity is ``error`` except where marked a warning above.
+
+The module is over 500 lines because validation is one read-only pass over the
+annotation, the audio and the manifest that collects every finding into one
+report; each group of checks is a function of its own.
 """
 
 from __future__ import annotations
@@ -87,14 +97,46 @@ def _problem_check(p: RowProblem) -> str:
     }.get(p.field, "annotation.row")
 
 
-def check_records(report: Report, records: Sequence[ClipRecord], file: str) -> None:
-    """Annotation checks that look at parsed records."""
+#: What fills each field a clip of new recordings lacks (``annotation.missing_*`` findings).
+FILLED_BY: dict[str, str] = {
+    "transcription": "run 'dnia transcribe ROOT --fill'",
+    "choices": "run 'dnia options ROOT --generator SPEC'",
+    "type": "fill the 'type' column (LU or VU) of the annotation by hand",
+    "label": "collect listeners' votes with 'dnia annotate' (the majority becomes the label)",
+}
+
+
+def check_missing(report: Report, records: Sequence[ClipRecord], file: str) -> None:
+    """One warning per clip of new recordings and field it does not have yet."""
+    for r in records:
+        for name in r.missing:
+            report.warning(
+                f"annotation.missing_{name}",
+                f"{file} row {r.row} ({r.clip_id}): no {name} yet; {FILLED_BY[name]}",
+                clip_id=r.clip_id,
+                file=file,
+                row=r.row,
+            )
+
+
+def check_records(
+    report: Report, records: Sequence[ClipRecord], file: str, *, recordings: bool = False
+) -> None:
+    """Annotation checks that look at parsed records.
+
+    ``recordings``: the annotation is one ``dnia ingest --recordings`` created,
+    where a field not filled yet is a warning (:func:`check_missing`), not an error.
+    """
     for p in duplicate_problems(records, file):
         report.error("annotation.duplicate_id", str(p), clip_id=p.clip_id, file=file, row=p.row)
+    if recordings:
+        check_missing(report, records, file)
     for r in records:
         where = dict(clip_id=r.clip_id, file=file, row=r.row)
         prefix = r.clip_id.split("_", 1)[0].upper()
-        if prefix in ("LU", "VU") and prefix != r.uncertainty:
+        if r.uncertainty is None:
+            pass  # reported by check_missing
+        elif prefix in ("LU", "VU") and prefix != r.uncertainty:
             report.error(
                 "annotation.type_prefix",
                 f"{file} row {r.row}: type {r.uncertainty} disagrees with the file name "
@@ -108,14 +150,14 @@ def check_records(report: Report, records: Sequence[ClipRecord], file: str) -> N
                 f"type {r.uncertainty} against",
                 **where,
             )
-        if not is_fallback_option(r.choices[4]):
+        if r.choices and not is_fallback_option(r.choices[4]):
             report.error(
                 "annotation.fallback",
                 f"{file} row {r.row} field 'choices': option E is {r.choices[4]!r}; expected "
                 "'Ask another person near you for direction'",
                 **where,
             )
-        if not r.transcription.strip():
+        if not r.transcription.strip() and not recordings:
             report.error(
                 "annotation.transcription",
                 f"{file} row {r.row} field 'transcription': empty; expected the spoken instruction",
@@ -130,8 +172,9 @@ def check_audio(
     rel: str,
     *,
     target_db: float = TARGET_PEAK_DBFS,
+    recordings: bool = False,
 ) -> None:
-    """Checks of one clip's audio facts."""
+    """Checks of one clip's audio facts (``recordings``: a root of new recordings)."""
     where = dict(clip_id=record.clip_id, file=rel, row=record.row)
     for check, message in facts.problems:
         report.error(check, f"{rel}: {message}", **where)
@@ -165,10 +208,16 @@ def check_audio(
             )
         peak = facts.peak_dbfs
         if peak is not None and abs(peak - target_db) > HEADROOM_TOLERANCE_DB:
-            report.error(
+            # New recordings claim no level: off the release's -2 dBFS is a hint, not an error.
+            (report.warning if recordings else report.error)(
                 "audio.headroom",
-                f"{rel}: sample peak {peak:.2f} dBFS; the release claims {target_db:.1f} dBFS "
-                f"(tolerance {HEADROOM_TOLERANCE_DB} dB); fix a copy with 'dnia normalise'",
+                f"{rel}: sample peak {peak:.2f} dBFS; "
+                + (
+                    f"the release's clips peak at {target_db:.1f} dBFS"
+                    if recordings
+                    else f"the release claims {target_db:.1f} dBFS"
+                )
+                + f" (tolerance {HEADROOM_TOLERANCE_DB} dB); fix a copy with 'dnia normalise'",
                 **where,
             )
     lo, hi = DURATION_RANGE_S
@@ -318,7 +367,7 @@ def validate_root(
     records = ann.records
     _check_annotation(report, root, ann)
     facts, rel = _measure(root, records, jobs)
-    _check_clips_audio(report, records, facts, rel, target_db)
+    _check_clips_audio(report, records, facts, rel, target_db, root.owns_annotation)
     _check_extra_audio(report, root, ann)
     mrows, mfile = _read_manifest(report, root, manifest)
     if mrows is not None:
@@ -350,7 +399,7 @@ def _check_annotation(report: Report, root: Root, ann: Annotation) -> None:
             f"{afile}: no clips (a header and no rows); expected one row per clip",
             file=afile,
         )
-    check_records(report, ann.records, afile)
+    check_records(report, ann.records, afile, recordings=root.owns_annotation)
 
 
 def _check_clips_audio(
@@ -359,6 +408,7 @@ def _check_clips_audio(
     facts: dict[str, AudioFacts | None],
     rel: dict[str, str],
     target_db: float,
+    recordings: bool = False,
 ) -> None:
     """Each record's audio: missing, or the checks of :func:`check_audio`."""
     for r in records:
@@ -372,7 +422,7 @@ def _check_clips_audio(
                 row=r.row,
             )
         else:
-            check_audio(report, r, f, rel[r.clip_id], target_db=target_db)
+            check_audio(report, r, f, rel[r.clip_id], target_db=target_db, recordings=recordings)
 
 
 def _check_extra_audio(report: Report, root: Root, ann: Annotation) -> None:
@@ -450,7 +500,7 @@ def _summary(
         "root": str(root.path),
         "layout": layout,
         "clips": len(records),
-        "uncertainty": dict(sorted(Counter(r.uncertainty for r in records).items())),
+        "uncertainty": dict(sorted(Counter(r.uncertainty or "none" for r in records).items())),
         "labels": {k: Counter(r.answer for r in records).get(k, 0) for k in LETTERS},
         "audio_present": sum(1 for f in facts.values() if f is not None),
         "audio_missing": sum(1 for f in facts.values() if f is None),

@@ -37,6 +37,10 @@ TABLE_INTROS: dict[str, str] = {
     "splits": "One row per clip: its split, the seed and the strategy (`derived/splits.parquet`).",
     "prompts": "One row per clip and prompt mode, ready for a model "
     "(`load_dataset('dnia', 'prompts')`).",
+    "transcripts": "One row per clip: Whisper's own transcript with word times, and its WER "
+    "against the annotation's transcription (`derived/transcripts.parquet`, `dnia transcribe`).",
+    "options": "One row per clip: the reasoning and five choices a generator wrote with the "
+    "paper's stage-1 prompt (`derived/options.parquet`, `dnia options`).",
 }
 
 

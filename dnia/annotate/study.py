@@ -97,10 +97,19 @@ class Study:
         Raises
         ------
         DniaError
-            A missing root, a broken annotation, or no clip with audio.
+            A missing root, a broken annotation, no clip with audio, or clips
+            without their five choices yet (new recordings: ``dnia options``
+            writes them), named.
         """
         r = open_root(root)
         records = r.records()
+        bare = [rec.clip_id for rec in records if not rec.choices]
+        if bare:
+            shown = ", ".join(bare[:5]) + (f" and {len(bare) - 5} more" if len(bare) > 5 else "")
+            raise DniaError(
+                f"{r.annotation_path}: {len(bare)} clips have no choices to vote on ({shown}); "
+                f"run 'dnia options {r.path} --generator SPEC' first"
+            )
         folder = r.audio_dir.resolve()
         audio = {rec.clip_id: r.audio_path(rec).resolve() for rec in records}
         # Only files inside ROOT/audio/ are ever served, whatever a row's file name says.

@@ -12,6 +12,7 @@ from dnia.download import default_target
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
 from dnia.ingest import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, finish_root
 from dnia.ingest import ingest as run_ingest
+from dnia.ingest.recordings import ingest_recordings
 
 WHERE = (
     "Where data goes: --to ROOT; without it $DNIA_DATA_DIR when set, else the per-user "
@@ -104,6 +105,14 @@ def print_outcome(
     "SOURCE (a linked folder is walked once).  Without it every link is refused; a link "
     "out of SOURCE, a broken link or a loop is refused always, and archives' links too.",
 )
+@click.option(
+    "--recordings",
+    is_flag=True,
+    help="SOURCE is a folder (or archive) of new recordings with no annotation: clip ids "
+    "from the file names, and an annotation dnia writes and owns, its transcription, "
+    "choices, type and label empty until 'dnia transcribe --fill', 'dnia options', you "
+    "(the type column) and 'dnia annotate' (the votes) fill them.",
+)
 @click.option("--strict", is_flag=True, help="Exit 1 when the validation finds errors.")
 @jobs_option
 @handle_errors
@@ -115,6 +124,7 @@ def ingest(
     max_bytes: int,
     max_ratio: float,
     follow_links: bool,
+    recordings: bool,
     strict: bool,
     jobs: int,
 ) -> None:
@@ -139,19 +149,24 @@ def ingest(
     root gets the umask's mode.  The root is assembled in a temporary folder
     and renamed into place, so a failure leaves nothing half-written.
 
+    With --recordings, SOURCE holds only audio (new recordings of your
+    own): each file becomes a clip, its id the file name without the
+    extension, and dnia writes the annotation (transcription, choices, type
+    and label empty; validate lists them as annotation.missing_* warnings).
+
     Exit 0 when the root was laid out (validation findings are printed;
     --strict makes errors exit 1), 2 when SOURCE is refused or unreadable.
     """
     root = Path(to) if to else default_target()
-    result = run_ingest(
-        source,
-        root,
-        annotation=annotation,
-        force=force,
-        max_bytes=max_bytes,
-        max_ratio=max_ratio,
-        follow_links=follow_links,
-    )
+    if recordings and annotation:
+        raise click.UsageError("--recordings writes its own annotation; drop --annotation")
+    options = dict(force=force, max_bytes=max_bytes, max_ratio=max_ratio)
+    if recordings:
+        result = ingest_recordings(source, root, follow_links=follow_links, **options)
+    else:
+        result = run_ingest(
+            source, root, annotation=annotation, follow_links=follow_links, **options
+        )
     click.echo(f"root        {root}" + (" (annotation.csv and audio/ replaced)" * result.replaced))
     click.echo(f"annotation  from {result.annotation_from}")
     click.echo(
@@ -161,4 +176,11 @@ def ingest(
     for note in result.notes:
         click.echo(f"note        {note}")
     report, written = finish_root(root, jobs=jobs)
-    sys.exit(print_outcome(root, report, written, strict=strict))
+    code = print_outcome(root, report, written, strict=strict)
+    if recordings:
+        click.echo(
+            f"next        dnia transcribe {root} --fill; dnia precompute-cues {root}; "
+            f"dnia options {root} --generator hf:smollm2; fill the type column (LU/VU); "
+            f"dnia annotate invite/serve {root} for the labels"
+        )
+    sys.exit(code)

@@ -309,6 +309,11 @@ def _plan(
     for rec in records:
         cid = rec.clip_id
         path = root.audio_path(rec)
+        if not rec.transcription:  # new recordings not transcribed yet
+            outcomes.report(
+                cid, "failed", f"no transcription yet; run 'dnia transcribe {root.path} --fill'"
+            )
+            continue
         if not path.is_file():
             if (
                 prev.has_words(rec)

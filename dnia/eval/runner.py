@@ -57,6 +57,7 @@ from dnia.eval import attack as attack_mod
 from dnia.eval import reasoning as reasoning_mod
 from dnia.eval.cue_texts import CueTexts
 from dnia.eval.current import RunInfo, clip_fingerprint, read_record, record_mode
+from dnia.eval.readiness import check_ready
 from dnia.eval.results import (
     INPUT_FIELDS,
     ResultsFile,
@@ -521,6 +522,7 @@ def _select(
         raise DniaError(f"{r.annotation_path}: no clips to evaluate")
     labels = _label_rows(r, records, *votes)  # all rows: votes may name clips past --limit
     records = select_clips(records, limit=limit, limit_total=limit_total)
+    check_ready(r.annotation_path, records, labels)
     read_record(out)  # a damaged run record stops the run before anything is loaded or scored
     return r, parsed, records, labels
 

@@ -205,7 +205,8 @@ def flat_clips(root: Path, clips: pa.Table, audio: str = "path") -> pa.Table:
         if f.name in _SPREAD:
             prefix = _SPREAD[f.name]
             for i, x in enumerate(LETTERS):
-                columns[f"{prefix}_{x}"] = [None if v is None else v[i] for v in values]
+                # An empty list (new recordings without choices yet) spreads to nulls.
+                columns[f"{prefix}_{x}"] = [v[i] if v else None for v in values]
         else:
             columns[f.name] = values
     cues = clips.column("cue_text").to_pylist() if "cue_text" in clips.column_names else None

@@ -36,7 +36,7 @@ from dnia.ingest.stage import (
     same_or_nested,
 )
 from dnia.lock import root_lock
-from dnia.outputs import MARKER, check_output, write_marker, written_by
+from dnia.outputs import MARKER, check_output, write_marker
 from dnia.root import ANNOTATION, AUDIO_DIR
 
 
@@ -97,6 +97,7 @@ def ingest(
     max_entries: int = DEFAULT_MAX_ENTRIES,
     follow_links: bool = False,
     show_progress: bool | None = None,
+    marker_fields: dict[str, Any] | None = None,
 ) -> IngestResult:
     """Lay out the root ``to`` from ``source`` (see :mod:`dnia.ingest` for every rule).
 
@@ -124,6 +125,12 @@ def ingest(
         refuse links whatever this says.
     show_progress:
         A tqdm bar on stderr; default only when stderr is a terminal.
+    marker_fields:
+        Fields the root's ``.dnia-output.json`` marker records beside the
+        command (``ingest --recordings``: ``annotation="recordings"``, by which
+        :attr:`dnia.root.Root.owns_annotation` knows the annotation is dnia's).
+        The marker is written anew on every ingest, so ingesting a release
+        over such a root with ``force`` makes its annotation read only again.
 
     Raises
     ------
@@ -142,11 +149,12 @@ def ingest(
         stage, created = _open_stage(to, exists)
         try:
             annotation_from = _fill_stage(src, plan, stage, ann_path, show_progress)
+            fields = marker_fields or {}
             if not exists:
-                write_marker(stage, MARKER_COMMAND)
+                write_marker(stage, MARKER_COMMAND, **fields)
             replaced = commit_stage(stage, to, exists)
-            if exists and not written_by(to, MARKER_COMMAND):
-                write_marker(to, MARKER_COMMAND)
+            if exists:
+                write_marker(to, MARKER_COMMAND, **fields)
         except BaseException:
             shutil.rmtree(stage, ignore_errors=True)
             remove_empty(created)

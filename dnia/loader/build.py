@@ -119,7 +119,10 @@ def _audio_column(
 
 
 def _uncertainty_index(column: pa.ChunkedArray | pa.Array) -> pa.Array:
-    return pa.array([UNCERTAINTY_TYPES.index(v) for v in column.to_pylist()], pa.int64())
+    return pa.array(
+        [None if v is None else UNCERTAINTY_TYPES.index(v) for v in column.to_pylist()],
+        pa.int64(),
+    )
 
 
 def _with_features(columns: Mapping[str, Any], features: Any, table: str) -> pa.Table:
@@ -390,6 +393,17 @@ def _prompts_table(
         else {}
     )
     parsed = _checked_modes(root, cues, modes, messages)
+    bare = [r.clip_id for r in records if not (r.transcription and r.choices)]
+    if bare:
+        messages.append(
+            (
+                "DniaWarning",
+                f"{root / 'annotation.csv'}: {_few(bare)} have no transcription or no choices "
+                "yet (new recordings: dnia transcribe --fill, dnia options): left out of the "
+                "prompts config",
+            )
+        )
+        records = [r for r in records if r.transcription and r.choices]
     with_cues = [r for r in records if cue_texts.get(r.clip_id) is not None]
     if cues is not None and len(with_cues) < len(records) and any(m.has_cues for m in parsed):
         lacking = [r.clip_id for r in records if cue_texts.get(r.clip_id) is None]
@@ -412,7 +426,9 @@ def _prompts_table(
             i = rows_of[rec.clip_id]
             columns["clip_id"].append(rec.clip_id)
             columns["mode"].append(item.mode)
-            columns["uncertainty"].append(UNCERTAINTY_TYPES.index(rec.uncertainty))
+            columns["uncertainty"].append(
+                None if rec.uncertainty is None else UNCERTAINTY_TYPES.index(rec.uncertainty)
+            )
             columns["prompt"].append(item.prompt)
             columns["system"].append(SYSTEM_PROMPT)
             columns["user"].append(item.prompt[len(head) :])

@@ -77,8 +77,12 @@ def test_a_clip_without_a_label_yet_has_null_label_answer_and_distribution() -> 
     table = clips_table([labelled, fresh], votes={"LU_900": [0, 3, 1, 0, 0]})
     a, b = table.to_pylist()
     assert a["answer"] == labelled.answer and a["label"] == LETTERS.index(labelled.answer)
-    assert b["answer"] is None and b["label"] is None
+    # Without a label of its own, the clip takes the majority of its votes ...
+    assert b["answer"] == "B" and b["label"] == 1
     assert b["label_source"] == "votes, smoothed eps=0.05" and b["votes"] == [0, 3, 1, 0, 0]
+    # ... and none when the most-voted options tie.
+    tied = clips_table([fresh], votes={"LU_900": [0, 2, 2, 0, 0]}).to_pylist()[0]
+    assert tied["answer"] is None and tied["label"] is None and tied["votes"] == [0, 2, 2, 0, 0]
     bare = clips_table([fresh]).to_pylist()[0]
     assert bare["label"] is None and bare["label_distribution"] is None
     assert bare["label_source"] is None

@@ -1,0 +1,238 @@
+"""New recordings: a root from a folder of audio, and the annotation dnia owns and fills.
+
+``dnia ingest RECORDINGS --recordings --to ROOT`` lays out a DNIA root from a
+folder (or archive) of audio files with no annotation: every clip's id is its
+file name without the extension, and :func:`recordings_annotation` writes an
+annotation with the release's columns and every other field empty.  The
+root's marker (``.dnia-output.json``, command ``ingest``, ``annotation:
+recordings``) says dnia wrote that annotation, so :attr:`Root.owns_annotation
+<dnia.root.Root.owns_annotation>` is true and the reader accepts its empty
+fields as "not there yet".
+
+Then the commands fill it in place, through :func:`fill_annotation` only:
+``dnia transcribe --fill`` the transcriptions, ``dnia options`` the choices.
+The type (LU/VU) is the study organiser's to fill by hand in the ``type``
+column; labels come from listeners' votes (``dnia annotate``).  A release's
+annotation is never written: :func:`fill_annotation` refuses any root dnia
+does not own.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from dnia.errors import DniaError
+from dnia.fsutil import atomic_write_text
+from dnia.ingest.entry import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, IngestError
+from dnia.ingest.lay_out import IngestResult, ingest
+from dnia.ingest.plan import plan_layout
+from dnia.ingest.source import Source
+from dnia.root import ANNOTATION, AUDIO_EXTENSIONS, RECORDINGS_MARKER, Root
+from dnia.sources import FALLBACK_OPTION, REQUIRED_COLUMNS, parse_choices
+from dnia.vocabulary import LETTERS
+
+#: The fields :func:`fill_annotation` writes, and the annotation column each goes to.
+FILLABLE: dict[str, str] = {"transcription": "transcription", "choices": "choices"}
+
+
+class NotOwnedError(DniaError):
+    """A command asked to write an annotation dnia did not create (exit 2)."""
+
+
+def owns_annotation(root: str | os.PathLike) -> bool:
+    """Whether ``dnia ingest --recordings`` created the annotation of ``root``."""
+    return Root(Path(root)).owns_annotation
+
+
+def recordings_annotation(audio_names: Sequence[str]) -> str:
+    """The annotation CSV of new recordings: one row per file, all but ``audio_name`` empty.
+
+    Rows are sorted by file name; line ends are ``\\r\\n`` as the csv module writes.
+    """
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(REQUIRED_COLUMNS)
+    for name in sorted(audio_names):
+        w.writerow([name, "", "", "", ""])
+    return buf.getvalue()
+
+
+def _audio_names(source: Path, follow_links: bool) -> list[str]:
+    """The audio file names of ``source``, checked to give one clip id each."""
+    src = Source(source, follow_links=follow_links)
+    try:
+        # plan_layout wants an annotation; the recordings have none, so name a stand-in.
+        plan = plan_layout(src, Path(os.devnull))
+    finally:
+        src.close()
+    names = [e.basename for e in plan.audio]
+    if not names:
+        raise IngestError(
+            f"{source}: no audio files ({' '.join(AUDIO_EXTENSIONS)}); expected a folder or "
+            "archive of recordings"
+        )
+    stems: dict[str, str] = {}
+    for name in sorted(names):
+        stem = Path(name).stem
+        if stem.casefold() in stems:
+            raise IngestError(
+                f"{source}: {stems[stem.casefold()]} and {name} would both be clip {stem}; "
+                "expected one audio file per clip id (rename one)"
+            )
+        if "," in stem or stem != stem.strip() or not stem:
+            raise IngestError(
+                f"{source}: {name!r} does not make a clip id (no commas, no spaces at its ends); "
+                "rename it"
+            )
+        stems[stem.casefold()] = name
+    return names
+
+
+def ingest_recordings(
+    source: str | Path,
+    to: str | Path,
+    *,
+    force: bool = False,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+    max_ratio: float = DEFAULT_MAX_RATIO,
+    follow_links: bool = False,
+    show_progress: bool | None = None,
+) -> IngestResult:
+    """Lay out the root ``to`` from a folder or archive of recordings, with an annotation dnia owns.
+
+    Every rule of :func:`dnia.ingest.ingest` holds (entries checked before
+    anything is written, the root assembled aside and renamed in).  An
+    ``annotation.csv`` inside ``source`` is left out: use plain ``dnia ingest``
+    for a release.
+
+    Raises
+    ------
+    IngestError
+        ``source`` holds no audio, or two files would give one clip id, or
+        any refusal of :func:`dnia.ingest.ingest`.
+    """
+    source = Path(source)
+    if not source.exists():
+        raise IngestError(f"{source}: no such file or folder; expected a folder of recordings")
+    names = _audio_names(source, follow_links)
+    fields = {k: v for k, v in RECORDINGS_MARKER.items() if k != "command"}
+    with tempfile.TemporaryDirectory(prefix="dnia-recordings-") as tmp:
+        ann = Path(tmp) / ANNOTATION
+        ann.write_text(recordings_annotation(names), encoding="utf-8", newline="")
+        ann.chmod(0o666)
+        result = ingest(
+            source,
+            to,
+            annotation=ann,
+            force=force,
+            max_bytes=max_bytes,
+            max_ratio=max_ratio,
+            follow_links=follow_links,
+            show_progress=show_progress,
+            marker_fields=fields,
+        )
+    result.annotation_from = f"written by dnia ({len(names)} clips, to be filled)"
+    result.notes = [n for n in result.notes if not n.startswith("used --annotation")]
+    return result
+
+
+def format_choices(choices: Sequence[str]) -> str:
+    """Five options as the annotation's ``choices`` field: ``A: ...`` to ``E: ...``, one per line.
+
+    Raises
+    ------
+    ValueError
+        Not five non-empty options, or one spanning lines.
+    """
+    if len(choices) != len(LETTERS):
+        raise ValueError(f"expected {len(LETTERS)} choices, got {len(choices)}")
+    text = "\n".join(f"{x}: {' '.join(str(c).split())}" for x, c in zip(LETTERS, choices))
+    if parse_choices(text) != tuple(" ".join(str(c).split()) for c in choices):
+        raise ValueError("a choice would not read back as written (it holds an 'X:' marker)")
+    return text
+
+
+def _check_values(clip_id: str, values: Mapping[str, Any]) -> dict[str, str]:
+    out = {}
+    for key, value in values.items():
+        if key not in FILLABLE:
+            raise ValueError(
+                f"{clip_id}: cannot fill {key!r}; expected one of {', '.join(FILLABLE)}"
+            )
+        if key == "choices":
+            out[FILLABLE[key]] = format_choices(value)
+        else:
+            out[FILLABLE[key]] = " ".join(str(value).split())
+    return out
+
+
+def fill_annotation(root: str | os.PathLike, values: Mapping[str, Mapping[str, Any]]) -> int:
+    """Write transcriptions and choices into the annotation dnia owns, atomically.
+
+    Parameters
+    ----------
+    root:
+        A root ``dnia ingest --recordings`` created.  The caller holds its
+        lock (:func:`dnia.lock.root_lock`).
+    values:
+        Per clip id, ``transcription`` (text) and/or ``choices`` (five texts,
+        A..E; E should be :data:`~dnia.sources.FALLBACK_OPTION`).  Other
+        columns (the organiser's ``type``, labels, extra columns) are kept as
+        they are.
+
+    Returns
+    -------
+    int
+        The number of clips whose row changed.
+
+    Raises
+    ------
+    NotOwnedError
+        The root's annotation is a release's (or anyone's but dnia's).
+    DniaError
+        A clip id the annotation does not have, or an unreadable annotation.
+    """
+    r = Root(Path(root))
+    path = r.annotation_path
+    if not r.owns_annotation:
+        raise NotOwnedError(
+            f"{path}: read only (not created by 'dnia ingest --recordings'); a release's "
+            "annotation is never written: the result stays in ROOT/derived/"
+        )
+    text = path.read_text(encoding="utf-8-sig")
+    rows = list(csv.reader(io.StringIO(text, newline="")))
+    header = [h.strip().lower() for h in rows[0]]
+    col = {name: header.index(name) for name in ("audio_name", *FILLABLE.values())}
+    by_id = {Path(row[col["audio_name"]].strip()).stem: row for row in rows[1:] if row}
+    changed = 0
+    for clip_id, vals in values.items():
+        if clip_id not in by_id:
+            raise DniaError(f"{path}: no clip {clip_id}; expected one of its rows")
+        row = by_id[clip_id]
+        new = _check_values(clip_id, vals)
+        if any(row[col[k]] != v for k, v in new.items()):
+            changed += 1
+            for k, v in new.items():
+                row[col[k]] = v
+    if changed:
+        buf = io.StringIO()
+        csv.writer(buf).writerows(rows)
+        atomic_write_text(path, buf.getvalue())
+    return changed
+
+
+__all__ = [
+    "FALLBACK_OPTION",
+    "NotOwnedError",
+    "fill_annotation",
+    "format_choices",
+    "ingest_recordings",
+    "owns_annotation",
+    "recordings_annotation",
+]
