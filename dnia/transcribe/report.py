@@ -24,6 +24,8 @@ class ClipOutcome:
     detail: str = ""
     #: The clip's row of the table (computed, up to date or kept), else None.
     row: dict[str, Any] | None = None
+    #: Why a clip with a row has no WER (no transcription in the annotation, ...), else "".
+    unscored: str = ""
 
 
 def clip_line(outcome: ClipOutcome) -> str:
@@ -35,7 +37,7 @@ def clip_line(outcome: ClipOutcome) -> str:
     if row is None:
         return f"{outcome.clip_id}: {outcome.status}: {outcome.detail}".rstrip(": ")
     if row["wer"] is None:
-        wer = "no transcription in the annotation to compare with"
+        wer = outcome.unscored or "not scored"
     else:
         wer = f"WER {row['wer']:.3f} ({row['edits']}/{row['reference_words']} words)"
     hes = row["hesitations"]
@@ -115,7 +117,7 @@ class TranscribeReport:
         ]
         wer = self.pooled_wer
         if wer is None:
-            lines.append("pooled WER: none (no clip has a transcription in the annotation)")
+            lines.append("pooled WER: none (no clip was scored; each clip's line says why)")
         else:
             lines.append(
                 f"pooled WER {wer:.3f} over {len(self.scored)} clips "
@@ -148,6 +150,8 @@ def _clip_dict(o: ClipOutcome) -> dict[str, Any]:
         out.update(
             {k: o.row[k] for k in ("text", "wer", "edits", "reference_words", "hesitations")}
         )
+        if o.unscored:
+            out["unscored"] = o.unscored
     return out
 
 
@@ -159,9 +163,14 @@ class Outcomes(dict[str, ClipOutcome]):
         self.on_outcome = on_outcome
 
     def report(
-        self, clip_id: str, status: ClipStatus, detail: str = "", row: dict[str, Any] | None = None
+        self,
+        clip_id: str,
+        status: ClipStatus,
+        detail: str = "",
+        row: dict[str, Any] | None = None,
+        unscored: str = "",
     ) -> None:
-        outcome = ClipOutcome(clip_id, status, detail, row)
+        outcome = ClipOutcome(clip_id, status, detail, row, unscored)
         self[clip_id] = outcome
         if self.on_outcome is not None:
             self.on_outcome(outcome)

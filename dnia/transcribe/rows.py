@@ -27,6 +27,7 @@ __all__ = [
     "reference_of",
     "text_sha256",
     "transcripts_provenance",
+    "unscored_reason",
     "write_transcripts",
 ]
 
@@ -63,6 +64,19 @@ def reference_of(record: ClipRecord, filled: Mapping[str, str]) -> str | None:
     if filled.get(record.clip_id) == text_sha256(ref):
         return None
     return ref
+
+
+def unscored_reason(record: ClipRecord, filled: Mapping[str, str]) -> str:
+    """Why ``record``'s transcript has no WER, in a few words."""
+    ref = record.transcription
+    if not ref.strip():
+        return (
+            "no transcription in the annotation yet to compare with (on a root of 'dnia "
+            "ingest --recordings', --fill writes this transcript there)"
+        )
+    if filled.get(record.clip_id) == text_sha256(ref):
+        return "not scored: the annotation holds the transcript --fill wrote"
+    return "not scored: the annotation's transcription has no word once hesitations are removed"
 
 
 def assemble_row(

@@ -50,13 +50,14 @@ from dnia.parallel import WorkerDied, map_ordered, resolve_jobs
 from dnia.root import Root, open_root
 from dnia.sources import ClipRecord
 from dnia.store import read_table
-from dnia.transcribe.report import ClipOutcome, Outcomes, TranscribeReport
+from dnia.transcribe.report import ClipOutcome, ClipStatus, Outcomes, TranscribeReport
 from dnia.transcribe.rows import (
     TABLE,
     Transcript,
     assemble_row,
     text_sha256,
     transcripts_provenance,
+    unscored_reason,
     write_transcripts,
 )
 from dnia.transcribe.wer import PAPER_PROMPT
@@ -130,6 +131,12 @@ class _Collector:
     def row(self, rec: ClipRecord) -> dict[str, Any]:
         return assemble_row(rec, self.ready[rec.clip_id], self.request, self.filled)
 
+    def report_row(self, rec: ClipRecord, status: ClipStatus, detail: str = "") -> None:
+        """Report a clip that has its transcript, with its row and why it has no WER."""
+        row = self.row(rec)
+        why = unscored_reason(rec, self.filled) if row["wer"] is None else ""
+        self.outcomes.report(rec.clip_id, status, detail, row, why)
+
     def checkpoint(self) -> None:
         """Write the table of the transcripts ready so far."""
         recs = [r for r in self.records if r.clip_id in self.ready]
@@ -149,7 +156,7 @@ class _Collector:
             self.outcomes.report(cid, "failed", res["error"])
             return
         self.ready[cid] = Transcript(cid, res["text"], res["words"], res["sha256"])
-        self.outcomes.report(cid, "computed", "; ".join(res["notes"]), self.row(rec))
+        self.report_row(rec, "computed", "; ".join(res["notes"]))
         if time.monotonic() - self.last >= self.checkpoint_s:
             self.checkpoint()
 
@@ -192,7 +199,7 @@ def _plan(
             if old is not None:
                 collector.ready[cid] = old
                 detail = f"no audio at {path}; the transcript computed earlier kept"
-                outcomes.report(cid, "kept", detail, collector.row(rec))
+                collector.report_row(rec, "kept", detail)
             else:
                 outcomes.report(cid, "no-audio", f"no audio at {path}")
             continue
@@ -203,7 +210,7 @@ def _plan(
             continue
         if old is not None and old.sha256 == sha:
             collector.ready[cid] = old
-            outcomes.report(cid, "up-to-date", "", collector.row(rec))
+            collector.report_row(rec, "up-to-date")
         else:
             todo.append(rec)
     return todo
@@ -312,6 +319,9 @@ def _refresh(collector: _Collector, root: Root) -> None:
         outcome = collector.outcomes.get(rec.clip_id)
         if outcome is not None and outcome.row is not None:
             outcome.row = collector.row(rec)
+            outcome.unscored = (
+                unscored_reason(rec, collector.filled) if outcome.row["wer"] is None else ""
+            )
     collector.checkpoint()
 
 
