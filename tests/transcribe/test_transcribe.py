@@ -169,3 +169,18 @@ def test_a_corrected_annotation_is_scored_again_without_the_model(
     assert by_id[first["clip_id"]].status == "up-to-date"
     assert by_id[first["clip_id"]].row["wer"] == 0.0
     assert report.edits == early_prompted.report.edits - first["edits"]
+
+
+def test_a_clip_whose_audio_went_missing_keeps_its_transcript(
+    early_prompted: Transcribed, tmp_path: Path
+) -> None:
+    root = writable_copy(early_prompted.root, tmp_path / "early")
+    (root / "audio" / "LU_001.wav").unlink()
+    report = transcribe_root(root, jobs=1)
+    by_id = {o.clip_id: o for o in report.outcomes}
+    assert by_id["LU_001"].status == "kept"
+    assert "no audio at" in by_id["LU_001"].detail
+    rows, prov = stored(Transcribed(root, report))
+    assert [r["clip_id"] for r in rows] == ["LU_001", "LU_003", "VU_003"]
+    assert report.pooled_wer == early_prompted.report.pooled_wer
+    assert prov["audio_sha256"] == stored(early_prompted)[1]["audio_sha256"]
