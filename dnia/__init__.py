@@ -6,7 +6,8 @@ and a human-chosen label ("Beyond Text", TMLR 2024).
 
 The top level stays light: importing :mod:`dnia` does not import torch,
 transformers or whisperx.  ``load_dataset`` and ``list_configs`` are resolved
-lazily from :mod:`dnia.loader`.
+lazily from :mod:`dnia.loader`, ``decide`` and ``Decider`` (the whole method
+on one recording) from :mod:`dnia.decide`.
 """
 
 from __future__ import annotations
@@ -14,11 +15,12 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # resolved lazily at run time (__getattr__), typed for a type checker
+    from dnia.decide import Decider, decide
     from dnia.loader import list_configs, load_dataset
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "list_configs", "load_dataset"]
+__all__ = ["Decider", "__version__", "decide", "list_configs", "load_dataset"]
 
 
 def __getattr__(name: str) -> Any:
@@ -26,4 +28,8 @@ def __getattr__(name: str) -> Any:
         from dnia import loader  # deferred: numpy and pyarrow, so `import dnia` stays light
 
         return getattr(loader, name)
+    if name in ("decide", "Decider"):
+        from dnia import decide as decide_module  # deferred: numpy, and the models on first use
+
+        return getattr(decide_module, name)
     raise AttributeError(f"module 'dnia' has no attribute {name!r}")

@@ -37,6 +37,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "annotate_group",
         "Run a listening study in the browser; collect votes.",
     ),
+    "decide": ("dnia.cli.decide", "decide", "The whole method on one recording."),
     "demo": ("dnia.cli.demo", "demo", "Run the main job on the embedded sample."),
 }
 
