@@ -7,7 +7,7 @@ and a human-chosen label ("Beyond Text", TMLR 2024).
 The top level stays light: importing :mod:`dnia` does not import torch,
 transformers or whisperx.  ``load_dataset`` and ``list_configs`` are resolved
 lazily from :mod:`dnia.loader`, ``decide`` and ``Decider`` (the whole method
-on one recording) from :mod:`dnia.decide`.
+on one recording) from :mod:`dnia.decision`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # resolved lazily at run time (__getattr__), typed for a type checker
-    from dnia.decide import Decider, decide
+    from dnia.decision import Decider, decide
     from dnia.loader import list_configs, load_dataset
 
 __version__ = "0.1.0"
@@ -29,7 +29,7 @@ def __getattr__(name: str) -> Any:
 
         return getattr(loader, name)
     if name in ("decide", "Decider"):
-        from dnia import decide as decide_module  # deferred: numpy, and the models on first use
+        from dnia import decision  # deferred: numpy, and the models on first use
 
-        return getattr(decide_module, name)
+        return getattr(decision, name)
     raise AttributeError(f"module 'dnia' has no attribute {name!r}")

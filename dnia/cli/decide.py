@@ -75,7 +75,7 @@ def decide(
     (five choices with E the fallback, a readable AUDIO).
     """
     from dnia.audio.decode import load_mono  # deferred: numpy, soundfile
-    from dnia.decide import Decider, check_choices  # deferred: numpy and the models
+    from dnia.decision import Decider, check_choices  # deferred: numpy and the models
 
     given = _split_choices(choices)
     if given is not None:

@@ -25,7 +25,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("cues", "clips_table", "split"),
     ("prompting", "annotate"),
     ("loader", "export"),
-    ("eval", "decide"),
+    ("eval", "decision"),
     ("cli", "__main__"),
 )
 LAYER_OF = {name: i for i, names in enumerate(LAYERS) for name in names}

@@ -1,0 +1,161 @@
+"""``dnia decide`` and ``dnia.Decider``: the whole method on one recording.
+
+Real inputs: a real clip of the early release (skipped where ../shared/dnia is
+absent), the sample's VU_002 (synthesised with a known pitch and loudness
+change on its third phrase, 7.02-9.18 s: dnia/sample/ground_truth.csv), the
+offline tiny.en Whisper and SmolLM2-135M-Instruct.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import dnia
+from dnia.audio.decode import load_mono
+from dnia.cues.pipeline import precompute
+from dnia.decision import DECISION_KEYS, STAGES, Decider
+from dnia.ingest.recordings import fill_annotation, ingest_recordings
+from dnia.paths import sample_root
+from dnia.store import read_table
+from tests.synth import SHARED_DNIA
+
+CHOICES = [
+    "Go out of the cafeteria, turn right, follow the hallway and turn left at the glass doors",
+    "Go out of the cafeteria, turn right, and ask other people for further instruction",
+    "Go out of the cafeteria, turn left, follow the hallway and turn left at the glass doors",
+    "Go out of the cafeteria, turn right, follow the hallway, at the glass doors ask again",
+    "Ask another person near you for direction",
+]
+REAL_CLIP = SHARED_DNIA / "early" / "audio" / "LU_001.wav"
+SAMPLE_CLIP = sample_root() / "audio" / "VU_002.wav"
+
+
+@pytest.fixture(scope="module")
+def decider() -> Decider:
+    d = Decider("hf:smollm2")
+    yield d
+    d.close()
+
+
+@pytest.fixture(scope="module")
+def sample_decision(decider: Decider):
+    clip = load_mono(SAMPLE_CLIP)
+    return decider(clip.samples, clip.sample_rate, choices=CHOICES)
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "dnia.cli", "decide", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+def _check_types(d: dict) -> None:
+    assert list(d) == list(DECISION_KEYS)
+    assert isinstance(d["transcript"], str) and d["transcript"].strip()
+    assert isinstance(d["cues"], str) and d["cues"].startswith("Large loudness")
+    assert d["reasoning"] is None or isinstance(d["reasoning"], str)
+    assert isinstance(d["choices"], list) and len(d["choices"]) == 5
+    assert all(isinstance(c, str) and not c[:3].startswith(("A: ", "A)")) for c in d["choices"])
+    assert d["pick"] in "ABCDE" and len(d["pick"]) == 1
+    dist = d["distribution"]
+    assert len(dist) == 5 and all(isinstance(p, float) and p > 0 for p in dist)
+    assert math.isclose(sum(dist), 1.0, abs_tol=1e-9)
+    assert d["pick"] == "ABCDE"[dist.index(max(dist))]
+    t = d["timings_s"]
+    assert set(t) == {*STAGES, "total"}
+    assert all(isinstance(t[k], float) and t[k] >= 0 for k in t if k != "generate")
+
+
+@pytest.mark.skipif(not REAL_CLIP.is_file(), reason=f"no real clip at {REAL_CLIP}")
+def test_decide_json_on_a_real_clip() -> None:
+    choices = "|".join(CHOICES)
+    done = _run(str(REAL_CLIP), "--choices", choices, "--json")
+    assert done.returncode == 0, done.stderr
+    d = json.loads(done.stdout)
+    _check_types(d)
+    assert d["timings_s"]["generate"] is None and d["reasoning"] is None
+    assert d["choices"] == CHOICES
+    assert "Duration:" in d["cues"]
+    assert d["timings_s"]["total"] >= sum(
+        d["timings_s"][k] for k in ("transcribe", "align", "cues", "score")
+    )
+
+
+def test_the_cue_block_is_what_precompute_cues_computes_from_the_same_transcript(
+    sample_decision, tmp_path: Path
+) -> None:
+    """A root whose annotation holds decide's transcript gets decide's cue block."""
+    folder = tmp_path / "recordings"
+    folder.mkdir()
+    shutil.copyfile(SAMPLE_CLIP, folder / "instruction.wav")
+    root = tmp_path / "root"
+    ingest_recordings(folder, root)
+    fill_annotation(root, {"instruction": {"transcription": sample_decision.transcript}})
+    report = precompute(root, aligner="whisper-words")
+    assert [o.status for o in report.outcomes] == ["computed"]
+    cues = read_table(root / "derived" / "cues.parquet")[0].to_pylist()
+    assert [c["cue_text"] for c in cues] == [sample_decision.cues]
+
+
+def test_the_known_cues_of_a_synthetic_clip(sample_decision) -> None:
+    """VU_002's third phrase (7.02-9.18 s) was spoken higher and quieter."""
+    lines = sample_decision.cues.splitlines()
+    pitch = next(line for line in lines if line.startswith("Large pitch change"))
+    loud = next(line for line in lines if line.startswith("Large loudness"))
+    assert "No Change" not in pitch and "No Change" not in loud
+    t_pitch = float(pitch.split("= ")[1].split()[0])
+    t_loud = float(loud.split("= ")[1].split()[0])
+    # Algorithm 1 names the second before the change: the change lies in [t, t + 2].
+    assert 6.0 <= t_pitch <= 9.2 and 6.0 <= t_loud <= 9.2
+    assert sum(line.startswith("Duration:") for line in lines) >= 4
+    d = sample_decision.as_dict()
+    _check_types(d)
+    assert "cafeteria" in d["transcript"].lower()
+
+
+def test_the_python_call_keeps_its_models_loaded(decider: Decider) -> None:
+    clip = load_mono(SAMPLE_CLIP)
+    aligner, scorer = decider.aligner, decider.scorer
+    again = dnia.decide(clip.samples, clip.sample_rate, choices=CHOICES, decider=decider)
+    assert decider.aligner is aligner and decider.scorer is scorer
+    assert math.isclose(sum(again.distribution), 1.0, abs_tol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (
+            ["--choices", "Go left|Go right|Go back|Ask another person near you for direction"],
+            "expected 5 texts",
+        ),
+        (["--choices", "Go left|Go right|Go back|Go up|Turn around"], "option E is"),
+        (
+            ["--choices", "Go left||Go back|Go up|Ask another person near you for direction"],
+            "option B is empty",
+        ),
+        ([], "needs --choices"),
+    ],
+)
+def test_bad_choices_are_a_usage_error_before_any_model_loads(args, needle) -> None:
+    done = _run(str(SAMPLE_CLIP), *args)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_unreadable_audio_is_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "notes.wav"
+    bad.write_text("not audio")
+    done = _run(str(bad), "--choices", "|".join(CHOICES))
+    assert done.returncode == 2 and str(bad) in done.stderr and "Traceback" not in done.stderr
