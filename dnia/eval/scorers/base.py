@@ -14,9 +14,10 @@ Specs name a backend and a model: ``hf:PATH_OR_NAME``, ``openai:MODEL``,
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
+from dnia.errors import DniaError
 from dnia.prompting.item import PromptItem
 
 
@@ -62,3 +63,28 @@ class Generator(ABC):
         self, prompts: Sequence[str], *, system: str | None = None, max_new_tokens: int = 256
     ) -> list[str]:
         """One completion per prompt, greedy."""
+
+    def json_decoder(self) -> dict[str, Any]:
+        """What constrains :meth:`generate_json`'s answers (library and settings), for cache keys."""
+        return {"json_decoder": None}
+
+    def generate_json(
+        self,
+        prompts: Sequence[str],
+        *,
+        system: str | None = None,
+        schema: Mapping[str, Any],
+        max_new_tokens: int = 512,
+        temperature: float = 0.0,
+        seed: int = 0,
+    ) -> list[str]:
+        """One completion per prompt, constrained to the JSON ``schema``.
+
+        Greedy at ``temperature`` 0, else sampled at that temperature with
+        ``seed``.  A generator without constrained decoding raises
+        :class:`DniaError` naming itself.
+        """
+        raise DniaError(
+            f"{self.spec or type(self).__name__}: this generator cannot constrain its answer "
+            f"to a JSON schema; use an hf: or openai: generator"
+        )

@@ -40,10 +40,12 @@ the first prompt) is :mod:`dnia.eval.scorers.hf_loading`.
 
 Generation (:class:`HfGenerator`)
 ---------------------------------
-Greedy decoding (temperature 0).  Where the tokenizer has a chat template
-the prompt is the user message (and ``system`` the system message) of that
-template with the generation prompt added; otherwise the text is ``system``,
-a blank line, and the prompt.  Batches are left-padded.
+Greedy decoding (temperature 0); ``generate_json`` constrains the text to a
+JSON schema (:mod:`dnia.eval.json_decoding`), greedy or sampled with a seed.
+Where the tokenizer has a chat template the prompt is the user message (and
+``system`` the system message) of that template with the generation prompt
+added; otherwise the text is ``system``, a blank line, and the prompt.
+Batches are left-padded.
 
 The module is over 500 lines because the scorer (its prefix cache and
 batching) and the generator (its chat template) work on the same loaded model
@@ -56,10 +58,17 @@ import hashlib
 import inspect
 import logging
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from dnia.errors import DniaError
+from dnia.eval.json_decoding import (
+    ENFORCER_PACKAGE,
+    MAX_CONSECUTIVE_WHITESPACES,
+    JsonConstraint,
+    check_decoding,
+    enforcer_version,
+)
 from dnia.eval.scorers.base import Generator, Scorer
 from dnia.eval.scorers.hf_loading import LazyWeights, check_batch_size, context_length, import_torch
 from dnia.prompting.item import PromptItem
@@ -448,6 +457,7 @@ class HfGenerator(LazyWeights, Generator):
         self.spec = f"hf:{name}"
         self.revision = revision
         self.batch_size = check_batch_size(batch_size)
+        self._json: JsonConstraint | None = None
         self._init_weights(model, dtype, loader)
 
     @property
@@ -484,6 +494,62 @@ class HfGenerator(LazyWeights, Generator):
         self, prompts: Sequence[str], *, system: str | None = None, max_new_tokens: int = 256
     ) -> list[str]:
         """One greedy completion per prompt (new text only, special tokens removed, stripped)."""
+        greedy = {"do_sample": False, "temperature": None, "top_p": None, "top_k": None}
+        return self._generate(prompts, system, max_new_tokens, greedy, self.batch_size)
+
+    def json_decoder(self) -> dict[str, Any]:
+        """The constrained decoder of :meth:`generate_json`: lm-format-enforcer and its settings."""
+        return {
+            "json_decoder": ENFORCER_PACKAGE,
+            "version": enforcer_version(),
+            "max_consecutive_whitespaces": MAX_CONSECUTIVE_WHITESPACES,
+            "field_order": "required",
+        }
+
+    def generate_json(
+        self,
+        prompts: Sequence[str],
+        *,
+        system: str | None = None,
+        schema: Mapping[str, Any],
+        max_new_tokens: int = 512,
+        temperature: float = 0.0,
+        seed: int = 0,
+    ) -> list[str]:
+        """One completion per prompt, constrained to the JSON ``schema`` (lm-format-enforcer).
+
+        Greedy and batched at ``temperature`` 0; otherwise plain temperature
+        sampling (no top-k or top-p), one prompt at a time with the torch
+        generator seeded with ``seed`` before each, so a prompt's answer does
+        not depend on the others in the call (:mod:`dnia.eval.json_decoding`).
+        """
+        torch = import_torch()
+        check_decoding(temperature, seed)
+        if self._json is None:
+            self._json = JsonConstraint(self.tokenizer)
+        if temperature == 0:
+            opts = {"do_sample": False, "temperature": None, "top_p": None, "top_k": None}
+            return self._generate(
+                prompts, system, max_new_tokens, opts, self.batch_size, schema=schema
+            )
+        opts = {"do_sample": True, "temperature": float(temperature), "top_p": 1.0, "top_k": 0}
+        out: list[str] = []
+        for prompt in prompts:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(seed)
+                out += self._generate([prompt], system, max_new_tokens, opts, 1, schema=schema)
+        return out
+
+    def _generate(
+        self,
+        prompts: Sequence[str],
+        system: str | None,
+        max_new_tokens: int,
+        decoding: Mapping[str, Any],
+        batch_size: int,
+        schema: Mapping[str, Any] | None = None,
+    ) -> list[str]:
+        """Completions of ``prompts`` in left-padded batches, constrained to ``schema`` if given."""
         torch = import_torch()
         if not isinstance(max_new_tokens, int) or max_new_tokens < 1:
             raise DniaError(f"max_new_tokens must be a positive integer, got {max_new_tokens!r}")
@@ -504,18 +570,17 @@ class HfGenerator(LazyWeights, Generator):
         if tok.pad_token_id is None:
             tok.pad_token_id = pad_id
         try:
-            for start in range(0, len(texts), self.batch_size):
-                chunk = texts[start : start + self.batch_size]
+            for start in range(0, len(texts), batch_size):
+                chunk = texts[start : start + batch_size]
                 enc = tok(chunk, return_tensors="pt", padding=True, **special).to(
                     next(self.model.parameters()).device
                 )
+                extra = {"prefix_allowed_tokens_fn": self._json.prefix_fn(schema)} if schema else {}
                 with torch.inference_mode():
                     gen = self.model.generate(
                         **enc,
-                        do_sample=False,
-                        temperature=None,
-                        top_p=None,
-                        top_k=None,
+                        **decoding,
+                        **extra,
                         max_new_tokens=max_new_tokens,
                         pad_token_id=pad_id,
                         eos_token_id=eos,

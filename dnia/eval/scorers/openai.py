@@ -50,10 +50,11 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from dnia.errors import DniaError
+from dnia.eval.json_decoding import SCHEMA_NAME, check_decoding
 from dnia.eval.scorers.base import Generator, Scorer
 from dnia.eval.scorers.openai_client import (
     Endpoint,
@@ -353,10 +354,11 @@ class OpenAIScorer(OpenAIBackend, Scorer):
 
 
 class OpenAIGenerator(OpenAIBackend, Generator):
-    """Greedy (temperature 0) text from an OpenAI-compatible server.
+    """Greedy (temperature 0) text from an OpenAI-compatible server; JSON through ``response_format``.
 
     Completions: the text is ``system``, a blank line and the prompt; chat:
     ``system`` is the system message and the prompt the user message.
+    :meth:`generate_json` asks the server for an answer in a JSON schema.
     Parameters as for :class:`OpenAIBackend` (``timeout`` default 120 s).
     """
 
@@ -388,6 +390,10 @@ class OpenAIGenerator(OpenAIBackend, Generator):
             body["messages"] = [*messages, {"role": "user", "content": prompt}]
             path = "/chat/completions"
         data = self.client.post(self.client.base_url + path, body, what=f"{endpoint} generation")
+        return self._text(endpoint, data)
+
+    def _text(self, endpoint: str, data: Any) -> str:
+        """The generated text of a server's answer, stripped, or a clear error."""
         try:
             choice = data["choices"][0]
             text = choice["text"] if endpoint == "completions" else choice["message"]["content"]
@@ -405,3 +411,72 @@ class OpenAIGenerator(OpenAIBackend, Generator):
         """One greedy completion per prompt, in order."""
         check_positive_int("max_new_tokens", max_new_tokens)
         return self._run(lambda i: self._one(prompts[i], system, max_new_tokens), len(prompts))
+
+    def json_endpoint(self) -> str:
+        """Where :meth:`generate_json` asks: ``chat``, unless ``endpoint="completions"`` was given."""
+        return "completions" if self.endpoint.requested == "completions" else "chat"
+
+    def json_decoder(self) -> dict[str, Any]:
+        """How :meth:`generate_json` constrains the answer: the server's response format."""
+        return {"json_decoder": "response_format json_schema", "endpoint": self.json_endpoint()}
+
+    def _one_json(
+        self,
+        prompt: str,
+        system: str | None,
+        schema: Mapping[str, Any],
+        max_new_tokens: int,
+        temperature: float,
+        seed: int,
+    ) -> str:
+        endpoint = self.json_endpoint()
+        body: dict[str, Any] = {
+            "model": self.model,
+            "max_tokens": max_new_tokens,
+            "temperature": float(temperature),
+            "seed": seed,
+            "response_format": {
+                "type": "json_schema",
+                "json_schema": {"name": SCHEMA_NAME, "schema": dict(schema), "strict": True},
+            },
+        }
+        if endpoint == "completions":
+            body["prompt"] = f"{system}\n\n{prompt}" if system else prompt
+        else:
+            messages = [{"role": "system", "content": system}] if system else []
+            body["messages"] = [*messages, {"role": "user", "content": prompt}]
+        path = "/completions" if endpoint == "completions" else "/chat/completions"
+        data = self.client.post(
+            self.client.base_url + path, body, what=f"{endpoint} JSON generation"
+        )
+        return self._text(endpoint, data)
+
+    def generate_json(
+        self,
+        prompts: Sequence[str],
+        *,
+        system: str | None = None,
+        schema: Mapping[str, Any],
+        max_new_tokens: int = 512,
+        temperature: float = 0.0,
+        seed: int = 0,
+    ) -> list[str]:
+        """One answer per prompt in the JSON ``schema``, through the server's ``response_format``.
+
+        Chat (``POST {base}/chat/completions``) with ``response_format:
+        {"type": "json_schema", "json_schema": {"name": ..., "schema": ...,
+        "strict": true}}``, ``temperature`` and ``seed``: OpenAI, vLLM and
+        llama.cpp's server decode to the schema there.  With
+        ``endpoint="completions"`` the same ``response_format`` goes to the
+        completions endpoint, where the OpenAI protocol defines none: a
+        server that ignores it returns free text, which the caller's parse
+        check then refuses (nothing is repaired).  OpenAI's strict mode may
+        refuse keywords it does not support (such as ``maxLength``) with a
+        400, which stops the run with the server's message.
+        """
+        check_positive_int("max_new_tokens", max_new_tokens)
+        check_decoding(temperature, seed)
+        return self._run(
+            lambda i: self._one_json(prompts[i], system, schema, max_new_tokens, temperature, seed),
+            len(prompts),
+        )

@@ -1,0 +1,204 @@
+"""Constrained decoding to a JSON schema: stage 1's answer schema and the ``hf:`` decoder.
+
+The paper's stage 1 asks GPT-4 for a reasoning and five next-step options
+as JSON (:mod:`dnia.eval.reasoning` holds its prompt).  A small model asked
+the same thing repeats itself to the token cap; constrained decoding makes
+every answer well-formed JSON of :func:`options_schema` whatever the model:
+
+* ``hf:`` generators (:meth:`dnia.eval.scorers.hf.HfGenerator.generate_json`)
+  use `lm-format-enforcer <https://github.com/noamgat/lm-format-enforcer>`_:
+  its :class:`JsonSchemaParser` walks the schema character by character and
+  ``build_transformers_prefix_allowed_tokens_fn`` turns it into the
+  ``prefix_allowed_tokens_fn`` of ``model.generate``, so at each step only
+  the tokens that keep the text a prefix of a valid document may be chosen
+  (and the end-of-sequence token only once the document is complete).  The
+  keys are forced in the schema's ``required`` order (``Reasoning`` first,
+  then ``A`` .. ``E``, as the paper's example writes them) and runs of
+  whitespace outside strings are capped at
+  :data:`MAX_CONSECUTIVE_WHITESPACES` characters, so a small model cannot
+  spend its tokens on blank lines.
+* ``openai:`` generators send the schema as the server's
+  ``response_format`` (:meth:`dnia.eval.scorers.openai.OpenAIGenerator.generate_json`).
+
+A string's ``maxLength`` (in characters) is where the enforcer closes it:
+with the cap on every field, the whole answer fits in
+:func:`token_budget` tokens, so no answer is cut by ``max_new_tokens``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any
+
+from dnia.errors import DependencyError, DniaError
+from dnia.sources import FALLBACK_OPTION
+from dnia.vocabulary import LETTERS
+
+#: The PyPI package of the ``hf:`` constrained decoder.
+ENFORCER_PACKAGE = "lm-format-enforcer"
+
+#: The most whitespace characters in a row the decoder allows outside strings.
+MAX_CONSECUTIVE_WHITESPACES = 4
+
+#: Default ``maxLength`` of the reasoning, in characters.
+REASONING_MAX_CHARS = 600
+
+#: Default ``maxLength`` of each option, in characters (the release's longest option has
+#: about 200 characters).
+OPTION_MAX_CHARS = 240
+
+#: The schema's name where a server asks for one (OpenAI's ``json_schema.name``).
+SCHEMA_NAME = "dnia_next_steps"
+
+
+def options_schema(
+    *,
+    reasoning_max_chars: int = REASONING_MAX_CHARS,
+    option_max_chars: int = OPTION_MAX_CHARS,
+    pin_fallback: bool = False,
+) -> dict[str, Any]:
+    """The JSON schema of the paper's answer: ``{"Reasoning": str, "Answer": {"A".."E": str}}``.
+
+    Every key is required and no other key is allowed; each option has a
+    ``minLength`` of 1 and every string a ``maxLength``, in characters.
+
+    Parameters
+    ----------
+    reasoning_max_chars, option_max_chars:
+        The ``maxLength`` of the reasoning and of each option, in characters.
+    pin_fallback:
+        Make E an ``enum`` of the one string :data:`dnia.sources.FALLBACK_OPTION`,
+        so the decoder writes it whatever the model prefers.  Off by default:
+        as in the paper, the model writes E and the check of
+        :mod:`dnia.eval.choice_checks` refuses a wrong one.
+
+    Raises
+    ------
+    DniaError
+        For a length below 1.
+    """
+    for name, value in (
+        ("reasoning_max_chars", reasoning_max_chars),
+        ("option_max_chars", option_max_chars),
+    ):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise DniaError(f"{name} must be a positive number of characters, got {value!r}")
+    option = {"type": "string", "minLength": 1, "maxLength": option_max_chars}
+    props: dict[str, Any] = {letter: dict(option) for letter in LETTERS}
+    if pin_fallback:
+        props[LETTERS[-1]] = {"type": "string", "enum": [FALLBACK_OPTION]}
+    answer = {
+        "type": "object",
+        "properties": props,
+        "required": list(LETTERS),
+        "additionalProperties": False,
+    }
+    return {
+        "type": "object",
+        "properties": {
+            "Reasoning": {"type": "string", "maxLength": reasoning_max_chars},
+            "Answer": answer,
+        },
+        "required": ["Reasoning", "Answer"],
+        "additionalProperties": False,
+    }
+
+
+def schema_json(schema: Mapping[str, Any]) -> str:
+    """The schema as canonical JSON (sorted keys, no spaces): what its hash covers."""
+    return json.dumps(schema, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+
+
+def schema_sha256(schema: Mapping[str, Any]) -> str:
+    """sha256 of :func:`schema_json`, hex."""
+    return hashlib.sha256(schema_json(schema).encode("utf-8")).hexdigest()
+
+
+def _max_lengths(schema: Any) -> list[int]:
+    if isinstance(schema, Mapping):
+        own = [int(schema["maxLength"])] if "maxLength" in schema else []
+        own += [len(str(v)) for v in schema.get("enum") or ()][:1]
+        return own + [n for v in schema.values() for n in _max_lengths(v)]
+    if isinstance(schema, list):
+        return [n for v in schema for n in _max_lengths(v)]
+    return []
+
+
+def token_budget(schema: Mapping[str, Any]) -> int:
+    """Tokens enough for any answer of ``schema`` with typical text (about 3 characters a token).
+
+    The sum of the strings' ``maxLength`` over 3, plus 64 tokens for the keys,
+    quotes and braces.  A model that spells its strings one character a
+    token can still be cut: the parse check reports it.
+    """
+    return sum(_max_lengths(schema)) // 3 + 64
+
+
+def check_decoding(temperature: float, seed: int) -> None:
+    """Raise :class:`DniaError` for a negative temperature or a seed that is not an int."""
+    if not isinstance(temperature, (int, float)) or isinstance(temperature, bool):
+        raise DniaError(f"temperature must be a number, got {temperature!r}")
+    if not temperature >= 0:
+        raise DniaError(f"temperature must be 0 (greedy) or positive, got {temperature!r}")
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise DniaError(f"seed must be an integer, got {seed!r}")
+
+
+def enforcer_version() -> str:
+    """The installed lm-format-enforcer's version.
+
+    Raises
+    ------
+    DependencyError
+        Where it is not installed, with the install command.
+    """
+    try:
+        return version(ENFORCER_PACKAGE)
+    except PackageNotFoundError:
+        raise DependencyError(
+            f"constrained JSON decoding for hf: generators needs {ENFORCER_PACKAGE}: "
+            f"pip install 'dnia[eval]'"
+        ) from None
+
+
+class JsonConstraint:
+    """Builds ``prefix_allowed_tokens_fn`` functions for one tokenizer.
+
+    The tokenizer's token table (every token decoded, about 2 s for a
+    49k-token vocabulary) is built once per instance; each
+    :meth:`prefix_fn` is a fresh parser of a schema for one ``generate``
+    call (a batch).
+
+    Parameters
+    ----------
+    tokenizer:
+        A transformers tokenizer.
+    """
+
+    def __init__(self, tokenizer: Any) -> None:
+        enforcer_version()
+        from lmformatenforcer.integrations.transformers import (  # deferred: transformers, torch
+            build_token_enforcer_tokenizer_data,
+        )
+
+        self.tokenizer = tokenizer
+        self._data = build_token_enforcer_tokenizer_data(tokenizer)
+
+    def prefix_fn(self, schema: Mapping[str, Any]) -> Any:
+        """A new ``prefix_allowed_tokens_fn`` for ``model.generate`` of one call, for ``schema``."""
+        from lmformatenforcer import (  # deferred: lm-format-enforcer imports pydantic
+            CharacterLevelParserConfig,
+            JsonSchemaParser,
+        )
+        from lmformatenforcer.integrations.transformers import (  # deferred: transformers, torch
+            build_transformers_prefix_allowed_tokens_fn,
+        )
+
+        config = CharacterLevelParserConfig(
+            max_consecutive_whitespaces=MAX_CONSECUTIVE_WHITESPACES, force_json_field_order=True
+        )
+        parser = JsonSchemaParser(dict(schema), config=config)
+        return build_transformers_prefix_allowed_tokens_fn(self._data, parser)
