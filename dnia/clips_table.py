@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 
@@ -143,6 +144,44 @@ def majority_of(counts: Sequence[int] | None) -> str | None:
     if list(counts).count(top) > 1:
         return None
     return LETTERS[list(counts).index(top)]
+
+
+#: What supplies each thing a scored clip needs (``dnia eval``, the lm-eval export).
+SUPPLIED_BY: dict[str, str] = {
+    "transcription": "dnia transcribe ROOT --fill",
+    "type": "the type column of the annotation (LU or VU)",
+    "label": "listeners' votes (dnia annotate), or the annotation column (A-E)",
+    "choices": "dnia options ROOT --generator SPEC",
+}
+
+
+def lacking(record: Any, label_row: Mapping[str, Any], *, need_choices: bool = True) -> list[str]:
+    """What of :data:`SUPPLIED_BY` ``record`` does not have; ``label_row`` holds its ``label``.
+
+    A release's clips lack nothing; clips of new recordings (``dnia ingest
+    --recordings``) lack all four until filled in.
+    """
+    out = []
+    if not record.transcription:
+        out.append("transcription")
+    if record.uncertainty is None:
+        out.append("type")
+    if label_row.get("label") is None:
+        out.append("label")
+    if need_choices and not record.choices:
+        out.append("choices")
+    return out
+
+
+def lacking_line(
+    missing: Mapping[str, Sequence[str]], supplied_by: Mapping[str, str] = SUPPLIED_BY
+) -> str:
+    """One line naming, per thing ``missing`` (clip ids by thing), the first clips and its source."""
+    parts = []
+    for what, ids in missing.items():
+        shown = ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
+        parts.append(f"{len(ids)} clips have no {what} ({shown}; from {supplied_by[what]})")
+    return "; ".join(parts)
 
 
 def label_index(answer: str | None) -> int | None:

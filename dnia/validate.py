@@ -10,7 +10,8 @@ annotation
     (not LU/VU), ``annotation.label`` (not A-E), ``annotation.options`` (not
     five options A-E), ``annotation.duplicate_id`` (naming both rows; every
     other command refuses such an annotation), ``annotation.type_prefix``
-    (LU/VU disagreeing with the file name's prefix), ``annotation.fallback``
+    (LU/VU disagreeing with the file name's prefix; a warning where a name
+    has none, except on new recordings), ``annotation.fallback``
     (option E is not the ask-another-person fallback),
     ``annotation.transcription`` (empty).  On a root of new recordings
     (``dnia ingest --recordings``) what a clip does not have yet is a
@@ -32,7 +33,8 @@ manifest
     ``manifest.missing`` (listed in the manifest, absent from the
     annotation), ``manifest.extra`` (in the annotation, not in the manifest),
     ``manifest.checksum`` (audio sha256 differs), ``manifest.annotation``
-    (the annotation row's checksum differs), ``manifest.unreadable`` (the
+    (the annotation row's checksum differs; a warning on new recordings,
+    whose type column the organiser fills by hand), ``manifest.unreadable`` (the
     root's own manifest is malformed).  A ``manifest`` argument that names no
     readable file is a usage error (:class:`~dnia.errors.DniaError`, exit 2),
     raised before anything is read.
@@ -143,7 +145,7 @@ def check_records(
                 f"{r.audio_name} (prefix {prefix}); expected them to agree",
                 **where,
             )
-        elif prefix not in ("LU", "VU"):
+        elif prefix not in ("LU", "VU") and not recordings:  # new recordings have any names
             report.warning(
                 "annotation.type_prefix",
                 f"{file} row {r.row}: file name {r.audio_name} has no LU_/VU_ prefix to check "
@@ -267,8 +269,10 @@ def check_manifest(
     facts: dict[str, AudioFacts | None],
     rows: dict[str, manifest_mod.ManifestRow],
     mfile: str,
+    *,
+    recordings: bool = False,
 ) -> None:
-    """Compare the annotation and audio with a manifest."""
+    """Compare the annotation and audio with a manifest (``recordings``: a root of new recordings)."""
     by_id = {r.clip_id: r for r in records}
     for cid in sorted(set(rows) - set(by_id)):
         report.error(
@@ -289,10 +293,15 @@ def check_manifest(
             )
             continue
         if m.annotation_sha256 and m.annotation_sha256 != r.content_sha256():
-            report.error(
+            # New recordings' annotation is edited by hand (the type column): a hint.
+            (report.warning if recordings else report.error)(
                 "manifest.annotation",
                 f"{r.clip_id}: the annotation row differs from the one {mfile} describes "
-                "(checksum mismatch): another release or an edited copy",
+                + (
+                    f"(edited since; 'dnia manifest ROOT' writes {mfile} anew)"
+                    if recordings
+                    else "(checksum mismatch): another release or an edited copy"
+                ),
                 clip_id=r.clip_id,
                 file=mfile,
                 row=r.row,
@@ -371,7 +380,7 @@ def validate_root(
     _check_extra_audio(report, root, ann)
     mrows, mfile = _read_manifest(report, root, manifest)
     if mrows is not None:
-        check_manifest(report, records, facts, mrows, mfile)
+        check_manifest(report, records, facts, mrows, mfile, recordings=root.owns_annotation)
     expected_rate = _manifest_rate(mrows) if mrows else None
     rate = _check_sample_rates(
         report, records, facts, rel, expected_rate, f"the sample rate of {mfile}"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from dnia.cli.common import handle_errors, jobs_option
+from dnia.cli.common import fail, handle_errors, jobs_option
 from dnia.download import default_target
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
 from dnia.ingest import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, finish_root
@@ -159,7 +159,7 @@ def ingest(
     """
     root = Path(to) if to else default_target()
     if recordings and annotation:
-        raise click.UsageError("--recordings writes its own annotation; drop --annotation")
+        fail(f"{annotation}: --recordings writes its own annotation; drop --annotation")
     options = dict(force=force, max_bytes=max_bytes, max_ratio=max_ratio)
     if recordings:
         result = ingest_recordings(source, root, follow_links=follow_links, **options)

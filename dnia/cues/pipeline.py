@@ -517,8 +517,9 @@ def precompute(
     RootError, AnnotationError
         The root or its annotation cannot be read.
     NothingToDoError
-        No clip has audio and none has rows computed earlier to keep
-        (exit 1); no table is written.
+        No clip has audio and none has rows computed earlier to keep, or
+        no clip has a transcription yet (new recordings) (exit 1); no table
+        is written.
     """
     settings = settings or CueSettings()
     root = root if isinstance(root, Root) else open_root(root)
@@ -537,6 +538,12 @@ def precompute(
     if plan.empty and all(o.status == "no-audio" for o in outcomes.values()):
         # Every clip is without audio and has no rows to keep.
         raise _nothing_to_compute(root, records)
+    if plan.empty and not any(r.transcription for r in records):
+        # New recordings none of which is transcribed yet: empty tables would say nothing.
+        raise NothingToDoError(
+            f"{root.annotation_path}: nothing to compute: no clip has a transcription yet; "
+            f"no table was written; run 'dnia transcribe {root.path} --fill' first"
+        )
     _probe_aligner(plan.tasks, aligner, run_options, n_jobs, options.get("device"))
     collector = _Collector(
         root,

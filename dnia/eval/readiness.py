@@ -13,29 +13,15 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from dnia.clips_table import SUPPLIED_BY as CLIP_SOURCES
+from dnia.clips_table import lacking, lacking_line
 from dnia.errors import DniaError
 
 #: What supplies each thing an evaluated clip needs.
 SUPPLIED_BY: dict[str, str] = {
-    "transcription": "dnia transcribe ROOT --fill",
-    "type": "the type column of the annotation (LU or VU)",
-    "label": "listeners' votes (dnia annotate), or the annotation's label column",
-    "choices": "dnia options ROOT --generator SPEC (then --choices-from generated)",
+    **CLIP_SOURCES,
+    "choices": CLIP_SOURCES["choices"] + " (then --choices-from generated)",
 }
-
-
-def lacking(record: Any, label_row: Mapping[str, Any], *, need_choices: bool = True) -> list[str]:
-    """What of :data:`SUPPLIED_BY` ``record`` (with its label row) does not have."""
-    out = []
-    if not record.transcription:
-        out.append("transcription")
-    if record.uncertainty is None:
-        out.append("type")
-    if label_row.get("label") is None:
-        out.append("label")
-    if need_choices and not record.choices:
-        out.append("choices")
-    return out
 
 
 def check_ready(
@@ -56,10 +42,8 @@ def check_ready(
     for rec in records:
         for what in lacking(rec, labels[rec.clip_id], need_choices=need_choices):
             missing.setdefault(what, []).append(rec.clip_id)
-    if not missing:
-        return
-    parts = []
-    for what, ids in missing.items():
-        shown = ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
-        parts.append(f"{len(ids)} clips have no {what} ({shown}; from {SUPPLIED_BY[what]})")
-    raise DniaError(f"{annotation}: cannot evaluate: " + "; ".join(parts))
+    if missing:
+        raise DniaError(f"{annotation}: cannot evaluate: " + lacking_line(missing, SUPPLIED_BY))
+
+
+__all__ = ["SUPPLIED_BY", "check_ready", "lacking"]

@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -62,6 +64,28 @@ def shards(table: pa.Table, max_bytes: int | None = None) -> list[pa.Table]:
     return [table.slice(i * step, step) for i in range(n)] if step else [table]
 
 
+def without_empty_splits(built: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """``built`` without its 0-row splits, and configs left with none; notes saying what went.
+
+    ``datasets`` cannot load a Parquet file without rows (``ArrowInvalid:
+    BatchSize must be greater than 0``), which a root of new recordings gives
+    (no clip is ready for a prompt yet), so such a split is not exported.
+    The ``clips`` config is always kept.
+    """
+    kept: dict[str, Any] = {}
+    notes: list[str] = []
+    for name, b in built.items():
+        splits = {s: t for s, t in b.splits.items() if t.num_rows or name == "clips"}
+        empty = [s for s in b.splits if s not in splits]
+        if not splits:
+            notes.append(f"config {name} left out: it has no rows")
+            continue
+        if empty:
+            notes.append(f"config {name}: split {', '.join(empty)} left out: no rows")
+        kept[name] = replace(b, splits=splits)
+    return kept, notes
+
+
 def export_hf(
     root: str | os.PathLike,
     out: str | os.PathLike,
@@ -76,7 +100,8 @@ def export_hf(
 
     Exports ``clips`` always, ``words``/``segments``/``frames``/``cues`` where
     the root has them, and ``prompts`` (the prompt modes that need no model
-    output).
+    output); a split without rows is left out with a note
+    (:func:`without_empty_splits`).
 
     Parameters
     ----------
@@ -108,7 +133,9 @@ def export_hf(
         prompt_modes=modes,
         jobs=jobs,
     )
+    built, empty_notes = without_empty_splits(built)
     result = ExportResult(out=outp, format="hf")
+    result.notes += empty_notes
     data_files: dict[str, dict[str, str]] = {}
     with staged_folder(outp) as tmp:
         for name, b in built.items():

@@ -39,11 +39,12 @@ from typing import Any
 
 import yaml
 
+from dnia.clips_table import lacking, lacking_line
 from dnia.errors import DniaError
 from dnia.export.built import concat_splits, load_built, uncertainty_names
 from dnia.export.folder import ExportResult, check_out, staged_folder
 from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT
-from dnia.root import open_root
+from dnia.root import Root, open_root
 from dnia.vocabulary import LETTERS
 
 UTILS_MODULE = "dnia_lmeval_utils"
@@ -169,9 +170,11 @@ def export_lmeval(
     opened = open_root(root)
     rootp = Path(opened.path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
-    built = load_built(
-        rootp, ["prompts"], votes_path=votes_path, rho=rho, prompt_modes=modes, jobs=jobs
-    )["prompts"]
+    both = load_built(
+        rootp, ["clips", "prompts"], votes_path=votes_path, rho=rho, prompt_modes=modes, jobs=jobs
+    )
+    check_ready(opened, both["clips"], split)
+    built = both["prompts"]
     rows = _prompt_rows(built, split, rootp)
     # Annotation order within each task (the splits come one after another), so lm-eval's
     # --limit N takes the clips dnia eval --limit N takes: the first N of each LU/VU group.
@@ -182,6 +185,30 @@ def export_lmeval(
     with staged_folder(outp) as tmp:
         _write_folder(tmp, by_task, groups, members, outp.name, result)
     return result
+
+
+def check_ready(opened: Root, clips: Any, split: str | None) -> None:
+    """Refuse, in one line, a task over clips that lack a transcription, type, label or choices.
+
+    ``clips`` is the built ``clips`` config (its ``label`` holds the votes'
+    majority where the annotation has none); with ``split``, only its clips count.
+
+    Raises
+    ------
+    DniaError
+        Naming the first clips and, for each thing missing, what supplies it.
+    """
+    table = clips.splits[split] if split in clips.splits else concat_splits(clips)
+    label_rows = {row["clip_id"]: row for row in table.to_pylist()}
+    missing: dict[str, list[str]] = {}
+    for rec in opened.records():
+        if rec.clip_id in label_rows:
+            for what in lacking(rec, label_rows[rec.clip_id]):
+                missing.setdefault(what, []).append(rec.clip_id)
+    if missing:
+        raise DniaError(
+            f"{opened.annotation_path}: cannot export an lm-eval task: " + lacking_line(missing)
+        )
 
 
 def _prompt_rows(built: Any, split: str | None, rootp: Path) -> list[dict[str, Any]]:

@@ -24,6 +24,7 @@ import io
 import os
 import tempfile
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -224,7 +225,43 @@ def fill_annotation(root: str | os.PathLike, values: Mapping[str, Mapping[str, A
         buf = io.StringIO()
         csv.writer(buf).writerows(rows)
         atomic_write_text(path, buf.getvalue())
+        refresh_manifest(r, set(values))
     return changed
+
+
+def refresh_manifest(root: Root, clip_ids: set[str]) -> int:
+    """Give the manifest rows of ``clip_ids`` their annotation row's checksum and type anew.
+
+    The manifest (``ROOT/data_manifest.csv``) records each annotation row's
+    checksum, so a row :func:`fill_annotation` rewrote would otherwise fail
+    validate's ``manifest.annotation`` check.  Audio columns are kept; a root
+    without a manifest is left without one.
+
+    Returns
+    -------
+    int
+        The number of manifest rows rewritten.
+    """
+    from dnia import manifest  # deferred: soundfile and numpy, through dnia.audio
+
+    if not root.manifest_path.is_file():
+        return 0
+    rows = manifest.read(root.manifest_path)
+    records = {rec.clip_id: rec for rec in root.records() if rec.clip_id in clip_ids}
+    n = 0
+    for cid, rec in records.items():
+        row = rows.get(cid)
+        if row is None:
+            continue
+        new = replace(
+            row, annotation_sha256=rec.content_sha256(), uncertainty=rec.uncertainty or ""
+        )
+        if new != row:
+            rows[cid] = new
+            n += 1
+    if n:
+        manifest.write(root.manifest_path, rows.values())
+    return n
 
 
 __all__ = [
@@ -235,4 +272,5 @@ __all__ = [
     "ingest_recordings",
     "owns_annotation",
     "recordings_annotation",
+    "refresh_manifest",
 ]

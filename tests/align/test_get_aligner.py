@@ -40,7 +40,11 @@ def test_cached_aligner_is_made_once_per_options():
     assert aligner_for("pocketsphinx", ()) is a
     forget_aligners()
     assert cached_aligner("pocketsphinx") is not a
-    assert set(ALIGNERS) == set(ALIGNER_TABLE) == {"whisperx", "faster-whisper", "whisper-words", "pocketsphinx"}
+    assert (
+        set(ALIGNERS)
+        == set(ALIGNER_TABLE)
+        == {"whisperx", "faster-whisper", "whisper-words", "pocketsphinx"}
+    )
 
 
 def test_importing_dnia_align_loads_no_model_stack():
