@@ -128,13 +128,16 @@ def _max_lengths(schema: Any) -> list[int]:
 
 
 def token_budget(schema: Mapping[str, Any]) -> int:
-    """Tokens enough for any answer of ``schema`` with typical text (about 3 characters a token).
+    """Tokens enough for every answer the decoder can produce for ``schema``: none is cut.
 
-    The sum of the strings' ``maxLength`` over 3, plus 64 tokens for the keys,
-    quotes and braces.  A model that spells its strings one character a
-    token can still be cut: the parse check reports it.
+    Twice the sum of the strings' ``maxLength`` (a character can take two,
+    escaped, and a token holds at least one) plus 256 for the keys, quotes,
+    braces and the whitespace between them (at most
+    :data:`MAX_CONSECUTIVE_WHITESPACES` in a row).  A model that writes words
+    stops far sooner: the decoder ends the answer once the document is
+    complete.
     """
-    return sum(_max_lengths(schema)) // 3 + 64
+    return 2 * sum(_max_lengths(schema)) + 256
 
 
 def check_decoding(temperature: float, seed: int) -> None:
@@ -164,6 +167,30 @@ def enforcer_version() -> str:
         ) from None
 
 
+def whole_token(text: str) -> bool:
+    """Whether the decoder may choose a token that decodes to ``text``.
+
+    Two kinds are left out, each of which let a random model's answers come
+    out as invalid JSON under lm-format-enforcer 0.11:
+
+    * a token that decodes to U+FFFD: a byte-level tokenizer's token for part
+      of a multi-byte character, which decodes to another character beside
+      its neighbours than alone, so the enforcer checks one text and the
+      answer holds another;
+    * a token holding a control character other than newline and carriage
+      return: the enforcer's fast path for free text inside a string checks
+      quotes, backslashes and newlines but lets a raw tab or bell through,
+      which JSON allows only escaped.  Outside strings, spaces and newlines
+      remain for whitespace.
+    """
+    return "\ufffd" not in text and all(ord(c) >= 0x20 or c in "\n\r" for c in text)
+
+
+def json_string_alphabet(alphabet: str) -> str:
+    """``alphabet`` without the characters a JSON string may not hold raw (U+0000-U+001F)."""
+    return "".join(c for c in dict.fromkeys(alphabet) if ord(c) >= 0x20)
+
+
 class JsonConstraint:
     """Builds ``prefix_allowed_tokens_fn`` functions for one tokenizer.
 
@@ -180,12 +207,23 @@ class JsonConstraint:
 
     def __init__(self, tokenizer: Any) -> None:
         enforcer_version()
+        from lmformatenforcer import TokenEnforcerTokenizerData  # deferred: pydantic
         from lmformatenforcer.integrations.transformers import (  # deferred: transformers, torch
             build_token_enforcer_tokenizer_data,
         )
 
         self.tokenizer = tokenizer
-        self._data = build_token_enforcer_tokenizer_data(tokenizer)
+        full = build_token_enforcer_tokenizer_data(tokenizer)
+        self._data = TokenEnforcerTokenizerData(
+            [t for t in full.regular_tokens if whole_token(t[1])],
+            full.decoder,
+            full.eos_token_id,
+            full.use_bitmask,
+            full.vocab_size,
+        )
+        #: The characters a string may hold: those of the tokenizer's one-character
+        #: tokens less the control characters, which JSON allows only escaped.
+        self.alphabet = json_string_alphabet(self._data.tokenizer_alphabet)
 
     def prefix_fn(self, schema: Mapping[str, Any]) -> Any:
         """A new ``prefix_allowed_tokens_fn`` for ``model.generate`` of one call, for ``schema``."""
@@ -197,8 +235,17 @@ class JsonConstraint:
             build_transformers_prefix_allowed_tokens_fn,
         )
 
-        config = CharacterLevelParserConfig(
-            max_consecutive_whitespaces=MAX_CONSECUTIVE_WHITESPACES, force_json_field_order=True
-        )
-        parser = JsonSchemaParser(dict(schema), config=config)
-        return build_transformers_prefix_allowed_tokens_fn(self._data, parser)
+        def config() -> Any:
+            return CharacterLevelParserConfig(
+                alphabet=self.alphabet,
+                max_consecutive_whitespaces=MAX_CONSECUTIVE_WHITESPACES,
+                force_json_field_order=True,
+            )
+
+        parser = JsonSchemaParser(dict(schema), config=config())
+        fn = build_transformers_prefix_allowed_tokens_fn(self._data, parser)
+        # lm-format-enforcer 0.11's TokenEnforcer replaces the parser's config with its
+        # defaults (12 whitespaces in a row, any key order, the tokenizer's whole alphabet):
+        # put ours back, or a small model fills its answer with tabs.
+        parser.config = config()
+        return fn

@@ -126,7 +126,7 @@ def test_the_schema_is_the_papers_answer_with_lengths() -> None:
     assert answer["required"] == list("ABCDE") and answer["additionalProperties"] is False
     assert answer["properties"]["E"] == {"type": "string", "minLength": 1, "maxLength": 50}
     assert schema["properties"]["Reasoning"]["maxLength"] == 100
-    assert token_budget(schema) == (100 + 5 * 50) // 3 + 64
+    assert token_budget(schema) == 2 * (100 + 5 * 50) + 256  # no answer of the schema is cut
     pinned = options_schema(pin_fallback=True)
     assert pinned["properties"]["Answer"]["properties"]["E"]["enum"] == [FALLBACK_OPTION]
     assert schema_sha256(schema) != schema_sha256(pinned)
