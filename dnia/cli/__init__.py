@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "Align words and compute the paper's vocal cues.",
     ),
     "transcribe": ("dnia.cli.transcribe", "transcribe", "Transcribe the clips with Whisper; WER."),
+    "options": ("dnia.cli.options", "options", "Generate each clip's reasoning and five choices."),
     "plot": ("dnia.cli.plot", "plot", "Plot a clip's waveform, loudness, pitch and cues."),
     "export": ("dnia.cli.export", "export", "Export for other tools (hf, jsonl, lm-eval, ...)."),
     "download": ("dnia.cli.download", "download", "Download and verify the DNIA release."),

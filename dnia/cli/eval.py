@@ -158,6 +158,15 @@ def _run_options() -> list[Callable[[Any], Any]]:
             "the cues table's loudness_time and loudness_direction.  [default: paper, or "
             "the mode's own +wording=]",
         ),
+        click.option(
+            "--choices-from",
+            type=click.Choice(["release", "generated"]),
+            default="release",
+            show_default=True,
+            help="The five choices of every prompt: the annotation's (release) or those 'dnia "
+            "options' wrote to ROOT/derived/options.parquet (generated; every evaluated clip "
+            "needs a row).",
+        ),
         click.option("--no-report", is_flag=True, help="Do not write DIR/report/."),
         click.option(
             "--progress/--no-progress",
@@ -228,6 +237,7 @@ def _run_locked(
         rho=kw.get("rho") or "votes",
         progress=kw.get("progress"),
         cue_wording=kw.get("cue_wording"),
+        choices_from=kw.get("choices_from") or "release",
     )
     click.echo(f"results: {outcome.results_path} ({outcome.clips} clips)")
     data = None
@@ -305,7 +315,8 @@ def eval_group() -> None:
     - the release's choices: every prompt, in every mode, offers the five
       choices of ROOT/annotation.csv; the paper's first stage had GPT-4
       generate the choices with the reasoning, and the --generator here
-      writes the reasoning only;
+      writes the reasoning only ('dnia options' writes choices, and
+      --choices-from generated puts them in the prompts);
     - one token: openai: scoring asks for max_tokens=1 and reads that
       token's log-probabilities (hf: reads the next-token distribution);
       the paper set max_token 100 (with echo) for gpt-3.5-turbo-instruct.

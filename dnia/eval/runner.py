@@ -57,6 +57,7 @@ from dnia.eval import attack as attack_mod
 from dnia.eval import reasoning as reasoning_mod
 from dnia.eval.cue_texts import CueTexts
 from dnia.eval.current import RunInfo, clip_fingerprint, read_record, record_mode
+from dnia.eval.options_table import with_generated_choices
 from dnia.eval.readiness import check_ready
 from dnia.eval.results import (
     INPUT_FIELDS,
@@ -84,6 +85,9 @@ from dnia.vocabulary import LETTERS
 
 #: Prompts scored and appended together (a kill loses at most one chunk).
 CHUNK_SIZE = 32
+
+#: Where the choices of the prompts come from: the annotation, or ``dnia options``.
+CHOICES_FROM: tuple[str, ...] = ("release", "generated")
 
 
 @dataclass
@@ -507,8 +511,15 @@ def _select(
     chunk_size: int,
     votes: tuple[str | Path | None, str],
     cue_wording: str | None,
+    choices_from: str = "release",
 ) -> tuple[Any, list[Mode], list[Any], dict[str, dict]]:
-    """Check the options and read the root: ``(root, modes, records kept, label rows)``."""
+    """Check the options and read the root: ``(root, modes, records kept, label rows)``.
+
+    With ``choices_from="generated"`` the records carry the choices of
+    ``ROOT/derived/options.parquet`` (:func:`dnia.eval.options_table.with_generated_choices`).
+    """
+    if choices_from not in CHOICES_FROM:
+        raise DniaError(f"choices_from {choices_from!r}: expected one of {', '.join(CHOICES_FROM)}")
     select_clips([], limit=limit, limit_total=limit_total)  # bad limits fail before any reading
     if chunk_size < 1:
         raise DniaError(f"chunk size must be positive, got {chunk_size}")
@@ -522,7 +533,9 @@ def _select(
         raise DniaError(f"{r.annotation_path}: no clips to evaluate")
     labels = _label_rows(r, records, *votes)  # all rows: votes may name clips past --limit
     records = select_clips(records, limit=limit, limit_total=limit_total)
-    check_ready(r.annotation_path, records, labels)
+    check_ready(r.annotation_path, records, labels, need_choices=choices_from == "release")
+    if choices_from == "generated":
+        records = with_generated_choices(r, records)
     read_record(out)  # a damaged run record stops the run before anything is loaded or scored
     return r, parsed, records, labels
 
@@ -575,6 +588,7 @@ def run_eval(
     progress: bool | None = None,
     cue_wording: str | None = None,
     rho: str = "votes",
+    choices_from: str = "release",
 ) -> RunOutcome:
     """Evaluate a model on a DNIA root in some modes; results in ``out/results/``.
 
@@ -625,6 +639,10 @@ def run_eval(
     rho:
         How votes become rho*: ``"votes"`` (normalised counts) or
         ``"dawid-skene"`` (the Dawid-Skene posterior; needs votes).
+    choices_from:
+        ``"release"``: every prompt offers the annotation's five choices;
+        ``"generated"``: those of ``ROOT/derived/options.parquet`` (``dnia
+        options``), in the prompts and so in each item's prompt hash.
 
     Raises
     ------
@@ -633,7 +651,7 @@ def run_eval(
         scorer that gives no usable log-probabilities.
     """
     r, parsed, records, labels = _select(
-        root, modes, out, limit, limit_total, chunk_size, (votes, rho), cue_wording
+        root, modes, out, limit, limit_total, chunk_size, (votes, rho), cue_wording, choices_from
     )
     cues = CueTexts.load(r, records, parsed)
     scorer, spec, gen, owned = _load_models(

@@ -4,7 +4,8 @@ It serves a real local model (an :class:`dnia.eval.scorers.hf.HfScorer` and
 its tokenizer): the next-token log-softmax over the whole vocabulary after
 the prompt, with the request's ``logit_bias`` added to the logits, and the
 ``logprobs`` / ``top_logprobs`` most likely tokens; ``max_tokens > 1`` is
-greedy generation.  A vLLM-style ``POST /tokenize`` is served unless turned
+greedy generation, decoded to the JSON schema of a ``response_format`` (lm-format-enforcer,
+as vLLM decodes server-side) where the request has one.  A vLLM-style ``POST /tokenize`` is served unless turned
 off.
 
 Faults are injected from a script: each request to a completions or chat
@@ -158,7 +159,11 @@ class _Handler(BaseHTTPRequestHandler):
                 from dnia.eval.scorers.hf import HfGenerator
 
                 gen = HfGenerator(scorer.model, tok, name="served")
-                if chat:
+                fmt = body.get("response_format") or {}
+                if fmt.get("type") == "json_schema":
+                    # Decoded to the schema server-side, as vLLM and llama.cpp's server do.
+                    text = _json_answer(gen, body, chat, prompt, fmt["json_schema"]["schema"])
+                elif chat:
                     system = [m["content"] for m in body["messages"] if m["role"] == "system"]
                     user = [m["content"] for m in body["messages"] if m["role"] == "user"][-1]
                     text = gen.generate(
@@ -210,6 +215,22 @@ class _Handler(BaseHTTPRequestHandler):
                 else None,
             }
         return {"object": "chat.completion" if chat else "text_completion", "choices": [choice]}
+
+
+def _json_answer(gen: Any, body: dict[str, Any], chat: bool, prompt: str, schema: Any) -> str:
+    """The served model's answer to ``body`` decoded to ``schema`` (lm-format-enforcer)."""
+    system = None
+    if chat:
+        system = next((m["content"] for m in body["messages"] if m["role"] == "system"), None)
+        prompt = [m["content"] for m in body["messages"] if m["role"] == "user"][-1]
+    return gen.generate_json(
+        [prompt],
+        system=system,
+        schema=schema,
+        max_new_tokens=int(body["max_tokens"]),
+        temperature=float(body.get("temperature", 0)),
+        seed=int(body.get("seed", 0)),
+    )[0]
 
 
 class FakeOpenAI:

@@ -1,0 +1,465 @@
+"""The paper's stage 1: a generator writes each clip's reasoning and five next-step options.
+
+:func:`generate_options` is what ``dnia options ROOT --generator SPEC`` does:
+
+1. the paper's generation prompt (:func:`dnia.eval.reasoning.generation_prompt`,
+   system prompt :data:`dnia.eval.reasoning.SYSTEM_PROMPT`) with the clip's
+   transcription and, for ``shape="cue"``, its cue block from
+   ``ROOT/derived/cues.parquet``.  A clip without a transcription, or without
+   a cue block for ``cue``, stops the run before anything is generated, the
+   message naming the clips and the command that fills the gap;
+2. the answer, decoded to the JSON schema
+   :func:`dnia.eval.json_decoding.options_schema` (``generate_json``:
+   lm-format-enforcer for ``hf:``, the server's ``response_format`` for
+   ``openai:``), greedy first;
+3. the mechanical checks of :mod:`dnia.eval.choice_checks` (five non-empty
+   distinct options, E the release's fallback); a set that fails is
+   generated again at ``retry_temperature`` with seed 1, 2, ... up to
+   ``retries`` times, and a clip still failing is reported as failed with
+   each attempt's reason: it gets no row, nothing is filled in for it;
+4. every answer is cached per clip, generator identity (with its JSON
+   decoder) and request hash (prompt, schema, token cap, temperature, seed;
+   :class:`dnia.eval.gencache.GenerationCache`, folder
+   ``dnia.paths.cache_dir() / "options"``), so a rerun generates nothing
+   and ends as the first run did;
+5. ``ROOT/derived/options.parquet`` (schema ``options``) is rewritten
+   atomically with provenance under the root's lock: the clips of this run
+   as they came out (a failed clip's earlier row is removed), the rows of
+   clips not in this run kept;
+6. on a root ``dnia ingest --recordings`` created, the options go into the
+   annotation's ``choices`` (:func:`dnia.ingest.recordings.fill_annotation`)
+   where it has none yet or still holds the options an earlier run wrote
+   (options edited by hand are kept).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from dnia import paths
+from dnia.errors import DniaError
+from dnia.eval.choice_checks import (
+    AnswerRejected,
+    ExtraCheck,
+    OptionSet,
+    check_options,
+    option_warnings,
+    parse_answer,
+)
+from dnia.eval.cue_texts import load_cue_texts
+from dnia.eval.gencache import GenerationCache, generation_hash
+from dnia.eval.json_decoding import options_schema, schema_json, schema_sha256, token_budget
+from dnia.eval.options_outcome import Attempt, ClipOptions, OptionsOutcome
+from dnia.eval.options_table import few, read_options, with_generated_choices, write_options
+from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
+from dnia.eval.results import iter_batches
+from dnia.eval.scorers import load_generator
+from dnia.ingest.recordings import fill_annotation, format_choices, owns_annotation
+from dnia.lock import root_lock
+from dnia.prompting.modes import parse_mode
+from dnia.prompting.prompts import prompt_sha256
+from dnia.root import Root, open_root
+
+#: The two generation prompts of the paper (:data:`dnia.eval.reasoning.SHAPES`).
+SHAPES: tuple[str, ...] = ("cue", "no-cue")
+
+#: Generations after the first for a set that fails the checks.
+DEFAULT_RETRIES = 3
+
+#: Temperature of the retries (the first attempt is greedy).
+RETRY_TEMPERATURE = 0.8
+
+#: Where answers are cached under ``dnia.paths.cache_dir()``.
+CACHE_SUBDIR = "options"
+
+
+def default_cache_dir() -> Path:
+    """``dnia.paths.cache_dir() / "options"``."""
+    return paths.cache_dir() / CACHE_SUBDIR
+
+
+def check_answer(output: str, extra_checks: Sequence[ExtraCheck] = ()) -> OptionSet:
+    """A generator's answer parsed and put through the mechanical checks.
+
+    Beside :func:`dnia.eval.choice_checks.check_options`, each option must
+    read back from an annotation's ``choices`` field unchanged
+    (:func:`dnia.ingest.recordings.format_choices`).
+
+    Raises
+    ------
+    AnswerRejected
+        Saying why the answer is refused.
+    """
+    checked = check_options(parse_answer(output), extra_checks)
+    try:
+        format_choices(checked.choices)
+    except ValueError as exc:
+        raise AnswerRejected(f"an option would not read back from a choices field: {exc}") from None
+    return checked
+
+
+def clip_requests(root: Root, records: Sequence[Any], shape: str) -> list[tuple[str, str]]:
+    """``(clip_id, user prompt)`` of every record for a prompt shape.
+
+    Raises
+    ------
+    DniaError
+        For an unknown shape; naming the clips without a transcription
+        (``dnia transcribe ROOT --fill``), and for ``cue`` a missing, stale or
+        incomplete cues table (``dnia precompute-cues ROOT``, or ``--shape no-cue``).
+    """
+    if shape not in SHAPES:
+        raise DniaError(f"shape {shape!r}: expected one of {', '.join(SHAPES)}")
+    untranscribed = [r.clip_id for r in records if not r.transcription.strip()]
+    if untranscribed:
+        raise DniaError(
+            f"{root.annotation_path}: no transcription yet for {few(untranscribed)}; the "
+            f"generation prompt needs one: run 'dnia transcribe {root.path} --fill' first"
+        )
+    blocks: Mapping[str, str] = {}
+    if shape == "cue":
+        blocks = _cue_blocks(root, records)
+    return [
+        (r.clip_id, generation_prompt(r.transcription, cue_block=blocks.get(r.clip_id)))
+        for r in records
+    ]
+
+
+def _cue_blocks(root: Root, records: Sequence[Any]) -> dict[str, str]:
+    from dnia.store import read_table  # deferred: pyarrow
+
+    path = root.derived("cues")
+    hint = f"run 'dnia precompute-cues {root.path}' or use --shape no-cue"
+    if not path.is_file():
+        raise DniaError(f"{path} not found: --shape cue needs each clip's cue block; {hint}")
+    table, _ = read_table(path, "cues")
+    have = set(table.column("clip_id").to_pylist())
+    missing = [r.clip_id for r in records if r.clip_id not in have]
+    if missing:
+        raise DniaError(f"{path} has no cue block for {few(missing)}; {hint}")
+    return load_cue_texts(root, records, [parse_mode("cues")])
+
+
+def _request_hash(prompt: str, schema: Mapping[str, Any], max_new_tokens: int, t: float, s: int):
+    key = f"{prompt}\x00schema={schema_json(schema)}\x00temperature={t!r}\x00seed={s}"
+    return generation_hash(SYSTEM_PROMPT, key, max_new_tokens)
+
+
+@dataclass
+class _Stage:
+    """What the attempts of one run share."""
+
+    generator: Any
+    schema: dict[str, Any]
+    max_new_tokens: int
+    extra_checks: Sequence[ExtraCheck]
+    transcriptions: Mapping[str, str]
+    cache: GenerationCache
+    force: bool
+    batch_size: int
+    progress: bool | None
+    generated: int = 0
+    cached: int = 0
+
+    def attempt(
+        self, requests: Sequence[tuple[str, str]], temperature: float, seed: int
+    ) -> dict[str, Attempt]:
+        """One attempt for each ``(clip_id, prompt)``: from the cache, or generated and cached."""
+        out: dict[str, Attempt] = {}
+        todo = []
+        for clip_id, prompt in requests:
+            h = _request_hash(prompt, self.schema, self.max_new_tokens, temperature, seed)
+            hit = None if self.force else self.cache.get(clip_id, h)
+            if hit is not None:
+                self.cached += 1
+                out[clip_id] = self._judge(clip_id, temperature, seed, h, hit, None)
+            else:
+                todo.append((clip_id, prompt, h))
+        show = sys.stderr.isatty() if self.progress is None else self.progress
+        desc = "options" if temperature == 0 else f"options retry {seed}"
+        with tqdm(total=len(todo), desc=desc, unit="clip", disable=not (show and todo)) as bar:
+            for batch in iter_batches(todo, self.batch_size):
+                t0 = time.perf_counter()
+                answers = self.generator.generate_json(
+                    [p for _, p, _ in batch],
+                    system=SYSTEM_PROMPT,
+                    schema=self.schema,
+                    max_new_tokens=self.max_new_tokens,
+                    temperature=temperature,
+                    seed=seed,
+                )
+                share = (time.perf_counter() - t0) / len(batch)
+                if len(answers) != len(batch):
+                    raise DniaError(
+                        f"{getattr(self.generator, 'spec', 'generator')}: returned "
+                        f"{len(answers)} answers for {len(batch)} prompts"
+                    )
+                self.cache.put([(c, h, str(a)) for (c, _, h), a in zip(batch, answers)])
+                self.generated += len(batch)
+                for (c, _, h), a in zip(batch, answers):
+                    out[c] = self._judge(c, temperature, seed, h, str(a), share)
+                bar.update(len(batch))
+        return out
+
+    def _judge(
+        self, clip_id: str, t: float, s: int, h: str, output: str, seconds: float | None
+    ) -> Attempt:
+        try:
+            self._check(output)
+            reason = None
+        except AnswerRejected as exc:
+            reason = str(exc)
+        return Attempt(t, s, h, output, reason, seconds)
+
+    def _check(self, output: str) -> OptionSet:
+        return check_answer(output, self.extra_checks)
+
+    def outcome(self, clip_id: str, prompt: str, attempts: Sequence[Attempt]) -> ClipOptions:
+        """The clip's outcome from its attempts (the last one decides)."""
+        ph = prompt_sha256(f"{SYSTEM_PROMPT}\x00{prompt}")
+        last = attempts[-1]
+        if last.reason is not None:
+            return ClipOptions(clip_id, ph, tuple(attempts))
+        checked = self._check(last.output)
+        props = self.schema.get("properties", {})
+        limits = (
+            props.get("Reasoning", {}).get("maxLength", 10**9),
+            props.get("Answer", {}).get("properties", {}).get("A", {}).get("maxLength", 10**9),
+        )
+        warnings = option_warnings(checked, self.transcriptions[clip_id], max_chars=limits)
+        return ClipOptions(clip_id, ph, tuple(attempts), checked, tuple(warnings))
+
+
+def _run_attempts(
+    stage: _Stage, requests: Sequence[tuple[str, str]], retries: int, temperature: float
+) -> list[ClipOptions]:
+    """Greedy for every clip, then up to ``retries`` sampled attempts for the clips still failing."""
+    attempts: dict[str, list[Attempt]] = {c: [] for c, _ in requests}
+    pending = list(requests)
+    for round_ in range(retries + 1):
+        if not pending:
+            break
+        t, seed = (0.0, 0) if round_ == 0 else (temperature, round_)
+        for clip_id, a in stage.attempt(pending, t, seed).items():
+            attempts[clip_id].append(a)
+        pending = [(c, p) for c, p in pending if attempts[c][-1].reason is not None]
+    return [stage.outcome(c, p, attempts[c]) for c, p in requests]
+
+
+def _checked(
+    retries: int,
+    retry_temperature: float,
+    batch_size: int,
+    schema: Mapping[str, Any] | None,
+    max_new_tokens: int | None,
+) -> tuple[dict[str, Any], int]:
+    """The options of :func:`generate_options` checked: ``(schema, token cap)``."""
+    if not isinstance(retries, int) or isinstance(retries, bool) or retries < 0:
+        raise DniaError(f"retries must be 0 or more, got {retries!r}")
+    if not retry_temperature > 0:
+        raise DniaError(f"the retries' temperature must be positive, got {retry_temperature!r}")
+    if batch_size < 1:
+        raise DniaError(f"batch size must be positive, got {batch_size}")
+    schema = dict(schema) if schema is not None else options_schema()
+    cap = max_new_tokens if max_new_tokens is not None else token_budget(schema)
+    if cap < 1:
+        raise DniaError(f"max_new_tokens must be positive, got {cap}")
+    return schema, cap
+
+
+def generate_options(
+    root: str | Path,
+    generator: str | Any,
+    *,
+    shape: str = "cue",
+    retries: int = DEFAULT_RETRIES,
+    retry_temperature: float = RETRY_TEMPERATURE,
+    max_new_tokens: int | None = None,
+    schema: Mapping[str, Any] | None = None,
+    extra_checks: Sequence[ExtraCheck] = (),
+    force: bool = False,
+    cache_dir: str | Path | None = None,
+    generator_options: Mapping[str, Any] | None = None,
+    batch_size: int = 4,
+    progress: bool | None = None,
+) -> OptionsOutcome:
+    """Stage 1 for every clip of a root; ``ROOT/derived/options.parquet`` (module docstring).
+
+    Parameters
+    ----------
+    root:
+        A DNIA root whose clips have transcriptions (and, for ``cue``, cues).
+    generator:
+        A generator spec (``hf:smollm2``, ``openai:MODEL``) or a
+        :class:`dnia.eval.scorers.base.Generator` with ``generate_json``.
+    shape:
+        ``"cue"`` (the prompt with the clip's cue block) or ``"no-cue"``.
+    retries:
+        Sampled attempts after the greedy one for a set that fails the checks.
+    retry_temperature:
+        The retries' temperature (their seeds are 1, 2, ...).
+    max_new_tokens:
+        Cap on each answer, in tokens; default
+        :func:`dnia.eval.json_decoding.token_budget` of the schema.
+    schema:
+        The answer's JSON schema; default :func:`options_schema`.
+    extra_checks:
+        Stricter checks of a parsed set (:mod:`dnia.eval.choice_checks`).
+    force:
+        Generate again even where the cache has an answer (the new answers
+        are cached).
+    cache_dir:
+        The cache folder; default :func:`default_cache_dir`.
+    generator_options:
+        Options for :func:`dnia.eval.scorers.load_generator` (a spec only).
+    batch_size:
+        Prompts per ``generate_json`` call; each batch is cached before the next.
+    progress:
+        Progress bars (default: when stderr is a terminal).
+
+    Raises
+    ------
+    DniaError
+        For a bad root, shape, option or generator, clips without a
+        transcription or cue block, or a root another command holds.
+    """
+    schema, cap = _checked(retries, retry_temperature, batch_size, schema, max_new_tokens)
+    r = open_root(root)
+    with root_lock(r.path, "options"):
+        records = r.records()
+        requests = clip_requests(r, records, shape)
+        gen = (
+            load_generator(generator, **dict(generator_options or {}))
+            if isinstance(generator, str)
+            else generator
+        )
+        spec = getattr(gen, "spec", "") or type(gen).__name__
+        try:
+            identity = {**gen.identity(), **gen.json_decoder()}
+            folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+            with GenerationCache(folder, identity, "options stage") as cache:
+                stage = _Stage(
+                    gen,
+                    schema,
+                    cap,
+                    tuple(extra_checks),
+                    {rec.clip_id: rec.transcription for rec in records},
+                    cache,
+                    force,
+                    batch_size,
+                    progress,
+                )
+                clips = _run_attempts(stage, requests, retries, retry_temperature)
+        finally:
+            if gen is not generator:
+                getattr(gen, "close", lambda: None)()
+        outcome = OptionsOutcome(
+            r.derived("options"), spec, shape, clips, stage.generated, stage.cached
+        )
+        params = {
+            "max_new_tokens": cap,
+            "retries": retries,
+            "retry_temperature": retry_temperature,
+            "schema": schema,
+            "schema_sha256": schema_sha256(schema),
+        }
+        before = write_options(r, records, outcome, identity, params)
+        if owns_annotation(r.path):
+            _fill(r, records, outcome, before)
+    return outcome
+
+
+def _fill(
+    root: Root,
+    records: Sequence[Any],
+    outcome: OptionsOutcome,
+    before: Mapping[str, Mapping[str, Any]],
+) -> None:
+    """The options into the annotation dnia owns, where it has none or still an earlier run's."""
+    current = {rec.clip_id: tuple(rec.choices) for rec in records}
+    values: dict[str, dict[str, object]] = {}
+    for c in outcome.clips:
+        if c.options is None:
+            continue
+        mine = current.get(c.clip_id, ())
+        earlier = tuple(before.get(c.clip_id, {}).get("choices") or ())
+        if mine == c.options.choices:
+            continue
+        if not mine or mine == earlier:
+            values[c.clip_id] = {"choices": c.options.choices}
+        else:
+            outcome.kept_in_annotation.append(c.clip_id)
+    if values:
+        fill_annotation(root.path, values)
+    outcome.filled = sorted(values)
+
+
+def generate_one(
+    generator: Any,
+    transcription: str,
+    cue_block: str | None = None,
+    *,
+    retries: int = DEFAULT_RETRIES,
+    retry_temperature: float = RETRY_TEMPERATURE,
+    schema: Mapping[str, Any] | None = None,
+    max_new_tokens: int | None = None,
+) -> OptionSet:
+    """Stage 1 for one transcription, uncached (what ``dnia decide --generator`` runs).
+
+    The paper's generation prompt (with ``cue_block``, the "cue" shape;
+    without, "no-cue"), decoded to the schema, greedy first, then up to
+    ``retries`` sampled attempts (seeds 1, 2, ...) while the answer fails the
+    checks of :func:`check_answer`.
+
+    Raises
+    ------
+    DniaError
+        When every attempt failed, with the last attempt's reason.
+    """
+    schema = dict(schema) if schema is not None else options_schema()
+    cap = max_new_tokens if max_new_tokens is not None else token_budget(schema)
+    prompt = generation_prompt(transcription, cue_block=cue_block)
+    reason = ""
+    for round_ in range(retries + 1):
+        t, seed = (0.0, 0) if round_ == 0 else (retry_temperature, round_)
+        [answer] = generator.generate_json(
+            [prompt],
+            system=SYSTEM_PROMPT,
+            schema=schema,
+            max_new_tokens=cap,
+            temperature=t,
+            seed=seed,
+        )
+        try:
+            return check_answer(str(answer))
+        except AnswerRejected as exc:
+            reason = str(exc)
+    spec = getattr(generator, "spec", "") or type(generator).__name__
+    raise DniaError(
+        f"{spec}: the generated options failed the checks {retries + 1} times (greedy, then "
+        f"sampled at temperature {retry_temperature}); the last: {reason}"
+    )
+
+
+__all__ = [
+    "DEFAULT_RETRIES",
+    "RETRY_TEMPERATURE",
+    "SHAPES",
+    "Attempt",
+    "ClipOptions",
+    "OptionsOutcome",
+    "check_answer",
+    "clip_requests",
+    "generate_one",
+    "generate_options",
+    "read_options",
+    "with_generated_choices",
+    "write_options",
+]
