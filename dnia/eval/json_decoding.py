@@ -27,6 +27,7 @@ with the cap on every field, the whole answer fits in
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from collections.abc import Mapping
@@ -191,6 +192,16 @@ def json_string_alphabet(alphabet: str) -> str:
     return "".join(c for c in dict.fromkeys(alphabet) if ord(c) >= 0x20)
 
 
+def decode_as_generated(tokenizer: Any, tokens: Any) -> str:
+    """The text of ``tokens`` exactly as generated: no clean-up of spaces, special tokens kept.
+
+    What the decoder checks and what :meth:`dnia.eval.scorers.hf.HfGenerator.generate_json`
+    returns must be one text; a trailing U+FFFD (a character still incomplete) is dropped,
+    as lm-format-enforcer's own decoder does.
+    """
+    return tokenizer.decode(tokens, clean_up_tokenization_spaces=False).rstrip("\ufffd")
+
+
 class JsonConstraint:
     """Builds ``prefix_allowed_tokens_fn`` functions for one tokenizer.
 
@@ -213,10 +224,18 @@ class JsonConstraint:
         )
 
         self.tokenizer = tokenizer
-        full = build_token_enforcer_tokenizer_data(tokenizer)
+        # The tokens' texts as generated, without the tokenizer's clean-up of spaces before
+        # punctuation (SmolLM2's is on): with it, the enforcer read '"x" ,"' as '"x","', lost
+        # track of the document, and ended the answer after the comma.
+        cleanup = getattr(tokenizer, "clean_up_tokenization_spaces", False)
+        tokenizer.clean_up_tokenization_spaces = False
+        try:
+            full = build_token_enforcer_tokenizer_data(tokenizer)
+        finally:
+            tokenizer.clean_up_tokenization_spaces = cleanup
         self._data = TokenEnforcerTokenizerData(
             [t for t in full.regular_tokens if whole_token(t[1])],
-            full.decoder,
+            functools.partial(decode_as_generated, tokenizer),
             full.eos_token_id,
             full.use_bitmask,
             full.vocab_size,

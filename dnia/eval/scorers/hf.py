@@ -586,7 +586,11 @@ class HfGenerator(LazyWeights, Generator):
                         eos_token_id=eos,
                     )
                 new = gen[:, enc["input_ids"].shape[1] :]
-                out.extend(t.strip() for t in tok.batch_decode(new, skip_special_tokens=True))
+                # A constrained answer is returned as the decoder checked it (no clean-up of
+                # the spaces before punctuation).
+                clean = {"clean_up_tokenization_spaces": False} if schema else {}
+                texts = tok.batch_decode(new, skip_special_tokens=True, **clean)
+                out.extend(t.strip() for t in texts)
         finally:
             tok.padding_side = old_side
             if old_pad is None:
