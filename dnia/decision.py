@@ -23,7 +23,10 @@ The stages, each timed (seconds of wall time, ``timings_s``):
     root whose annotation holds this transcript.
 ``generate``
     Only with a generator: the paper's stage 1 (:mod:`dnia.eval.stage_one`),
-    a reasoning and five choices as JSON; None without one.
+    a reasoning and five choices as JSON (E pinned to
+    :data:`dnia.sources.FALLBACK_OPTION` by the decoder; a set failing the
+    other checks is generated again, sampled, up to three times); None
+    without one.
 ``score``
     The paper's scoring prompt, A-E from the next-token log-probabilities
     (:mod:`dnia.eval.scorers`): mode ``cues`` (transcript, reasoning and cue
@@ -291,10 +294,14 @@ class Decider:
     ) -> tuple[str | None, tuple[str, ...] | None]:
         if not self.generator_spec:
             return None, None
+        from dnia.eval.json_decoding import options_schema  # deferred: the generation stage
         from dnia.eval.stage_one import generate_one  # deferred: the generation stage
 
         t0 = time.perf_counter()
-        result = generate_one(self.generator, transcript, cue_text)
+        # E pinned to the fallback by the decoder: a robot needs its fifth option to be
+        # "ask another person" whatever the generator prefers.
+        schema = options_schema(pin_fallback=True)
+        result = generate_one(self.generator, transcript, cue_text, schema=schema)
         timings["generate"] = time.perf_counter() - t0
         return result.reasoning, tuple(result.choices)
 

@@ -27,7 +27,8 @@ def _split_choices(text: str | None) -> list[str] | None:
     "--generator",
     default=None,
     help="A generator (hf:..., openai:...) for the paper's stage 1: a reasoning and the five "
-    "choices, as JSON.  Without it give --choices.",
+    "choices, as JSON, E pinned to the fallback by the decoder (as dnia options "
+    "--pin-fallback).  Without it give --choices.",
 )
 @click.option(
     "--choices",

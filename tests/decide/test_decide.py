@@ -159,3 +159,24 @@ def test_unreadable_audio_is_one_line(tmp_path: Path) -> None:
     bad.write_text("not audio")
     done = _run(str(bad), "--choices", "|".join(CHOICES))
     assert done.returncode == 2 and str(bad) in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_generator_writes_the_reasoning_and_choices(tmp_path: Path) -> None:
+    """A random tiny GPT-2 as generator and scorer: E comes out pinned to the fallback."""
+    pytest.importorskip("lmformatenforcer", reason="constrained decoding needs 'dnia[eval]'")
+    from click.testing import CliRunner
+
+    from dnia.cli import main
+    from tests.eval.tiny_models import build_long_tiny
+
+    tiny = f"hf:{build_long_tiny(tmp_path / 'tiny')}"
+    res = CliRunner().invoke(
+        main, ["decide", str(SAMPLE_CLIP), "--model", tiny, "--generator", tiny, "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    _check_types(out)
+    assert isinstance(out["reasoning"], str)
+    assert out["choices"][-1] == "Ask another person near you for direction"
+    assert len(set(out["choices"])) == 5 and all(c.strip() for c in out["choices"])
+    assert isinstance(out["timings_s"]["generate"], float) and out["timings_s"]["generate"] > 0
