@@ -223,6 +223,10 @@ class HfScorer(LazyWeights, Scorer):
         """The config (its context length) and the attention kernel, for :meth:`from_pretrained`."""
         return {"config": config, "attn_implementation": attn_implementation}
 
+    def forget_prefixes(self) -> None:
+        """Drop the key/value caches kept between calls (the next call computes every token)."""
+        self._prefix_cache.clear()
+
     def identity(self) -> dict[str, Any]:
         """Backend, model, revision of the weights, dtype, the letter token ids and the
         attention kernel where one was asked for."""
