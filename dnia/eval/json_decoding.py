@@ -41,6 +41,11 @@ from dnia.vocabulary import LETTERS
 #: The PyPI package of the ``hf:`` constrained decoder.
 ENFORCER_PACKAGE = "lm-format-enforcer"
 
+#: Revision of dnia's handling of the enforcer (its configuration put back, whole tokens
+#: only, no space clean-up): part of a generator's identity, so answers cached under an
+#: earlier handling are not reused.
+DECODER_REVISION = 2
+
 #: The most whitespace characters in a row the decoder allows outside strings.
 MAX_CONSECUTIVE_WHITESPACES = 4
 

@@ -63,6 +63,7 @@ from typing import Any
 
 from dnia.errors import DniaError
 from dnia.eval.json_decoding import (
+    DECODER_REVISION,
     ENFORCER_PACKAGE,
     MAX_CONSECUTIVE_WHITESPACES,
     JsonConstraint,
@@ -508,6 +509,7 @@ class HfGenerator(LazyWeights, Generator):
             "version": enforcer_version(),
             "max_consecutive_whitespaces": MAX_CONSECUTIVE_WHITESPACES,
             "field_order": "required",
+            "dnia_revision": DECODER_REVISION,
         }
 
     def generate_json(
