@@ -20,7 +20,7 @@ from typing import Any
 import pyarrow as pa
 
 from dnia.audio.facts import AudioFacts
-from dnia.errors import AnnotationError
+from dnia.errors import AnnotationError, few
 from dnia.labels import EPS, distribution_from_votes, majority_source, read_votes, smoothed_one_hot
 from dnia.manifest import measure_root
 from dnia.root import open_root
@@ -179,8 +179,7 @@ def lacking_line(
     """One line naming, per thing ``missing`` (clip ids by thing), the first clips and its source."""
     parts = []
     for what, ids in missing.items():
-        shown = ", ".join(ids[:3]) + (f" and {len(ids) - 3} more" if len(ids) > 3 else "")
-        parts.append(f"{len(ids)} clips have no {what} ({shown}; from {supplied_by[what]})")
+        parts.append(f"{len(ids)} clips have no {what} ({few(ids, 3)}; from {supplied_by[what]})")
     return "; ".join(parts)
 
 

@@ -10,9 +10,18 @@ input error.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 EXIT_OK = 0
 EXIT_FINDINGS = 1
 EXIT_USAGE = 2
+
+
+def few(ids: Sequence[str], shown: int = 5) -> str:
+    """The first ``shown`` of ``ids`` comma separated, and how many more: for one-line messages."""
+    ids = list(ids)
+    more = f" and {len(ids) - shown} more" if len(ids) > shown else ""
+    return ", ".join(ids[:shown]) + more
 
 
 class DniaError(Exception):

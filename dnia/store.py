@@ -26,7 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dnia import __version__
-from dnia.errors import DniaError, StaleTableError
+from dnia.errors import DniaError, StaleTableError, few
 from dnia.fsutil import atomic_write_bytes
 from dnia.schema import SCHEMAS, conform
 
@@ -118,9 +118,8 @@ def check_fresh(path: str | Path, current: Mapping[str, str | None]) -> dict[str
     prov = read_provenance(path)
     stale = stale_clips(prov, current)
     if stale:
-        few = ", ".join(stale[:5]) + (f" and {len(stale) - 5} more" if len(stale) > 5 else "")
         raise StaleTableError(
-            f"{path}: computed from other audio than ROOT/audio now holds for {few}; "
+            f"{path}: computed from other audio than ROOT/audio now holds for {few(stale)}; "
             "recompute with 'dnia precompute-cues ROOT' (or --force)"
         )
     return prov

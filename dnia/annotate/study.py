@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dnia.errors import DniaError
+from dnia.errors import DniaError, few
 from dnia.root import open_root
 from dnia.sources import ClipRecord
 
@@ -105,9 +105,8 @@ class Study:
         records = r.records()
         bare = [rec.clip_id for rec in records if not rec.choices]
         if bare:
-            shown = ", ".join(bare[:5]) + (f" and {len(bare) - 5} more" if len(bare) > 5 else "")
             raise DniaError(
-                f"{r.annotation_path}: {len(bare)} clips have no choices to vote on ({shown}); "
+                f"{r.annotation_path}: {len(bare)} clips have no choices to vote on ({few(bare)}); "
                 f"run 'dnia options {r.path} --generator SPEC' first"
             )
         folder = r.audio_dir.resolve()

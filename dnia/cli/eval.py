@@ -13,7 +13,7 @@ from dnia.cli.common import TableHelpOption, handle_errors, rho_option, root_arg
 from dnia.cues.kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.results import identity_key
-from dnia.eval.runner import grid_modes, run_eval
+from dnia.eval.runner import CHOICES_FROM, grid_modes, run_eval
 from dnia.eval.scorers import GENERATORS, SCORERS, join_words
 from dnia.lock import lock_if_inside
 from dnia.outputs import check_output
@@ -160,7 +160,7 @@ def _run_options() -> list[Callable[[Any], Any]]:
         ),
         click.option(
             "--choices-from",
-            type=click.Choice(["release", "generated"]),
+            type=click.Choice(list(CHOICES_FROM)),
             default="release",
             show_default=True,
             help="The five choices of every prompt: the annotation's (release) or those 'dnia "

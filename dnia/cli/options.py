@@ -10,6 +10,8 @@ import click
 
 from dnia.cli.common import handle_errors, root_argument
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
+from dnia.eval.json_decoding import OPTION_MAX_CHARS, REASONING_MAX_CHARS, options_schema
+from dnia.eval.stage_one import DEFAULT_RETRIES, RETRY_TEMPERATURE, SHAPES, generate_options
 from dnia.fsutil import atomic_write_text
 from dnia.outputs import check_output
 
@@ -25,7 +27,7 @@ from dnia.outputs import check_output
 )
 @click.option(
     "--shape",
-    type=click.Choice(["cue", "no-cue"]),
+    type=click.Choice(list(SHAPES)),
     default="cue",
     show_default=True,
     help="The paper's generation prompt with the clip's cue block (from 'dnia "
@@ -34,7 +36,7 @@ from dnia.outputs import check_output
 @click.option(
     "--retries",
     type=click.IntRange(min=0),
-    default=3,
+    default=DEFAULT_RETRIES,
     show_default=True,
     help="Sampled generations (seeds 1, 2, ..) after the greedy one for a set that fails "
     "the checks; then the clip is reported as failed.",
@@ -42,7 +44,7 @@ from dnia.outputs import check_output
 @click.option(
     "--retry-temperature",
     type=click.FloatRange(min=0, min_open=True),
-    default=0.8,
+    default=RETRY_TEMPERATURE,
     show_default=True,
     help="Temperature of the retries.",
 )
@@ -54,14 +56,14 @@ from dnia.outputs import check_output
 @click.option(
     "--reasoning-max-chars",
     type=click.IntRange(min=1),
-    default=600,
+    default=REASONING_MAX_CHARS,
     show_default=True,
     help="The schema's maxLength of the reasoning, in characters.",
 )
 @click.option(
     "--option-max-chars",
     type=click.IntRange(min=1),
-    default=240,
+    default=OPTION_MAX_CHARS,
     show_default=True,
     help="The schema's maxLength of each option, in characters.",
 )
@@ -120,9 +122,6 @@ def options(root: str, generator: str, **kw: Any) -> None:
     after its retries (listed), 2 for a usage error (no transcription or cue
     block yet: the message says what to run).
     """
-    from dnia.eval.json_decoding import options_schema  # deferred: dnia.eval imports tqdm
-    from dnia.eval.stage_one import generate_options  # deferred: pyarrow, models
-
     json_path = kw["json_path"]
     if json_path:
         check_output(json_path, option="--json", roots=[root])

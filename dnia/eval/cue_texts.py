@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from dnia.cues.text import loudness_line, pitch_line, replace_cue_lines
-from dnia.errors import DniaError
+from dnia.errors import DniaError, few
 from dnia.fsutil import sha256_file
 from dnia.prompting.modes import Mode
 
@@ -61,9 +61,8 @@ def load_cue_texts(
             texts[row["clip_id"]] = replace_cue_lines(texts[row["clip_id"]], loudness=line)
     missing = [r.clip_id for r in records if r.clip_id not in texts]
     if missing:
-        few = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
         raise DniaError(
-            f"{path} has no cues for {few}; compute them with 'dnia precompute-cues {root.path}'"
+            f"{path} has no cues for {few(missing)}; compute them with 'dnia precompute-cues {root.path}'"
         )
     return texts
 

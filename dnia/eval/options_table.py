@@ -12,18 +12,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from dnia.errors import DniaError
+from dnia.errors import DniaError, few
 from dnia.eval.reasoning import SYSTEM_PROMPT
 from dnia.prompting.prompts import prompt_sha256
 from dnia.root import Root
 
 if TYPE_CHECKING:
     from dnia.eval.options_outcome import OptionsOutcome
-
-
-def few(ids: Sequence[str]) -> str:
-    """The first five of ``ids``, comma separated, and how many more."""
-    return ", ".join(ids[:5]) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
 
 
 def read_options(path: str | Path) -> dict[str, dict[str, Any]]:
@@ -107,4 +102,4 @@ def with_generated_choices(root: Root, records: Sequence[Any]) -> list[Any]:
     return [replace(rec, choices=tuple(rows[rec.clip_id]["choices"])) for rec in records]
 
 
-__all__ = ["few", "read_options", "with_generated_choices", "write_options"]
+__all__ = ["read_options", "with_generated_choices", "write_options"]

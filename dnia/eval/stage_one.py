@@ -44,7 +44,7 @@ from typing import Any
 from tqdm import tqdm
 
 from dnia import paths
-from dnia.errors import DniaError
+from dnia.errors import DniaError, few
 from dnia.eval.choice_checks import (
     AnswerRejected,
     ExtraCheck,
@@ -57,7 +57,7 @@ from dnia.eval.cue_texts import load_cue_texts
 from dnia.eval.gencache import GenerationCache, generation_hash
 from dnia.eval.json_decoding import options_schema, schema_json, schema_sha256, token_budget
 from dnia.eval.options_outcome import Attempt, ClipOptions, OptionsOutcome
-from dnia.eval.options_table import few, read_options, with_generated_choices, write_options
+from dnia.eval.options_table import read_options, with_generated_choices, write_options
 from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
 from dnia.eval.results import iter_batches
 from dnia.eval.scorers import load_generator
@@ -179,7 +179,7 @@ class _Stage:
             hit = None if self.force else self.cache.get(clip_id, h)
             if hit is not None:
                 self.cached += 1
-                out[clip_id] = self._judge(clip_id, temperature, seed, h, hit, None)
+                out[clip_id] = self._judge(temperature, seed, h, hit, None)
             else:
                 todo.append((clip_id, prompt, h))
         show = sys.stderr.isatty() if self.progress is None else self.progress
@@ -204,13 +204,11 @@ class _Stage:
                 self.cache.put([(c, h, str(a)) for (c, _, h), a in zip(batch, answers)])
                 self.generated += len(batch)
                 for (c, _, h), a in zip(batch, answers):
-                    out[c] = self._judge(c, temperature, seed, h, str(a), share)
+                    out[c] = self._judge(temperature, seed, h, str(a), share)
                 bar.update(len(batch))
         return out
 
-    def _judge(
-        self, clip_id: str, t: float, s: int, h: str, output: str, seconds: float | None
-    ) -> Attempt:
+    def _judge(self, t: float, s: int, h: str, output: str, seconds: float | None) -> Attempt:
         try:
             self._check(output)
             reason = None
@@ -260,7 +258,8 @@ def _checked(
     schema: Mapping[str, Any] | None,
     max_new_tokens: int | None,
 ) -> tuple[dict[str, Any], int]:
-    """The options of :func:`generate_options` checked: ``(schema, token cap)``."""
+    """The options of :func:`generate_options` and :func:`generate_one` checked: ``(schema,
+    token cap)``."""
     if not isinstance(retries, int) or isinstance(retries, bool) or retries < 0:
         raise DniaError(f"retries must be 0 or more, got {retries!r}")
     if not retry_temperature > 0:
@@ -421,10 +420,10 @@ def generate_one(
     Raises
     ------
     DniaError
-        When every attempt failed, with the last attempt's reason.
+        For bad retries, temperature or token cap; when every attempt
+        failed, with the last attempt's reason.
     """
-    schema = dict(schema) if schema is not None else options_schema()
-    cap = max_new_tokens if max_new_tokens is not None else token_budget(schema)
+    schema, cap = _checked(retries, retry_temperature, 1, schema, max_new_tokens)
     prompt = generation_prompt(transcription, cue_block=cue_block)
     reason = ""
     for round_ in range(retries + 1):

@@ -18,7 +18,7 @@ from functools import lru_cache
 
 import pyarrow as pa
 
-from dnia.errors import DniaError
+from dnia.errors import DniaError, few
 from dnia.export.built import uncertainty_names
 from dnia.fsutil import sha256_file
 from dnia.paths import sample_root
@@ -204,7 +204,7 @@ def match_text(origin: Origin) -> str:
     )
     if origin.synthetic_audio:
         ids = origin.synthetic_audio
-        shown = ", ".join(ids[:5]) + (f" and {len(ids) - 5} more" if len(ids) > 5 else "")
+        shown = few(ids)
         clips_word = "clip" if len(ids) == 1 else "clips"
         text += (
             f"; the audio of {len(ids)} {clips_word} ({shown}) is the sample's synthetic "

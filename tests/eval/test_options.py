@@ -42,6 +42,8 @@ pytest.importorskip(
 
 #: Short fields keep the random model's answers (one character a token) quick.
 SHORT = ["--reasoning-max-chars", "60", "--option-max-chars", "30"]
+#: The pinned fallback (the random model's sets then pass), its retries and short fields.
+PINNED = ["--pin-fallback", "--retries", "4", *SHORT]
 SECRET = "sk-test-DO-NOT-LEAK-options-0123456789"
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -115,9 +117,7 @@ def test_a_set_failing_the_checks_is_retried_then_reported_never_replaced(sample
 
 
 def test_pinned_fallback_passes_and_a_rerun_generates_nothing(sample, tiny) -> None:
-    res, report = options(
-        sample, tiny, "--shape", "no-cue", "--pin-fallback", "--retries", "4", *SHORT
-    )
+    res, report = options(sample, tiny, "--shape", "no-cue", *PINNED)
     assert res.exit_code == 0, res.output
     assert report["failed"] == [] and report["cached"] == 0
     attempts = sum(len(c["attempts"]) for c in report["clips"])
@@ -134,23 +134,19 @@ def test_pinned_fallback_passes_and_a_rerun_generates_nothing(sample, tiny) -> N
         assert row["prompt_sha256"] == prompt_sha256(f"{SYSTEM_PROMPT}\x00{prompt}")
     assert f"({len(rows)} of {len(rows)} clips;" in res.output
 
-    again, report2 = options(
-        sample, tiny, "--shape", "no-cue", "--pin-fallback", "--retries", "4", *SHORT
-    )
+    again, report2 = options(sample, tiny, "--shape", "no-cue", *PINNED)
     assert again.exit_code == 0
     assert report2["generated"] == 0 and report2["cached"] == attempts
     assert read_options(sample / "derived" / "options.parquet") == rows
 
-    forced, report3 = options(
-        sample, tiny, "--shape", "no-cue", "--pin-fallback", "--retries", "4", "--force", *SHORT
-    )
+    forced, report3 = options(sample, tiny, "--shape", "no-cue", "--force", *PINNED)
     assert forced.exit_code == 0
     assert report3["generated"] == attempts and report3["cached"] == 0
     assert read_options(sample / "derived" / "options.parquet") == rows  # seeded: the same
 
 
 def test_an_extra_check_that_refuses_removes_the_earlier_rows(sample, tiny) -> None:
-    res, _ = options(sample, tiny, "--shape", "no-cue", "--pin-fallback", "--retries", "4", *SHORT)
+    res, _ = options(sample, tiny, "--shape", "no-cue", *PINNED)
     assert res.exit_code == 0, res.output
     before = read_options(sample / "derived" / "options.parquet")
 
@@ -170,7 +166,7 @@ def test_an_extra_check_that_refuses_removes_the_earlier_rows(sample, tiny) -> N
 
 
 def test_the_cue_shape_puts_each_clips_cue_block_in_its_prompt(sample, tiny) -> None:
-    res, _ = options(sample, tiny, "--pin-fallback", "--retries", "4", *SHORT)
+    res, _ = options(sample, tiny, *PINNED)
     assert res.exit_code == 0, res.output
     r = open_root(sample)
     records = r.records()
@@ -204,9 +200,7 @@ def test_transcribe_fill_and_options_complete_new_recordings(tmp_path, tiny) -> 
     root = recordings_root(tmp_path)
     res = dnia("transcribe", root, "--fill", "-j", "1")
     assert res.exit_code == 0, res.output
-    res, report = options(
-        root, tiny, "--shape", "no-cue", "--pin-fallback", "--retries", "4", *SHORT
-    )
+    res, report = options(root, tiny, "--shape", "no-cue", *PINNED)
     assert res.exit_code == 0, res.output
     rows = read_options(root / "derived" / "options.parquet")
     annotation = {r.clip_id: r for r in open_root(root).records()}
@@ -229,9 +223,7 @@ def test_transcribe_fill_and_options_complete_new_recordings(tmp_path, tiny) -> 
         FALLBACK_OPTION,
     )
     fill_annotation(root, {"stairs": {"choices": edited}})
-    res, report = options(
-        root, tiny, "--shape", "no-cue", "--pin-fallback", "--retries", "4", "--force", *SHORT
-    )
+    res, report = options(root, tiny, "--shape", "no-cue", "--force", *PINNED)
     assert res.exit_code == 0
     assert report["kept_in_annotation"] == ["stairs"] and report["filled"] == []
     assert {r.clip_id: r for r in open_root(root).records()}["stairs"].choices == edited
@@ -239,7 +231,7 @@ def test_transcribe_fill_and_options_complete_new_recordings(tmp_path, tiny) -> 
 
 
 def test_eval_choices_from_generated_scores_against_the_table(tmp_path, sample, tiny) -> None:
-    res, _ = options(sample, tiny, "--shape", "no-cue", "--pin-fallback", "--retries", "4", *SHORT)
+    res, _ = options(sample, tiny, "--shape", "no-cue", *PINNED)
     assert res.exit_code == 0, res.output
     rows = read_options(sample / "derived" / "options.parquet")
     out = {}

@@ -159,18 +159,20 @@ class _Handler(BaseHTTPRequestHandler):
                 from dnia.eval.scorers.hf import HfGenerator
 
                 gen = HfGenerator(scorer.model, tok, name="served")
+                system, user = _chat_parts(body) if chat else (None, prompt)
                 fmt = body.get("response_format") or {}
                 if fmt.get("type") == "json_schema":
                     # Decoded to the schema server-side, as vLLM and llama.cpp's server do.
-                    text = _json_answer(gen, body, chat, prompt, fmt["json_schema"]["schema"])
-                elif chat:
-                    system = [m["content"] for m in body["messages"] if m["role"] == "system"]
-                    user = [m["content"] for m in body["messages"] if m["role"] == "user"][-1]
-                    text = gen.generate(
-                        [user], system=system[0] if system else None, max_new_tokens=max_tokens
+                    text = gen.generate_json(
+                        [user],
+                        system=system,
+                        schema=fmt["json_schema"]["schema"],
+                        max_new_tokens=max_tokens,
+                        temperature=float(body.get("temperature", 0)),
+                        seed=int(body.get("seed", 0)),
                     )[0]
                 else:
-                    text = gen.generate([prompt], max_new_tokens=max_tokens)[0]
+                    text = gen.generate([user], system=system, max_new_tokens=max_tokens)[0]
                 if chat:
                     return {
                         "choices": [{"index": 0, "message": {"role": "assistant", "content": text}}]
@@ -217,20 +219,10 @@ class _Handler(BaseHTTPRequestHandler):
         return {"object": "chat.completion" if chat else "text_completion", "choices": [choice]}
 
 
-def _json_answer(gen: Any, body: dict[str, Any], chat: bool, prompt: str, schema: Any) -> str:
-    """The served model's answer to ``body`` decoded to ``schema`` (lm-format-enforcer)."""
-    system = None
-    if chat:
-        system = next((m["content"] for m in body["messages"] if m["role"] == "system"), None)
-        prompt = [m["content"] for m in body["messages"] if m["role"] == "user"][-1]
-    return gen.generate_json(
-        [prompt],
-        system=system,
-        schema=schema,
-        max_new_tokens=int(body["max_tokens"]),
-        temperature=float(body.get("temperature", 0)),
-        seed=int(body.get("seed", 0)),
-    )[0]
+def _chat_parts(body: dict[str, Any]) -> tuple[str | None, str]:
+    """A chat request's system message (or None) and its last user message."""
+    system = next((m["content"] for m in body["messages"] if m["role"] == "system"), None)
+    return system, [m["content"] for m in body["messages"] if m["role"] == "user"][-1]
 
 
 class FakeOpenAI:
