@@ -24,7 +24,10 @@ _MODES_HELP = (
     "Comma-separated modes: transcript, reasoning, cues (transcript, reasoning and the "
     "vocal cue block: the paper's 'Ours'), cues-noreason, cue subsets such as "
     "cues[pitch,loudness] or cues-noreason[duration], thresholds cues{l=0.05,p=500}, "
-    "+attack=rule / +attack=llm, and +wording=directional."
+    "+attack=rule / +attack=llm, and +wording=directional.  Audio modes, for models that "
+    "hear the clip (hf-audio:, openai-audio:): audio (the clip in place of the "
+    "transcription), and audio+ before any text mode (audio+transcript, audio+cues, "
+    "audio+cues-noreason): that mode's prompt with the clip beside the transcription."
 )
 
 
@@ -107,14 +110,18 @@ def _backend_options() -> list[Callable[[Any], Any]]:
         click.option(
             "--dtype",
             type=click.Choice(["float32", "bfloat16", "float16"]),
-            help="hf: weights' dtype (float32 is the reference; bfloat16 is faster on GPUs and CPUs with native bf16, slower elsewhere).",
+            help="hf: and hf-audio: weights' dtype (float32 is the reference; bfloat16 is faster on GPUs and CPUs with native bf16, slower elsewhere).",
         ),
-        click.option("--device", help="hf: torch device (cpu, cuda, cuda:1)."),
+        click.option("--device", help="hf: and hf-audio: torch device (cpu, cuda, cuda:1)."),
         click.option(
-            "--batch-size", type=click.IntRange(min=1), help="hf: prompts per forward pass."
+            "--batch-size",
+            type=click.IntRange(min=1),
+            help="hf: and hf-audio: prompts per forward pass.",
         ),
-        click.option("--threads", type=click.IntRange(min=1), help="hf: torch CPU threads."),
-        click.option("--base-url", help="openai: the server's base URL (…/v1)."),
+        click.option(
+            "--threads", type=click.IntRange(min=1), help="hf: and hf-audio: torch CPU threads."
+        ),
+        click.option("--base-url", help="openai: and openai-audio: the server's base URL (…/v1)."),
         click.option("--seed", type=int, help="baseline:random: the seed."),
         click.option(
             "--option",
@@ -297,7 +304,9 @@ def eval_group() -> None:
     dnia eval report DIR                                  tables and plots of DIR
 
     Reads ROOT/annotation.csv (and, for cue modes, ROOT/derived/cues.parquet and
-    frames.parquet from 'dnia precompute-cues'); text-only modes need no audio.
+    frames.parquet from 'dnia precompute-cues'); text-only modes need no audio,
+    and audio modes (audio, audio+transcript, audio+cues) attach each clip's
+    ROOT/audio/ file for a model that hears it (hf-audio:, openai-audio:).
     Scores the next-token log-probabilities of A-E of the paper's prompts and
     appends one JSON line per clip and mode to DIR/results/<scorer>.jsonl: a
     killed run resumes where it stopped, a finished one re-run scores nothing

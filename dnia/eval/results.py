@@ -26,6 +26,8 @@ inputs):
 ``attack_transcription``, ``attack_fallback``
     For attack modes: the paraphrase that replaced the transcription and
     option A, and ``"rule"`` where the LLM paraphraser's answer was unusable.
+``audio_sha256``
+    For audio modes: the sha256 of the clip's audio file the scorer heard.
 ``reused_from``
     Present when the log-probabilities were not scored again but copied
     from a row with the same scorer and the same prompt hash: of another mode
@@ -35,7 +37,9 @@ inputs):
 **The cache.**  An item is done when the file has a row with the same
 scorer key, mode and clip and the same inputs: the prompt hash and every
 field of :data:`INPUT_FIELDS` (the label and rho* it is scored against, the
-reasoning and its generator, the attack paraphrase), hashed together by
+reasoning and its generator, the attack paraphrase, the audio of an audio
+mode: :data:`AUDIO_INPUT_FIELDS`, hashed only where present, so text rows
+hash as they did before audio modes existed), hashed together by
 :func:`item_sha256`; the scorer's options are in its key.  A re-run scores
 only the others, so a finished run re-run calls no scorer and a killed run
 resumes where it stopped; a row whose inputs changed (a label corrected, a
@@ -116,6 +120,9 @@ INPUT_FIELDS: tuple[str, ...] = (
     "attack_fallback",
 )
 
+#: Inputs hashed only where a row has them (added after rows were written without them).
+AUDIO_INPUT_FIELDS: tuple[str, ...] = ("audio_sha256",)
+
 
 def canonical_json(value: Any) -> str:
     """``value`` as compact JSON with sorted keys (what the cache hashes)."""
@@ -131,6 +138,7 @@ def item_sha256(row: Mapping[str, Any]) -> str:
     of modes without reasoning or attack) hash like the rows written now.
     """
     inputs = {f: row.get(f) for f in INPUT_FIELDS}
+    inputs.update({f: row[f] for f in AUDIO_INPUT_FIELDS if row.get(f)})
     inputs["prompt_sha256"] = row["prompt_sha256"]
     return hashlib.sha256(canonical_json(inputs).encode("utf-8")).hexdigest()
 

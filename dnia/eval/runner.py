@@ -13,7 +13,10 @@
    :func:`dnia.cues.detect_from_frames`; the ``Duration:`` lines are kept);
    the loudness line is written in the mode's wording (the paper's,
    or ``+wording=directional``) from the table's time and direction;
-   text-only modes read no audio and no derived table;
+   text-only modes read no audio and no derived table; audio modes
+   (``audio``, ``audio+cues``: a scorer that hears audio only,
+   :mod:`dnia.eval.audio_inputs`) hash each clip's audio file, an input of
+   its result;
 3. per mode: the attack paraphrases (:mod:`dnia.eval.attack`), then the
    reasonings (:mod:`dnia.eval.reasoning`), then the prompts
    (:func:`dnia.prompting.prompts.build_prompts`);
@@ -55,11 +58,13 @@ from dnia.annotate.evidence import check_rho, label_inputs
 from dnia.errors import DniaError
 from dnia.eval import attack as attack_mod
 from dnia.eval import reasoning as reasoning_mod
+from dnia.eval.audio_inputs import check_hears_audio, clip_audio
 from dnia.eval.cue_texts import CueTexts
 from dnia.eval.current import RunInfo, clip_fingerprint, read_record, record_mode
 from dnia.eval.options_table import with_generated_choices
 from dnia.eval.readiness import check_ready
 from dnia.eval.results import (
+    AUDIO_INPUT_FIELDS,
     INPUT_FIELDS,
     ResultsFile,
     canonical_json,
@@ -181,7 +186,7 @@ def _inputs(label_row: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str,
         "label_distribution": [float(x) for x in label_row["label_distribution"]],
         "label_source": label_row["label_source"],
     }
-    inputs.update({k: v for k, v in extra.items() if k in INPUT_FIELDS})
+    inputs.update({k: v for k, v in extra.items() if k in INPUT_FIELDS or k in AUDIO_INPUT_FIELDS})
     # Through JSON and back, so the hash of these inputs equals the hash of the row read later.
     return json.loads(canonical_json(inputs))
 
@@ -206,9 +211,13 @@ class _Scoring:
         per_item = bool(getattr(scorer, "scores_depend_on_item", False))
         return cls(scorer, spec, identity, identity_key(identity), per_item)
 
-    def reuse_key(self, prompt_hash: str, mode_name: str, clip_id: str) -> tuple[str, ...]:
-        """What a row must share with an item to lend it its log-probabilities."""
-        return (prompt_hash, mode_name, clip_id) if self.per_item else (prompt_hash,)
+    def reuse_key(
+        self, prompt_hash: str, mode_name: str, clip_id: str, audio_sha256: str | None = None
+    ) -> tuple[str, ...]:
+        """What a row must share with an item to lend it its log-probabilities (the audio
+        heard too, for audio modes)."""
+        key = (prompt_hash, mode_name, clip_id) if self.per_item else (prompt_hash,)
+        return (*key, audio_sha256) if audio_sha256 else key
 
     def row(
         self,
@@ -267,6 +276,7 @@ class _Run:
     records: Sequence[Any]
     labels: Mapping[str, Mapping[str, Any]]
     cues: CueTexts
+    audio: Mapping[str, Any]
     scoring: _Scoring
     gen: Any
     gen_identity: dict[str, Any] | None
@@ -284,6 +294,7 @@ class _Run:
         records: Sequence[Any],
         labels: Mapping[str, Mapping[str, Any]],
         cues: CueTexts,
+        audio: Mapping[str, Any],
         scoring: _Scoring,
         gen: Any,
         cache_dir: str | Path | None,
@@ -298,6 +309,7 @@ class _Run:
             records=records,
             labels=labels,
             cues=cues,
+            audio=audio,
             scoring=scoring,
             gen=gen,
             gen_identity=gen.identity() if gen is not None else None,
@@ -327,7 +339,9 @@ class _Earlier:
 
     def add(self, row: Mapping[str, Any], scoring: _Scoring) -> None:
         """Offer a row's log-probabilities to later items (the first row of a key is kept)."""
-        key = scoring.reuse_key(row["prompt_sha256"], row["mode"], row["clip_id"])
+        key = scoring.reuse_key(
+            row["prompt_sha256"], row["mode"], row["clip_id"], row.get("audio_sha256")
+        )
         self.by_hash.setdefault(key, row)
 
 
@@ -400,6 +414,8 @@ def _item_inputs(
         p = paraphrases[clip_id]
         extra["attack_transcription"] = p.transcription
         extra["attack_fallback"] = p.fallback
+    if mode.has_audio:
+        extra["audio_sha256"] = run.audio[clip_id].sha256
     return _inputs(run.labels[clip_id], extra)
 
 
@@ -432,7 +448,9 @@ def _plan(
             continue
         stale = (mode.name, item.clip_id) in earlier.scored_before
         outcome.stale += stale
-        src = earlier.by_hash.get(scoring.reuse_key(h, mode.name, item.clip_id))
+        src = earlier.by_hash.get(
+            scoring.reuse_key(h, mode.name, item.clip_id, inputs.get("audio_sha256"))
+        )
         if src is not None:
             copies.append(scoring.row(item, src["logprobs"], inputs, h, src["mode"]))
             outcome.stale_reused += stale
@@ -481,7 +499,12 @@ def _run_mode(run: _Run, mode: Mode, results: ResultsFile, earlier: _Earlier) ->
     reasonings = {c: x.text for c, x in found.items()} if found is not None else None
     # 3. prompts
     items = build_prompts(
-        run.records, [mode], cue_texts=texts, reasonings=reasonings, attack=paraphrases
+        run.records,
+        [mode],
+        cue_texts=texts,
+        reasonings=reasonings,
+        attack=paraphrases,
+        audio=run.audio,
     )
     outcome.items = len(items)
     # 4. what is served, copied or scored
@@ -653,13 +676,26 @@ def run_eval(
     r, parsed, records, labels = _select(
         root, modes, out, limit, limit_total, chunk_size, (votes, rho), cue_wording, choices_from
     )
+    check_hears_audio(model, parsed)
     cues = CueTexts.load(r, records, parsed)
+    audio = clip_audio(r, records, parsed)
     scorer, spec, gen, owned = _load_models(
         model, generator, parsed, records, scorer_options, generator_options
     )
     scoring = _Scoring.of(scorer, spec)
     run = _Run.start(
-        out, r, records, labels, cues, scoring, gen, cache_dir, max_new_tokens, chunk_size, progress
+        out,
+        r,
+        records,
+        labels,
+        cues,
+        audio,
+        scoring,
+        gen,
+        cache_dir,
+        max_new_tokens,
+        chunk_size,
+        progress,
     )
     path = results_path(out, scoring.identity)
     try:

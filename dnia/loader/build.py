@@ -451,9 +451,17 @@ def _checked_modes(
     Raises
     ------
     DniaError
-        When a mode needs the cue table and the root has none.
+        When a mode needs the cue table and the root has none, or attaches
+        the clip's audio (the prompts are text).
     """
     parsed = parse_modes(list(modes) if modes else default_prompt_modes(cues is not None))
+    heard = [m.name for m in parsed if m.has_audio]
+    if heard:
+        raise DniaError(
+            f"prompt mode(s) {', '.join(heard)} attach the clip's audio, and the prompts config "
+            "(and the lm-eval tasks built from it) hold text only; the clips config has the "
+            "audio, and 'dnia eval --model hf-audio:... --modes audio' scores audio modes"
+        )
     if cues is None and any(m.has_cues for m in parsed):
         raise DniaError(
             f"{root / 'derived' / 'cues.parquet'} not found: the prompt mode(s) "

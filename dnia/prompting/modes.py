@@ -3,8 +3,23 @@
 ``dnia eval --modes``, the loader's ``prompts`` configs and the lm-eval
 export name their prompts by mode.  A mode name is read left to right::
 
-    BASE [ "[" CUE, ... "]" ] [ "{" "l=" THETA_L "," "p=" THETA_P "}" ] [ "+attack=" PARAPHRASER ]
-         [ "+wording=directional" ]
+    [ "audio+" ] BASE [ "[" CUE, ... "]" ] [ "{" "l=" THETA_L "," "p=" THETA_P "}" ]
+         [ "+attack=" PARAPHRASER ] [ "+wording=directional" ]
+    "audio" [ "+attack=" PARAPHRASER ]
+
+``audio``
+    The clip's audio in place of the transcription: "Human Response:" is
+    followed by the audio itself (:data:`dnia.prompting.item.AUDIO_SLOT`
+    marks where), and the prompt holds no transcription, reasoning or cue
+    block.  Only a scorer that hears audio (``hf-audio:``,
+    ``openai-audio:``) scores it.
+``audio+BASE``
+    BASE's prompt with the clip's audio attached right after "Human
+    Response:", before the transcription (``audio+transcript``,
+    ``audio+reasoning``, ``audio+cues``, ``audio+cues-noreason``, and their
+    cue subsets, thresholds, attacks and wordings): the same prompt as BASE
+    but for the audio, so each audio mode differs from its text mode by the
+    audio alone.
 
 ``BASE``
     ``transcript`` (transcription only), ``reasoning`` (transcription and
@@ -64,8 +79,16 @@ BASES: dict[str, tuple[bool, bool]] = {
 #: The paper's three methods (Table "Winning Rate by Context and Audio Type").
 PAPER_METHODS: tuple[str, ...] = ("transcript", "reasoning", "cues")
 
+#: How a mode attaches the clip's audio: not at all, in place of the transcription
+#: (``audio``), or beside the text of a text mode (``audio+BASE``).
+AUDIO_FORMS: tuple[str, ...] = ("", "alone", "beside")
+
+#: The audio modes ``dnia eval --modes`` names in its help and the report compares.
+AUDIO_METHODS: tuple[str, ...] = ("audio", "audio+transcript", "audio+cues")
+
 _MODE_RE = re.compile(
-    r"""^(?P<base>[a-z-]+)
+    r"""^(?:(?P<audio>audio)\+)?
+        (?P<base>[a-z-]+)
         (?:\[(?P<cues>[^\]]*)\])?
         (?:\{(?P<thr>[^}]*)\})?
         (?:\+attack=(?P<attack>[a-z]+))?
@@ -98,6 +121,10 @@ class Mode:
     wording:
         How the cue block's loudness line is worded: ``"paper"`` (the
         default) or ``"directional"``; cue modes only.
+    audio:
+        How the clip's audio is attached (:data:`AUDIO_FORMS`): ``""`` (a
+        text mode), ``"alone"`` (``audio``: in place of the transcription;
+        no reasoning, no cue block) or ``"beside"`` (``audio+BASE``).
     """
 
     reasoning: bool
@@ -105,6 +132,7 @@ class Mode:
     thresholds: tuple[float, float] | None = None
     attack: str | None = None
     wording: str = "paper"
+    audio: str = ""
 
     def __post_init__(self) -> None:
         kinds = paper_order()
@@ -121,10 +149,18 @@ class Mode:
             raise ModeError(f"unknown wording {self.wording!r}; expected one of {list(WORDINGS)}")
         if self.wording != WORDINGS[0] and not self.cues:
             raise ModeError("a cue wording applies only to modes with a cue block")
+        if self.audio not in AUDIO_FORMS:
+            raise ModeError(f"unknown audio form {self.audio!r}; expected one of {AUDIO_FORMS}")
+        if self.audio == "alone" and (self.reasoning or self.cues):
+            raise ModeError(
+                "the audio mode holds no transcription, reasoning or cue block; "
+                "use audio+reasoning or audio+cues for the audio beside them"
+            )
 
     @property
     def base(self) -> str:
-        """``transcript``, ``reasoning``, ``cues`` or ``cues-noreason``."""
+        """The text shape: ``transcript``, ``reasoning``, ``cues`` or ``cues-noreason``
+        (``transcript`` for ``audio``, whose transcription slot holds the audio)."""
         if self.cues:
             return "cues" if self.reasoning else "cues-noreason"
         return "reasoning" if self.reasoning else "transcript"
@@ -135,6 +171,11 @@ class Mode:
         return bool(self.cues)
 
     @property
+    def has_audio(self) -> bool:
+        """True when the prompt attaches the clip's audio (only scorers that hear audio score it)."""
+        return bool(self.audio)
+
+    @property
     def needs_model_output(self) -> bool:
         """True when building the prompt needs a generator (reasoning or the LLM attack)."""
         return self.reasoning or self.attack == "llm"
@@ -142,7 +183,9 @@ class Mode:
     @property
     def name(self) -> str:
         """The canonical mode name (see the module docstring)."""
-        out = self.base
+        if self.audio == "alone":
+            return "audio" + (f"+attack={self.attack}" if self.attack else "")
+        out = ("audio+" if self.audio else "") + self.base
         if self.cues and self.cues != paper_order():
             out += "[" + ",".join(self.cues) + "]"
         if self.thresholds is not None:
@@ -156,11 +199,19 @@ class Mode:
 
     def clean(self) -> Mode:
         """The same mode without the attack (what the attack's decrease is measured against)."""
-        return Mode(self.reasoning, self.cues, self.thresholds, None, self.wording)
+        return Mode(self.reasoning, self.cues, self.thresholds, None, self.wording, self.audio)
 
     def with_attack(self, attack: str | None) -> Mode:
         """The same mode under ``attack`` (``None`` removes it)."""
-        return Mode(self.reasoning, self.cues, self.thresholds, attack, self.wording)
+        return Mode(self.reasoning, self.cues, self.thresholds, attack, self.wording, self.audio)
+
+    def without_audio(self) -> Mode:
+        """The text mode this mode attaches the audio to (``audio`` alone: ``transcript``)."""
+        return Mode(self.reasoning, self.cues, self.thresholds, self.attack, self.wording)
+
+    def with_audio(self, audio: str = "beside") -> Mode:
+        """The same prompt with the clip's audio attached (:data:`AUDIO_FORMS`)."""
+        return Mode(self.reasoning, self.cues, self.thresholds, self.attack, self.wording, audio)
 
     def with_cues(self, cues: Iterable[str]) -> Mode:
         """The same mode with another cue subset (an empty one drops the cue block)."""
@@ -171,13 +222,14 @@ class Mode:
             self.thresholds if cues else None,
             self.attack,
             self.wording if cues else WORDINGS[0],
+            self.audio,
         )
 
     def with_wording(self, wording: str) -> Mode:
         """The same mode with another cue wording; a mode without a cue block is unchanged."""
         if not self.cues:
             return self
-        return Mode(self.reasoning, self.cues, self.thresholds, self.attack, wording)
+        return Mode(self.reasoning, self.cues, self.thresholds, self.attack, wording, self.audio)
 
     def __str__(self) -> str:
         return self.name
@@ -217,6 +269,23 @@ def _parse_thresholds(text: str, mode: str) -> tuple[float, float]:
     return values["l"], values["p"]
 
 
+def _attack(m: re.Match, raw: str) -> str | None:
+    attack = m.group("attack")
+    if attack is not None and attack not in ATTACKS:
+        raise ModeError(f"mode {raw!r}: unknown attack {attack!r}; expected rule or llm")
+    return attack
+
+
+def _audio_alone(m: re.Match, raw: str) -> Mode:
+    """``audio`` (optionally ``+attack=...``): the clip in place of the transcription."""
+    if any(m.group(g) is not None for g in ("cues", "thr", "wording")):
+        raise ModeError(
+            f"mode {raw!r}: the audio mode holds no cue block; use audio+cues or "
+            "audio+cues-noreason for the audio beside the cues"
+        )
+    return Mode(False, attack=_attack(m, raw), audio="alone")
+
+
 def parse_mode(text: str | Mode) -> Mode:
     """Parse one mode name (see the module docstring) into a canonical :class:`Mode`.
 
@@ -230,11 +299,15 @@ def parse_mode(text: str | Mode) -> Mode:
     raw = str(text)
     compact = re.sub(r"\s+", "", raw).lower()
     m = _MODE_RE.match(compact)
+    alone = m is not None and m.group("base") == "audio" and m.group("audio") is None
+    if alone:
+        return _audio_alone(m, raw)
     if not m or m.group("base") not in BASES:
         raise ModeError(
             f"unknown mode {raw!r}; expected transcript, reasoning, cues, cues-noreason, "
             "a cue subset such as cues[pitch,loudness] or cues-noreason[duration], "
-            "optionally {l=0.05,p=500}, +attack=rule or +attack=llm, and +wording=directional"
+            "optionally {l=0.05,p=500}, +attack=rule or +attack=llm, and +wording=directional; "
+            "audio, or audio+ before any of them (audio+transcript, audio+cues)"
         )
     reasoning, has_block = BASES[m.group("base")]
     cues: tuple[str, ...] = paper_order() if has_block else ()
@@ -247,9 +320,6 @@ def parse_mode(text: str | Mode) -> Mode:
         if not cues:
             raise ModeError(f"mode {raw!r}: thresholds apply only to modes with a cue block")
         thresholds = _parse_thresholds(m.group("thr"), raw)
-    attack = m.group("attack")
-    if attack is not None and attack not in ATTACKS:
-        raise ModeError(f"mode {raw!r}: unknown attack {attack!r}; expected rule or llm")
     wording = m.group("wording") or WORDINGS[0]
     if wording not in WORDINGS:
         raise ModeError(
@@ -257,7 +327,8 @@ def parse_mode(text: str | Mode) -> Mode:
         )
     if wording != WORDINGS[0] and not cues:
         raise ModeError(f"mode {raw!r}: a cue wording applies only to cues and cues-noreason")
-    return Mode(reasoning, cues, thresholds, attack, wording)
+    audio = "beside" if m.group("audio") else ""
+    return Mode(reasoning, cues, thresholds, _attack(m, raw), wording, audio)
 
 
 def split_mode_list(text: str) -> list[str]:

@@ -25,6 +25,13 @@ turned into text (one rule for every shape):
 its own in the paper: it is the third shape without its ``Reasoning is:``
 paragraph.
 
+Audio modes (not in the paper) mark where the clip's audio goes with
+:data:`dnia.prompting.item.AUDIO_SLOT`: ``audio`` fills the transcription
+slot with it (``Human Response: [audio]``), ``audio+BASE`` puts it before the
+transcription of BASE's prompt (``Human Response: [audio] go left ...``).
+Everything else is BASE's prompt, so an audio mode and its text mode differ
+by the audio alone.
+
 Every prompt of a run starts with :data:`PREFIX` (the system prompt, the
 empty line and ``Human Response:``), which is :attr:`PromptItem.prefix`: a
 scorer computes it once.  It ends right before the space that starts the
@@ -44,7 +51,7 @@ from dnia.cues.kinds import prefix
 from dnia.cues.text import filter_cue_text
 from dnia.errors import DniaError
 from dnia.prompting.destination import destination
-from dnia.prompting.item import PromptItem
+from dnia.prompting.item import AUDIO_SLOT, ClipAudio, PromptItem
 from dnia.prompting.modes import Mode, parse_modes
 from dnia.vocabulary import LETTERS
 
@@ -166,8 +173,13 @@ def render_prompt(
         Required for cue modes: the (subset of the) cue block.
     """
     mode = parse_modes(mode)[0] if isinstance(mode, str) else mode
+    heard = " ".join(transcription.split())
+    if mode.audio == "alone":
+        heard = AUDIO_SLOT
+    elif mode.audio:
+        heard = f"{AUDIO_SLOT} {heard}".rstrip()
     slots = {
-        "transcription": " ".join(transcription.split()),
+        "transcription": heard,
         "destination": goal,
         "choices": render_choices(choices),
         "reasoning": " ".join((reasoning or "").split()),
@@ -280,6 +292,7 @@ def build_prompt(
     cue_text: str | None = None,
     reasoning: str | None = None,
     attack: AttackText | None = None,
+    audio: ClipAudio | None = None,
 ) -> PromptItem:
     """One clip's prompt in one mode.
 
@@ -300,6 +313,8 @@ def build_prompt(
         and option A; for cue modes its pieces replace the sub-instructions
         of the ``Duration:`` lines.  The goal sentence keeps the destination
         of the original text.
+    audio:
+        The clip's audio file (audio modes).
 
     Raises
     ------
@@ -333,6 +348,8 @@ def build_prompt(
         cue_block=block,
     )
     assert prompt.startswith(PREFIX)
+    if mode.has_audio:
+        _check_audio(clip_id, mode, prompt, audio)
     return PromptItem(
         clip_id=clip_id,
         mode=mode.name,
@@ -341,7 +358,23 @@ def build_prompt(
         transcription=" ".join(text.split()),
         choices=choices,
         uncertainty=uncertainty,
+        audio=audio.path if audio is not None and mode.has_audio else "",
+        audio_sha256=audio.sha256 if audio is not None and mode.has_audio else "",
     )
+
+
+def _check_audio(clip_id: str, mode: Mode, prompt: str, audio: ClipAudio | None) -> None:
+    """An audio mode's item has an audio file, and its prompt holds the slot once."""
+    if audio is None:
+        raise DniaError(
+            f"clip {clip_id}: mode {mode} attaches the clip's audio, and the clip has no "
+            "audio file in ROOT/audio/"
+        )
+    if prompt.count(AUDIO_SLOT) != 1:
+        raise DniaError(
+            f"clip {clip_id}: its text holds {AUDIO_SLOT!r}, which marks where an audio "
+            f"mode's prompt holds the audio; mode {mode} cannot place the audio"
+        )
 
 
 def build_prompts(
@@ -351,6 +384,7 @@ def build_prompts(
     cue_texts: Mapping[str, str] | None = None,
     reasonings: Mapping[Any, str] | None = None,
     attack: Mapping[Any, AttackText] | None = None,
+    audio: Mapping[str, ClipAudio] | None = None,
 ) -> list[PromptItem]:
     """The prompts of every record in every mode: modes outer, records inner, in order.
 
@@ -369,12 +403,14 @@ def build_prompts(
     attack:
         The paraphrase per clip, keyed ``(clip_id, mode name)`` or
         ``clip_id``, needed by attack modes.
+    audio:
+        ``clip_id -> ClipAudio``, needed by audio modes.
 
     Raises
     ------
     DniaError
         For an unknown mode, or naming the first clip whose cue block,
-        reasoning or paraphrase is missing.
+        reasoning, paraphrase or audio is missing.
     """
     parsed = parse_modes(modes)
     items: list[PromptItem] = []
@@ -388,6 +424,7 @@ def build_prompts(
                     cue_text=(cue_texts or {}).get(clip_id) if mode.has_cues else None,
                     reasoning=_lookup(reasonings, clip_id, mode) if mode.reasoning else None,
                     attack=_lookup(attack, clip_id, mode) if mode.attack else None,
+                    audio=(audio or {}).get(clip_id) if mode.has_audio else None,
                 )
             )
     return items

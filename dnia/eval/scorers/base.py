@@ -28,10 +28,15 @@ class Scorer(ABC):
     item's clip id and mode as well as on its prompt (``baseline:random``):
     the runner then never copies its scores from one item to another with the
     same prompt.
+
+    ``hears_audio`` is true for a scorer that takes the clip's audio
+    (:attr:`PromptItem.audio`): only such a scorer is given items of audio
+    modes; it scores text modes' items (no audio) too.
     """
 
     spec: str = ""
     scores_depend_on_item: bool = False
+    hears_audio: bool = False
 
     @abstractmethod
     def identity(self) -> dict[str, Any]:

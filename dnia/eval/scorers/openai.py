@@ -97,6 +97,8 @@ class OpenAIBackend:
 
     #: Seconds to wait for a response where ``timeout`` is not given.
     default_timeout: float = 60.0
+    #: The spec's backend name (``openai:MODEL``).
+    backend: str = "openai"
 
     def __init__(
         self,
@@ -111,9 +113,10 @@ class OpenAIBackend:
         max_backoff: float = 30.0,
     ) -> None:
         self.model = model
-        self.spec = f"openai:{model}"
+        self.spec = f"{self.backend}:{model}"
         self.client = OpenAIClient(
             model,
+            spec=self.spec,
             base_url=base_url,
             timeout=self.default_timeout if timeout is None else timeout,
             max_retries=max_retries,
@@ -247,7 +250,7 @@ class OpenAIScorer(OpenAIBackend, Scorer):
         endpoint = self.endpoint.chosen()
         ids, source = self.bias_ids(endpoint)
         return {
-            "backend": "openai",
+            "backend": self.backend,
             "model": self.model,
             "base_url": self.client.public_base_url,
             "endpoint": endpoint,

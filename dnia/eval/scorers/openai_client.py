@@ -119,12 +119,15 @@ class OpenAIClient:
         Retries after the first attempt on retryable failures.
     backoff, max_backoff:
         The first backoff delay and the cap (seconds).
+    spec:
+        How messages name the model (default ``openai:MODEL``).
     """
 
     def __init__(
         self,
         model: str,
         *,
+        spec: str | None = None,
         base_url: str | None = None,
         timeout: float = 60.0,
         max_retries: int = 6,
@@ -132,11 +135,12 @@ class OpenAIClient:
         max_backoff: float = 30.0,
     ) -> None:
         self.model = model
+        self.spec = spec or f"openai:{model}"
         url = base_url or os.environ.get(ENV_BASE_URL) or DEFAULT_BASE_URL
         parts = urlsplit(url.strip())
         if parts.scheme not in ("http", "https") or not parts.hostname:
             raise DniaError(
-                f"openai:{model}: base URL {public_url(url)!r} is not an http(s) URL "
+                f"{self.spec}: base URL {public_url(url)!r} is not an http(s) URL "
                 f"(expected e.g. http://127.0.0.1:8000/v1)"
             )
         self.base_url = url.strip().rstrip("/")
@@ -148,7 +152,7 @@ class OpenAIClient:
         self._key = os.environ.get(ENV_API_KEY) or None
         if self._key is None and urlsplit(self.base_url).hostname == "api.openai.com":
             raise DniaError(
-                f"openai:{model}: set the environment variable {ENV_API_KEY} "
+                f"{self.spec}: set the environment variable {ENV_API_KEY} "
                 f"(the key is read from the environment only)"
             )
         self._local = threading.local()
@@ -196,7 +200,7 @@ class OpenAIClient:
         last = ""
         for attempt in range(self.max_retries + 1):
             if self.stop.is_set():
-                raise DniaError(f"openai:{self.model}: stopped ({what})")
+                raise DniaError(f"{self.spec}: stopped ({what})")
             try:
                 return self._post_once(url, body, what=what)
             except Retryable as exc:
@@ -205,8 +209,8 @@ class OpenAIClient:
                     break
                 delay = exc.delay if exc.delay is not None else self._delay(attempt)
                 log.info(
-                    "openai:%s: %s: %s; retry %d of %d in %.2f s",
-                    self.model,
+                    "%s: %s: %s; retry %d of %d in %.2f s",
+                    self.spec,
                     what,
                     exc.reason,
                     attempt + 1,
@@ -214,14 +218,14 @@ class OpenAIClient:
                     delay,
                 )
                 if self.stop.wait(delay):
-                    raise DniaError(f"openai:{self.model}: stopped ({what})") from None
+                    raise DniaError(f"{self.spec}: stopped ({what})") from None
             except requests.RequestException as exc:  # not a connection problem: a bad request
                 raise DniaError(
-                    f"openai:{self.model}: request to {public_url(url)} failed: "
+                    f"{self.spec}: request to {public_url(url)} failed: "
                     f"{self.redact(type(exc).__name__)}"
                 ) from None
         raise DniaError(
-            f"openai:{self.model}: {what} at {public_url(url)} gave up after "
+            f"{self.spec}: {what} at {public_url(url)} gave up after "
             f"{self.max_retries + 1} attempts; last: {last}"
         )
 
@@ -243,7 +247,7 @@ class OpenAIClient:
                 raise Retryable("the response body is not complete JSON") from None
             if not isinstance(data, dict):
                 raise DniaError(
-                    f"openai:{self.model}: {public_url(url)} answered JSON that is not an object"
+                    f"{self.spec}: {public_url(url)} answered JSON that is not an object"
                 )
             return data
         if status == 429 or 500 <= status < 600:
@@ -251,7 +255,7 @@ class OpenAIClient:
             if delay is not None:
                 if delay > MAX_RETRY_AFTER_S:
                     raise DniaError(
-                        f"openai:{self.model}: {public_url(url)} answered {status} and asks to "
+                        f"{self.spec}: {public_url(url)} answered {status} and asks to "
                         f"wait {delay:.0f} s (Retry-After), longer than {MAX_RETRY_AFTER_S:.0f} s"
                     )
                 delay *= random.uniform(1.0, 1.1)
@@ -259,7 +263,7 @@ class OpenAIClient:
         if status in (404, 405):
             raise NotFound(f"HTTP {status}: {self.redact(_error_text(response))}")
         raise DniaError(
-            f"openai:{self.model}: {public_url(url)} answered HTTP {status} to the {what} "
+            f"{self.spec}: {public_url(url)} answered HTTP {status} to the {what} "
             f"request: {self.redact(_error_text(response))}"
         )
 

@@ -20,12 +20,23 @@ endpoint takes the next entry of ``faults`` (``None`` = answer normally):
 
 Every request is recorded (path, body, fault, arrival time, whether the
 Authorization header carried the expected key).
+
+Served by a model that hears audio (``scorer.hears_audio``, an
+:class:`dnia.eval.scorers.hf_audio.HfAudioScorer`), a chat message whose
+content holds an ``input_audio`` part is heard: the part is base64-decoded,
+read as a WAV file (the sha256 of its int16 samples is recorded in
+``heard``) and given to the model where the part stood, between the text
+parts.
 """
 
 from __future__ import annotations
 
+import base64
+import hashlib
+import io
 import json
 import socket
+import tempfile
 import threading
 import time
 from collections.abc import Iterable
@@ -52,6 +63,7 @@ class ServerState:
     completions: bool = True
     tokenize: bool = True
     seen: list[Seen] = field(default_factory=list)
+    heard: list[str] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
     model_lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -63,10 +75,48 @@ class ServerState:
         return [_prompt_of(s.body) for s in self.seen if path is None or s.path == path]
 
 
+def _text_of(content: Any) -> str:
+    """A message's text; an ``input_audio`` part is the audio slot."""
+    if isinstance(content, str):
+        return content
+    from dnia.prompting.item import AUDIO_SLOT
+
+    return "".join(p["text"] if p["type"] == "text" else AUDIO_SLOT for p in content)
+
+
 def _prompt_of(body: dict[str, Any]) -> str:
     if "prompt" in body:
         return str(body["prompt"])
-    return "\n\n".join(str(m.get("content", "")) for m in body.get("messages", []))
+    return "\n\n".join(_text_of(m.get("content", "")) for m in body.get("messages", []))
+
+
+def _audio_part(body: dict[str, Any]) -> dict[str, Any] | None:
+    for m in body.get("messages", []):
+        if isinstance(m.get("content"), list):
+            for part in m["content"]:
+                if part.get("type") == "input_audio":
+                    return part["input_audio"]
+    return None
+
+
+def heard_logits(state: ServerState, body: dict[str, Any], prompt: str) -> Any:
+    """The served audio model's next-token logits after the prompt, the audio where it stood."""
+    import soundfile as sf
+
+    from dnia.prompting.item import PromptItem
+
+    audio = _audio_part(body)
+    if audio is None:
+        return state.scorer.last_logits([PromptItem("served", "text", prompt)])[0]
+    data = base64.b64decode(audio["data"], validate=True)
+    samples, _ = sf.read(io.BytesIO(data), dtype="int16")
+    with state.lock:
+        state.heard.append(hashlib.sha256(samples.tobytes()).hexdigest())
+    with tempfile.NamedTemporaryFile(suffix="." + audio.get("format", "wav")) as f:
+        f.write(data)
+        f.flush()
+        item = PromptItem("served", "audio", prompt, audio=f.name)
+        return state.scorer.last_logits([item])[0]
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -178,7 +228,10 @@ class _Handler(BaseHTTPRequestHandler):
                         "choices": [{"index": 0, "message": {"role": "assistant", "content": text}}]
                     }
                 return {"choices": [{"index": 0, "text": text}]}
-            logits = scorer.last_logits([prompt])[0].double()
+            if getattr(scorer, "hears_audio", False):
+                logits = heard_logits(state, body, prompt).double()
+            else:
+                logits = scorer.last_logits([prompt])[0].double()
         for tid, bias in (body.get("logit_bias") or {}).items():
             logits[int(tid)] += float(bias)
         logprobs = torch.log_softmax(logits, -1)
