@@ -90,7 +90,11 @@ def test_an_audio_mode_is_its_text_mode_with_the_audio_slot(text: str) -> None:
     heard = build_prompt(RECORD, "audio+" + text, audio=CLIP, **kw)
     # The audio goes right after "Human Response:" and before the transcription.
     assert heard.prompt == plain.prompt.replace(PREFIX + " ", PREFIX + f" {AUDIO_SLOT} ", 1)
-    assert (heard.audio, heard.audio_sha256, heard.mode) == (CLIP.path, CLIP.sha256, "audio+" + text)
+    assert (heard.audio, heard.audio_sha256, heard.mode) == (
+        CLIP.path,
+        CLIP.sha256,
+        "audio+" + text,
+    )
     assert (plain.audio, plain.audio_sha256) == ("", "")
     before, after = heard.around_audio()
     assert before == PREFIX + " " and after.startswith(" Go to the library, um, then turn left\n")
@@ -136,7 +140,16 @@ def test_the_cli_refuses_a_text_scorer_for_audio_modes_in_one_line(tmp_path: Pat
     out = tmp_path / "o"
     r = CliRunner().invoke(
         main,
-        ["eval", str(sample_root()), "-m", "baseline:prior", "--modes", "audio+cues", "-o", str(out)],
+        [
+            "eval",
+            str(sample_root()),
+            "-m",
+            "baseline:prior",
+            "--modes",
+            "audio+cues",
+            "-o",
+            str(out),
+        ],
     )
     assert r.exit_code == 2
     lines = [line for line in r.output.splitlines() if line.strip()]
