@@ -268,6 +268,16 @@ def _progress(total: int, desc: str, enabled: bool | None):
     return tqdm(total=total, desc=desc, unit="prompt", disable=not (show and total), leave=True)
 
 
+@dataclass(frozen=True)
+class _Inputs:
+    """What a run reads before any model: the clips, their label rows, cue blocks and audio."""
+
+    records: Sequence[Any]
+    labels: Mapping[str, Mapping[str, Any]]
+    cues: CueTexts
+    audio: Mapping[str, Any]
+
+
 @dataclass
 class _Run:
     """What every mode of one :func:`run_eval` call shares."""
@@ -291,10 +301,7 @@ class _Run:
         cls,
         out: str | Path,
         root: Any,
-        records: Sequence[Any],
-        labels: Mapping[str, Mapping[str, Any]],
-        cues: CueTexts,
-        audio: Mapping[str, Any],
+        inputs: _Inputs,
         scoring: _Scoring,
         gen: Any,
         cache_dir: str | Path | None,
@@ -303,13 +310,14 @@ class _Run:
         progress: bool | None,
     ) -> _Run:
         """A run's shared state, with its run record's clip fingerprints (``root``: an open root)."""
+        records, labels = inputs.records, inputs.labels
         fingerprints = {rec.clip_id: clip_fingerprint(rec, labels[rec.clip_id]) for rec in records}
         return cls(
             out=out,
             records=records,
             labels=labels,
-            cues=cues,
-            audio=audio,
+            cues=inputs.cues,
+            audio=inputs.audio,
             scoring=scoring,
             gen=gen,
             gen_identity=gen.identity() if gen is not None else None,
@@ -677,26 +685,14 @@ def run_eval(
         root, modes, out, limit, limit_total, chunk_size, (votes, rho), cue_wording, choices_from
     )
     check_hears_audio(model, parsed)
-    cues = CueTexts.load(r, records, parsed)
-    audio = clip_audio(r, records, parsed)
+    inputs = _Inputs(
+        records, labels, CueTexts.load(r, records, parsed), clip_audio(r, records, parsed)
+    )
     scorer, spec, gen, owned = _load_models(
         model, generator, parsed, records, scorer_options, generator_options
     )
     scoring = _Scoring.of(scorer, spec)
-    run = _Run.start(
-        out,
-        r,
-        records,
-        labels,
-        cues,
-        audio,
-        scoring,
-        gen,
-        cache_dir,
-        max_new_tokens,
-        chunk_size,
-        progress,
-    )
+    run = _Run.start(out, r, inputs, scoring, gen, cache_dir, max_new_tokens, chunk_size, progress)
     path = results_path(out, scoring.identity)
     try:
         with ResultsFile(path) as results:

@@ -38,6 +38,8 @@ first prompt to score, so a finished run re-run never loads them.
 
 from __future__ import annotations
 
+import contextlib
+import inspect
 import logging
 import os
 from collections.abc import Sequence
@@ -410,9 +412,6 @@ def _logits_keeper(model: Any) -> Any:
     The outer multimodal forward passes no ``logits_to_keep`` through, so a
     forward pre-hook on the inner model (``model.language_model``) adds it.
     """
-    import contextlib
-    import inspect
-
     inner = getattr(model, "language_model", None)
     forward = getattr(inner, "forward", None)
     if forward is None or "logits_to_keep" not in inspect.signature(forward).parameters:
