@@ -16,6 +16,7 @@ from dnia.eval.report import (
     SIGN_SLIP_NOTE,
     ablation_rows,
     attack_rows,
+    by_llm_rows,
     by_method_rows,
     sensitivity_rows,
     write_report,
@@ -329,3 +330,52 @@ def test_confidence_change_between_text_and_vocal_modes(results_dir):
         "All",
     )
     assert first["change"]["estimate"] == pytest.approx(float(table[0]["change"]))
+
+
+def test_audio_rows_sit_beside_the_text_rows(tmp_path):
+    out = tmp_path / "out"
+    write_rows(out, {"backend": "baseline", "model": "m1"}, PICKS_M1, "baseline:m1")
+    heard = {
+        "transcript": [0, 0, 0, 0],  # 0 %
+        "audio": [1, 2, 0, 0],  # 50 %
+        "audio+transcript": [1, 2, 1, 0],  # 75 %
+        "cues": [1, 0, 0, 0],  # 25 %
+        "audio+cues": [1, 2, 1, 4],  # 100 %
+    }
+    write_rows(out, {"backend": "hf-audio", "model": "tiny-audio"}, heard, "hf-audio:tiny-audio")
+    written = write_report(out, resamples=300, plots=False)
+    data = written.data
+    llm = [r[0] for r in by_llm_rows(data)]
+    assert llm == [
+        "baseline:m1 (Transcription Only)",
+        "baseline:m1 (Beyond Text)",
+        "hf-audio:tiny-audio (Transcription Only)",
+        "hf-audio:tiny-audio (Beyond Text)",
+        "hf-audio:tiny-audio (Audio Only)",
+        "hf-audio:tiny-audio (Audio + Transcription)",
+        "hf-audio:tiny-audio (Audio + Beyond Text)",
+    ]
+    methods = by_method_rows(data, "hf-audio:tiny-audio")
+    assert [(r[1], r[2].winning_rate) for r in methods] == [
+        ("transcript", 0.0),
+        ("cues", 0.25),
+        ("audio", 0.5),
+        ("audio+transcript", 0.75),
+        ("audio+cues", 1.0),
+    ]
+    assert all(r[2].ci_low <= r[2].winning_rate <= r[2].ci_high for r in methods)
+    pairs = {
+        (t["mode_a"], t["mode_b"]) for t in data.mcnemar if t["model"] == "hf-audio:tiny-audio"
+    }
+    assert {
+        ("transcript", "audio"),
+        ("audio", "audio+transcript"),
+        ("cues", "audio"),
+        ("cues", "audio+transcript"),
+        ("audio+transcript", "audio+cues"),
+        ("cues", "audio+cues"),
+        ("transcript", "audio+transcript"),
+    } <= pairs
+    md = (written.folder / "report.md").read_text()
+    assert "| hf-audio:tiny-audio (Audio + Beyond Text) | 100.00%" in md
+    assert "| Audio only (the clip in place of the transcript) | 50.00%" in md

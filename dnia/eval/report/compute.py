@@ -269,7 +269,7 @@ def change_pairs(modes: Sequence[str]) -> list[tuple[str, str]]:
         mode = mode_or_none(m)
         if mode is None or not mode.has_cues:
             continue
-        text = Mode(mode.reasoning, (), None, mode.attack).name
+        text = mode.with_cues(()).name
         if text in present and (text, m) not in pairs:
             pairs.append((text, m))
     return pairs
@@ -331,29 +331,42 @@ def _human_choices(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, int
     return out
 
 
+#: The fixed pairs McNemar compares where both modes ran: the paper's methods, then
+#: what hearing the clip adds (audio against the transcript and against "Ours").
+FIXED_PAIRS: tuple[tuple[str, str], ...] = (
+    ("transcript", "reasoning"),
+    ("reasoning", "cues"),
+    ("transcript", "cues"),
+    ("cues-noreason", "cues"),
+    ("transcript", "cues-noreason"),
+    ("transcript", "audio"),
+    ("audio", "audio+transcript"),
+    ("cues", "audio"),
+    ("cues", "audio+transcript"),
+    ("cues-noreason", "audio+transcript"),
+    ("audio+transcript", "audio+cues"),
+    ("audio+transcript", "audio+cues-noreason"),
+)
+
+
 def _pairs_for(modes: Sequence[str]) -> list[tuple[str, str]]:
-    """The pairs of modes McNemar compares: the paper's methods, each attack against its
-    clean mode and each cue wording against the paper's."""
+    """The pairs of modes McNemar compares: :data:`FIXED_PAIRS`, each attack against its
+    clean mode, each cue wording against the paper's and each audio mode against its text
+    mode."""
     present = set(modes)
-    pairs = [
-        (a, b)
-        for a, b in (
-            ("transcript", "reasoning"),
-            ("reasoning", "cues"),
-            ("transcript", "cues"),
-            ("cues-noreason", "cues"),
-            ("transcript", "cues-noreason"),
-        )
-        if a in present and b in present
-    ]
+    pairs = [(a, b) for a, b in FIXED_PAIRS if a in present and b in present]
     for m in modes:
         mode = mode_or_none(m)
-        if mode is not None and mode.attack and mode.clean().name in present:
-            pairs.append((mode.clean().name, m))
-        if mode is not None and mode.wording != "paper":  # the two cue wordings side by side
-            paper = mode.with_wording("paper").name
-            if paper in present:
-                pairs.append((paper, m))
+        if mode is None:
+            continue
+        others = []
+        if mode.attack:
+            others.append(mode.clean().name)
+        if mode.wording != "paper":  # the two cue wordings side by side
+            others.append(mode.with_wording("paper").name)
+        if mode.has_audio:  # the same prompt without the audio
+            others.append(mode.without_audio().name)
+        pairs += [(o, m) for o in others if o in present and (o, m) not in pairs]
     return pairs
 
 

@@ -25,6 +25,27 @@ METHOD_LABELS: dict[str, str] = {
 #: "Ours" with the directional loudness wording (``--cue-wording directional``), when run.
 DIRECTIONAL_OURS = ("cues+wording=directional", "Ours, directional loudness wording")
 
+#: The audio modes (a model that hears the clip), after the paper's methods, when run.
+AUDIO_METHOD_LABELS: dict[str, str] = {
+    "audio": "Audio only (the clip in place of the transcript)",
+    "audio+transcript": "Audio and transcript",
+    "audio+reasoning": "Audio, transcript and reasoning",
+    "audio+cues-noreason": "Audio, transcript and vocal cues",
+    "audio+cues": "Audio and Ours (transcript, reasoning, vocal cues)",
+}
+
+#: The rows of "Winning Rate on Different LLMs" per model: the paper's two, then the
+#: cue block without reasoning and the audio modes, where a model ran them.
+LLM_ROWS: tuple[tuple[str, str], ...] = (
+    ("transcript", "Transcription Only"),
+    ("cues-noreason", "Transcription + Cues, no reasoning"),
+    ("cues", "Beyond Text"),
+    ("audio", "Audio Only"),
+    ("audio+transcript", "Audio + Transcription"),
+    ("audio+cues-noreason", "Audio + Transcription + Cues, no reasoning"),
+    ("audio+cues", "Audio + Beyond Text"),
+)
+
 #: The cue subsets of the ablation grid, in the paper's table order (:func:`ablation_modes`).
 ABLATION_SUBSETS: tuple[tuple[str, ...], ...] = tuple(
     m.cues for m in ablation_modes() if not m.reasoning
@@ -32,19 +53,21 @@ ABLATION_SUBSETS: tuple[tuple[str, ...], ...] = tuple(
 
 
 def by_method_rows(data: ReportData, model: str) -> list[list[Any]]:
-    """Rows of the paper's "Winning Rate by Context and Audio Type" for one model."""
+    """Rows of the paper's "Winning Rate by Context and Audio Type" for one model, then
+    its audio modes (:data:`AUDIO_METHOD_LABELS`)."""
     out = []
-    for mode, label in (*METHOD_LABELS.items(), DIRECTIONAL_OURS):
+    for mode, label in (*METHOD_LABELS.items(), DIRECTIONAL_OURS, *AUDIO_METHOD_LABELS.items()):
         if mode in data.modes.get(model, []):
             out.append([label, mode, *(data.cell(model, mode, g) for g in GROUPS)])
     return out
 
 
 def by_llm_rows(data: ReportData) -> list[list[Any]]:
-    """Rows of the paper's "Winning Rate on Different LLMs": per model, transcript and Ours."""
+    """Rows of the paper's "Winning Rate on Different LLMs": per model, transcript and Ours,
+    and the other rows of :data:`LLM_ROWS` it ran."""
     out = []
     for model in data.models:
-        for mode, label in (("transcript", "Transcription Only"), ("cues", "Beyond Text")):
+        for mode, label in LLM_ROWS:
             if mode in data.modes[model]:
                 out.append(
                     [
