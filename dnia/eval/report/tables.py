@@ -25,6 +25,9 @@ METHOD_LABELS: dict[str, str] = {
 #: "Ours" with the directional loudness wording (``--cue-wording directional``), when run.
 DIRECTIONAL_OURS = ("cues+wording=directional", "Ours, directional loudness wording")
 
+#: The cue block without reasoning (the ablation's first column), after the paper's methods.
+NOREASON_CUES = ("cues-noreason", "Transcript and vocal cues, no reasoning")
+
 #: The audio modes (a model that hears the clip), after the paper's methods, when run.
 AUDIO_METHOD_LABELS: dict[str, str] = {
     "audio": "Audio only (the clip in place of the transcript)",
@@ -54,9 +57,10 @@ ABLATION_SUBSETS: tuple[tuple[str, ...], ...] = tuple(
 
 def by_method_rows(data: ReportData, model: str) -> list[list[Any]]:
     """Rows of the paper's "Winning Rate by Context and Audio Type" for one model, then
-    its audio modes (:data:`AUDIO_METHOD_LABELS`)."""
+    ``cues-noreason`` and its audio modes (:data:`AUDIO_METHOD_LABELS`)."""
     out = []
-    for mode, label in (*METHOD_LABELS.items(), DIRECTIONAL_OURS, *AUDIO_METHOD_LABELS.items()):
+    rows = (*METHOD_LABELS.items(), DIRECTIONAL_OURS, NOREASON_CUES, *AUDIO_METHOD_LABELS.items())
+    for mode, label in rows:
         if mode in data.modes.get(model, []):
             out.append([label, mode, *(data.cell(model, mode, g) for g in GROUPS)])
     return out

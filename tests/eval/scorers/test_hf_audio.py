@@ -204,3 +204,38 @@ def test_a_killed_audio_run_resumes(tiny_audio_folder: Path, tmp_path: Path) -> 
             else "audio_sha256" not in r
         )
         assert r["logprobs"] == pytest.approx(e["logprobs"], abs=1e-5)
+
+
+def test_the_readme_walk_through_puts_audio_rows_beside_text_rows(
+    tiny_lm_folder: Path, tiny_audio_folder: Path, tmp_path: Path
+) -> None:
+    """The README's side-by-side run through the CLI (a tiny text model for SmolLM2)."""
+    from click.testing import CliRunner
+
+    from dnia.cli import main
+
+    out = tmp_path / "side"
+    runner = CliRunner()
+    text = runner.invoke(
+        main,
+        ["eval", str(sample_root()), "--model", f"hf:{tiny_lm_folder}", "--modes",
+         "transcript,cues-noreason", "--out", str(out), "--no-report", "--threads", "1"],
+    )  # fmt: skip
+    assert text.exit_code == 0, text.output
+    heard = runner.invoke(
+        main,
+        ["eval", str(sample_root()), "--model", f"hf-audio:{tiny_audio_folder}", "--modes",
+         "transcript,cues-noreason,audio,audio+transcript,audio+cues-noreason", "--out", str(out),
+         "--threads", "1"],
+    )  # fmt: skip
+    assert heard.exit_code == 0, heard.output
+    for mode in ("audio", "audio+transcript", "audio+cues-noreason"):
+        assert any(line.split()[:2] == [mode, "10"] for line in heard.output.splitlines())
+    md = (out / "report" / "report.md").read_text()
+    llm = md[md.index("## Winning rate on different LLMs") :].split("\n## ")[0]
+    name = f"hf-audio:{tiny_audio_folder.name}"
+    for label in ("Transcription Only", "Audio Only", "Audio + Transcription"):
+        assert f"| {name} ({label}) |" in llm
+    assert f"| hf:{tiny_lm_folder.name} (Transcription Only) |" in llm
+    assert "| `cues-noreason` vs `audio+cues-noreason` | 10 |" in md
+    assert "| Audio only (the clip in place of the transcript) |" in md
