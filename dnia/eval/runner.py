@@ -73,7 +73,7 @@ from dnia.eval.results import (
     iter_batches,
     results_path,
 )
-from dnia.eval.scorers import load_generator, load_scorer, parse_spec
+from dnia.eval.scorers import GENERATORS, load_generator, load_scorer, parse_spec
 from dnia.eval.selection import select_clips
 from dnia.prompting.destination import destination
 from dnia.prompting.modes import (
@@ -713,7 +713,7 @@ def _generator(
         return generator
     gspec = generator or spec
     backend, _ = parse_spec(gspec)
-    if backend == "baseline":
+    if backend not in GENERATORS:
         needing = ", ".join(m.name for m in modes if m.needs_model_output)
         raise DniaError(
             f"mode(s) {needing} need a generator for the reasoning or the LLM attack, and "

@@ -239,3 +239,52 @@ def test_the_readme_walk_through_puts_audio_rows_beside_text_rows(
     assert f"| hf:{tiny_lm_folder.name} (Transcription Only) |" in llm
     assert "| `cues-noreason` vs `audio+cues-noreason` | 10 |" in md
     assert "| Audio only (the clip in place of the transcript) |" in md
+
+
+def test_letters_that_are_not_single_tokens_are_refused_up_front(tiny_audio_folder: Path) -> None:
+    from transformers import Qwen2AudioProcessor, WhisperFeatureExtractor
+
+    from dnia.eval.scorers.hf_audio import HfAudioScorer
+    from tests.eval.conftest import train_tokenizer
+
+    bytes_only = train_tokenizer(vocab_size=257)  # nothing merged: " A" is two tokens
+    bytes_only.add_special_tokens(
+        {"additional_special_tokens": ["<|AUDIO|>", "<|audio_bos|>", "<|audio_eos|>"]}
+    )
+    processor = Qwen2AudioProcessor(
+        feature_extractor=WhisperFeatureExtractor(feature_size=128), tokenizer=bytes_only
+    )
+    with pytest.raises(DniaError) as err:
+        HfAudioScorer(None, processor, name="bytes", dtype="float32", loader=lambda: None)
+    message = str(err.value)
+    assert message.startswith("hf-audio:bytes: the letter ' A' is 2 tokens")
+    assert "expected a single token" in message
+
+
+def test_audio_reasoning_modes_take_a_text_generator(
+    tiny_audio_folder: Path, tiny_lm_folder: Path, tmp_path: Path
+) -> None:
+    """audio+reasoning needs a writer of reasonings; the audio scorer is not one."""
+    with pytest.raises(DniaError) as err:
+        run_eval(
+            sample_root(), f"hf-audio:{tiny_audio_folder}", "audio+reasoning", out=tmp_path / "o"
+        )
+    assert "mode(s) audio+reasoning need a generator" in str(err.value)
+    assert "give --generator hf:PATH_OR_NAME or openai:MODEL" in str(err.value)
+    outcome = run_eval(
+        sample_root(),
+        f"hf-audio:{tiny_audio_folder}",
+        "reasoning,audio+reasoning",
+        out=tmp_path / "o",
+        generator=f"hf:{tiny_lm_folder}",
+        limit_total=2,
+        max_new_tokens=8,
+        cache_dir=tmp_path / "cache",
+    )
+    assert [m.scored for m in outcome.modes] == [2, 2]
+    rows = [r for p in results_files(tmp_path / "o") for r in read_rows(p)]
+    by = {(r["mode"], r["clip_id"]): r for r in rows}
+    for clip in ("LU_001", "LU_002"):
+        # The same reasoning in both modes: the audio is the one difference.
+        assert by[("reasoning", clip)]["reasoning"] == by[("audio+reasoning", clip)]["reasoning"]
+        assert "audio_sha256" in by[("audio+reasoning", clip)]
