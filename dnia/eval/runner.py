@@ -21,15 +21,21 @@
    reasonings (:mod:`dnia.eval.reasoning`), then the prompts
    (:func:`dnia.prompting.prompts.build_prompts`);
 4. the items not yet in the results file (:mod:`dnia.eval.results`: same
-   scorer, mode, clip, prompt, label, rho*, reasoning and paraphrase) are
-   scored in chunks, each chunk appended and fsynced before the next; a row
-   whose inputs changed is stale and never served.  A prompt the same scorer
-   already scored (in another mode, or for this item against an older label
-   or rho*) has its log-probabilities copied, not scored again (except for a
-   scorer whose scores depend on the clip and mode, ``baseline:random``);
-5. after each mode, the run record (:mod:`dnia.eval.current`) says which
-   rows are this run's, so the report uses the current items only;
-6. a progress bar per mode shows prompts per second.
+   scorer, mode, clip, prompt, label, rho*, reasoning and paraphrase) of
+   every mode are scored as one workload, clip by clip: each scorer call
+   gets every mode's prompts of a few whole clips (at least ``chunk_size``
+   items), so a scorer that shares the tokens of its prompts (``hf:``'s
+   prefix tree) computes a clip's system prompt, transcription and cue block
+   once for all its modes; each chunk is appended and fsynced before the
+   next; a row whose inputs changed is stale and never served.  A prompt the
+   same scorer already scored (in another mode, or for this item against an
+   older label or rho*) has its log-probabilities copied, not scored again
+   (except for a scorer whose scores depend on the clip and mode,
+   ``baseline:random``);
+5. after the scoring, the run record (:mod:`dnia.eval.current`) says which
+   rows are this run's, so the report uses the current items only (a killed
+   run leaves its rows to the next run, which serves them);
+6. a progress bar shows prompts per second.
 
 :func:`grid_modes` lists the paper's whole grid for ``dnia eval grid``.
 
@@ -70,7 +76,6 @@ from dnia.eval.results import (
     canonical_json,
     identity_key,
     item_sha256,
-    iter_batches,
     results_path,
 )
 from dnia.eval.scorers import GENERATORS, load_generator, load_scorer, parse_spec
@@ -436,14 +441,14 @@ def _plan(
     results: ResultsFile,
     earlier: _Earlier,
     outcome: ModeOutcome,
-) -> tuple[list[tuple[Any, str, dict[str, Any]]], list[dict[str, Any]], dict[str, str]]:
+) -> tuple[list[_Todo], list[dict[str, Any]], dict[str, str]]:
     """Sort a mode's items: served as they are, copied from a row of the same prompt, or to score.
 
-    Returns ``(todo, copies, done)``: the ``(item, prompt hash, inputs)`` to
-    score, the copied rows, and ``clip_id -> item hash`` of every item.
+    Returns ``(todo, copies, done)``: the items to score, the copied rows,
+    and ``clip_id -> item hash`` of every item.
     """
     scoring = run.scoring
-    todo: list[tuple[Any, str, dict[str, Any]]] = []
+    todo: list[_Todo] = []
     copies: list[dict[str, Any]] = []
     done: dict[str, str] = {}
     for item in items:
@@ -463,40 +468,100 @@ def _plan(
             copies.append(scoring.row(item, src["logprobs"], inputs, h, src["mode"]))
             outcome.stale_reused += stale
             continue
-        todo.append((item, h, inputs))
+        todo.append(_Todo(item, h, inputs, outcome, bool(stale)))
     return todo, copies, done
 
 
-def _score(
-    run: _Run,
-    mode: Mode,
-    todo: Sequence[tuple[Any, str, dict[str, Any]]],
-    results: ResultsFile,
-    earlier: _Earlier,
-    outcome: ModeOutcome,
-) -> None:
-    """Score ``todo`` in chunks, each chunk appended (and offered for reuse) before the next."""
+@dataclass
+class _Todo:
+    """An item to score: its prompt hash and inputs, its mode's outcome, and whether an
+    earlier row of it was stale."""
+
+    item: Any
+    prompt_hash: str
+    inputs: dict[str, Any]
+    outcome: ModeOutcome
+    stale: bool
+
+    def key(self, scoring: _Scoring) -> tuple[str, ...]:
+        """What an item must share with this one to take its log-probabilities."""
+        return scoring.reuse_key(
+            self.prompt_hash, self.item.mode, self.item.clip_id, self.inputs.get("audio_sha256")
+        )
+
+
+def _by_clips(run: _Run, todo: Sequence[_Todo]) -> list[list[_Todo]]:
+    """``todo`` in chunks of whole clips (every mode of a clip in one chunk, in annotation
+    order), each chunk at least ``run.chunk_size`` items but the last: one scorer call sees
+    every prompt of its clips, so their shared tokens are computed once."""
+    order = {rec.clip_id: i for i, rec in enumerate(run.records)}
+    clips: dict[str, list[_Todo]] = {}
+    for t in sorted(todo, key=lambda t: order.get(t.item.clip_id, len(order))):
+        clips.setdefault(t.item.clip_id, []).append(t)
+    chunks: list[list[_Todo]] = [[]]
+    for members in clips.values():
+        if len(chunks[-1]) >= run.chunk_size:
+            chunks.append([])
+        chunks[-1].extend(members)
+    return [c for c in chunks if c]
+
+
+def _score(run: _Run, todo: Sequence[_Todo], results: ResultsFile, earlier: _Earlier) -> None:
+    """Score ``todo`` (the items of every mode) clip by clip, each chunk appended (and offered
+    for reuse) before the next; an item with the prompt of one scored in the same chunk
+    takes its log-probabilities."""
     scoring = run.scoring
-    bar = _progress(len(todo), mode.name, run.progress)
+    bar = _progress(len(todo), "scoring", run.progress)
     try:
-        for chunk in iter_batches(todo, run.chunk_size):
-            scores = scoring.scorer.score([it for it, _, _ in chunk])
-            if len(scores) != len(chunk):
+        for chunk in _by_clips(run, todo):
+            unique: dict[tuple[str, ...], _Todo] = {}
+            for t in chunk:
+                unique.setdefault(t.key(scoring), t)
+            firsts = list(unique.values())
+            scores = scoring.scorer.score([t.item for t in firsts])
+            if len(scores) != len(firsts):
                 raise DniaError(
-                    f"{scoring.spec}: returned {len(scores)} scores for {len(chunk)} prompts"
+                    f"{scoring.spec}: returned {len(scores)} scores for {len(firsts)} prompts"
                 )
-            rows = [scoring.row(it, lp, inp, h) for (it, h, inp), lp in zip(chunk, scores)]
+            scored = {id(t): lp for t, lp in zip(firsts, scores)}
+            rows = []
+            for t in chunk:
+                src = unique[t.key(scoring)]
+                copied = src is not t
+                rows.append(
+                    scoring.row(
+                        t.item,
+                        scored[id(src)],
+                        t.inputs,
+                        t.prompt_hash,
+                        src.item.mode if copied else None,
+                    )
+                )
+                t.outcome.reused += copied
+                t.outcome.stale_reused += copied and t.stale
+                t.outcome.scored += not copied
             results.append(rows)
             for row in rows:
                 earlier.add(row, scoring)
-            outcome.scored += len(rows)
             bar.update(len(rows))
     finally:
         bar.close()
 
 
-def _run_mode(run: _Run, mode: Mode, results: ResultsFile, earlier: _Earlier) -> ModeOutcome:
-    """One mode: its paraphrases, reasonings and prompts, then the items scored or reused."""
+@dataclass
+class _Prepared:
+    """One mode, ready to score: its outcome so far, its items to score and the run
+    record's ``clip_id -> item hash``."""
+
+    mode: Mode
+    outcome: ModeOutcome
+    todo: list[_Todo]
+    done: dict[str, str]
+
+
+def _prepare_mode(run: _Run, mode: Mode, results: ResultsFile, earlier: _Earlier) -> _Prepared:
+    """One mode's paraphrases, reasonings and prompts, its rows served or copied from
+    earlier rows, and what is left to score."""
     t0 = time.perf_counter()
     outcome = ModeOutcome(mode.name)
     texts = run.cues.of(mode)
@@ -515,22 +580,34 @@ def _run_mode(run: _Run, mode: Mode, results: ResultsFile, earlier: _Earlier) ->
         audio=run.audio,
     )
     outcome.items = len(items)
-    # 4. what is served, copied or scored
+    # 4. what is served, copied or left to score
     todo, copies, done = _plan(run, mode, items, found, paraphrases, results, earlier, outcome)
     results.append(copies)
     outcome.reused = len(copies)
-    _score(run, mode, todo, results, earlier, outcome)
-    # 5. the run record
-    record_mode(
-        run.out,
-        run.info,
-        scorer_key=run.scoring.key,
-        spec=run.scoring.spec,
-        mode=mode.name,
-        items=done,
-    )
     outcome.seconds = time.perf_counter() - t0
-    return outcome
+    return _Prepared(mode, outcome, todo, done)
+
+
+def _run_modes(
+    run: _Run, modes: Sequence[Mode], results: ResultsFile, earlier: _Earlier
+) -> list[ModeOutcome]:
+    """Every mode prepared, then all their items scored as one workload, then the run record."""
+    prepared = [_prepare_mode(run, mode, results, earlier) for mode in modes]
+    todo = [t for p in prepared for t in p.todo]
+    t0 = time.perf_counter()
+    _score(run, todo, results, earlier)
+    seconds = time.perf_counter() - t0
+    for p in prepared:
+        p.outcome.seconds += seconds * len(p.todo) / max(len(todo), 1)
+        record_mode(
+            run.out,
+            run.info,
+            scorer_key=run.scoring.key,
+            spec=run.scoring.spec,
+            mode=p.mode.name,
+            items=p.done,
+        )
+    return [p.outcome for p in prepared]
 
 
 def _select(
@@ -697,7 +774,7 @@ def run_eval(
     try:
         with ResultsFile(path) as results:
             earlier = _Earlier.of(results.rows, scoring)
-            outcomes = [_run_mode(run, mode, results, earlier) for mode in parsed]
+            outcomes = _run_modes(run, parsed, results, earlier)
     finally:
         _close(owned)
     return RunOutcome(path, scoring.identity, outcomes, len(records))

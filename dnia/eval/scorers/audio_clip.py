@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import soundfile as sf
 
 from dnia.audio.decode import load_mono
 from dnia.errors import DniaError
@@ -89,8 +90,6 @@ def hear(
 
 def wav_bytes(samples: Any, rate: int) -> bytes:
     """``samples`` (float32 mono in [-1, 1)) as a 16-bit PCM WAV file's bytes."""
-    import soundfile as sf  # deferred: soundfile
-
     buf = io.BytesIO()
     sf.write(buf, np.asarray(samples, dtype=np.float32), rate, format="WAV", subtype="PCM_16")
     return buf.getvalue()

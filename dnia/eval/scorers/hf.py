@@ -15,17 +15,19 @@ reports as the log-likelihood of the continuation ``" A"`` for a
   :class:`DniaError` names the model and the letter's tokens.
 * The prompt is tokenized as the tokenizer does by default (its own special
   tokens, a BOS where the tokenizer adds one), as lm-eval does.
-* Speed: the items of a call are grouped by their declared shared
-  ``prefix``; within a group the longest run of *token ids* every item
-  starts with (not the prefix string, so a merge across the boundary can
-  never change a result) is computed once, and its key/value cache is
-  reused by every item.  The rest of each prompt is batched (right-padded,
-  positions continuing after the prefix; sorted by length, and a batch is
-  closed early rather than pad more than 5 % of its tokens: on a CPU,
-  padding costs as much as real tokens), and logits are computed at the
-  last real position of each item only, under ``torch.inference_mode``.  The prefix cache of the last few
-  prefixes is kept between calls, so a runner scoring in chunks pays for a
-  prefix once.
+* Speed: the items of a call are arranged in a prefix tree over their
+  *token ids* (not their strings, so a merge across a boundary can never
+  change a result), and each run of tokens several items share is computed
+  once and its key/value cache reused by all of them: the system prompt by
+  every item, a clip's transcription by all its modes, its cue block by its
+  cue modes (:mod:`dnia.eval.scorers.tree_passes`).  The rest of each prompt
+  is batched (right-padded, positions continuing after the shared run;
+  sorted by length, and a batch is closed early rather than pad more than
+  5 % of its tokens: on a CPU, padding costs as much as real tokens), and
+  logits are computed at the last real position of each item only, under
+  ``torch.inference_mode``.  The cache of the first shared run (the system
+  prompt) is kept between calls, so a runner scoring in chunks pays for it
+  once.
 * ``verify`` (default on): the first item a scorer sees is also scored by a
   plain full forward pass; if the fast path disagrees (by more than 1e-4 in
   float32, 0.5 in 16-bit types) the scorer logs a warning and scores every
@@ -57,7 +59,6 @@ from __future__ import annotations
 import hashlib
 import inspect
 import logging
-from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -72,6 +73,7 @@ from dnia.eval.json_decoding import (
 )
 from dnia.eval.scorers.base import Generator, Scorer
 from dnia.eval.scorers.hf_loading import LazyWeights, check_batch_size, context_length, import_torch
+from dnia.eval.scorers.tree_passes import TreePasses
 from dnia.prompting.item import PromptItem
 from dnia.vocabulary import LETTERS
 
@@ -79,12 +81,6 @@ log = logging.getLogger(__name__)
 
 #: How far the fast path may be from a plain full forward pass on the first item.
 VERIFY_TOLERANCE = {"float32": 1e-4, "bfloat16": 0.5, "float16": 0.5}
-
-#: A batch is closed before its padding exceeds this fraction of its real tokens.
-MAX_PADDING = 0.05
-
-#: Prefix key/value caches kept between calls (the least recently used is dropped).
-PREFIX_CACHE_SIZE = 4
 
 
 def letter_token_ids(tokenizer: Any, model_name: str) -> list[int]:
@@ -111,51 +107,7 @@ def letter_token_ids(tokenizer: Any, model_name: str) -> list[int]:
     return ids
 
 
-def pack_batches(
-    lengths: Sequence[int], batch_size: int, max_padding: float = MAX_PADDING
-) -> list[list[int]]:
-    """Positions of ``lengths`` (sorted longest first) grouped into batches.
-
-    A batch holds at most ``batch_size`` items and is closed early when
-    adding the next item would make its padding more than ``max_padding`` of
-    its real tokens (the first item of a batch is its longest).
-
-    Returns
-    -------
-    list of list of int
-        Consecutive positions into ``lengths``, every position exactly once.
-    """
-    batches: list[list[int]] = []
-    current: list[int] = []
-    real = 0
-    for pos, n in enumerate(lengths):
-        if current:
-            width = lengths[current[0]]
-            padding = width * (len(current) + 1) - (real + n)
-            if len(current) >= batch_size or padding > max_padding * (real + n):
-                batches.append(current)
-                current, real = [], 0
-        current.append(pos)
-        real += n
-    if current:
-        batches.append(current)
-    return batches
-
-
-def _common_prefix_len(seqs: Sequence[Sequence[int]]) -> int:
-    first = seqs[0]
-    n = min(len(s) for s in seqs)
-    for s in seqs[1:]:
-        i = 0
-        while i < n and s[i] == first[i]:
-            i += 1
-        n = i
-        if n == 0:
-            break
-    return n
-
-
-class HfScorer(LazyWeights, Scorer):
+class HfScorer(TreePasses, LazyWeights, Scorer):
     """Next-token log-probabilities of ``" A"`` .. ``" E"`` from a causal LM (module docstring).
 
     Parameters
@@ -207,7 +159,7 @@ class HfScorer(LazyWeights, Scorer):
         self.verify = bool(verify)
         self._verified = not self.verify
         self._fast = True
-        self._prefix_cache: OrderedDict[tuple[int, ...], Any] = OrderedDict()
+        self._init_passes()
         self._pad_id = next(
             (int(i) for i in (tokenizer.pad_token_id, tokenizer.eos_token_id, 0) if i is not None),
             0,
@@ -223,10 +175,6 @@ class HfScorer(LazyWeights, Scorer):
     def _opened_with(cls, config: Any, attn_implementation: str | None) -> dict[str, Any]:
         """The config (its context length) and the attention kernel, for :meth:`from_pretrained`."""
         return {"config": config, "attn_implementation": attn_implementation}
-
-    def forget_prefixes(self) -> None:
-        """Drop the key/value caches kept between calls (the next call computes every token)."""
-        self._prefix_cache.clear()
 
     def identity(self) -> dict[str, Any]:
         """Backend, model, revision of the weights, dtype, the letter token ids and the
@@ -251,88 +199,13 @@ class HfScorer(LazyWeights, Scorer):
             raise DniaError(f"{self.spec}: cannot score an empty prompt")
         return [int(i) for i in self.tokenizer(text)["input_ids"]]
 
-    # -- the forward passes -------------------------------------------------------------------
-
-    @property
-    def device(self):
-        return next(self.model.parameters()).device
-
-    def _prefix_kv(self, prefix: tuple[int, ...]):
-        """The legacy (key, value) tuples of a prefix, from the small LRU or one forward pass."""
-        torch = import_torch()
-        if prefix in self._prefix_cache:
-            self._prefix_cache.move_to_end(prefix)
-            return self._prefix_cache[prefix]
-        ids = torch.tensor([prefix], dtype=torch.long, device=self.device)
-        out = (
-            self.model(input_ids=ids, use_cache=True, logits_to_keep=1)
-            if self._keeps_logits
-            else (self.model(input_ids=ids, use_cache=True))
-        )
-        pkv = out.past_key_values
-        legacy = pkv.to_legacy_cache() if hasattr(pkv, "to_legacy_cache") else tuple(pkv)
-        self._prefix_cache[prefix] = legacy
-        while len(self._prefix_cache) > PREFIX_CACHE_SIZE:
-            self._prefix_cache.popitem(last=False)
-        return legacy
-
-    def _batch_logits(self, prefix: tuple[int, ...], suffixes: Sequence[Sequence[int]]):
-        """Float32 next-token logits (B, V) after ``prefix + suffix`` for each suffix."""
-        torch = import_torch()
-        from transformers import DynamicCache  # deferred: transformers
-
-        dev = self.device
-        n_pre = len(prefix)
-        width = max(len(s) for s in suffixes)
-        batch = len(suffixes)
-        input_ids = torch.full((batch, width), self._pad_id, dtype=torch.long, device=dev)
-        mask = torch.zeros((batch, n_pre + width), dtype=torch.long, device=dev)
-        mask[:, :n_pre] = 1
-        last = []
-        for row, s in enumerate(suffixes):
-            input_ids[row, : len(s)] = torch.tensor(s, dtype=torch.long, device=dev)
-            mask[row, n_pre : n_pre + len(s)] = 1
-            last.append(len(s) - 1)
-        positions = torch.arange(n_pre, n_pre + width, device=dev).unsqueeze(0).expand(batch, -1)
-        kwargs: dict[str, Any] = {
-            "input_ids": input_ids,
-            "attention_mask": mask,
-            "position_ids": positions,
-            "use_cache": n_pre > 0,
-        }
-        if n_pre:
-            legacy = self._prefix_kv(prefix)
-            kwargs["past_key_values"] = DynamicCache.from_legacy_cache(
-                tuple(
-                    (k.expand(batch, *k.shape[1:]), v.expand(batch, *v.shape[1:]))
-                    for k, v in legacy
-                )
-            )
-        keep = sorted(set(last))
-        if self._keeps_logits:
-            kwargs["logits_to_keep"] = torch.tensor(keep, dtype=torch.long, device=dev)
-            logits = self.model(**kwargs).logits
-            cols = torch.tensor([keep.index(i) for i in last], device=dev)
-        else:
-            logits = self.model(**kwargs).logits
-            cols = torch.tensor(last, device=dev)
-        rows = torch.arange(batch, device=dev)
-        return logits[rows, cols].float()
-
-    def _plain_logits(self, ids: Sequence[int]):
-        """Float32 next-token logits (V,) of one full prompt by a plain forward pass."""
-        torch = import_torch()
-        t = torch.tensor([list(ids)], dtype=torch.long, device=self.device)
-        kwargs: dict[str, Any] = {"input_ids": t, "use_cache": False}
-        if self._keeps_logits:
-            kwargs["logits_to_keep"] = 1
-        return self.model(**kwargs).logits[0, -1].float()
+    # -- scoring ------------------------------------------------------------------------------
 
     def last_logits(self, prompts: Sequence[str], prefixes: Sequence[str] | None = None) -> Any:
         """Float32 next-token logits after each prompt, shape ``(len(prompts), vocab)``.
 
-        ``prefixes`` (one per prompt, or ``None``) group prompts for prefix
-        reuse as :class:`PromptItem.prefix` does.  The raw logits let a caller
+        ``prefixes`` is accepted for callers of earlier versions and not
+        needed: the prefix tree finds every shared run of tokens itself.  The raw logits let a caller
         apply its own bias (the openai test server does).
         """
         torch = import_torch()
@@ -340,34 +213,22 @@ class HfScorer(LazyWeights, Scorer):
         if encoded:
             self.load()
         self._check_lengths(encoded, [f"prompt {i}" for i in range(len(encoded))])
-        groups = list(prefixes) if prefixes is not None else [""] * len(prompts)
-        if len(groups) != len(encoded):
+        if prefixes is not None and len(prefixes) != len(encoded):
             raise ValueError("prefixes must be one per prompt")
         out: list[Any] = [None] * len(encoded)
         with torch.inference_mode():
-            for index, row in self._iter_logits(encoded, groups):
+            for index, row in self._iter_logits(encoded):
                 out[index] = row
         return torch.stack(out) if out else torch.empty((0, 0))
 
-    def _iter_logits(self, encoded: list[list[int]], groups: Sequence[str]):
-        """Yield ``(index, logits row)`` for every encoded prompt, by the fast path."""
-        by_group: dict[str, list[int]] = {}
-        for i, g in enumerate(groups):
-            by_group.setdefault(g, []).append(i)
-        for indices in by_group.values():
-            if not self._fast:
-                for i in indices:
-                    yield i, self._plain_logits(encoded[i])
-                continue
-            seqs = [encoded[i] for i in indices]
-            # Keep at least one token per item after the shared prefix: its logits are the output.
-            n_pre = min(_common_prefix_len(seqs), min(len(s) for s in seqs) - 1)
-            prefix = tuple(seqs[0][:n_pre])
-            order = sorted(indices, key=lambda i: len(encoded[i]), reverse=True)
-            for chunk in pack_batches([len(encoded[i]) - n_pre for i in order], self.batch_size):
-                rows = [order[j] for j in chunk]
-                logits = self._batch_logits(prefix, [encoded[i][n_pre:] for i in rows])
-                yield from zip(rows, logits)
+    def _iter_logits(self, encoded: list[list[int]]):
+        """Yield ``(index, logits row)`` for every encoded prompt: the prefix tree, or plain
+        passes where ``verify`` found the fast path off."""
+        if not self._fast:
+            for i, ids in enumerate(encoded):
+                yield i, self._plain_logits(ids)
+            return
+        yield from self._tree_logits(encoded)
 
     def _check_lengths(self, encoded: Sequence[Sequence[int]], names: Sequence[str]) -> None:
         """A clear error for a prompt longer than the model's context."""
@@ -389,7 +250,7 @@ class HfScorer(LazyWeights, Scorer):
         torch = import_torch()
         self._verified = True
         with torch.inference_mode():
-            fast = dict(self._iter_logits(first, [""] * len(first)))[0]
+            fast = dict(self._iter_logits(first))[0]
             plain = self._plain_logits(first[0])
         a = torch.log_softmax(fast, -1)[self.letter_ids]
         b = torch.log_softmax(plain, -1)[self.letter_ids]
@@ -416,7 +277,7 @@ class HfScorer(LazyWeights, Scorer):
         letters = torch.tensor(self.letter_ids, device=self.device)
         out: list[list[float]] = [[]] * len(items)
         with torch.inference_mode():
-            for index, row in self._iter_logits(encoded, [item.prefix for item in items]):
+            for index, row in self._iter_logits(encoded):
                 lp = torch.log_softmax(row, -1)[letters]
                 values = [float(x) for x in lp.cpu()]
                 if not all(v == v and v != float("inf") for v in values):

@@ -49,7 +49,7 @@ from dnia.errors import DniaError
 from dnia.eval.models import resolve
 from dnia.eval.scorers.audio_clip import hear
 from dnia.eval.scorers.base import Scorer
-from dnia.eval.scorers.hf import letter_token_ids, pack_batches
+from dnia.eval.scorers.hf import letter_token_ids
 from dnia.eval.scorers.hf_loading import (
     LazyWeights,
     check_batch_size,
@@ -60,6 +60,7 @@ from dnia.eval.scorers.hf_loading import (
     import_transformers,
     torch_device,
 )
+from dnia.eval.scorers.tree_passes import pack_batches
 from dnia.prompting.item import PromptItem
 
 log = logging.getLogger(__name__)

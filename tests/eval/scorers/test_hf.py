@@ -260,7 +260,7 @@ def test_a_prompt_longer_than_the_context_is_a_clear_error(tiny_lm):
 
 
 def test_batches_are_packed_without_much_padding():
-    from dnia.eval.scorers.hf import pack_batches
+    from dnia.eval.scorers.tree_passes import pack_batches
 
     lengths = [300, 299, 298, 250, 249, 100, 100, 100, 100, 100, 99]
     batches = pack_batches(lengths, batch_size=4)
