@@ -34,9 +34,17 @@ shared: CPU seconds are steadier than wall seconds there, and both are shown.
 ``dnia eval --limit N`` and lm-eval's ``--limit N`` on the tasks of ``dnia
 export --format lm-eval`` evaluate), ``--limit-total N`` the first N clips.
 
+``--grid`` scores the paper's whole grid instead (22 modes per clip,
+:mod:`bench_grid`): the same prompts for both tools, the reasonings generated
+once beforehand with ``--generator`` and shared, lm-eval at each of
+``--lmeval-batch-size 1,4,8`` with the fastest taken as the peer, and dnia's
+prefix tree (each run of tokens the prompts share computed once); the
+arithmetic bound is that of the tree.
+
 Usage::
 
     python scripts/bench_eval.py                  # all 500 prompts (slow on a CPU)
+    python scripts/bench_eval.py --grid --limit 10   # the grid of 20 clips
     python scripts/bench_eval.py --limit 20 --threads 2   # 20 LU + 20 VU prompts
     python scripts/bench_eval.py --device cuda    # on a GPU (both backends)
 """
@@ -207,7 +215,7 @@ def records_for(annotation: Path, limit: int | None, limit_total: int | None) ->
         raise SystemExit(f"bench_eval.py: {exc}") from None
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--annotation", type=Path, default=DEFAULT_ANNOTATION)
     parser.add_argument(
@@ -224,11 +232,55 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=int(os.environ.get("OMP_NUM_THREADS", 2)))
     parser.add_argument("--batch-size", type=int, default=8, help="dnia's batch size")
     parser.add_argument(
-        "--lmeval-batch-size", type=int, default=1, help="lm-eval's batch size (its default: 1)"
+        "--lmeval-batch-size",
+        default=None,
+        help="lm-eval's batch sizes, comma-separated, the best taken as the peer "
+        "(default 1; with --grid 1,4,8)",
     )
-    parser.add_argument("--dtypes", default="float32,bfloat16", help="dnia dtypes to time")
+    parser.add_argument("--dtypes", default=None, help="dnia dtypes to time "
+                        "(default float32,bfloat16; with --grid float32)")  # fmt: skip
     parser.add_argument("--device", default="cpu", help="torch device of both (cpu, cuda)")
+    parser.add_argument(
+        "--grid", action="store_true", help="the paper's whole grid (22 modes) per clip"
+    )
+    parser.add_argument(
+        "--generator", default="hf:smollm2", help="--grid: the model writing the reasonings"
+    )
+    parser.add_argument(
+        "--cache-dir",
+        type=Path,
+        default=REPO / ".cache" / "dnia" / "bench-grid",
+        help="--grid: where the reasonings are cached between runs",
+    )
+    parser.add_argument("--max-new-tokens", type=int, default=256, help="--grid: reasoning cap")
     args = parser.parse_args(argv)
+    args.lmeval_batch_sizes = [
+        int(b) for b in (args.lmeval_batch_size or ("1,4,8" if args.grid else "1")).split(",")
+    ]
+    args.dtypes = args.dtypes or ("float32" if args.grid else "float32,bfloat16")
+    return args
+
+
+def bench_items(args, records, torch) -> tuple[list, str]:
+    """The prompts to score and their description: transcript-only, or the whole grid."""
+    from dnia.prompting.prompts import build_prompts
+
+    if not args.grid:
+        return build_prompts(records, "transcript"), "transcript-only prompts"
+    import bench_grid
+
+    from dnia.eval.scorers import load_generator
+
+    gen = load_generator(args.generator, threads=args.threads, device=args.device)
+    (modes, items), wall, _ = timed(
+        lambda: bench_grid.grid_items(records, gen, str(args.cache_dir), args.max_new_tokens)
+    )
+    print(f"  reasonings ready ({wall:.1f} s, cached in {args.cache_dir})", flush=True)
+    return items, f"grid prompts ({len(modes)} modes x {len(records)} clips)"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
     records = records_for(args.annotation, args.limit, args.limit_total)
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -240,37 +292,58 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     sys.path.insert(0, str(REPO))
+    sys.path.insert(0, str(REPO / "scripts"))
     from dnia.eval import models
     from dnia.eval.scorers.hf import HfScorer
-    from dnia.prompting.prompts import build_prompts
 
-    items = build_prompts(records, "transcript")
     folder = models.resolve("smollm2").location
     print(f"SmolLM2-135M-Instruct ({folder})", flush=True)
+    items, what = bench_items(args, records, torch)
     print(
-        f"{len(items)} transcript-only prompts, torch threads {torch.get_num_threads()}, "
+        f"{len(items)} {what}, torch threads {torch.get_num_threads()}, "
         f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs",
         flush=True,
     )
-
+    labels = {r.clip_id: r.label for r in records}
     tokenizer = AutoTokenizer.from_pretrained(folder)
     encoded = [tokenizer(i.prompt.rstrip())["input_ids"] for i in items]
     lengths = [len(ids) for ids in encoded]
-    shared = min(common_prefix(encoded), min(lengths) - 1) if encoded else 0
-    print(
-        f"prompt tokens: mean {sum(lengths) / max(len(lengths), 1):.0f}, shared prefix about "
-        f"{shared}; prefix reuse alone would save "
-        f"{sum(lengths) / max(sum(n - shared for n in lengths), 1):.2f}x",
-        flush=True,
-    )
+    config = AutoConfig.from_pretrained(folder)
+    if args.grid:
+        import bench_grid
 
-    with tempfile.TemporaryDirectory(prefix="dnia-bench-") as tmp:
-        write_task(Path(tmp), [i.prompt for i in items], [r.label for r in records])
-        ref, lm_wall, lm_cpu, lm_load = run_lmeval(
-            folder, Path(tmp), len(items), args.lmeval_batch_size, args.threads, args.device
+        lm_flop, our_flop, computed = bench_grid.tree_arithmetic(config, encoded)
+        print(
+            f"prompt tokens: {sum(lengths)} (mean {sum(lengths) / max(len(lengths), 1):.0f}); "
+            f"the prefix tree computes {computed} ({sum(lengths) / max(computed, 1):.2f}x fewer)",
+            flush=True,
         )
-    rows = [("lm-eval hf float32", lm_wall, lm_cpu, lm_load, 0.0, len(items))]
-    print(f"  lm-eval done: {lm_wall:.1f} s", flush=True)
+    else:
+        shared = min(common_prefix(encoded), min(lengths) - 1) if encoded else 0
+        lm_flop, our_flop = arithmetic(config, lengths, shared)
+        computed = sum(lengths) - (len(lengths) - 1) * shared
+        print(
+            f"prompt tokens: mean {sum(lengths) / max(len(lengths), 1):.0f}, shared prefix about "
+            f"{shared}; prefix reuse alone would save "
+            f"{sum(lengths) / max(sum(n - shared for n in lengths), 1):.2f}x",
+            flush=True,
+        )
+
+    rows = []
+    refs = {}
+    with tempfile.TemporaryDirectory(prefix="dnia-bench-") as tmp:
+        write_task(Path(tmp), [i.prompt for i in items], [labels[i.clip_id] for i in items])
+        for b in args.lmeval_batch_sizes:
+            ref, lm_wall, lm_cpu, lm_load = run_lmeval(
+                folder, Path(tmp), len(items), b, args.threads, args.device
+            )
+            refs[b] = (ref, lm_wall, lm_cpu)
+            rows.append(
+                (f"lm-eval hf float32 batch {b}", lm_wall, lm_cpu, lm_load, 0.0, len(items))
+            )
+            print(f"  lm-eval batch {b} done: {lm_wall:.1f} s", flush=True)
+    best = min(refs, key=lambda b: refs[b][1])
+    ref, lm_wall, lm_cpu = refs[best]
 
     for dtype in [d.strip() for d in args.dtypes.split(",") if d.strip()]:
 
@@ -286,23 +359,27 @@ def main(argv: list[str] | None = None) -> int:
         delta, agree = compare(ours, ref)
         rows.append((f"dnia hf {dtype} batch {args.batch_size}", wall, cpu, load_s, delta, agree))
         print(f"  dnia {dtype} done: {wall:.1f} s", flush=True)
+    report(args, rows, len(items), (lm_wall, lm_cpu, best), (lm_flop, our_flop, computed, lengths))
+    return 0
 
-    n = len(items)
+
+def report(args, rows, n, peer, work) -> None:
+    """The table, the arithmetic bound and the share of it reached, and the speedups last."""
+    import torch
+
+    lm_wall, lm_cpu, best = peer
+    lm_flop, our_flop, computed, lengths = work
     print()
-    print(f"{'backend':<28} {'wall s':>8} {'cpu s':>8} {'load s':>7} {'items/s':>8} "
+    print(f"{'backend':<30} {'wall s':>8} {'cpu s':>8} {'load s':>7} {'items/s':>8} "
           f"{'max|dlp|':>9} {'picks agree':>12}")  # fmt: skip
     for name, wall, cpu, load_s, delta, agree in rows:
         print(
-            f"{name:<28} {wall:8.1f} {cpu:8.1f} {load_s:7.1f} {n / wall:8.2f} "
+            f"{name:<30} {wall:8.1f} {cpu:8.1f} {load_s:7.1f} {n / wall:8.2f} "
             f"{delta:9.2e} {agree:>5}/{n:<6}"
         )
     print(f"load average at end {os.getloadavg()[0]:.2f}")
-    ratios = [
-        f"{name.split()[2]} {lm_wall / wall:.2f}x wall ({lm_cpu / cpu:.2f}x cpu, "
-        f"picks agree {agree}/{n}, max|dlp| {delta:.1e})"
-        for name, wall, cpu, _, delta, agree in rows[1:]
-    ]
-    lm_flop, our_flop = arithmetic(AutoConfig.from_pretrained(folder), lengths, shared)
+    print(f"tokens computed: lm-eval {sum(lengths)}, dnia {computed}")
+    ours = [r for r in rows if r[0].startswith("dnia")]
     peak = matmul_peak(torch, args.device)
     floor = our_flop / peak
     print(
@@ -312,13 +389,21 @@ def main(argv: list[str] | None = None) -> int:
         f"and the most this machine allows over lm-eval's {lm_wall:.1f} s is "
         f"{lm_wall / floor:.2f}x"
     )
-    for name, wall, *_ in rows[1:]:
+    print(f"lm-eval batch {best} ran at {lm_flop / lm_wall / 1e9:.0f} GFLOP/s, "
+          f"{lm_flop / lm_wall / peak:.0%} of that peak")  # fmt: skip
+    for name, wall, *_ in ours:
         if name.split()[2] == "float32":
             print(
-                f"dnia float32 ran at {our_flop / wall / 1e9:.0f} GFLOP/s, {floor / wall:.0%} of that peak"
+                f"dnia float32 ran at {our_flop / wall / 1e9:.0f} GFLOP/s, {floor / wall:.0%} of "
+                f"that peak, so {floor / wall:.0%} of the bound for this workload"
             )
-    print("speedup of dnia over lm-eval: " + "; ".join(ratios))
-    return 0
+    ratios = [
+        f"{name.split()[2]} {lm_wall / wall:.2f}x wall ({lm_cpu / cpu:.2f}x cpu, "
+        f"picks agree {agree}/{n}, max|dlp| {delta:.1e})"
+        for name, wall, cpu, _, delta, agree in ours
+    ]
+    label = " (best batch)" if len(args.lmeval_batch_sizes) > 1 else ""
+    print(f"speedup of dnia over lm-eval{label}: " + "; ".join(ratios))
 
 
 if __name__ == "__main__":

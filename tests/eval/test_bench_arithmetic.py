@@ -85,3 +85,43 @@ def test_common_prefix(bench):
     assert bench.common_prefix([[1, 2, 3], [1, 2, 4], [1, 2]]) == 2
     assert bench.common_prefix([[5], [6]]) == 0
     assert bench.common_prefix([[1, 2, 3]]) == 3
+
+
+def test_the_grid_bound_counts_each_shared_run_once(bench, llama) -> None:
+    """``--grid``'s arithmetic: lm-eval's is the single-mode count; the tree's equals the
+    single-mode count where the only shared run is one common prefix."""
+    grid = load_script("bench_grid")
+    config = llama.config
+    head = list(range(1, 61))
+    seqs = [head + [100 + i] * (5 + i) for i in range(4)]  # 60 shared tokens, then their own
+    lm, ours, computed = grid.tree_arithmetic(config, seqs)
+    lengths = [len(s) for s in seqs]
+    lm_single, ours_single = bench.arithmetic(config, lengths, 60)
+    assert lm == pytest.approx(lm_single) and ours == pytest.approx(ours_single)
+    assert computed == 60 + sum(n - 60 for n in lengths)
+    # A second level of sharing: the tree counts less than one common prefix would.
+    deeper = [head + [7] * 40 + [200 + i] for i in range(3)] + [[*head, 8, 9]]
+    _, tree_flop, _ = grid.tree_arithmetic(config, deeper)
+    _, flat_flop = bench.arithmetic(config, [len(s) for s in deeper], 60)
+    assert tree_flop < flat_flop
+
+
+def test_grid_cue_blocks_have_the_release_lines(bench) -> None:
+    from dnia.cues.kinds import prefix
+    from dnia.sources import ClipRecord
+
+    grid = load_script("bench_grid")
+    rec = ClipRecord(
+        "LU_009",
+        "LU_009.wav",
+        "LU",
+        "Go straight, and um, take the second left.",
+        ("a",) * 5,
+        "B",
+        2,
+    )
+    text = grid.cue_text(rec, 0)
+    lines = text.splitlines()
+    assert lines[0].startswith(prefix("loudness")) and lines[1].startswith(prefix("pitch"))
+    assert all(line.startswith(prefix("duration")) for line in lines[2:]) and len(lines) > 3
+    assert grid.cue_text(rec, 0) == text  # seeded: the same block every run

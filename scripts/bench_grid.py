@@ -1,0 +1,119 @@
+"""The ``--grid`` half of ``scripts/bench_eval.py``: the paper's whole grid of prompts.
+
+For the clips ``--limit N`` keeps (N per LU/VU group of the real annotation),
+every mode of :func:`dnia.eval.runner.grid_modes` (22: the three methods, the
+cue ablation with and without reasoning, the attack pair, the threshold
+study).  The release here has no audio, so each clip's cue blocks are built
+from its real transcription: its sub-instructions
+(:func:`dnia.cues.subinstructions.split_sub_instructions`) timed at 2.6
+words per second, and a loudness and a pitch line drawn from a seeded
+generator (a change at a time inside the clip, or none), one draw per
+threshold setting of the study; the blocks have the release's lines and
+lengths, which is what the token counts and times depend on.  The
+reasonings are generated once with ``--generator`` (the paper's generation
+prompts, cached in ``--cache-dir``) and shared by both tools, so generation
+is not in the ratio.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Sequence
+from typing import Any
+
+#: Words per second of the synthetic timings.
+WORDS_PER_S = 2.6
+
+
+def cue_text(record: Any, seed: int) -> str:
+    """A cue block for ``record``'s transcription (module docstring)."""
+    from dnia.cues.subinstructions import split_sub_instructions
+    from dnia.cues.text import duration_line, loudness_line, pitch_line
+
+    rng = random.Random(f"{record.clip_id}-{seed}")
+    pieces = split_sub_instructions(record.transcription)
+    lines, t = [], 0.0
+    spans = []
+    for piece in pieces:
+        d = max(len(piece.split()), 1) / WORDS_PER_S
+        spans.append((piece, t, t + d))
+        t += d
+    loud = round(rng.uniform(0.5, t), 3) if rng.random() < 0.6 else None
+    pitch = round(rng.uniform(0.5, t), 3) if rng.random() < 0.4 else None
+    lines.append(loudness_line(loud))
+    lines.append(pitch_line(pitch))
+    lines += [duration_line(p, a, b) for p, a, b in spans]
+    return "\n".join(lines)
+
+
+def grid_items(records: Sequence[Any], generator: Any, cache_dir: str, max_new_tokens: int):
+    """Every grid mode's prompts of ``records``, reasonings from ``generator`` (cached)."""
+    from dnia.eval import attack
+    from dnia.eval import reasoning as reasoning_mod
+    from dnia.eval.runner import grid_modes
+    from dnia.prompting.destination import destination
+    from dnia.prompting.prompts import build_prompts, cue_block_for
+
+    modes = grid_modes()
+    items = []
+    for mode in modes:
+        seed = 0 if mode.thresholds is None else int(1000 * sum(mode.thresholds))
+        texts = {r.clip_id: cue_text(r, seed) for r in records} if mode.has_cues else None
+        paraphrases = None
+        if mode.attack:
+            paraphrases = attack.rule_attack(attack.attack_requests(records, texts))
+        reasonings = None
+        if mode.reasoning:
+            reqs = []
+            for r in records:
+                p = paraphrases.get(r.clip_id) if paraphrases else None
+                text = p.transcription if p is not None else r.transcription
+                block = cue_block_for(mode, texts[r.clip_id], p) if texts else None
+                reqs.append((r.clip_id, text, block))
+            found = reasoning_mod.generate_reasonings(
+                reqs,
+                generator,
+                goals={r.clip_id: destination(r.transcription) for r in records},
+                cache_dir=cache_dir,
+                max_new_tokens=max_new_tokens,
+                desc=f"reasoning {mode.name}",
+            )
+            reasonings = {c: x.text for c, x in found.items()}
+        items += build_prompts(
+            records, [mode], cue_texts=texts, reasonings=reasonings, attack=paraphrases
+        )
+    return modes, items
+
+
+def decoder_costs(config) -> tuple[float, float, Any]:
+    """``(per token, output layer, attention(start, end))`` FLOP of a Llama-shaped decoder."""
+    h, layers = config.hidden_size, config.num_hidden_layers
+    heads = config.num_attention_heads
+    kv = getattr(config, "num_key_value_heads", None) or heads
+    hd = getattr(config, "head_dim", None) or h // heads
+    per_token = (
+        2 * layers * (2 * h * heads * hd + 2 * h * kv * hd + 3 * h * config.intermediate_size)
+    )
+
+    def attention(start: int, end: int) -> float:  # queries start..end-1
+        return 4 * layers * heads * hd * (end * (end + 1) - start * (start + 1)) / 2
+
+    return per_token, 2 * h * config.vocab_size, attention
+
+
+def tree_arithmetic(config, seqs: Sequence[Sequence[int]]) -> tuple[float, float, int]:
+    """FLOP of lm-eval (every token of every prompt, logits everywhere) and of dnia's prefix
+    tree (each shared run once, logits at the last position), and the tokens dnia computes."""
+    from dnia.eval.scorers.prefix_tree import build_tree, computed_tokens
+
+    per_token, head, attention = decoder_costs(config)
+    lm = sum(len(s) * (per_token + head) + attention(0, len(s)) for s in seqs)
+    tree = build_tree(seqs)
+    ours = 0.0
+    for node in tree.walk():
+        for i in node.leaves:
+            n = len(seqs[i])
+            ours += (n - node.depth) * per_token + attention(node.depth, n) + head
+        for child in node.children:
+            ours += (child.depth - node.depth) * per_token + attention(node.depth, child.depth)
+    return lm, ours, computed_tokens(tree, seqs)
