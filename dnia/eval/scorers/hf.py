@@ -456,8 +456,8 @@ class HfGenerator(LazyWeights, Generator):
                 # A constrained answer is returned as the decoder checked it (no clean-up of
                 # the spaces before punctuation).
                 clean = {"clean_up_tokenization_spaces": False} if schema else {}
-                texts = tok.batch_decode(new, skip_special_tokens=True, **clean)
-                out.extend(t.strip() for t in texts)
+                answers = tok.batch_decode(new, skip_special_tokens=True, **clean)
+                out.extend(t.strip() for t in answers)
         finally:
             tok.padding_side = old_side
             if old_pad is None:

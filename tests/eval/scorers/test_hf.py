@@ -236,6 +236,15 @@ def test_generator_is_greedy_deterministic_and_batch_independent(tiny_lm_folder)
     assert gen.identity()["decoding"] == "greedy"
 
 
+def test_generator_takes_more_prompts_than_one_batch(tiny_lm_folder):
+    """Seven prompts in batches of three: every prompt answered, in order, as alone."""
+    gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=3)
+    prompts = [f"go straight {i} and then" if i % 2 else f"turn left {i}" for i in range(7)]
+    got = gen.generate(prompts, max_new_tokens=6)
+    assert len(got) == 7
+    assert got == [gen.generate([p], max_new_tokens=6)[0] for p in prompts]
+
+
 def test_generator_uses_the_chat_template(tiny_lm_folder):
     gen = load_generator(f"hf:{tiny_lm_folder}")
     assert gen.render("hi", "sys") == "sys\n\nhi"
