@@ -79,6 +79,9 @@ from dnia.vocabulary import LETTERS
 
 log = logging.getLogger(__name__)
 
+#: Shared tokens below which a generator's batch is not split at a cached prefix.
+MIN_SHARED_PREFIX = 16
+
 #: How far the fast path may be from a plain full forward pass on the first item.
 VERIFY_TOLERANCE = {"float32": 1e-4, "bfloat16": 0.5, "float16": 0.5}
 
@@ -407,6 +410,57 @@ class HfGenerator(LazyWeights, Generator):
                 out += self._generate([prompt], system, max_new_tokens, opts, 1, schema=schema)
         return out
 
+    def _shared_prefix(self, texts: Sequence[str], special: Mapping[str, Any]) -> Any:
+        """The token ids all ``texts`` start with and their key/value cache, computed once and
+        kept for the next call (the reasoning prompts' system prompt and in-context example),
+        or ``None`` where the texts share fewer than :data:`MIN_SHARED_PREFIX` tokens."""
+        torch = import_torch()
+        ids = [self.tokenizer(t, **special)["input_ids"] for t in texts]
+        n = min(len(x) for x in ids) - 1
+        first = ids[0]
+        for x in ids[1:]:
+            i = 0
+            while i < n and x[i] == first[i]:
+                i += 1
+            n = i
+        if n < MIN_SHARED_PREFIX:
+            return None
+        prefix = tuple(first[:n])
+        cached = getattr(self, "_gen_prefix", None)
+        if cached is None or cached[0] != prefix:
+            with torch.inference_mode():
+                t = torch.tensor([prefix], dtype=torch.long, device=self.model.device)
+                pkv = self.model(input_ids=t, use_cache=True).past_key_values
+            legacy = pkv.to_legacy_cache() if hasattr(pkv, "to_legacy_cache") else tuple(pkv)
+            self._gen_prefix = (prefix, legacy)
+        return self._gen_prefix
+
+    def _after_prefix(
+        self, shared: Any, chunk: Sequence[str], special: Mapping[str, Any], pad_id: int
+    ) -> dict[str, Any]:
+        """``generate`` inputs for ``chunk`` after the shared prefix: its cache, and the rest of
+        each prompt left-padded after it (the mask and the positions skip the padding)."""
+        torch = import_torch()
+        from transformers import DynamicCache  # deferred: transformers
+
+        prefix, legacy = shared
+        n = len(prefix)
+        rests = [self.tokenizer(t, **special)["input_ids"][n:] for t in chunk]
+        width = max(len(r) for r in rests)
+        batch = len(rests)
+        dev = self.model.device
+        ids = torch.full((batch, n + width), pad_id, dtype=torch.long, device=dev)
+        mask = torch.zeros((batch, n + width), dtype=torch.long, device=dev)
+        ids[:, :n] = torch.tensor(prefix, dtype=torch.long, device=dev)
+        mask[:, :n] = 1
+        for row, rest in enumerate(rests):
+            ids[row, n + width - len(rest) :] = torch.tensor(rest, dtype=torch.long, device=dev)
+            mask[row, n + width - len(rest) :] = 1
+        cache = DynamicCache.from_legacy_cache(
+            tuple((k.expand(batch, *k.shape[1:]), v.expand(batch, *v.shape[1:])) for k, v in legacy)
+        )
+        return {"input_ids": ids, "attention_mask": mask, "past_key_values": cache}
+
     def _generate(
         self,
         prompts: Sequence[str],
@@ -436,12 +490,19 @@ class HfGenerator(LazyWeights, Generator):
         old_pad = tok.pad_token_id
         if tok.pad_token_id is None:
             tok.pad_token_id = pad_id
+        shared = None if schema else self._shared_prefix(texts, special)
         try:
             for start in range(0, len(texts), batch_size):
                 chunk = texts[start : start + batch_size]
-                enc = tok(chunk, return_tensors="pt", padding=True, **special).to(
-                    next(self.model.parameters()).device
-                )
+                if shared is not None:
+                    enc = self._after_prefix(shared, chunk, special, pad_id)
+                else:
+                    enc = tok(chunk, return_tensors="pt", padding=True, **special).to(
+                        next(self.model.parameters()).device
+                    )
+                    # All-zero token types are no input of a decoder's prompt (GPT-2 would add
+                    # the embedding of token 0 to every position).
+                    enc.pop("token_type_ids", None)
                 extra = {"prefix_allowed_tokens_fn": self._json.prefix_fn(schema)} if schema else {}
                 with torch.inference_mode():
                     gen = self.model.generate(

@@ -280,3 +280,58 @@ def test_batches_are_packed_without_much_padding():
         assert lengths[b[0]] * len(b) - real <= 0.05 * real
     assert pack_batches([5, 5, 5], batch_size=1) == [[0], [1], [2]]
     assert pack_batches([], batch_size=8) == []
+
+
+def _reasoning_prompts(n: int) -> list[str]:
+    """The paper's generation prompts (system prompt apart) for the sample's first clips."""
+    from dnia.eval.reasoning import generation_prompt
+    from dnia.paths import sample_root
+    from dnia.root import open_root
+
+    records = open_root(sample_root()).records()[:n]
+    return [generation_prompt(r.transcription) for r in records]
+
+
+def _plain_generate(gen, prompts, system, max_new_tokens):
+    """transformers ``generate()`` one prompt at a time, greedy, nothing of dnia's."""
+    import torch
+
+    out = []
+    for p in prompts:
+        ids = gen.tokenizer(gen.render(p, system), return_tensors="pt")["input_ids"]
+        with torch.inference_mode():
+            g = gen.model.generate(
+                input_ids=ids,
+                attention_mask=torch.ones_like(ids),
+                do_sample=False,
+                max_new_tokens=max_new_tokens,
+                pad_token_id=gen.tokenizer.eos_token_id,
+            )
+        out.append(gen.tokenizer.decode(g[0, ids.shape[1] :], skip_special_tokens=True).strip())
+    return out
+
+
+def test_generation_after_a_cached_prefix_equals_plain_generate(tiny_lm_folder):
+    """The reasoning prompts share their system prompt and example: computed once, and the
+    answers are those of plain generate() one prompt at a time."""
+    from dnia.eval.reasoning import SYSTEM_PROMPT
+
+    gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=4)
+    prompts = _reasoning_prompts(7)
+    got = gen.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=12)
+    assert got == _plain_generate(gen, prompts, SYSTEM_PROMPT, 12)
+    prefix, _ = gen._gen_prefix
+    assert len(prefix) > 100  # the system prompt and the in-context example
+
+
+@pytest.mark.slow
+def test_smollm2_reasonings_after_a_cached_prefix_equal_plain_generate(
+    smollm2_folder, one_torch_thread
+):
+    from dnia.eval.reasoning import SYSTEM_PROMPT
+
+    gen = load_generator(f"hf:{smollm2_folder}", batch_size=4)
+    prompts = _reasoning_prompts(5)
+    assert gen.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=24) == _plain_generate(
+        gen, prompts, SYSTEM_PROMPT, 24
+    )
