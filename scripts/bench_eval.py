@@ -253,6 +253,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="--grid: where the reasonings are cached between runs",
     )
     parser.add_argument("--max-new-tokens", type=int, default=256, help="--grid: reasoning cap")
+    parser.add_argument(
+        "--gen-clips",
+        type=int,
+        default=8,
+        help="--grid: clips of the generation comparison (0: none)",
+    )
+    parser.add_argument(
+        "--no-scoring", action="store_true", help="--grid: the generation comparison only"
+    )
     args = parser.parse_args(argv)
     args.lmeval_batch_sizes = [
         int(b) for b in (args.lmeval_batch_size or ("1,4,8" if args.grid else "1")).split(",")
@@ -271,7 +280,12 @@ def bench_items(args, records, torch) -> tuple[list, str]:
 
     from dnia.eval.scorers import load_generator
 
-    gen = load_generator(args.generator, threads=args.threads, device=args.device)
+    gen = load_generator(args.generator, threads=args.threads, device=args.device, batch_size=8)
+    if args.gen_clips:
+        line = bench_grid.generation_comparison(gen, records[: args.gen_clips], args.max_new_tokens)
+        print(line, flush=True)
+    if args.no_scoring:
+        raise SystemExit(0)
     (modes, items), wall, _ = timed(
         lambda: bench_grid.grid_items(records, gen, str(args.cache_dir), args.max_new_tokens)
     )

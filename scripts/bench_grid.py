@@ -117,3 +117,42 @@ def tree_arithmetic(config, seqs: Sequence[Sequence[int]]) -> tuple[float, float
         for child in node.children:
             ours += (child.depth - node.depth) * per_token + attention(node.depth, child.depth)
     return lm, ours, computed_tokens(tree, seqs)
+
+
+def generation_comparison(generator: Any, records: Sequence[Any], max_new_tokens: int) -> str:
+    """The reasoning stage's generation, dnia's (batched, the shared prefix cached once)
+    against plain transformers ``generate()`` one prompt at a time, on ``records``' prompts
+    of the paper's "with cue" generation shape; the line to print."""
+    import time
+
+    import torch
+
+    from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
+
+    prompts = [generation_prompt(r.transcription, cue_block=cue_text(r, 0)) for r in records]
+    generator.load()
+    generator.forget_generation_prefix()
+    t0 = time.perf_counter()
+    ours = generator.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=max_new_tokens)
+    ours_s = time.perf_counter() - t0
+    tok, model = generator.tokenizer, generator.model
+    plain = []
+    t0 = time.perf_counter()
+    for p in prompts:
+        ids = tok(generator.render(p, SYSTEM_PROMPT), return_tensors="pt")["input_ids"]
+        with torch.inference_mode():
+            g = model.generate(
+                input_ids=ids,
+                attention_mask=torch.ones_like(ids),
+                do_sample=False,
+                max_new_tokens=max_new_tokens,
+                pad_token_id=tok.eos_token_id,
+            )
+        plain.append(tok.decode(g[0, ids.shape[1] :], skip_special_tokens=True).strip())
+    plain_s = time.perf_counter() - t0
+    same = sum(a == b for a, b in zip(ours, plain))
+    return (
+        f"generation ({len(prompts)} reasoning prompts, up to {max_new_tokens} new tokens): "
+        f"one-at-a-time generate() {plain_s:.1f} s, dnia batched with the shared prefix cached "
+        f"{ours_s:.1f} s: {plain_s / ours_s:.2f}x, identical answers {same}/{len(prompts)}"
+    )

@@ -410,6 +410,10 @@ class HfGenerator(LazyWeights, Generator):
                 out += self._generate([prompt], system, max_new_tokens, opts, 1, schema=schema)
         return out
 
+    def forget_generation_prefix(self) -> None:
+        """Drop the shared prefix's cache kept between calls (the next call computes it)."""
+        self._gen_prefix = None
+
     def _shared_prefix(self, texts: Sequence[str], special: Mapping[str, Any]) -> Any:
         """The token ids all ``texts`` start with and their key/value cache, computed once and
         kept for the next call (the reasoning prompts' system prompt and in-context example),
