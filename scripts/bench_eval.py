@@ -59,6 +59,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_ANNOTATION = REPO.parent / "shared" / "dnia" / "annotation.csv"
@@ -118,6 +119,28 @@ def common_prefix(seqs: list[list[int]]) -> int:
     return n
 
 
+def decoder_costs(config) -> tuple[float, float, Any]:
+    """``(per token, output layer, attention(start, end))`` FLOP of a Llama-shaped decoder.
+
+    Per token: the linear layers of every layer; the output layer: the tied
+    vocabulary projection of one position; ``attention(start, end)``: the
+    scores and weighted sums of queries ``start..end-1`` against themselves
+    and the keys before them (key ``i + 1`` for query ``i``).
+    """
+    h, layers = config.hidden_size, config.num_hidden_layers
+    heads = config.num_attention_heads
+    kv = getattr(config, "num_key_value_heads", None) or heads
+    hd = getattr(config, "head_dim", None) or h // heads
+    per_token = (
+        2 * layers * (2 * h * heads * hd + 2 * h * kv * hd + 3 * h * config.intermediate_size)
+    )
+
+    def attention(start: int, end: int) -> float:
+        return 4 * layers * heads * hd * (end * (end + 1) - start * (start + 1)) / 2
+
+    return per_token, 2 * h * config.vocab_size, attention
+
+
 def arithmetic(config, lengths: list[int], shared: int) -> tuple[float, float]:
     """Floating-point operations (a multiply and an add count as two) of each backend's passes.
 
@@ -132,18 +155,7 @@ def arithmetic(config, lengths: list[int], shared: int) -> tuple[float, float]:
     (lm-eval, dnia):
         Operations, in FLOP.
     """
-    h, layers = config.hidden_size, config.num_hidden_layers
-    heads = config.num_attention_heads
-    kv = getattr(config, "num_key_value_heads", None) or heads
-    hd = getattr(config, "head_dim", None) or h // heads
-    per_token = (
-        2 * layers * (2 * h * heads * hd + 2 * h * kv * hd + 3 * h * config.intermediate_size)
-    )
-    head = 2 * h * config.vocab_size
-
-    def attention(start: int, end: int) -> float:  # queries start..end-1, key i+1 for query i
-        pairs = (end * (end + 1) - start * (start + 1)) / 2
-        return 4 * layers * heads * hd * pairs
+    per_token, head, attention = decoder_costs(config)
 
     lm = sum(n * (per_token + head) + attention(0, n) for n in lengths)
     ours = shared * per_token + attention(0, shared)
@@ -326,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.grid:
         import bench_grid
 
-        lm_flop, our_flop, computed = bench_grid.tree_arithmetic(config, encoded)
+        lm_flop, our_flop, computed = bench_grid.tree_arithmetic(decoder_costs(config), encoded)
         print(
             f"prompt tokens: {sum(lengths)} (mean {sum(lengths) / max(len(lengths), 1):.0f}); "
             f"the prefix tree computes {computed} ({sum(lengths) / max(computed, 1):.2f}x fewer)",

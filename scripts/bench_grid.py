@@ -52,7 +52,7 @@ def grid_items(records: Sequence[Any], generator: Any, cache_dir: str, max_new_t
     from dnia.eval import reasoning as reasoning_mod
     from dnia.eval.runner import grid_modes
     from dnia.prompting.destination import destination
-    from dnia.prompting.prompts import build_prompts, cue_block_for
+    from dnia.prompting.prompts import build_prompts
 
     modes = grid_modes()
     items = []
@@ -64,14 +64,8 @@ def grid_items(records: Sequence[Any], generator: Any, cache_dir: str, max_new_t
             paraphrases = attack.rule_attack(attack.attack_requests(records, texts))
         reasonings = None
         if mode.reasoning:
-            reqs = []
-            for r in records:
-                p = paraphrases.get(r.clip_id) if paraphrases else None
-                text = p.transcription if p is not None else r.transcription
-                block = cue_block_for(mode, texts[r.clip_id], p) if texts else None
-                reqs.append((r.clip_id, text, block))
             found = reasoning_mod.generate_reasonings(
-                reqs,
+                reasoning_mod.reasoning_requests(records, mode, texts, paraphrases),
                 generator,
                 goals={r.clip_id: destination(r.transcription) for r in records},
                 cache_dir=cache_dir,
@@ -85,28 +79,15 @@ def grid_items(records: Sequence[Any], generator: Any, cache_dir: str, max_new_t
     return modes, items
 
 
-def decoder_costs(config) -> tuple[float, float, Any]:
-    """``(per token, output layer, attention(start, end))`` FLOP of a Llama-shaped decoder."""
-    h, layers = config.hidden_size, config.num_hidden_layers
-    heads = config.num_attention_heads
-    kv = getattr(config, "num_key_value_heads", None) or heads
-    hd = getattr(config, "head_dim", None) or h // heads
-    per_token = (
-        2 * layers * (2 * h * heads * hd + 2 * h * kv * hd + 3 * h * config.intermediate_size)
-    )
-
-    def attention(start: int, end: int) -> float:  # queries start..end-1
-        return 4 * layers * heads * hd * (end * (end + 1) - start * (start + 1)) / 2
-
-    return per_token, 2 * h * config.vocab_size, attention
-
-
-def tree_arithmetic(config, seqs: Sequence[Sequence[int]]) -> tuple[float, float, int]:
+def tree_arithmetic(costs, seqs: Sequence[Sequence[int]]) -> tuple[float, float, int]:
     """FLOP of lm-eval (every token of every prompt, logits everywhere) and of dnia's prefix
-    tree (each shared run once, logits at the last position), and the tokens dnia computes."""
+    tree (each shared run once, logits at the last position), and the tokens dnia computes.
+
+    ``costs``: ``bench_eval.decoder_costs(config)``.
+    """
     from dnia.eval.scorers.prefix_tree import build_tree, computed_tokens
 
-    per_token, head, attention = decoder_costs(config)
+    per_token, head, attention = costs
     lm = sum(len(s) * (per_token + head) + attention(0, len(s)) for s in seqs)
     tree = build_tree(seqs)
     ours = 0.0

@@ -36,21 +36,14 @@ def clip_audio(root: Any, records: Sequence[Any], modes: Sequence[Mode]) -> dict
     heard = audio_modes(modes)
     if not heard:
         return {}
-    out: dict[str, ClipAudio] = {}
-    missing: list[str] = []
-    for rec in records:
-        path = root.audio_path(rec)
-        if not path.is_file():
-            missing.append(rec.clip_id)
-            continue
-        out[rec.clip_id] = ClipAudio(str(path), sha256_file(path))
+    paths = {rec.clip_id: root.audio_path(rec) for rec in records}
+    missing = [clip for clip, path in paths.items() if not path.is_file()]
     if missing:
-        first = root.audio_path(next(r for r in records if r.clip_id == missing[0]))
         raise DniaError(
             f"{root.audio_dir}: mode {heard[0]} attaches each clip's audio, and clip(s) "
-            f"{few(missing)} have no audio file (expected {first})"
+            f"{few(missing)} have no audio file (expected {paths[missing[0]]})"
         )
-    return out
+    return {clip: ClipAudio(str(path), sha256_file(path)) for clip, path in paths.items()}
 
 
 def check_hears_audio(model: Any, modes: Sequence[Mode]) -> None:

@@ -40,6 +40,7 @@ from typing import Any
 from dnia import paths
 from dnia.eval.gencache import generate_cached
 from dnia.prompting.destination import destination
+from dnia.prompting.prompts import cue_block_for
 
 #: System prompt for generating reasoning and choices (appendix, verbatim).
 SYSTEM_PROMPT = (
@@ -303,6 +304,24 @@ class Reasoning:
 def default_cache_dir() -> Path:
     """``dnia.paths.cache_dir() / "reasoning"``."""
     return paths.cache_dir() / CACHE_SUBDIR
+
+
+def reasoning_requests(
+    records: Sequence[Any],
+    mode: Any,
+    texts: Mapping[str, str] | None,
+    paraphrases: Mapping[str, Any] | None = None,
+) -> list[tuple[str, str, str | None]]:
+    """``(clip_id, transcription, cue block or None)`` of each record in ``mode`` (a
+    :class:`dnia.prompting.modes.Mode`): under attack the paraphrase, for a cue mode its block
+    (``texts``: ``clip_id -> cue_text``) with the attack's pieces and the mode's subset."""
+    out = []
+    for rec in records:
+        p = paraphrases.get(rec.clip_id) if paraphrases else None
+        text = p.transcription if p is not None else rec.transcription
+        block = cue_block_for(mode, texts[rec.clip_id], p) if texts else None
+        out.append((rec.clip_id, text, block))
+    return out
 
 
 def generate_reasonings(

@@ -89,7 +89,7 @@ from dnia.prompting.modes import (
     parse_mode,
     parse_modes,
 )
-from dnia.prompting.prompts import build_prompts, cue_block_for, prompt_sha256
+from dnia.prompting.prompts import build_prompts, prompt_sha256
 from dnia.root import open_root
 from dnia.vocabulary import LETTERS
 
@@ -389,14 +389,8 @@ def _reasonings(
     """The reasoning of every clip, ``None`` for a mode without reasoning."""
     if not mode.reasoning:
         return None
-    reqs = []
-    for rec in run.records:
-        p = paraphrases.get(rec.clip_id) if paraphrases else None
-        text = p.transcription if p is not None else rec.transcription
-        block = cue_block_for(mode, texts[rec.clip_id], p) if texts else None
-        reqs.append((rec.clip_id, text, block))
     found = reasoning_mod.generate_reasonings(
-        reqs,
+        reasoning_mod.reasoning_requests(run.records, mode, texts, paraphrases),
         run.gen,
         goals={rec.clip_id: destination(rec.transcription) for rec in run.records},
         cache_dir=(run.cache_root / reasoning_mod.CACHE_SUBDIR) if run.cache_root else None,

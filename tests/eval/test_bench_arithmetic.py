@@ -94,14 +94,14 @@ def test_the_grid_bound_counts_each_shared_run_once(bench, llama) -> None:
     config = llama.config
     head = list(range(1, 61))
     seqs = [head + [100 + i] * (5 + i) for i in range(4)]  # 60 shared tokens, then their own
-    lm, ours, computed = grid.tree_arithmetic(config, seqs)
+    lm, ours, computed = grid.tree_arithmetic(bench.decoder_costs(config), seqs)
     lengths = [len(s) for s in seqs]
     lm_single, ours_single = bench.arithmetic(config, lengths, 60)
     assert lm == pytest.approx(lm_single) and ours == pytest.approx(ours_single)
     assert computed == 60 + sum(n - 60 for n in lengths)
     # A second level of sharing: the tree counts less than one common prefix would.
     deeper = [head + [7] * 40 + [200 + i] for i in range(3)] + [[*head, 8, 9]]
-    _, tree_flop, _ = grid.tree_arithmetic(config, deeper)
+    _, tree_flop, _ = grid.tree_arithmetic(bench.decoder_costs(config), deeper)
     _, flat_flop = bench.arithmetic(config, [len(s) for s in deeper], 60)
     assert tree_flop < flat_flop
 

@@ -34,18 +34,10 @@ class HeardClip:
         float32 mono samples in [-1, 1).
     sample_rate:
         Their rate, Hz.
-    source_rate:
-        The file's own rate, Hz (``sample_rate`` differs where it was resampled).
     """
 
     samples: Any
     sample_rate: int
-    source_rate: int
-
-    @property
-    def seconds(self) -> float:
-        """The clip's duration, s."""
-        return len(self.samples) / self.sample_rate
 
 
 def resample(samples: Any, source_rate: int, rate: int) -> Any:
@@ -85,7 +77,7 @@ def hear(
             "or use a model with a longer window"
         )
     target = rate or clip.sample_rate
-    return HeardClip(resample(clip.samples, clip.sample_rate, target), target, clip.sample_rate)
+    return HeardClip(resample(clip.samples, clip.sample_rate, target), target)
 
 
 def wav_bytes(samples: Any, rate: int) -> bytes:

@@ -72,8 +72,15 @@ from dnia.eval.json_decoding import (
     enforcer_version,
 )
 from dnia.eval.scorers.base import Generator, Scorer
-from dnia.eval.scorers.hf_loading import LazyWeights, check_batch_size, context_length, import_torch
-from dnia.eval.scorers.tree_passes import TreePasses
+from dnia.eval.scorers.hf_loading import (
+    LazyWeights,
+    check_batch_size,
+    context_length,
+    import_torch,
+    pad_token_id,
+)
+from dnia.eval.scorers.prefix_tree import common_prefix
+from dnia.eval.scorers.tree_passes import TreePasses, expanded_cache, legacy_cache
 from dnia.prompting.item import PromptItem
 from dnia.vocabulary import LETTERS
 
@@ -163,10 +170,7 @@ class HfScorer(TreePasses, LazyWeights, Scorer):
         self._verified = not self.verify
         self._fast = True
         self._init_passes()
-        self._pad_id = next(
-            (int(i) for i in (tokenizer.pad_token_id, tokenizer.eos_token_id, 0) if i is not None),
-            0,
-        )
+        self._pad_id = pad_token_id(tokenizer)
         self.max_tokens: int | None = context_length(config)
         self._init_weights(model, dtype, loader)
 
@@ -327,6 +331,7 @@ class HfGenerator(LazyWeights, Generator):
         self.revision = revision
         self.batch_size = check_batch_size(batch_size)
         self._json: JsonConstraint | None = None
+        self._gen_prefix: tuple[tuple[int, ...], Any] | None = None
         self._init_weights(model, dtype, loader)
 
     @property
@@ -415,41 +420,32 @@ class HfGenerator(LazyWeights, Generator):
         self._gen_prefix = None
 
     def _shared_prefix(self, texts: Sequence[str], special: Mapping[str, Any]) -> Any:
-        """The token ids all ``texts`` start with and their key/value cache, computed once and
-        kept for the next call (the reasoning prompts' system prompt and in-context example),
-        or ``None`` where the texts share fewer than :data:`MIN_SHARED_PREFIX` tokens."""
+        """``(prefix ids, its key/value cache, each text's ids)``: the tokens all ``texts``
+        start with, their cache computed once and kept for the next call (the reasoning
+        prompts' system prompt and in-context example); ``None`` where the texts share fewer
+        than :data:`MIN_SHARED_PREFIX` tokens."""
         torch = import_torch()
         ids = [self.tokenizer(t, **special)["input_ids"] for t in texts]
-        n = min(len(x) for x in ids) - 1
+        n = min(common_prefix(ids), min(len(x) for x in ids) - 1)
         first = ids[0]
-        for x in ids[1:]:
-            i = 0
-            while i < n and x[i] == first[i]:
-                i += 1
-            n = i
         if n < MIN_SHARED_PREFIX:
             return None
         prefix = tuple(first[:n])
-        cached = getattr(self, "_gen_prefix", None)
-        if cached is None or cached[0] != prefix:
+        if self._gen_prefix is None or self._gen_prefix[0] != prefix:
             with torch.inference_mode():
                 t = torch.tensor([prefix], dtype=torch.long, device=self.model.device)
                 pkv = self.model(input_ids=t, use_cache=True).past_key_values
-            legacy = pkv.to_legacy_cache() if hasattr(pkv, "to_legacy_cache") else tuple(pkv)
-            self._gen_prefix = (prefix, legacy)
-        return self._gen_prefix
+            self._gen_prefix = (prefix, legacy_cache(pkv))
+        return (*self._gen_prefix, ids)
 
-    def _after_prefix(
-        self, shared: Any, chunk: Sequence[str], special: Mapping[str, Any], pad_id: int
-    ) -> dict[str, Any]:
-        """``generate`` inputs for ``chunk`` after the shared prefix: its cache, and the rest of
-        each prompt left-padded after it (the mask and the positions skip the padding)."""
+    def _after_prefix(self, shared: Any, start: int, stop: int, pad_id: int) -> dict[str, Any]:
+        """``generate`` inputs for texts ``start:stop`` after the shared prefix: its cache, and
+        the rest of each prompt left-padded after it (the mask and the positions skip the
+        padding)."""
         torch = import_torch()
-        from transformers import DynamicCache  # deferred: transformers
-
-        prefix, legacy = shared
+        prefix, legacy, all_ids = shared
         n = len(prefix)
-        rests = [self.tokenizer(t, **special)["input_ids"][n:] for t in chunk]
+        rests = [x[n:] for x in all_ids[start:stop]]
         width = max(len(r) for r in rests)
         batch = len(rests)
         dev = self.model.device
@@ -460,9 +456,7 @@ class HfGenerator(LazyWeights, Generator):
         for row, rest in enumerate(rests):
             ids[row, n + width - len(rest) :] = torch.tensor(rest, dtype=torch.long, device=dev)
             mask[row, n + width - len(rest) :] = 1
-        cache = DynamicCache.from_legacy_cache(
-            tuple((k.expand(batch, *k.shape[1:]), v.expand(batch, *v.shape[1:])) for k, v in legacy)
-        )
+        cache = expanded_cache(legacy, batch)
         return {"input_ids": ids, "attention_mask": mask, "past_key_values": cache}
 
     def _generate(
@@ -499,7 +493,7 @@ class HfGenerator(LazyWeights, Generator):
             for start in range(0, len(texts), batch_size):
                 chunk = texts[start : start + batch_size]
                 if shared is not None:
-                    enc = self._after_prefix(shared, chunk, special, pad_id)
+                    enc = self._after_prefix(shared, start, start + batch_size, pad_id)
                 else:
                     enc = tok(chunk, return_tensors="pt", padding=True, **special).to(
                         next(self.model.parameters()).device

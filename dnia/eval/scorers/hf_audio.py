@@ -56,8 +56,11 @@ from dnia.eval.scorers.hf_loading import (
     check_dtype,
     check_threads,
     context_length,
+    first_line,
     import_torch,
     import_transformers,
+    load_weights,
+    pad_token_id,
     torch_device,
 )
 from dnia.eval.scorers.tree_passes import pack_batches
@@ -145,8 +148,9 @@ def open_audio_model(
         processor = transformers.AutoProcessor.from_pretrained(resolved.location)
         config = transformers.AutoConfig.from_pretrained(resolved.location)
     except (OSError, ValueError, KeyError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise DniaError(f"{BACKEND}:{name}: cannot load its processor and config: {first}") from exc
+        raise DniaError(
+            f"{BACKEND}:{name}: cannot load its processor and config: {first_line(exc)}"
+        ) from exc
     if getattr(processor, "feature_extractor", None) is None:
         raise DniaError(
             f"{BACKEND}:{name}: not an audio model: its processor "
@@ -210,14 +214,7 @@ class HfAudioScorer(LazyWeights, Scorer):
         self.window_s: float | None = (
             n_samples / self.sampling_rate if isinstance(n_samples, int) and n_samples else None
         )
-        self._pad_id = next(
-            (
-                int(i)
-                for i in (self.tokenizer.pad_token_id, self.tokenizer.eos_token_id, 0)
-                if i is not None
-            ),
-            0,
-        )
+        self._pad_id = pad_token_id(self.tokenizer)
         text_config = getattr(config, "text_config", config)
         self.max_tokens: int | None = context_length(text_config)
         self._keep: Any = None
@@ -243,18 +240,16 @@ class HfAudioScorer(LazyWeights, Scorer):
         )
 
         def load() -> Any:
-            torch = import_torch()
-            if threads is not None:
-                torch.set_num_threads(threads)
-            kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype)}
-            if attn_implementation:
-                kwargs["attn_implementation"] = attn_implementation
-            try:
-                model = klass.from_pretrained(resolved.location, **kwargs)
-            except (OSError, ValueError, KeyError) as exc:
-                first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-                raise DniaError(f"{BACKEND}:{name}: cannot load the weights: {first}") from exc
-            return model.to(torch_device(device)).eval()
+            return load_weights(
+                name,
+                resolved.location,
+                device=device,
+                dtype=dtype,
+                threads=threads,
+                attn_implementation=attn_implementation,
+                model_class=klass,
+                backend=BACKEND,
+            )
 
         return cls(
             None,

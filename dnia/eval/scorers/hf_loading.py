@@ -91,13 +91,13 @@ def torch_device(device: str) -> Any:
     return dev
 
 
-def _load_error(name: str, exc: Exception) -> DniaError:
+def _load_error(name: str, exc: Exception, backend: str = "hf") -> DniaError:
     offline = os.environ.get("HF_HUB_OFFLINE") == "1"
     return DniaError(
-        f"hf:{name}: cannot load the model: not a local model folder or .gguf file, "
+        f"{backend}:{name}: cannot load the model: not a local model folder or .gguf file, "
         f"and not loadable from the Hugging Face Hub"
         + (" (HF_HUB_OFFLINE=1: only models already in the local cache load)" if offline else "")
-        + f": {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+        + f": {first_line(exc)}"
     )
 
 
@@ -145,6 +145,18 @@ def open_model(
     return tokenizer, config, resolved
 
 
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (its type's name where it has none)."""
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def pad_token_id(tokenizer: Any) -> int:
+    """The id a batch is padded with: the tokenizer's pad token, else its end of text, else 0."""
+    return next(
+        (int(i) for i in (tokenizer.pad_token_id, tokenizer.eos_token_id) if i is not None), 0
+    )
+
+
 def load_weights(
     name: str,
     location: str,
@@ -153,8 +165,14 @@ def load_weights(
     dtype: str = "float32",
     threads: int | None = None,
     attn_implementation: str | None = None,
+    model_class: Any = None,
+    backend: str = "hf",
 ) -> Any:
-    """The causal LM at ``location`` (a resolved folder) in eval mode on ``device`` in ``dtype``."""
+    """The model at ``location`` (a resolved folder) in eval mode on ``device`` in ``dtype``.
+
+    ``model_class`` is the transformers class to load (default
+    ``AutoModelForCausalLM``); ``backend`` names the spec in messages.
+    """
     check_dtype(dtype)
     torch = import_torch()
     if check_threads(threads) is not None:
@@ -164,14 +182,14 @@ def load_weights(
     kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype)}
     if attn_implementation:
         kwargs["attn_implementation"] = attn_implementation
+    klass = model_class or transformers.AutoModelForCausalLM
     try:
-        model = transformers.AutoModelForCausalLM.from_pretrained(location, **kwargs)
+        model = klass.from_pretrained(location, **kwargs)
     except OSError as exc:
-        raise _load_error(name, exc) from exc
+        raise _load_error(name, exc, backend) from exc
     except (ValueError, KeyError) as exc:
-        raise DniaError(
-            f"hf:{name}: not a causal language model transformers can load: {exc}"
-        ) from exc
+        what = "a causal language model" if model_class is None else f"a {klass.__name__}"
+        raise DniaError(f"{backend}:{name}: not {what} transformers can load: {exc}") from exc
     model.to(dev)
     model.eval()
     return model

@@ -259,14 +259,19 @@ class OpenAIScorer(OpenAIBackend, Scorer):
             "top_logprobs": self.top_logprobs,
         }
 
-    def _body(self, endpoint: str, prompt: str) -> dict[str, Any]:
+    def _content(self, item: PromptItem, prompt: str) -> str | list[dict[str, Any]]:
+        """The chat user message's content for ``item`` (``prompt``: its text as sent)."""
+        return prompt
+
+    def _body(self, endpoint: str, prompt: str, item: PromptItem | None = None) -> dict[str, Any]:
         ids, _ = self.bias_ids(endpoint)
         body: dict[str, Any] = {"model": self.model, "max_tokens": 1, "temperature": 0}
         if endpoint == "completions":
             body["prompt"] = prompt
             body["logprobs"] = self.top_logprobs
         else:
-            body["messages"] = [{"role": "user", "content": prompt}]
+            content = prompt if item is None else self._content(item, prompt)
+            body["messages"] = [{"role": "user", "content": content}]
             body["logprobs"] = True
             body["top_logprobs"] = self.top_logprobs
         if ids:
@@ -346,7 +351,7 @@ class OpenAIScorer(OpenAIBackend, Scorer):
         path = "/completions" if endpoint == "completions" else "/chat/completions"
         data = self.client.post(
             self.client.base_url + path,
-            self._body(endpoint, prompt),
+            self._body(endpoint, prompt, item),
             what=f"{endpoint} ({item.clip_id}, {item.mode})",
         )
         return self._letters(endpoint, self._top(endpoint, data, item), item)

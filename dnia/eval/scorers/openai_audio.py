@@ -86,16 +86,8 @@ class OpenAIAudioScorer(OpenAIScorer):
         """As ``openai:``'s, with the backend and the rate the audio is sent at."""
         return {**super().identity(), "sample_rate": self.sample_rate}
 
-    def _score_one(self, item: PromptItem) -> list[float]:
+    def _content(self, item: PromptItem, prompt: str) -> str | list[dict[str, Any]]:
+        """An audio item's text and ``input_audio`` parts; a text item's prompt."""
         if not item.audio:
-            return super()._score_one(item)
-        body = self._body("chat", item.prompt.rstrip())
-        body["messages"] = [
-            {"role": "user", "content": audio_content(item, self.spec, self.sample_rate)}
-        ]
-        data = self.client.post(
-            self.client.base_url + "/chat/completions",
-            body,
-            what=f"chat with audio ({item.clip_id}, {item.mode})",
-        )
-        return self._letters("chat", self._top("chat", data, item), item)
+            return prompt
+        return audio_content(item, self.spec, self.sample_rate)

@@ -57,7 +57,7 @@ class Node:
         return [i for node in self.walk() for i in node.leaves]
 
 
-def _common_prefix(seqs: Sequence[Sequence[int]], start: int) -> int:
+def common_prefix(seqs: Sequence[Sequence[int]], start: int = 0) -> int:
     """The length of the prefix every one of ``seqs`` shares (they share ``start`` already)."""
     n = min(len(s) for s in seqs)
     first = seqs[0]
@@ -103,7 +103,7 @@ def build_tree(
             continue
         # Keep at least one token per item after the shared run: its logits are the output.
         shared = min(
-            _common_prefix([seqs[i] for i in group], depth), *(len(seqs[i]) - 1 for i in group)
+            common_prefix([seqs[i] for i in group], depth), *(len(seqs[i]) - 1 for i in group)
         )
         if shared > depth and (shared - depth) * (len(group) - 1) >= min_saving:
             node.children.append(build_tree(seqs, group, shared, min_saving))

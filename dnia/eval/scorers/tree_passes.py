@@ -110,7 +110,7 @@ class TreePasses:
         kwargs: dict[str, Any] = {"input_ids": ids, "use_cache": True}
         if self._keeps_logits:
             kwargs["logits_to_keep"] = 1
-        legacy = _legacy(self.model(**kwargs).past_key_values)
+        legacy = legacy_cache(self.model(**kwargs).past_key_values)
         self._prefix_cache[prefix] = legacy
         while len(self._prefix_cache) > PREFIX_CACHE_SIZE:
             self._prefix_cache.popitem(last=False)
@@ -129,8 +129,6 @@ class TreePasses:
         where the model takes ``logits_to_keep``; ``None`` for the cache only.
         """
         torch = import_torch()
-        from transformers import DynamicCache  # deferred: transformers
-
         dev = self.device
         width = max(len(s) for s in suffixes)
         batch = len(suffixes)
@@ -148,9 +146,7 @@ class TreePasses:
             "use_cache": n_pre > 0 or keep is None,
         }
         if kv is not None and n_pre:
-            kwargs["past_key_values"] = DynamicCache.from_legacy_cache(
-                tuple((k.expand(batch, *k.shape[1:]), v.expand(batch, *v.shape[1:])) for k, v in kv)
-            )
+            kwargs["past_key_values"] = expanded_cache(kv, batch)
         if self._keeps_logits:
             kwargs["logits_to_keep"] = (
                 1 if keep is None else torch.tensor(keep, dtype=torch.long, device=dev)
@@ -172,7 +168,7 @@ class TreePasses:
     def _extend(self, kv: Legacy, n_pre: int, segments: Sequence[Sequence[int]]) -> list[Legacy]:
         """The cache of each segment after the shared cache: one batched pass, sliced per row."""
         out = self._forward(kv, n_pre, segments, None)
-        full = _legacy(out.past_key_values)
+        full = legacy_cache(out.past_key_values)
         return [
             tuple(
                 (
@@ -217,6 +213,15 @@ class TreePasses:
                 yield from self._walk(child, encoded, cache)
 
 
-def _legacy(pkv: Any) -> Legacy:
+def legacy_cache(pkv: Any) -> Legacy:
     """A model's cache as legacy (key, value) tuples per layer."""
     return pkv.to_legacy_cache() if hasattr(pkv, "to_legacy_cache") else tuple(pkv)
+
+
+def expanded_cache(legacy: Legacy, batch: int) -> Any:
+    """A ``DynamicCache`` of a one-row ``legacy`` cache seen ``batch`` times (views, no copy)."""
+    from transformers import DynamicCache  # deferred: transformers
+
+    return DynamicCache.from_legacy_cache(
+        tuple((k.expand(batch, *k.shape[1:]), v.expand(batch, *v.shape[1:])) for k, v in legacy)
+    )
