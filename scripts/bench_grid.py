@@ -109,6 +109,7 @@ def generation_comparison(generator: Any, records: Sequence[Any], max_new_tokens
     import torch
 
     from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
+    from dnia.eval.scorers.grouped_attention import stock_attention
 
     prompts = [generation_prompt(r.transcription, cue_block=cue_text(r, 0)) for r in records]
     generator.load()
@@ -121,7 +122,7 @@ def generation_comparison(generator: Any, records: Sequence[Any], max_new_tokens
     t0 = time.perf_counter()
     for p in prompts:
         ids = tok(generator.render(p, SYSTEM_PROMPT), return_tensors="pt")["input_ids"]
-        with torch.inference_mode():
+        with torch.inference_mode(), stock_attention(model):
             g = model.generate(
                 input_ids=ids,
                 attention_mask=torch.ones_like(ids),

@@ -47,7 +47,16 @@ JSON schema (:mod:`dnia.eval.json_decoding`), greedy or sampled with a seed.
 Where the tokenizer has a chat template the prompt is the user message (and
 ``system`` the system message) of that template with the generation prompt
 added; otherwise the text is ``system``, a blank line, and the prompt.
-Batches are left-padded.
+Batches are left-padded, the prompts of a call batched longest first (so a
+batch pads little) and the answers returned in the callers' order.  The
+tokens every prompt of a call shares (the reasoning prompts' system prompt
+and in-context example) are computed once and their cache kept for the next
+call; the rest of each prompt follows them, and the cache grows into room
+reserved for the batch (:mod:`dnia.eval.scorers.reserved_cache`) instead of
+being copied at every new token.  A model with grouped-query attention runs
+its attention without copying keys and values per query head
+(:mod:`dnia.eval.scorers.grouped_attention`).  None of this changes an
+answer: they equal plain ``generate()`` one prompt at a time (tested).
 
 The module is over 500 lines because the scorer (its prefix cache and
 batching) and the generator (its chat template) work on the same loaded model
@@ -80,7 +89,8 @@ from dnia.eval.scorers.hf_loading import (
     pad_token_id,
 )
 from dnia.eval.scorers.prefix_tree import common_prefix
-from dnia.eval.scorers.tree_passes import TreePasses, expanded_cache, legacy_cache
+from dnia.eval.scorers.reserved_cache import reserved_cache
+from dnia.eval.scorers.tree_passes import TreePasses, legacy_cache
 from dnia.prompting.item import PromptItem
 from dnia.vocabulary import LETTERS
 
@@ -438,14 +448,16 @@ class HfGenerator(LazyWeights, Generator):
             self._gen_prefix = (prefix, legacy_cache(pkv))
         return (*self._gen_prefix, ids)
 
-    def _after_prefix(self, shared: Any, start: int, stop: int, pad_id: int) -> dict[str, Any]:
-        """``generate`` inputs for texts ``start:stop`` after the shared prefix: its cache, and
-        the rest of each prompt left-padded after it (the mask and the positions skip the
-        padding)."""
+    def _after_prefix(
+        self, shared: Any, rows: Sequence[int], pad_id: int, max_new_tokens: int
+    ) -> dict[str, Any]:
+        """``generate`` inputs for the texts at ``rows`` after the shared prefix: its cache
+        (room reserved for the rest and ``max_new_tokens``), and the rest of each prompt
+        left-padded after it (the mask and the positions skip the padding)."""
         torch = import_torch()
         prefix, legacy, all_ids = shared
         n = len(prefix)
-        rests = [x[n:] for x in all_ids[start:stop]]
+        rests = [all_ids[i][n:] for i in rows]
         width = max(len(r) for r in rests)
         batch = len(rests)
         dev = self.model.device
@@ -456,7 +468,7 @@ class HfGenerator(LazyWeights, Generator):
         for row, rest in enumerate(rests):
             ids[row, n + width - len(rest) :] = torch.tensor(rest, dtype=torch.long, device=dev)
             mask[row, n + width - len(rest) :] = 1
-        cache = expanded_cache(legacy, batch)
+        cache = reserved_cache(legacy, batch, width + max_new_tokens)
         return {"input_ids": ids, "attention_mask": mask, "past_key_values": cache}
 
     def _generate(
@@ -482,25 +494,29 @@ class HfGenerator(LazyWeights, Generator):
         if pad_id is None:
             pad_id = eos if isinstance(eos, int) else 0
         special = {"add_special_tokens": False} if self.chat_template else {}
-        out: list[str] = []
         old_side = tok.padding_side
         tok.padding_side = "left"
         old_pad = tok.pad_token_id
         if tok.pad_token_id is None:
             tok.pad_token_id = pad_id
         shared = None if schema else self._shared_prefix(texts, special)
+        ids = shared[2] if shared else [tok(t, **special)["input_ids"] for t in texts]
+        order = sorted(range(len(texts)), key=lambda i: -len(ids[i]))  # longest first
+        answers_at: dict[int, str] = {}
         try:
             for start in range(0, len(texts), batch_size):
-                chunk = texts[start : start + batch_size]
+                rows = order[start : start + batch_size]
                 if shared is not None:
-                    enc = self._after_prefix(shared, start, start + batch_size, pad_id)
+                    enc = self._after_prefix(shared, rows, pad_id, max_new_tokens)
                 else:
-                    enc = tok(chunk, return_tensors="pt", padding=True, **special).to(
-                        next(self.model.parameters()).device
+                    enc = tok(
+                        [texts[i] for i in rows], return_tensors="pt", padding=True, **special
                     )
+                    enc = enc.to(next(self.model.parameters()).device)
                     # All-zero token types are no input of a decoder's prompt (GPT-2 would add
                     # the embedding of token 0 to every position).
                     enc.pop("token_type_ids", None)
+                    enc["past_key_values"] = reserved_cache(None, len(rows), max_new_tokens)
                 extra = {"prefix_allowed_tokens_fn": self._json.prefix_fn(schema)} if schema else {}
                 with torch.inference_mode():
                     gen = self.model.generate(
@@ -516,9 +532,9 @@ class HfGenerator(LazyWeights, Generator):
                 # the spaces before punctuation).
                 clean = {"clean_up_tokenization_spaces": False} if schema else {}
                 answers = tok.batch_decode(new, skip_special_tokens=True, **clean)
-                out.extend(t.strip() for t in answers)
+                answers_at.update((i, t.strip()) for i, t in zip(rows, answers))
         finally:
             tok.padding_side = old_side
             if old_pad is None:
                 tok.pad_token_id = None
-        return out
+        return [answers_at[i] for i in range(len(texts))]

@@ -10,6 +10,10 @@ before anything runs), but the weights are loaded on the first prompt to
 score or generate.  The identity of a scorer needs no weights, so a finished
 run re-run (every item already in the results) never loads them.
 
+A model loaded on torch's SDPA attention with grouped query heads is
+switched to :mod:`dnia.eval.scorers.grouped_attention` (the same
+attention, without copying keys and values per query head).
+
 torch and transformers are imported only when a model is opened.
 """
 
@@ -22,6 +26,7 @@ from typing import Any, Self
 
 from dnia.errors import DependencyError, DniaError
 from dnia.eval.models import resolve
+from dnia.eval.scorers.grouped_attention import use_grouped_attention
 
 # The backend's logger, as before loading had a module of its own.
 log = logging.getLogger("dnia.eval.scorers.hf")
@@ -192,6 +197,7 @@ def load_weights(
         raise DniaError(f"{backend}:{name}: not {what} transformers can load: {exc}") from exc
     model.to(dev)
     model.eval()
+    use_grouped_attention(model)
     return model
 
 

@@ -293,13 +293,16 @@ def _reasoning_prompts(n: int) -> list[str]:
 
 
 def _plain_generate(gen, prompts, system, max_new_tokens):
-    """transformers ``generate()`` one prompt at a time, greedy, nothing of dnia's."""
+    """transformers ``generate()`` one prompt at a time, greedy, nothing of dnia's (its own
+    SDPA attention, its own cache)."""
     import torch
+
+    from dnia.eval.scorers.grouped_attention import stock_attention
 
     out = []
     for p in prompts:
         ids = gen.tokenizer(gen.render(p, system), return_tensors="pt")["input_ids"]
-        with torch.inference_mode():
+        with torch.inference_mode(), stock_attention(gen.model):
             g = gen.model.generate(
                 input_ids=ids,
                 attention_mask=torch.ones_like(ids),
