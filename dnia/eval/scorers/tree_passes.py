@@ -3,34 +3,46 @@
 :class:`TreePasses` is the half of :class:`dnia.eval.scorers.hf.HfScorer`
 that runs the model.  The prompts of one call are arranged in a prefix tree
 over their token ids (:func:`dnia.eval.scorers.prefix_tree.build_tree`);
-the tree is walked depth first:
+the tree is walked in waves of up to ``batch_size`` nodes (a node's cache
+covers the tokens its items share), depth first from wave to wave:
 
-* a node's leaves (the prompts scored from its key/value cache) are batched:
-  right-padded, sorted by length, a batch closed early rather than pad more
-  than :data:`MAX_PADDING` of its tokens, positions continuing after the
-  node's tokens, logits at the last real position of each item only;
-* a node's children extend its cache by their own shared run: up to
-  ``batch_size`` children at a time in one batched pass, each child's
-  cache sliced from it (its padding dropped), then each child's subtree
-  walked before the next children are extended;
+* every row of a wave is a run of tokens after one of its nodes' caches:
+  each leaf's rest (the item scored from that node) and the shared run of
+  each of the first ``batch_size`` children; rows of different nodes (the
+  same mode of different clips, say) go into the same batched pass, their
+  caches left-padded to the longest and the padding masked, positions
+  continuing after each row's own cache (rows of one node see its cache as
+  one view, no copy);
+* rows are right-padded, sorted by length, a batch closed early rather than
+  pad more than :data:`MAX_PADDING` of its tokens; logits at the last real
+  position of each leaf only; each child's cache sliced from the batch;
+* the children so extended are the next wave, walked before the next
+  ``batch_size`` children are extended;
 * the first shared run of a call (the system prompt) comes from a small
   least-recently-used cache kept between calls (:data:`PREFIX_CACHE_SIZE`),
   so a runner scoring in chunks computes it once.
 
-Memory: the walk holds the caches of the path from the root to the current
-node and at most ``batch_size`` caches of the children being walked at each
-level, so at most ``batch_size x depth`` caches of at most the longest prompt
-each (SmolLM2-135M: 46 kB per token, so 8 caches of 800 tokens are about
-300 MB per level).  The result of every item is its own prompt's, exactly:
-the cache of a shared run is what a pass over that item alone computes, up
-to float32 rounding (the tests hold every log-probability within 1e-4 of a
-plain pass, and ``verify`` checks the first items of a run).
+A grid run's tree has few branches per clip (the transcription, then the
+cue blocks), so batching across the nodes of a wave is what fills a pass:
+on the grid of 20 clips it runs about a quarter of the passes a walk node
+by node does, each pass reading every weight once.
+
+Memory: each wave holds the caches of its at most ``batch_size`` nodes
+until their rows ran, and the walk holds one wave per level of the tree, so
+at most ``batch_size x (depth + 1)`` caches of at most the longest prompt
+each, plus one batch's padded copy (SmolLM2-135M: 46 kB per token, so 8
+caches of 800 tokens are about 300 MB per level).  The result of every item
+is its own prompt's: the cache of a shared run is what a pass over that
+item alone computes, up to float32 rounding (the tests hold every
+log-probability within 1e-4 of a plain pass, and ``verify`` checks the
+first items of a run).
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from dnia.eval.scorers.hf_loading import import_torch
@@ -116,69 +128,72 @@ class TreePasses:
             self._prefix_cache.popitem(last=False)
         return legacy
 
-    def _forward(
-        self,
-        kv: Legacy | None,
-        n_pre: int,
-        suffixes: Sequence[Sequence[int]],
-        keep: list[int] | None,
-    ) -> Any:
-        """One batched pass of ``suffixes`` after a shared cache of ``n_pre`` tokens.
+    def _forward(self, rows: Sequence[_Row], keep: list[int] | None, caches: bool) -> Any:
+        """One batched pass of each row's segment after its own cache (rows may differ).
 
-        ``keep``: the positions (within the suffixes) whose logits to compute,
-        where the model takes ``logits_to_keep``; ``None`` for the cache only.
+        Rows after the same cache see it as one expanded view; rows after
+        different caches get them left-padded to the longest, the padding
+        masked, so every row's segment starts at the same slot while its
+        positions continue after its own cache.  ``keep``: the positions
+        (within the segments) whose logits to compute, where the model takes
+        ``logits_to_keep`` (``None``: none needed); ``caches``: whether the
+        pass returns the rows' caches.
         """
         torch = import_torch()
         dev = self.device
-        width = max(len(s) for s in suffixes)
-        batch = len(suffixes)
+        n_pre = max(r.n_pre for r in rows)
+        width = max(len(r.tokens) for r in rows)
+        batch = len(rows)
         input_ids = torch.full((batch, width), self._pad_id, dtype=torch.long, device=dev)
         mask = torch.zeros((batch, n_pre + width), dtype=torch.long, device=dev)
-        mask[:, :n_pre] = 1
-        for row, s in enumerate(suffixes):
-            input_ids[row, : len(s)] = torch.tensor(s, dtype=torch.long, device=dev)
-            mask[row, n_pre : n_pre + len(s)] = 1
-        positions = torch.arange(n_pre, n_pre + width, device=dev).unsqueeze(0).expand(batch, -1)
+        positions = torch.empty((batch, width), dtype=torch.long, device=dev)
+        for i, r in enumerate(rows):
+            input_ids[i, : len(r.tokens)] = torch.tensor(r.tokens, dtype=torch.long, device=dev)
+            mask[i, n_pre - r.n_pre : n_pre + len(r.tokens)] = 1
+            positions[i] = torch.arange(r.n_pre, r.n_pre + width, device=dev)
         kwargs: dict[str, Any] = {
             "input_ids": input_ids,
             "attention_mask": mask,
             "position_ids": positions,
-            "use_cache": n_pre > 0 or keep is None,
+            "use_cache": caches or n_pre > 0,
         }
-        if kv is not None and n_pre:
-            kwargs["past_key_values"] = expanded_cache(kv, batch)
+        if n_pre:
+            kwargs["past_key_values"] = _batch_cache(rows, n_pre)
         if self._keeps_logits:
             kwargs["logits_to_keep"] = (
                 1 if keep is None else torch.tensor(keep, dtype=torch.long, device=dev)
             )
         return self.model(**kwargs)
 
-    def _batch_logits(
-        self, kv: Legacy | None, n_pre: int, suffixes: Sequence[Sequence[int]]
-    ) -> Any:
-        """Float32 next-token logits (B, V) after the cache and each suffix."""
+    def _pass(self, rows: Sequence[_Row]) -> tuple[list[Any], list[Legacy | None]]:
+        """Float32 next-token logits of the rows that are leaves, and the cache of each row
+        that extends a node (sliced from the batch, its padding dropped)."""
         torch = import_torch()
-        last = [len(s) - 1 for s in suffixes]
-        keep = sorted(set(last))
-        logits = self._forward(kv, n_pre, suffixes, keep).logits
-        cols = [keep.index(i) for i in last] if self._keeps_logits else last
-        rows = torch.arange(len(suffixes), device=logits.device)
-        return logits[rows, torch.tensor(cols, device=logits.device)].float()
-
-    def _extend(self, kv: Legacy, n_pre: int, segments: Sequence[Sequence[int]]) -> list[Legacy]:
-        """The cache of each segment after the shared cache: one batched pass, sliced per row."""
-        out = self._forward(kv, n_pre, segments, None)
-        full = legacy_cache(out.past_key_values)
-        return [
-            tuple(
-                (
-                    k[row : row + 1, :, : n_pre + len(s)].clone(),
-                    v[row : row + 1, :, : n_pre + len(s)].clone(),
-                )
-                for k, v in full
-            )
-            for row, s in enumerate(segments)
-        ]
+        leaves = [i for i, r in enumerate(rows) if r.leaf is not None]
+        last = [len(rows[i].tokens) - 1 for i in leaves]
+        keep = sorted(set(last)) if leaves else None
+        extends = any(r.child is not None for r in rows)
+        out = self._forward(rows, keep, extends)
+        logits: list[Any] = []
+        if leaves:
+            full = out.logits
+            cols = [keep.index(i) for i in last] if self._keeps_logits else last
+            picked = full[
+                torch.tensor(leaves, device=full.device), torch.tensor(cols, device=full.device)
+            ].float()
+            logits = list(picked)
+        caches: list[Legacy | None] = [None] * len(rows)
+        if extends:
+            n_pre = max(r.n_pre for r in rows)
+            kv = legacy_cache(out.past_key_values)
+            for i, r in enumerate(rows):
+                if r.child is not None:
+                    lo, hi = n_pre - r.n_pre, n_pre + len(r.tokens)
+                    caches[i] = tuple(
+                        (k[i : i + 1, :, lo:hi].clone(), v[i : i + 1, :, lo:hi].clone())
+                        for k, v in kv
+                    )
+        return logits, caches
 
     def _plain_logits(self, ids: Sequence[int]) -> Any:
         """Float32 next-token logits (V,) of one full prompt by a plain forward pass."""
@@ -191,26 +206,93 @@ class TreePasses:
 
     def _tree_logits(self, encoded: Sequence[Sequence[int]]) -> Iterator[tuple[int, Any]]:
         """``(index, logits row)`` of every encoded prompt, over their prefix tree."""
-        if encoded:
-            yield from self._walk(build_tree(encoded), encoded, None)
+        if not encoded:
+            return
+        root = build_tree(encoded)
+        if root.leaves:  # prompts that share no run with any other: no cache
+            yield from self._run_rows([_Row(None, 0, encoded[i], leaf=i) for i in root.leaves])
+        kids = root.children
+        for start in range(0, len(kids), self.batch_size):  # first shared runs: the LRU
+            group = kids[start : start + self.batch_size]
+            wave = [(c, self._prefix_kv(tuple(encoded[c.first][: c.depth]))) for c in group]
+            yield from self._wave(wave, encoded)
 
-    def _walk(self, node: Node, encoded: Sequence[Sequence[int]], kv: Legacy | None):
-        order = sorted(node.leaves, key=lambda i: len(encoded[i]), reverse=True)
-        lengths = [len(encoded[i]) - node.depth for i in order]
-        for chunk in pack_batches(lengths, self.batch_size):
-            rows = [order[j] for j in chunk]
-            logits = self._batch_logits(kv, node.depth, [encoded[i][node.depth :] for i in rows])
-            yield from zip(rows, logits)
-        kids = sorted(node.children, key=lambda c: c.depth, reverse=True)
-        for chunk in pack_batches([c.depth - node.depth for c in kids], self.batch_size):
-            group = [kids[j] for j in chunk]
-            if kv is None:  # a first shared run: the LRU kept between calls
-                caches = [self._prefix_kv(tuple(encoded[c.first][: c.depth])) for c in group]
-            else:
-                segments = [encoded[c.first][node.depth : c.depth] for c in group]
-                caches = self._extend(kv, node.depth, segments)
-            for child, cache in zip(group, caches):
-                yield from self._walk(child, encoded, cache)
+    def _wave(
+        self, wave: list[tuple[Node, Legacy]], encoded: Sequence[Sequence[int]]
+    ) -> Iterator[tuple[int, Any]]:
+        """Every item below the nodes of ``wave`` (each with its cache), depth first by waves.
+
+        The leaves of all the wave's nodes and the first ``batch_size`` of their
+        children are batched together; those children form the next wave,
+        walked before the next ``batch_size`` children are extended.
+        """
+        leaves = [
+            _Row(kv, node.depth, encoded[i][node.depth :], leaf=i)
+            for node, kv in wave
+            for i in node.leaves
+        ]
+        children = [
+            _Row(kv, node.depth, encoded[c.first][node.depth : c.depth], child=c)
+            for node, kv in wave
+            for c in node.children
+        ]
+        wave.clear()  # the rows hold the caches they need; each is dropped once its rows ran
+        first = True
+        while first or children:
+            group, children = children[: self.batch_size], children[self.batch_size :]
+            rows, leaves = leaves + group, []
+            found: list[tuple[Node, Legacy]] = []
+            yield from self._run_rows(rows, found)
+            del rows, group
+            first = False
+            if found:
+                yield from self._wave(found, encoded)
+
+    def _run_rows(
+        self, rows: list[_Row], found: list[tuple[Node, Legacy]] | None = None
+    ) -> Iterator[tuple[int, Any]]:
+        """Run ``rows`` in batches (longest first, :func:`pack_batches`): the leaves' logits
+        yielded, the extended children appended to ``found`` with their caches."""
+        rows.sort(key=lambda r: len(r.tokens), reverse=True)
+        for chunk in pack_batches([len(r.tokens) for r in rows], self.batch_size):
+            batch = [rows[j] for j in chunk]
+            logits, caches = self._pass(batch)
+            yield from zip((r.leaf for r in batch if r.leaf is not None), logits)
+            if found is not None:
+                found += [(r.child, c) for r, c in zip(batch, caches) if r.child is not None]
+
+
+@dataclass
+class _Row:
+    """One row of a batched pass: a segment of tokens after a cache of ``n_pre`` tokens,
+    scored (``leaf``: the item's index) or extending a node (``child``)."""
+
+    kv: Legacy | None
+    n_pre: int
+    tokens: Sequence[int]
+    leaf: int | None = None
+    child: Node | None = None
+
+
+def _batch_cache(rows: Sequence[_Row], n_pre: int) -> Any:
+    """The rows' caches as one ``DynamicCache``: one view where every row has the same cache,
+    else each row's left-padded to ``n_pre`` (the padding masked by the caller)."""
+    first = rows[0].kv
+    if all(r.kv is first for r in rows):
+        return expanded_cache(first, len(rows))
+    from transformers import DynamicCache  # deferred: transformers
+
+    layers = []
+    for li, (k0, v0) in enumerate(first):
+        shape = (len(rows), k0.shape[1], n_pre, k0.shape[3])
+        k = k0.new_zeros(shape)
+        v = v0.new_zeros((len(rows), v0.shape[1], n_pre, v0.shape[3]))
+        for i, r in enumerate(rows):
+            rk, rv = r.kv[li]
+            k[i, :, n_pre - r.n_pre :] = rk[0]
+            v[i, :, n_pre - r.n_pre :] = rv[0]
+        layers.append((k, v))
+    return DynamicCache.from_legacy_cache(tuple(layers))
 
 
 def legacy_cache(pkv: Any) -> Legacy:
