@@ -355,6 +355,7 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
 
+    args.peak_at_start = matmul_peak(torch, args.device)
     rows = []
     refs = {}
     with tempfile.TemporaryDirectory(prefix="dnia-bench-") as tmp:
@@ -406,12 +407,13 @@ def report(args, rows, n, peer, work) -> None:
     print(f"load average at end {os.getloadavg()[0]:.2f}")
     print(f"tokens computed: lm-eval {sum(lengths)}, dnia {computed}")
     ours = [r for r in rows if r[0].startswith("dnia")]
-    peak = matmul_peak(torch, args.device)
+    # the machine's speed drifts: the higher of a measure before and after the runs
+    peak = max(args.peak_at_start, matmul_peak(torch, args.device))
     floor = our_flop / peak
     print(
         f"arithmetic: lm-eval {lm_flop / 1e12:.2f} TFLOP, dnia at least {our_flop / 1e12:.2f} "
         f"TFLOP ({lm_flop / our_flop:.2f}x fewer); float32 matmul peak here "
-        f"{peak / 1e9:.0f} GFLOP/s, so exact float32 scoring takes at least {floor:.1f} s "
+        f"{peak / 1e9:.0f} GFLOP/s (the higher of before and after), so exact float32 scoring takes at least {floor:.1f} s "
         f"and the most this machine allows over lm-eval's {lm_wall:.1f} s is "
         f"{lm_wall / floor:.2f}x"
     )
