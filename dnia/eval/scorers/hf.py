@@ -53,7 +53,10 @@ tokens every prompt of a call shares (the reasoning prompts' system prompt
 and in-context example) are computed once and their cache kept for the next
 call; the rest of each prompt follows them, and the cache grows into room
 reserved for the batch (:mod:`dnia.eval.scorers.reserved_cache`) instead of
-being copied at every new token.  A model with grouped-query attention runs
+being copied at every new token.  Greedy answers are generated in rounds of
+32 tokens, and an answer that ended leaves the batch between rounds (the
+others go on from their cache), so a short answer does not keep its row
+computing padding until the longest one ends.  A model with grouped-query attention runs
 its attention without copying keys and values per query head
 (:mod:`dnia.eval.scorers.grouped_attention`).  None of this changes an
 answer: they equal plain ``generate()`` one prompt at a time (tested).
@@ -98,6 +101,10 @@ log = logging.getLogger(__name__)
 
 #: Shared tokens below which a generator's batch is not split at a cached prefix.
 MIN_SHARED_PREFIX = 16
+
+#: New tokens per ``generate`` round of the generator; answers that ended leave the batch
+#: between rounds.
+ROUND_TOKENS = 32
 
 #: How far the fast path may be from a plain full forward pass on the first item.
 VERIFY_TOLERANCE = {"float32": 1e-4, "bfloat16": 0.5, "float16": 0.5}
@@ -317,7 +324,9 @@ class HfGenerator(LazyWeights, Generator):
     name, revision, dtype:
         As for :class:`HfScorer`.
     batch_size:
-        Prompts per ``generate`` call (left-padded).
+        Prompts per ``generate`` call (left-padded); default 8, as the
+        scorer's (SmolLM2: 46 kB of cache per token and prompt, so 8
+        reasoning prompts of 1,300 tokens hold about 480 MB).
     loader:
         Instead of ``model`` (``None``): a zero-argument function returning
         the model, called on the first prompt to generate for; ``dtype`` is
@@ -332,7 +341,7 @@ class HfGenerator(LazyWeights, Generator):
         name: str,
         revision: str = "",
         dtype: str | None = None,
-        batch_size: int = 4,
+        batch_size: int = 8,
         loader: Any = None,
     ) -> None:
         self.tokenizer = tokenizer
@@ -471,6 +480,55 @@ class HfGenerator(LazyWeights, Generator):
         cache = reserved_cache(legacy, batch, width + max_new_tokens)
         return {"input_ids": ids, "attention_mask": mask, "past_key_values": cache}
 
+    def _rounds(
+        self,
+        enc: dict[str, Any],
+        decoding: Mapping[str, Any],
+        max_new_tokens: int,
+        pad_id: int,
+        eos: Any,
+    ) -> list[list[int]]:
+        """The new tokens of each row of ``enc``: ``generate`` in rounds of
+        :data:`ROUND_TOKENS`, the rows that produced an end-of-sequence token leaving the
+        batch between rounds and the others going on from their cache, so a finished
+        answer costs no more passes."""
+        torch = import_torch()
+        ids, mask, cache = enc["input_ids"], enc["attention_mask"], enc["past_key_values"]
+        stops = set(eos) if isinstance(eos, (list, tuple)) else {eos}
+        alive = list(range(ids.shape[0]))
+        new: list[list[int]] = [[] for _ in alive]
+        left = max_new_tokens
+        while alive and left > 0:
+            step = min(ROUND_TOKENS, left)
+            left -= step
+            with torch.inference_mode():
+                gen = self.model.generate(
+                    input_ids=ids,
+                    attention_mask=mask,
+                    past_key_values=cache,
+                    **decoding,
+                    max_new_tokens=step,
+                    pad_token_id=pad_id,
+                    eos_token_id=eos,
+                )
+            added = gen[:, ids.shape[1] :].tolist()
+            keep = []
+            for pos, row in enumerate(alive):
+                cut = next((j for j, t in enumerate(added[pos]) if t in stops), None)
+                new[row] += added[pos] if cut is None else added[pos][: cut + 1]
+                if cut is None:
+                    keep.append(pos)
+            if not keep or left <= 0:
+                break
+            mask = torch.cat([mask, mask.new_ones((mask.shape[0], gen.shape[1] - ids.shape[1]))], 1)
+            if len(keep) < len(alive):
+                index = torch.tensor(keep, dtype=torch.long, device=gen.device)
+                cache.batch_select_indices(index)
+                gen, mask = gen[index], mask[index]
+            ids = gen
+            alive = [alive[pos] for pos in keep]
+        return new
+
     def _generate(
         self,
         prompts: Sequence[str],
@@ -517,17 +575,19 @@ class HfGenerator(LazyWeights, Generator):
                     # the embedding of token 0 to every position).
                     enc.pop("token_type_ids", None)
                     enc["past_key_values"] = reserved_cache(None, len(rows), max_new_tokens)
-                extra = {"prefix_allowed_tokens_fn": self._json.prefix_fn(schema)} if schema else {}
-                with torch.inference_mode():
-                    gen = self.model.generate(
-                        **enc,
-                        **decoding,
-                        **extra,
-                        max_new_tokens=max_new_tokens,
-                        pad_token_id=pad_id,
-                        eos_token_id=eos,
-                    )
-                new = gen[:, enc["input_ids"].shape[1] :]
+                if schema:
+                    with torch.inference_mode():
+                        gen = self.model.generate(
+                            **enc,
+                            **decoding,
+                            prefix_allowed_tokens_fn=self._json.prefix_fn(schema),
+                            max_new_tokens=max_new_tokens,
+                            pad_token_id=pad_id,
+                            eos_token_id=eos,
+                        )
+                    new = gen[:, enc["input_ids"].shape[1] :]
+                else:
+                    new = self._rounds(enc, decoding, max_new_tokens, pad_id, eos)
                 # A constrained answer is returned as the decoder checked it (no clean-up of
                 # the spaces before punctuation).
                 clean = {"clean_up_tokenization_spaces": False} if schema else {}

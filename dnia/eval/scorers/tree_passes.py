@@ -22,10 +22,12 @@ covers the tokens its items share), depth first from wave to wave:
   least-recently-used cache kept between calls (:data:`PREFIX_CACHE_SIZE`),
   so a runner scoring in chunks computes it once.
 
-A grid run's tree has few branches per clip (the transcription, then the
-cue blocks), so batching across the nodes of a wave is what fills a pass:
-on the grid of 20 clips it runs about a quarter of the passes a walk node
-by node does, each pass reading every weight once.
+A grid run's tree branches only a few times per clip (the transcription,
+then the cue blocks), so a walk node by node runs many small passes; waves
+fill them (6 clips of the grid: 58 passes against 87).  On this 2-core CPU
+that leaves the time as it was (an A/B on 4 clips: 79.9 and 78.7 s against
+81.4 and 77.4 s), where a pass is bound by its arithmetic; on a GPU, where a
+small pass costs its launches, fewer passes is what counts.
 
 Memory: each wave holds the caches of its at most ``batch_size`` nodes
 until their rows ran, and the walk holds one wave per level of the tree, so

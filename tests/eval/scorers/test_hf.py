@@ -338,3 +338,45 @@ def test_smollm2_reasonings_after_a_cached_prefix_equal_plain_generate(
     assert gen.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=24) == _plain_generate(
         gen, prompts, SYSTEM_PROMPT, 24
     )
+
+
+def test_answers_that_end_leave_the_batch_and_the_rest_equal_plain_generate(
+    tiny_lm_folder, monkeypatch
+):
+    """Rounds of a few tokens: the rows whose answer ended leave the batch, the others go on
+    from their cache, and every answer is plain generate()'s one prompt at a time."""
+    from collections import Counter
+
+    import torch
+
+    from dnia.eval.reasoning import SYSTEM_PROMPT
+    from dnia.eval.scorers import hf
+
+    gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=4)
+    prompts = _reasoning_prompts(7)
+    gen.load()
+    tok = gen.tokenizer
+    first = []
+    for p in prompts:  # the random model's own tokens: one of them is made its end token
+        ids = tok(gen.render(p, SYSTEM_PROMPT), return_tensors="pt")["input_ids"]
+        with torch.inference_mode():
+            g = gen.model.generate(input_ids=ids, do_sample=False, max_new_tokens=30)
+        first.append(g[0, ids.shape[1] :].tolist())
+    counts = Counter(t for row in first for t in set(row))
+    stop = next(t for t, n in counts.most_common() if 1 < n < len(prompts))
+    ends = [row.index(stop) if stop in row else None for row in first]
+    assert len({e for e in ends if e is not None}) > 1  # answers end at different tokens
+    gen.model.generation_config.eos_token_id = stop
+    monkeypatch.setattr(hf, "ROUND_TOKENS", 4)
+    rows = []
+    real = gen.model.generate
+
+    def counted(**kwargs):
+        rows.append(kwargs["input_ids"].shape[0])
+        return real(**kwargs)
+
+    monkeypatch.setattr(gen.model, "generate", counted)
+    got = gen.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=30)
+    monkeypatch.undo()
+    assert got == _plain_generate(gen, prompts, SYSTEM_PROMPT, 30)
+    assert rows[0] == 4 and min(rows) < 4  # rows left the first batch between rounds
