@@ -56,8 +56,8 @@ reserved for the batch (:mod:`dnia.eval.scorers.reserved_cache`) instead of
 being copied at every new token.  Greedy answers are generated in rounds of
 32 tokens, and an answer that ended leaves the batch between rounds (the
 others go on from their cache), so a short answer does not keep its row
-computing padding until the longest one ends.  A model with grouped-query attention runs
-its attention without copying keys and values per query head
+computing padding until the longest one ends.  A model with grouped-query
+attention runs its attention without copying keys and values per query head
 (:mod:`dnia.eval.scorers.grouped_attention`).  None of this changes an
 answer: they equal plain ``generate()`` one prompt at a time (tested).
 
