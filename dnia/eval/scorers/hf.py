@@ -567,13 +567,10 @@ class HfGenerator(LazyWeights, Generator):
                 if shared is not None:
                     enc = self._after_prefix(shared, rows, pad_id, max_new_tokens)
                 else:
-                    enc = tok(
-                        [texts[i] for i in rows], return_tensors="pt", padding=True, **special
-                    )
-                    enc = enc.to(next(self.model.parameters()).device)
-                    # All-zero token types are no input of a decoder's prompt (GPT-2 would add
-                    # the embedding of token 0 to every position).
-                    enc.pop("token_type_ids", None)
+                    # the ids tokenized once above, left-padded; no token types (all zero
+                    # for a decoder's prompt, and GPT-2 would add token 0's embedding)
+                    enc = tok.pad({"input_ids": [ids[i] for i in rows]}, return_tensors="pt")
+                    enc = dict(enc.to(next(self.model.parameters()).device))
                     enc["past_key_values"] = reserved_cache(None, len(rows), max_new_tokens)
                 if schema:
                     with torch.inference_mode():
