@@ -19,6 +19,22 @@ Where that does not apply (no grouping, a per-head mask, no mask with
 several queries, which SDPA then treats as causal) it calls transformers'
 own SDPA function.
 
+Two more savings, both exact up to float32 rounding:
+
+* The mask is prepared once per forward pass, not once per layer (every
+  layer gets the same mask tensor): the boolean mask turned into the
+  additive float mask SDPA applies, its rows repeated per head of a group.
+  A prepared mask is kept beside a copy of the mask it was made from (a
+  mask changed in place is prepared again) and dropped when transformers
+  frees the mask.
+* torch's CPU kernel computes every query against every key it is given
+  when a mask is passed, the masked ones included.  A pass of many queries
+  (a prompt's rest after a cached prefix) is cut into blocks of
+  :data:`QUERY_BLOCK` queries, each given only the keys up to the last one
+  any of its queries may see: for causal attention about half of the
+  query-key pairs of the pass's own tokens are never computed.  Keys left
+  out are masked for every query of the block, so no result changes.
+
 :func:`use_grouped_attention` switches a loaded model that runs on
 ``sdpa`` to it; a model loaded with another attention kernel is left as it
 is.
@@ -32,6 +48,9 @@ from typing import Any
 
 #: The name the function is registered under in transformers' attention interface.
 NAME = "dnia_grouped_sdpa"
+
+#: Queries per SDPA call in a long masked pass (each block meets only the keys it may see).
+QUERY_BLOCK = 128
 
 _registered = False
 
@@ -68,15 +87,70 @@ def grouped_sdpa(
         return sdpa_attention_forward(
             module, query, key, value, attention_mask, dropout, scaling, is_causal, **kwargs
         )
-    stacked = query.reshape(b, key.shape[1], groups * q, d)
-    if mask is not None:
-        mask = mask[:, :, :, : key.shape[-2]]
-        if q > 1:  # one row of the mask per query, repeated for each head of the group
-            mask = mask.expand(b, 1, q, mask.shape[-1]).repeat(1, 1, groups, 1)
-    out = torch.nn.functional.scaled_dot_product_attention(
-        stacked, key, value, attn_mask=mask, dropout_p=dropout, scale=scaling
-    )
-    return out.reshape(b, heads, q, d).transpose(1, 2).contiguous(), None
+    kv_heads = key.shape[1]
+    blocks = [(0, q, key.shape[-2], None)] if mask is None else _blocks(mask, query, key, groups)
+    out = query.new_empty(b, q, heads, d)
+    for start, end, keys, block_mask in blocks:
+        stacked = query[:, :, start:end].reshape(b, kv_heads, groups * (end - start), d)
+        part = torch.nn.functional.scaled_dot_product_attention(
+            stacked,
+            key[:, :, :keys],
+            value[:, :, :keys],
+            attn_mask=block_mask,
+            dropout_p=dropout,
+            scale=scaling,
+        )
+        out[:, start:end] = part.reshape(b, heads, end - start, d).transpose(1, 2)
+    return out, None
+
+
+Block = tuple[int, int, int, Any]
+
+#: Prepared masks by ``(id(mask), keys, groups)``, each with a copy of the mask it was made
+#: from (a mask changed in place is prepared again); dropped when the mask is freed.
+_plans: dict[tuple[int, int, int], tuple[Any, list[Block]]] = {}
+
+
+def _blocks(mask: Any, query: Any, key: Any, groups: int) -> list[Block]:
+    """The query blocks of ``mask``, prepared once per mask (every layer gets the same one).
+
+    Each block is ``(start, end, keys, mask)``: queries ``start..end-1`` meet
+    the first ``keys`` keys, those after being masked for every query of
+    the block (so leaving them out changes no result), under an additive
+    float mask with one row per query and head of a group.
+    """
+    import weakref  # deferred: beside torch
+
+    import torch  # deferred: torch
+
+    slot = (id(mask), key.shape[-2], groups)
+    m = mask[:, :, :, : key.shape[-2]]
+    found = _plans.get(slot)
+    if found is not None and found[0].shape == m.shape and torch.equal(found[0], m):
+        return found[1]
+    q = m.shape[2]
+    blocks: list[Block] = []
+    if m.dtype != torch.bool:  # an additive mask: used as it is, on every key
+        blocks = [(0, q, m.shape[-1], _per_group(m, groups))]
+    else:
+        additive = torch.zeros(m.shape, dtype=query.dtype, device=m.device)
+        additive.masked_fill_(~m, float("-inf"))
+        for start in range(0, q, QUERY_BLOCK):
+            end = min(q, start + QUERY_BLOCK)
+            seen = m[:, :, start:end].any(dim=2).any(dim=0).any(dim=0).nonzero()
+            keys = int(seen.max()) + 1 if len(seen) else m.shape[-1]
+            blocks.append((start, end, keys, _per_group(additive[:, :, start:end, :keys], groups)))
+    if found is None:
+        weakref.finalize(mask, _plans.pop, slot, None)
+    _plans[slot] = (m.clone(), blocks)
+    return blocks
+
+
+def _per_group(mask: Any, groups: int) -> Any:
+    """A ``(batch, 1, queries, keys)`` mask with its rows repeated for each head of a group."""
+    if mask.shape[2] == 1 or groups == 1:
+        return mask.expand(mask.shape[0], 1, groups, mask.shape[-1]) if groups > 1 else mask
+    return mask.repeat(1, 1, groups, 1)
 
 
 def _register() -> None:

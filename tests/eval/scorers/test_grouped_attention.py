@@ -19,8 +19,10 @@ pytest.importorskip("transformers", reason="the hf: backend needs transformers")
 
 from transformers.integrations.sdpa_attention import sdpa_attention_forward  # noqa: E402
 
+from dnia.eval.scorers import grouped_attention  # noqa: E402
 from dnia.eval.scorers.grouped_attention import (  # noqa: E402
     NAME,
+    QUERY_BLOCK,
     grouped_sdpa,
     stock_attention,
     use_grouped_attention,
@@ -43,13 +45,41 @@ def _inputs(batch: int, queries: int, cached: int, seed: int = 0):
     return q, k, v, mask
 
 
-@pytest.mark.parametrize(("queries", "cached"), [(1, 40), (17, 40), (23, 0)])
+@pytest.mark.parametrize(("queries", "cached"), [(1, 40), (17, 40), (23, 0), (300, 40), (300, 0)])
 def test_grouped_attention_equals_transformers_sdpa(queries: int, cached: int) -> None:
     q, k, v, mask = _inputs(3, queries, cached)
     want, _ = sdpa_attention_forward(GQA, q, k, v, mask, scaling=0.125)
     got, _ = grouped_sdpa(GQA, q, k, v, mask, scaling=0.125)
     assert got.shape == want.shape == (3, queries, 9, 64)
     assert float((got - want).abs().max()) < 1e-5
+
+
+def test_long_passes_meet_only_the_keys_before_each_block_of_queries() -> None:
+    q, k, _, mask = _inputs(3, 300, 40)
+    blocks = grouped_attention._blocks(mask, q, k, 3)
+    ends = [*range(QUERY_BLOCK, 300, QUERY_BLOCK), 300]
+    assert [(s, e) for s, e, _, _ in blocks] == list(zip([0, *ends[:-1]], ends))
+    # causal after 40 cached keys: queries before `end` see keys 0..40 + end - 1
+    assert [keys for _, _, keys, _ in blocks] == [40 + e for e in ends]
+    assert blocks[0][3].shape == (3, 1, 3 * QUERY_BLOCK, 40 + QUERY_BLOCK)  # a row per head
+    open_row = mask.clone()
+    open_row[2, 0, 5, :] = True  # one query of the first block sees every key
+    assert grouped_attention._blocks(open_row, q, k, 3)[0][2] == 340
+
+
+def test_a_mask_is_prepared_once_and_again_when_it_changes() -> None:
+    q, k, v, mask = _inputs(2, 200, 10)
+    grouped_sdpa(GQA, q, k, v, mask, scaling=0.125)
+    first = grouped_attention._blocks(mask, q, k, 3)
+    assert grouped_attention._blocks(mask, q, k, 3) is first  # every layer of a pass
+    mask[0, 0, 150:, 100:] = False  # the same tensor changed in place
+    want, _ = sdpa_attention_forward(GQA, q, k, v, mask, scaling=0.125)
+    got, _ = grouped_sdpa(GQA, q, k, v, mask, scaling=0.125)
+    assert grouped_attention._blocks(mask, q, k, 3) is not first
+    assert float((got - want).abs().max()) < 1e-5
+    held = len(grouped_attention._plans)
+    del mask
+    assert len(grouped_attention._plans) == held - 1  # dropped with its mask
 
 
 def test_cases_it_does_not_cover_go_to_transformers_own_function() -> None:
