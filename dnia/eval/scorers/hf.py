@@ -22,8 +22,8 @@ reports as the log-likelihood of the continuation ``" A"`` for a
   every item, a clip's transcription by all its modes, its cue block by its
   cue modes (:mod:`dnia.eval.scorers.tree_passes`).  The rest of each prompt
   is batched (right-padded, positions continuing after the shared run;
-  sorted by length, and a batch is closed early rather than pad more than
-  5 % of its tokens: on a CPU, padding costs as much as real tokens), and
+  sorted by length and packed into the batches of least cost: on a CPU,
+  padding costs as much as real tokens and a pass about 25 tokens more), and
   logits are computed at the last real position of each item only, under
   ``torch.inference_mode``.  The cache of the first shared run (the system
   prompt) is kept between calls, so a runner scoring in chunks pays for it

@@ -25,7 +25,7 @@ prompt's trailing whitespace dropped.  What differs:
 * each item is processed on its own and items are batched by padding the
   token ids on the right (the positions of the real tokens are those of the
   item alone, so a batch gives the log-probabilities of one at a time),
-  sorted by length, with the 5 % padding rule of ``hf:``; the logits are
+  sorted by length, packed as ``hf:`` packs them; the logits are
   computed at the last real position of each item only where the inner
   language model takes ``logits_to_keep``.  There is no prefix reuse: the
   audio sits right after the shared prefix, and each prompt is computed in

@@ -13,9 +13,10 @@ covers the tokens its items share), depth first from wave to wave:
   caches left-padded to the longest and the padding masked, positions
   continuing after each row's own cache (rows of one node see its cache as
   one view, no copy);
-* rows are right-padded, sorted by length, a batch closed early rather than
-  pad more than :data:`MAX_PADDING` of its tokens; logits at the last real
-  position of each leaf only; each child's cache sliced from the batch;
+* rows are right-padded, sorted by length and packed into the batches that
+  cost least (:func:`pack_batches`, padding weighed against passes);
+  logits at the last real position of each leaf only; each child's cache
+  sliced from the batch;
 * the children so extended are the next wave, walked before the next
   ``batch_size`` children are extended;
 * the first shared run of a call (the system prompt) comes from a small
@@ -50,42 +51,43 @@ from typing import Any
 from dnia.eval.scorers.hf_loading import import_torch
 from dnia.eval.scorers.prefix_tree import Node, build_tree
 
-#: A batch is closed before its padding exceeds this fraction of its real tokens.
-MAX_PADDING = 0.05
+#: What one forward pass costs beyond its tokens, in token computations (packing batches).
+PASS_TOKENS = 25
 
 #: Prefix key/value caches kept between calls (the least recently used is dropped).
 PREFIX_CACHE_SIZE = 4
 
 
 def pack_batches(
-    lengths: Sequence[int], batch_size: int, max_padding: float = MAX_PADDING
+    lengths: Sequence[int], batch_size: int, pass_tokens: float = PASS_TOKENS
 ) -> list[list[int]]:
-    """Positions of ``lengths`` (sorted longest first) grouped into batches.
+    """Positions of ``lengths`` (sorted longest first) grouped into batches of least cost.
 
-    A batch holds at most ``batch_size`` items and is closed early when
-    adding the next item would make its padding more than ``max_padding`` of
-    its real tokens (the first item of a batch is its longest).
+    A batch holds at most ``batch_size`` consecutive items and computes its
+    longest item's length for each of them (the rest is padding); its cost
+    is those token computations plus ``pass_tokens`` for the pass itself
+    (reading the weights, the small kernels: about 50 ms on a 2-core CPU,
+    where a token of SmolLM2-135M costs about 2 ms).  The partition of
+    least total cost is found by dynamic programming over the sorted items.
 
     Returns
     -------
     list of list of int
         Consecutive positions into ``lengths``, every position exactly once.
     """
+    n = len(lengths)
+    best = [0.0] + [float("inf")] * n  # least cost of packing the first i items
+    start = [0] * (n + 1)  # where the last batch of that packing starts
+    for i in range(1, n + 1):
+        for j in range(max(0, i - batch_size), i):
+            cost = best[j] + pass_tokens + lengths[j] * (i - j)
+            if cost < best[i]:
+                best[i], start[i] = cost, j
     batches: list[list[int]] = []
-    current: list[int] = []
-    real = 0
-    for pos, n in enumerate(lengths):
-        if current:
-            width = lengths[current[0]]
-            padding = width * (len(current) + 1) - (real + n)
-            if len(current) >= batch_size or padding > max_padding * (real + n):
-                batches.append(current)
-                current, real = [], 0
-        current.append(pos)
-        real += n
-    if current:
-        batches.append(current)
-    return batches
+    while n:
+        batches.append(list(range(start[n], n)))
+        n = start[n]
+    return batches[::-1]
 
 
 Legacy = tuple[tuple[Any, Any], ...]

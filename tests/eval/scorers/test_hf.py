@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import math
+from itertools import combinations, pairwise
 
 import pytest
 
@@ -268,18 +269,37 @@ def test_a_prompt_longer_than_the_context_is_a_clear_error(tiny_lm):
         scorer.score([long])
 
 
-def test_batches_are_packed_without_much_padding():
+def test_batches_are_packed_at_the_least_cost_of_padding_and_passes():
     from dnia.eval.scorers.tree_passes import pack_batches
 
-    lengths = [300, 299, 298, 250, 249, 100, 100, 100, 100, 100, 99]
-    batches = pack_batches(lengths, batch_size=4)
-    assert [p for b in batches for p in b] == list(range(len(lengths)))
-    assert batches == [[0, 1, 2, 3], [4], [5, 6, 7, 8], [9, 10]]
-    for b in batches:
-        real = sum(lengths[p] for p in b)
-        assert lengths[b[0]] * len(b) - real <= 0.05 * real
+    def cost(batches, lengths, pass_tokens):
+        return sum(pass_tokens + lengths[b[0]] * len(b) for b in batches)
+
+    lengths = [300, 299, 298, 250, 249, 100, 100, 100, 100, 100, 99, 40, 12]
+    for pass_tokens in (0, 25, 200):
+        batches = pack_batches(lengths, batch_size=4, pass_tokens=pass_tokens)
+        assert [p for b in batches for p in b] == list(range(len(lengths)))
+        assert all(len(b) <= 4 for b in batches)
+        splits = (  # every split of the sorted items into consecutive batches
+            _split(len(lengths), cuts)
+            for k in range(len(lengths))
+            for cuts in combinations(range(1, len(lengths)), k)
+        )
+        cheapest = min(
+            cost(split, lengths, pass_tokens) for split in splits if all(len(b) <= 4 for b in split)
+        )
+        assert cost(batches, lengths, pass_tokens) == cheapest
+    free = pack_batches(lengths, batch_size=4, pass_tokens=0)  # passes free: no padding
+    assert all(len({lengths[p] for p in b}) == 1 for b in free)
+    assert pack_batches([100, 100, 100, 100, 99], batch_size=4) == [[0, 1, 2, 3], [4]]
     assert pack_batches([5, 5, 5], batch_size=1) == [[0], [1], [2]]
+    assert pack_batches([5, 5, 5], batch_size=8) == [[0, 1, 2]]
     assert pack_batches([], batch_size=8) == []
+
+
+def _split(n: int, cuts: tuple[int, ...]) -> list[list[int]]:
+    edges = [0, *cuts, n]
+    return [list(range(a, b)) for a, b in pairwise(edges)]
 
 
 def _reasoning_prompts(n: int) -> list[str]:
