@@ -88,7 +88,10 @@ def grouped_sdpa(
             module, query, key, value, attention_mask, dropout, scaling, is_causal, **kwargs
         )
     kv_heads = key.shape[1]
-    blocks = [(0, q, key.shape[-2], None)] if mask is None else _blocks(mask, query, key, groups)
+    if mask is None or q == 1:  # one query (a decoding step): its mask row serves every head
+        blocks = [(0, q, key.shape[-2], None if mask is None else mask[..., : key.shape[-2]])]
+    else:
+        blocks = _blocks(mask, query, key, groups)
     out = query.new_empty(b, q, heads, d)
     for start, end, keys, block_mask in blocks:
         stacked = query[:, :, start:end].reshape(b, kv_heads, groups * (end - start), d)
@@ -148,8 +151,6 @@ def _blocks(mask: Any, query: Any, key: Any, groups: int) -> list[Block]:
 
 def _per_group(mask: Any, groups: int) -> Any:
     """A ``(batch, 1, queries, keys)`` mask with its rows repeated for each head of a group."""
-    if mask.shape[2] == 1 or groups == 1:
-        return mask.expand(mask.shape[0], 1, groups, mask.shape[-1]) if groups > 1 else mask
     return mask.repeat(1, 1, groups, 1)
 
 
