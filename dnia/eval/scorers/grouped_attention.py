@@ -26,7 +26,8 @@ Two more savings, both exact up to float32 rounding:
   additive float mask SDPA applies, its rows repeated per head of a group.
   A prepared mask is kept beside a copy of the mask it was made from (a
   mask changed in place is prepared again) and dropped when transformers
-  frees the mask.
+  frees the mask.  A decoding step's one-query mask goes to SDPA as it
+  is, broadcast over the heads of a group.
 * torch's CPU kernel computes every query against every key it is given
   when a mask is passed, the masked ones included.  A pass of many queries
   (a prompt's rest after a cached prefix) is cut into blocks of
@@ -42,6 +43,7 @@ is.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -122,8 +124,6 @@ def _blocks(mask: Any, query: Any, key: Any, groups: int) -> list[Block]:
     the block (so leaving them out changes no result), under an additive
     float mask with one row per query and head of a group.
     """
-    import weakref  # deferred: beside torch
-
     import torch  # deferred: torch
 
     slot = (id(mask), key.shape[-2], groups)
