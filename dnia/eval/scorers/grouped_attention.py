@@ -129,12 +129,12 @@ def _blocks(mask: Any, query: Any, key: Any, groups: int) -> list[Block]:
     slot = (id(mask), key.shape[-2], groups)
     m = mask[:, :, :, : key.shape[-2]]
     found = _plans.get(slot)
-    if found is not None and found[0].shape == m.shape and torch.equal(found[0], m):
+    if found is not None and torch.equal(found[0], m):  # False on another shape too
         return found[1]
     q = m.shape[2]
     blocks: list[Block] = []
     if m.dtype != torch.bool:  # an additive mask: used as it is, on every key
-        blocks = [(0, q, m.shape[-1], _per_group(m, groups))]
+        blocks = [(0, q, m.shape[-1], m.repeat(1, 1, groups, 1))]
     else:
         additive = torch.zeros(m.shape, dtype=query.dtype, device=m.device)
         additive.masked_fill_(~m, float("-inf"))
@@ -142,16 +142,12 @@ def _blocks(mask: Any, query: Any, key: Any, groups: int) -> list[Block]:
             end = min(q, start + QUERY_BLOCK)
             seen = m[:, :, start:end].any(dim=2).any(dim=0).any(dim=0).nonzero()
             keys = int(seen.max()) + 1 if len(seen) else m.shape[-1]
-            blocks.append((start, end, keys, _per_group(additive[:, :, start:end, :keys], groups)))
+            block = additive[:, :, start:end, :keys].repeat(1, 1, groups, 1)  # rows per head
+            blocks.append((start, end, keys, block))
     if found is None:
         weakref.finalize(mask, _plans.pop, slot, None)
     _plans[slot] = (m.clone(), blocks)
     return blocks
-
-
-def _per_group(mask: Any, groups: int) -> Any:
-    """A ``(batch, 1, queries, keys)`` mask with its rows repeated for each head of a group."""
-    return mask.repeat(1, 1, groups, 1)
 
 
 def _register() -> None:
