@@ -12,7 +12,10 @@ run re-run (every item already in the results) never loads them.
 
 A model loaded on torch's SDPA attention with grouped query heads is
 switched to :mod:`dnia.eval.scorers.grouped_attention` (the same
-attention, without copying keys and values per query head).
+attention, without copying keys and values per query head).  Weights
+loaded on the CPU also set glibc's allocator to keep freed memory for the
+next forward pass (:mod:`dnia.eval.scorers.cpu_memory`; off with
+``DNIA_KEEP_FREED_MEMORY=0``).
 
 torch and transformers are imported only when a model is opened.
 """
@@ -26,6 +29,7 @@ from typing import Any, Self
 
 from dnia.errors import DependencyError, DniaError
 from dnia.eval.models import resolve
+from dnia.eval.scorers.cpu_memory import keep_freed_memory
 from dnia.eval.scorers.grouped_attention import use_grouped_attention
 
 # The backend's logger, as before loading had a module of its own.
@@ -198,6 +202,8 @@ def load_weights(
     model.to(dev)
     model.eval()
     use_grouped_attention(model)
+    if dev.type == "cpu":
+        keep_freed_memory()
     return model
 
 
