@@ -29,6 +29,12 @@ Printed: wall and CPU seconds of the scoring itself (model loading is timed
 apart), items per second, the largest ``|delta log-prob|`` against lm-eval
 and the agreement of picks, and last the wall-time ratios.  The machine may be
 shared: CPU seconds are steadier than wall seconds there, and both are shown.
+The float32 matmul peak is measured before the first run and after each
+one, and each run's share of the peak is printed against the higher of the
+two measures around it (this VM's speed drifts over minutes) beside the
+share of the peak of the whole bench.  On the CPU both tools run with glibc
+keeping freed memory (:mod:`dnia.eval.scorers.cpu_memory`, set by dnia
+when it loads weights there), so the allocator is no part of the ratio.
 
 ``--limit N`` takes the first N clips of each LU/VU group (the clips
 ``dnia eval --limit N`` and lm-eval's ``--limit N`` on the tasks of ``dnia
@@ -320,7 +326,11 @@ def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(REPO))
     sys.path.insert(0, str(REPO / "scripts"))
     from dnia.eval import models
+    from dnia.eval.scorers.cpu_memory import keep_freed_memory
     from dnia.eval.scorers.hf import HfScorer
+
+    if args.device == "cpu":
+        keep_freed_memory()  # dnia sets it when it loads weights; the same for lm-eval
 
     folder = models.resolve("smollm2").location
     print(f"SmolLM2-135M-Instruct ({folder})", flush=True)
@@ -355,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
 
-    args.peak_at_start = matmul_peak(torch, args.device)
+    args.peaks = [matmul_peak(torch, args.device)]  # before the first run, then after each
     rows = []
     refs = {}
     with tempfile.TemporaryDirectory(prefix="dnia-bench-") as tmp:
@@ -365,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
                 folder, Path(tmp), len(items), b, args.threads, args.device
             )
             refs[b] = (ref, lm_wall, lm_cpu)
+            args.peaks.append(matmul_peak(torch, args.device))
             rows.append(
                 (f"lm-eval hf float32 batch {b}", lm_wall, lm_cpu, lm_load, 0.0, len(items))
             )
@@ -383,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
 
         scorer, load_s, _ = timed(load)
         ours, wall, cpu = timed(lambda scorer=scorer: scorer.score(items))
+        args.peaks.append(matmul_peak(torch, args.device))
         delta, agree = compare(ours, ref)
         rows.append((f"dnia hf {dtype} batch {args.batch_size}", wall, cpu, load_s, delta, agree))
         print(f"  dnia {dtype} done: {wall:.1f} s", flush=True)
@@ -392,8 +404,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def report(args, rows, n, peer, work) -> None:
     """The table, the arithmetic bound and the share of it reached, and the speedups last."""
-    import torch
-
     lm_wall, lm_cpu, best = peer
     lm_flop, our_flop, computed, lengths = work
     print()
@@ -408,7 +418,7 @@ def report(args, rows, n, peer, work) -> None:
     print(f"tokens computed: lm-eval {sum(lengths)}, dnia {computed}")
     ours = [r for r in rows if r[0].startswith("dnia")]
     # the machine's speed drifts: the higher of a measure before and after the runs
-    peak = max(args.peak_at_start, matmul_peak(torch, args.device))
+    peak = max(args.peaks[0], args.peaks[-1])
     floor = our_flop / peak
     print(
         f"arithmetic: lm-eval {lm_flop / 1e12:.2f} TFLOP, dnia at least {our_flop / 1e12:.2f} "
@@ -417,13 +427,19 @@ def report(args, rows, n, peer, work) -> None:
         f"and the most this machine allows over lm-eval's {lm_wall:.1f} s is "
         f"{lm_wall / floor:.2f}x"
     )
+    print("float32 matmul peak measured before the first run and after each: "
+          + ", ".join(f"{p / 1e9:.0f}" for p in args.peaks) + " GFLOP/s")  # fmt: skip
+    near = {row[0]: max(args.peaks[i], args.peaks[i + 1]) for i, row in enumerate(rows)}
+    lm_near = near[f"lm-eval hf float32 batch {best}"]
     print(f"lm-eval batch {best} ran at {lm_flop / lm_wall / 1e9:.0f} GFLOP/s, "
-          f"{lm_flop / lm_wall / peak:.0%} of that peak")  # fmt: skip
+          f"{lm_flop / lm_wall / peak:.0%} of that peak "
+          f"({lm_flop / lm_wall / lm_near:.0%} of the {lm_near / 1e9:.0f} around its run)")  # fmt: skip
     for name, wall, *_ in ours:
         if name.split()[2] == "float32":
             print(
                 f"dnia float32 ran at {our_flop / wall / 1e9:.0f} GFLOP/s, {floor / wall:.0%} of "
-                f"that peak, so {floor / wall:.0%} of the bound for this workload"
+                f"that peak, so {floor / wall:.0%} of the bound for this workload "
+                f"({our_flop / wall / near[name]:.0%} of the {near[name] / 1e9:.0f} around its run)"
             )
     ratios = [
         f"{name.split()[2]} {lm_wall / wall:.2f}x wall ({lm_cpu / cpu:.2f}x cpu, "
