@@ -64,6 +64,7 @@ import os
 import sys
 import tempfile
 import time
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -429,8 +430,9 @@ def report(args, rows, n, peer, work) -> None:
     )
     print("float32 matmul peak measured before the first run and after each: "
           + ", ".join(f"{p / 1e9:.0f}" for p in args.peaks) + " GFLOP/s")  # fmt: skip
-    near = {row[0]: max(args.peaks[i], args.peaks[i + 1]) for i, row in enumerate(rows)}
-    lm_near = near[f"lm-eval hf float32 batch {best}"]
+    # rows run in the order the peaks were measured: each between measure i and i + 1
+    near = {row[0]: max(pair) for row, pair in zip(rows, pairwise(args.peaks))}
+    lm_near = near[rows[args.lmeval_batch_sizes.index(best)][0]]
     print(f"lm-eval batch {best} ran at {lm_flop / lm_wall / 1e9:.0f} GFLOP/s, "
           f"{lm_flop / lm_wall / peak:.0%} of that peak "
           f"({lm_flop / lm_wall / lm_near:.0%} of the {lm_near / 1e9:.0f} around its run)")  # fmt: skip

@@ -12,7 +12,7 @@ scoring of 2 clips (44 prompts, about 42 s of 2 threads) that was 3.3-3.6
 s of system time, against 0.5-0.8 s with the settings below, and the runs
 took about 4 % less wall time.
 
-:func:`keep_freed_memory` raises both limits once per process, so freed
+:func:`keep_freed_memory` changes three settings once per process, so freed
 blocks stay in the heap for the next pass: blocks up to
 :data:`MMAP_THRESHOLD` come from the heap, up to :data:`TRIM_THRESHOLD` of
 free heap top is kept, and the heap grows :data:`TOP_PAD` at a time.  The

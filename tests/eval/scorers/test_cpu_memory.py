@@ -22,7 +22,7 @@ REPO = Path(__file__).resolve().parents[3]
 
 #: Page faults of five 64 MiB tensors made and freed, after four made and freed first.
 FAULTS = """
-import resource, sys, torch
+import resource, torch
 {setup}
 n = 64 << 18  # float32 values in 64 MiB
 for _ in range(4):
