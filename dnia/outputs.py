@@ -30,14 +30,21 @@ from dnia import __version__
 from dnia.errors import DniaError
 from dnia.fsutil import atomic_write_text
 
-#: What a DNIA root holds that no output may overwrite, relative to the root.
+#: What a DNIA root holds that no output may overwrite, relative to the root: the
+#: annotation and its dated earlier versions, the audio and what ``normalise --in-place``
+#: replaced, the derived tables, the votes, the manifest, the writers' lock, and the
+#: files by which ``ingest`` and ``download`` know the root is theirs.
 ROOT_CONTENTS: tuple[str, ...] = (
     "annotation.csv",
+    ".annotation-history",
     "audio",
     ".originals",
     "derived",
     "votes",
     "data_manifest.csv",
+    ".dnia.lock",
+    ".dnia-output.json",
+    "download.json",
 )
 
 #: The marker file a command leaves in a folder it wrote whole.
