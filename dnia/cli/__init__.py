@@ -10,6 +10,8 @@ the data exits 1 (docs/commands.md).
 from __future__ import annotations
 
 import importlib
+import sys
+from typing import Any
 
 import click
 
@@ -43,6 +45,10 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
 }
 
 
+#: What click raises for a group called without a command (click 8.2+), shown as its help.
+_NO_ARGS_HELP: type[Exception] = getattr(click.exceptions, "NoArgsIsHelpError", ())  # type: ignore[assignment]
+
+
 class LazyGroup(click.Group):
     """A group whose commands are imported on first use."""
 
@@ -54,6 +60,33 @@ class LazyGroup(click.Group):
             return None
         module, attr, _ = COMMANDS[name]
         return getattr(importlib.import_module(module), attr)
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        """Run the command line; a usage error (an unknown option, a bad value) is one line.
+
+        click would print the usage, a hint and the error on several lines;
+        here it is ``dnia: error: ...`` naming the command's ``--help``, exit 2,
+        like every other error a user can fix.
+        """
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except _NO_ARGS_HELP as exc:  # a group called alone shows its help, as click does
+            exc.show()
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            ctx = getattr(exc, "ctx", None)
+            hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+            text = " ".join(exc.format_message().split())
+            click.echo(f"dnia: error: {text}{hint}", err=True)
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("dnia: error: interrupted", err=True)
+            sys.exit(130)
+        # click's standalone mode exits 0 after a command returns, whatever it returned,
+        # and with the code of ctx.exit(); without it, main returns that code instead.
+        sys.exit(rv if isinstance(rv, int) and not isinstance(rv, bool) else 0)
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         # Short help from the table, so ``dnia --help`` imports no command module.

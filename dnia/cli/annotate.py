@@ -15,6 +15,7 @@ from typing import Any
 import click
 
 from dnia.cli.common import handle_errors, root_argument
+from dnia.cli.guard import DatabaseUrl
 from dnia.errors import DependencyError, DniaError, NothingToDoError
 
 _DB_HELP = (
@@ -22,7 +23,7 @@ _DB_HELP = (
     "study served from several machines.  [default: SQLite at ROOT/votes/votes.sqlite]"
 )
 
-db_option = click.option("--db", "db", default=None, metavar="URL", help=_DB_HELP)
+db_option = click.option("--db", "db", type=DatabaseUrl(), default=None, help=_DB_HELP)
 
 
 def _store(root: str, db: str | None, *, create: bool) -> Any:

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
+from dnia.cli.guard import check_command
 from dnia.errors import EXIT_USAGE, DniaError
 
 if TYPE_CHECKING:
@@ -43,11 +44,13 @@ def os_error_message(exc: OSError) -> str | None:
 
 
 def handle_errors(fn: F) -> F:
-    """Turn :class:`DniaError` and OS errors a user fixes into one line and exit code 2."""
+    """Check the command's paths and numbers first (:mod:`dnia.cli.guard`), then run it,
+    turning :class:`DniaError` and OS errors a user fixes into one line and exit code 2."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
+            check_command(click.get_current_context(silent=True))
             return fn(*args, **kwargs)
         except DniaError as exc:
             fail(str(exc), exc.exit_code)

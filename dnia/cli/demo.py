@@ -28,7 +28,7 @@ from pathlib import Path
 import click
 
 from dnia.cli.common import handle_errors
-from dnia.outputs import OutputRefused, check_output, write_marker, written_by
+from dnia.outputs import OutputRefused, write_marker, written_by
 from dnia.paths import sample_root
 
 #: The VU clip whose cues the demo shows (a pitch rise and a slowed phrase).
@@ -53,8 +53,6 @@ def _check_demo_folder(base: Path) -> None:
     OUT/eval: in a folder of the user's own (say, one holding a root named
     ``sample``) that would overwrite their files.
     """
-
-    check_output(base, option="--out")
     if base.is_dir() and any(base.iterdir()) and not written_by(base, MARKER_COMMAND):
         raise OutputRefused(
             f"--out {base}: exists, is not empty and is no 'dnia demo' folder (it holds no "

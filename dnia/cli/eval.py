@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import click
@@ -16,7 +15,6 @@ from dnia.eval.results import identity_key
 from dnia.eval.runner import CHOICES_FROM, grid_modes, run_eval
 from dnia.eval.scorers import GENERATORS, SCORERS, join_words
 from dnia.lock import lock_if_inside
-from dnia.outputs import check_output
 from dnia.prompting.modes import parse_modes
 from dnia.root import open_root
 
@@ -213,10 +211,7 @@ def _scorer_options(kw: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]
 
 
 def _run(root: str, modes: Any, kw: dict[str, Any]) -> None:
-    """Check the outputs, lock the root where DIR lies inside it, run, report."""
-    check_output(kw["out"], option="--out", roots=[root], reads=[kw.get("votes")])
-    if kw.get("cache_dir"):
-        check_output(kw["cache_dir"], option="--cache-dir", roots=[root], reads=[kw.get("votes")])
+    """Lock the root where DIR lies inside it, run, report (DIR was checked by the guard)."""
     scorer_opts, gen_opts = _scorer_options(kw)
     with lock_if_inside(kw["out"], [root], "eval"):
         _run_locked(root, modes, kw, scorer_opts, gen_opts)
@@ -457,8 +452,6 @@ def report(out_dir: str, dest: str | None, seed: int, resamples: int, no_plots: 
     """
     from dnia.eval.report import write_report  # deferred: numpy via dnia.eval.report
 
-    if dest:
-        check_output(dest, option="--out", reads=[Path(out_dir) / "results"])
     written = write_report(out_dir, dest=dest, seed=seed, resamples=resamples, plots=not no_plots)
     for path in written.files:
         click.echo(str(path))

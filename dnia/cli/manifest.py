@@ -6,7 +6,6 @@ import click
 
 from dnia.cli.common import handle_errors, jobs_option, root_argument
 from dnia.lock import lock_if_inside
-from dnia.outputs import check_output
 from dnia.root import open_root
 
 
@@ -32,7 +31,6 @@ def manifest(root: str, out: str | None, jobs: int) -> None:
 
     r = open_root(root)
     target = out or r.manifest_path
-    check_output(target, option="--out", roots=[r.path], allowed=[r.manifest_path])
     with lock_if_inside(target, [r.path], "manifest"):
         records = r.records()
         rows = m.build(r, records, jobs=jobs)

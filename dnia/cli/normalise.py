@@ -7,7 +7,6 @@ from typing import TYPE_CHECKING
 import click
 
 from dnia.cli.common import finish_report, handle_errors, jobs_option, limit_option, root_argument
-from dnia.outputs import check_output
 
 if TYPE_CHECKING:  # numpy: imported only when the command runs
     from dnia.audio.normalise import NormaliseRun
@@ -107,10 +106,6 @@ def normalise(
     """
     from dnia.audio.normalise import normalise_root  # deferred: numpy
 
-    if json_path:
-        # Checked before anything runs: the report may not land on anything ROOT
-        # (or OUT) holds, not even in a dry run.
-        check_output(json_path, option="--json", roots=[root, *([out] if out else [])])
     run = normalise_root(
         root,
         out=out,

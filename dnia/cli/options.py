@@ -13,7 +13,6 @@ from dnia.errors import EXIT_FINDINGS, EXIT_OK
 from dnia.eval.json_decoding import OPTION_MAX_CHARS, REASONING_MAX_CHARS, options_schema
 from dnia.eval.stage_one import DEFAULT_RETRIES, RETRY_TEMPERATURE, SHAPES, generate_options
 from dnia.fsutil import atomic_write_text
-from dnia.outputs import check_output
 
 
 @click.command("options")
@@ -123,8 +122,6 @@ def options(root: str, generator: str, **kw: Any) -> None:
     block yet: the message says what to run).
     """
     json_path = kw["json_path"]
-    if json_path:
-        check_output(json_path, option="--json", roots=[root])
     gen_opts = {k: kw[k] for k in ("device", "base_url") if kw.get(k) is not None}
     outcome = generate_options(
         root,

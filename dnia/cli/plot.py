@@ -5,7 +5,6 @@ from __future__ import annotations
 import click
 
 from dnia.cli.common import handle_errors, root_argument
-from dnia.outputs import check_output
 
 
 @click.command("plot")
@@ -37,6 +36,5 @@ def plot(root: str, clip_id: str, output: str, dpi: int) -> None:
     """
     from dnia.cues.plot import plot_root_clip  # deferred: numpy, soundfile via dnia.cues.plot
 
-    check_output(output, option="-o", roots=[root])
     path = plot_root_clip(root, clip_id, output, dpi=dpi)
     click.echo(f"wrote {path}")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import click
 
 from dnia.cli.common import finish_report, handle_errors, jobs_option, limit_option, root_argument
-from dnia.outputs import check_output
 
 
 @click.command("validate")
@@ -50,8 +49,6 @@ def validate(
     """
     from dnia.validate import render_summary, validate_root  # deferred: soundfile
 
-    if json_path:
-        check_output(json_path, option="--json", roots=[root], reads=[manifest_path])
     report = validate_root(root, manifest=manifest_path, strict=strict, jobs=jobs)
     click.echo(report.render(limit=limit))
     click.echo("")

@@ -150,8 +150,10 @@ def download_release(
     created = not root.exists()
     ensure_writable(root)
     staging = root / STAGING_DIR
-    ensure_writable(staging)
     job = _Job(root, staging, read_record(root), DownloadResult(root=root), say, force)
+    # Refused before anything is made in the root, not even the staging folder.
+    _refuse_what_is_theirs(job, annotation_only)
+    ensure_writable(staging)
     session = make_session()
     opts = dict(
         session=session,
@@ -160,7 +162,6 @@ def download_release(
         backoff=backoff,
         show_progress=show_progress,
     )
-    _refuse_what_is_theirs(job, annotation_only)
     try:
         _get_annotation(job, annotation_url(github_base), opts)
         if annotation_only:
