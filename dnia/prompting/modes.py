@@ -54,6 +54,7 @@ returns the canonical :class:`Mode`; ``str(mode)`` is its canonical name.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -262,8 +263,8 @@ def _parse_thresholds(text: str, mode: str) -> tuple[float, float]:
             values[key] = float(value)
         except ValueError:
             raise ModeError(f"mode {mode!r}: threshold {value.strip()!r} is not a number") from None
-        if not values[key] > 0:
-            raise ModeError(f"mode {mode!r}: thresholds must be positive")
+        if not (math.isfinite(values[key]) and values[key] > 0):
+            raise ModeError(f"mode {mode!r}: thresholds must be positive finite numbers")
     if set(values) != {"l", "p"}:
         raise ModeError(f"mode {mode!r}: give both thresholds, e.g. {{l=0.05,p=500}}")
     return values["l"], values["p"]

@@ -156,3 +156,11 @@ def test_a_float_option_refuses_what_is_not_finite(root, tmp_path, command, opti
     line = one_line_error(proc, option)
     assert "finite" in line or "range" in line, line
     assert tree(root) == before and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("mode", ["cues{l=nan,p=300}", "cues{l=0.05,p=inf}", "cues{l=-inf,p=3}"])
+def test_numbers_inside_a_mode_must_be_finite_too(root, tmp_path, mode) -> None:
+    out = tmp_path / "ev"
+    proc = dnia("eval", str(root), "-m", "baseline:always-A", "--out", str(out), "--modes", mode)
+    one_line_error(proc, mode, "finite")
+    assert not out.exists()
