@@ -22,7 +22,7 @@ The stages, each timed (seconds of wall time, ``timings_s``):
     It equals what ``dnia precompute-cues --aligner whisper-words`` computes on a
     root whose annotation holds this transcript.
 ``generate``
-    Only with a generator: the paper's stage 1 (:mod:`dnia.eval.stage_one`),
+    Only with a generator: the paper's stage 1 (:mod:`dnia.eval.options.generate`),
     a reasoning and five choices as JSON (E pinned to
     :data:`dnia.sources.FALLBACK_OPTION` by the decoder; a set failing the
     other checks is generated again, sampled, up to three times); None
@@ -294,8 +294,8 @@ class Decider:
     ) -> tuple[str | None, tuple[str, ...] | None]:
         if not self.generator_spec:
             return None, None
-        from dnia.eval.json_decoding import options_schema  # deferred: the generation stage
-        from dnia.eval.stage_one import generate_one  # deferred: the generation stage
+        from dnia.eval.options.generate import generate_one  # deferred: the generation stage
+        from dnia.eval.options.schema import options_schema  # deferred: the generation stage
 
         t0 = time.perf_counter()
         # E pinned to the fallback by the decoder: a robot needs its fifth option to be

@@ -23,3 +23,26 @@ UNCERTAINTY_TYPES: tuple[Uncertainty, ...] = ("LU", "VU")
 
 GROUPS: tuple[str, ...] = ("All", *UNCERTAINTY_TYPES)
 """The groups a report breaks results into: every clip, then each uncertainty type."""
+
+FILLERS: tuple[str, ...] = (
+    "um",
+    "umm",
+    "uhm",
+    "uh",
+    "uhh",
+    "er",
+    "err",
+    "erm",
+    "hmm",
+    "hm",
+    "mm",
+    "ah",
+    "ahh",
+    "eh",
+)
+"""Vocalised fillers (hesitation tokens), lowercased, one word each: "err" is the paper's own
+spelling ("and, err, take", twice in its examples).  WER removes them from both sides
+(:mod:`dnia.transcribe.wer`), the lexicon baseline counts them as hesitation signals
+(:mod:`dnia.prompting.lexicon`), and Whisper's kept hesitations are counted by them.  Hedges
+and stalling phrases ("maybe", "let me think") are words a speaker said, not fillers: WER keeps
+them."""

@@ -9,7 +9,7 @@ torch threads, in one process:
 * lm-eval: its ``hf`` model on a ``multiple_choice`` task written here
   (context = the prompt, choices ``A``..``E``, target delimiter ``" "``), in
   float32 (the reference);
-* dnia: :class:`dnia.eval.scorers.hf.HfScorer` in each ``--dtypes`` entry
+* dnia: :class:`dnia.eval.scorers.hf.scorer.HfScorer` in each ``--dtypes`` entry
   (prefix key/value reuse, batches sorted by length, last-position logits).
 
 Where the speed comes from, and its limit: lm-eval runs one full forward
@@ -33,7 +33,7 @@ The float32 matmul peak is measured before the first run and after each
 one, and each run's share of the peak is printed against the higher of the
 two measures around it (this VM's speed drifts over minutes) beside the
 share of the peak of the whole bench.  On the CPU both tools run with glibc
-keeping freed memory (:mod:`dnia.eval.scorers.cpu_memory`, set by dnia
+keeping freed memory (:mod:`dnia.eval.scorers.hf.fast.cpu_memory`, set by dnia
 when it loads weights there), so the allocator is no part of the ratio.
 
 ``--limit N`` takes the first N clips of each LU/VU group (the clips
@@ -223,7 +223,7 @@ def records_for(annotation: Path, limit: int | None, limit_total: int | None) ->
     """The clips of ``annotation`` that ``--limit`` / ``--limit-total`` keep (annotation order)."""
     sys.path.insert(0, str(REPO))
     from dnia.errors import DniaError
-    from dnia.eval.selection import select_clips
+    from dnia.eval.run.selection import select_clips
     from dnia.sources import read_annotation
 
     if not annotation.is_file():
@@ -326,9 +326,9 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     sys.path.insert(0, str(REPO))
     sys.path.insert(0, str(REPO / "scripts"))
-    from dnia.eval import models
-    from dnia.eval.scorers.cpu_memory import keep_freed_memory
-    from dnia.eval.scorers.hf import HfScorer
+    from dnia.eval.scorers.hf import models
+    from dnia.eval.scorers.hf.fast.cpu_memory import keep_freed_memory
+    from dnia.eval.scorers.hf.scorer import HfScorer
 
     if args.device == "cpu":
         keep_freed_memory()  # dnia sets it when it loads weights; the same for lm-eval

@@ -1,7 +1,7 @@
 """The ``--grid`` half of ``scripts/bench_eval.py``: the paper's whole grid of prompts.
 
 For the clips ``--limit N`` keeps (N per LU/VU group of the real annotation),
-every mode of :func:`dnia.eval.runner.grid_modes` (22: the three methods, the
+every mode of :func:`dnia.eval.run.runner.grid_modes` (22: the three methods, the
 cue ablation with and without reasoning, the attack pair, the threshold
 study).  The release here has no audio, so each clip's cue blocks are built
 from its real transcription: its sub-instructions
@@ -50,7 +50,7 @@ def grid_items(records: Sequence[Any], generator: Any, cache_dir: str, max_new_t
     """Every grid mode's prompts of ``records``, reasonings from ``generator`` (cached)."""
     from dnia.eval import attack
     from dnia.eval import reasoning as reasoning_mod
-    from dnia.eval.runner import grid_modes
+    from dnia.eval.run.runner import grid_modes
     from dnia.prompting.destination import destination
     from dnia.prompting.prompts import build_prompts
 
@@ -85,7 +85,7 @@ def tree_arithmetic(costs, seqs: Sequence[Sequence[int]]) -> tuple[float, float,
 
     ``costs``: ``bench_eval.decoder_costs(config)``.
     """
-    from dnia.eval.scorers.prefix_tree import build_tree, computed_tokens
+    from dnia.eval.scorers.hf.fast.prefix_tree import build_tree, computed_tokens
 
     per_token, head, attention = costs
     lm = sum(len(s) * (per_token + head) + attention(0, len(s)) for s in seqs)
@@ -109,7 +109,7 @@ def generation_comparison(generator: Any, records: Sequence[Any], max_new_tokens
     import torch
 
     from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
-    from dnia.eval.scorers.grouped_attention import stock_attention
+    from dnia.eval.scorers.hf.fast.grouped_attention import stock_attention
 
     prompts = [generation_prompt(r.transcription, cue_block=cue_text(r, 0)) for r in records]
     generator.load()

@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from dnia.align.base import AlignedWord, Aligner, Alignment
-from dnia.align.options import check_compute_type, check_device, check_positive, default_threads
 from dnia.align.punkt import ensure_punkt
+from dnia.align.settings import check_compute_type, check_device, check_positive, default_threads
 from dnia.align.signal import MODEL_RATE, align_input, duration_s, to_model_rate
 from dnia.align.whisper_models import (
     hub_downloads_allowed,

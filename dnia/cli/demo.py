@@ -131,7 +131,7 @@ def _load() -> None:
 
 def _evaluate(sample: Path, out: Path, model: str | None) -> Path:
     from dnia.eval.report import write_report  # deferred: numpy
-    from dnia.eval.runner import run_eval  # deferred: torch and numpy via the scorers
+    from dnia.eval.run.runner import run_eval  # deferred: torch and numpy via the scorers
 
     specs = ["baseline:keyword"] + ([model] if model else [])
     for spec in specs:

@@ -11,8 +11,8 @@ import click
 from dnia.cli.common import TableHelpOption, handle_errors, rho_option, root_argument
 from dnia.cues.kinds import paper_order
 from dnia.errors import DniaError
-from dnia.eval.results import identity_key
-from dnia.eval.runner import CHOICES_FROM, grid_modes, run_eval
+from dnia.eval.append_log import identity_key
+from dnia.eval.run.runner import CHOICES_FROM, grid_modes, run_eval
 from dnia.eval.scorers import GENERATORS, SCORERS, join_words
 from dnia.lock import lock_if_inside
 from dnia.prompting.modes import parse_modes

@@ -10,8 +10,8 @@ import click
 
 from dnia.cli.common import handle_errors, root_argument
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
-from dnia.eval.json_decoding import OPTION_MAX_CHARS, REASONING_MAX_CHARS, options_schema
-from dnia.eval.stage_one import DEFAULT_RETRIES, RETRY_TEMPERATURE, SHAPES, generate_options
+from dnia.eval.options.generate import DEFAULT_RETRIES, RETRY_TEMPERATURE, SHAPES, generate_options
+from dnia.eval.options.schema import OPTION_MAX_CHARS, REASONING_MAX_CHARS, options_schema
 from dnia.fsutil import atomic_write_text
 
 

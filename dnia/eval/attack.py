@@ -16,7 +16,7 @@ many pieces, so every ``Duration:`` line keeps its times.
 
 Two paraphrasers:
 
-``rule`` (:func:`rule_paraphrase`, deterministic, the lexicon of :mod:`dnia.eval.lexicon`)
+``rule`` (:func:`rule_paraphrase`, deterministic, the lexicon of :mod:`dnia.prompting.lexicon`)
     1. Speech repairs are resolved: at a repair marker ("no", "I mean",
        "sorry", "oh no", clause-initial "actually", ..., with the fillers and
        discourse words around it), the words after it (the repair) replace
@@ -71,7 +71,7 @@ from dnia import paths
 from dnia.cues.kinds import prefix
 from dnia.cues.subinstructions import split_sub_instructions
 from dnia.eval.gencache import generate_cached
-from dnia.eval.lexicon import Marker, find_markers
+from dnia.prompting.lexicon import Marker, find_markers
 
 #: System prompt of the LLM paraphraser (appendix, verbatim; paragraphs one per line).
 LLM_SYSTEM_PROMPT = (

@@ -27,7 +27,7 @@ from typing import Any
 from tqdm import tqdm
 
 from dnia.errors import DniaError
-from dnia.eval.results import AppendLog, identity_key, identity_slug, iter_batches
+from dnia.eval.append_log import AppendLog, identity_key, identity_slug, iter_batches
 from dnia.prompting.prompts import prompt_sha256
 
 _FIELDS = ("clip_id", "prompt_sha256", "generator_key", "output")

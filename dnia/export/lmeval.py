@@ -24,7 +24,7 @@ gives it over all clips and the subtasks per LU and VU.  Run it with::
 lm-eval's ``--limit N`` applies to each task, so it evaluates the first N
 clips of each LU/VU subtask.  Each subtask holds its clips in annotation
 order (whatever the splits), so those are the clips ``dnia eval --limit N``
-evaluates (:mod:`dnia.eval.selection`).
+evaluates (:mod:`dnia.eval.run.selection`).
 
 The folder may be moved: the data are found next to ``dnia_lmeval_utils.py``.
 """

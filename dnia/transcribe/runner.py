@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dnia.align.options import check_positive, default_threads
 from dnia.align.registry import forget_aligners
+from dnia.align.settings import check_positive, default_threads
 from dnia.align.whisper_models import DEFAULT_MODEL, WhisperSource, resolve_whisper_model
 from dnia.errors import DependencyError, DniaError, NothingToDoError
 from dnia.fsutil import clean_temporaries, sha256_file

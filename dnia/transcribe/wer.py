@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+from dnia.vocabulary import FILLERS
+
 __all__ = [
     "HESITATIONS",
     "PAPER_PROMPT",
@@ -37,10 +39,9 @@ __all__ = [
     "word_edits",
 ]
 
-#: Hesitation tokens: removed from both sides before WER, counted by :func:`hesitations_in`.
-HESITATIONS: frozenset[str] = frozenset(
-    {"um", "uh", "umm", "uhh", "uhm", "hmm", "hm", "mm", "er", "erm", "ah", "eh"}
-)
+#: Hesitation tokens (:data:`dnia.vocabulary.FILLERS`): removed from both sides before WER,
+#: counted by :func:`hesitations_in`.
+HESITATIONS: frozenset[str] = frozenset(FILLERS)
 
 #: The paper's initial prompt for Whisper, so that it keeps hesitations and repairs.
 PAPER_PROMPT = "Umm, let me think like, hmm... Okay, here's what I'm, like, thinking."

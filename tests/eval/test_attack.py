@@ -17,7 +17,7 @@ from dnia.eval.attack import (
     rule_paraphrase_pieces,
     sub_instructions,
 )
-from dnia.eval.lexicon import uncertainty_markers
+from dnia.prompting.lexicon import uncertainty_markers
 from dnia.prompting.prompts import build_prompt
 from dnia.sources import ClipRecord
 from tests.eval.paper_tex import listings_after, promptbox_before

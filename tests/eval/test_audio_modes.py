@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from dnia.cli import main
 from dnia.errors import DniaError
-from dnia.eval.runner import run_eval
+from dnia.eval.run.runner import run_eval
 from dnia.paths import sample_root
 from dnia.prompting.item import AUDIO_SLOT, ClipAudio
 from dnia.prompting.modes import Mode, ModeError, parse_mode, parse_modes

@@ -13,8 +13,8 @@ import pytest
 from click.testing import CliRunner
 
 from dnia.cli import main
-from dnia.eval.cue_texts import load_cue_texts, threshold_cue_texts
 from dnia.eval.results import read_rows, results_files
+from dnia.prompting.cue_texts import load_cue_texts, threshold_cue_texts
 from dnia.prompting.modes import ModeError, parse_mode
 from dnia.prompting.prompts import build_prompts
 from dnia.root import open_root

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dnia.eval.lexicon import (
+from dnia.prompting.lexicon import (
     KINDS,
     find_fillers,
     find_hedges,

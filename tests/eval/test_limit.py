@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from dnia.cli import main
 from dnia.errors import DniaError
 from dnia.eval.results import read_rows, results_files
-from dnia.eval.selection import select_clips
+from dnia.eval.run.selection import select_clips
 from dnia.paths import sample_root
 from dnia.sources import read_annotation
 from tests.synth import load_script

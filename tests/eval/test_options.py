@@ -21,13 +21,13 @@ from click.testing import CliRunner, Result
 
 from dnia.cli import main
 from dnia.errors import DniaError
-from dnia.eval.choice_checks import AnswerRejected, parse_answer
-from dnia.eval.cue_texts import load_cue_texts
-from dnia.eval.options_table import read_options
+from dnia.eval.options.checks import AnswerRejected, parse_answer
+from dnia.eval.options.generate import RETRY_TEMPERATURE, generate_options
+from dnia.eval.options.table import read_options
 from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
-from dnia.eval.stage_one import RETRY_TEMPERATURE, generate_options
 from dnia.ingest.recordings import fill_annotation
 from dnia.paths import sample_root
+from dnia.prompting.cue_texts import load_cue_texts
 from dnia.prompting.modes import parse_mode
 from dnia.prompting.prompts import build_prompt, prompt_sha256
 from dnia.root import open_root
@@ -153,7 +153,7 @@ def test_an_extra_check_that_refuses_removes_the_earlier_rows(sample, tiny) -> N
     def no_sets(options) -> None:
         raise AnswerRejected("this lab wants every option to name a landmark")
 
-    from dnia.eval.json_decoding import options_schema
+    from dnia.eval.options.schema import options_schema
 
     schema = options_schema(reasoning_max_chars=60, option_max_chars=30, pin_fallback=True)
     outcome = generate_options(
@@ -268,7 +268,7 @@ def test_eval_choices_from_generated_scores_against_the_table(tmp_path, sample, 
 
 
 def test_openai_generators_get_the_schema_as_response_format(sample, tiny_lm, monkeypatch):
-    from dnia.eval.scorers.hf import HfScorer
+    from dnia.eval.scorers.hf.scorer import HfScorer
     from tests.eval.scorers.openai_server import FakeOpenAI
 
     monkeypatch.setenv("OPENAI_API_KEY", SECRET)

@@ -1,5 +1,5 @@
-"""Stage 1's answer parser, mechanical checks and warnings (dnia.eval.choice_checks), and
-the answer schema (dnia.eval.json_decoding): pure functions, no model."""
+"""Stage 1's answer parser, mechanical checks and warnings (dnia.eval.options.checks), and
+the answer schema (dnia.eval.options.schema): pure functions, no model."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 import pytest
 
 from dnia.errors import DniaError
-from dnia.eval.choice_checks import (
+from dnia.eval.options.checks import (
     EXAMPLE_OPTIONS,
     AnswerRejected,
     OptionSet,
@@ -18,7 +18,7 @@ from dnia.eval.choice_checks import (
     option_warnings,
     parse_answer,
 )
-from dnia.eval.json_decoding import options_schema, schema_sha256, token_budget
+from dnia.eval.options.schema import options_schema, schema_sha256, token_budget
 from dnia.sources import FALLBACK_OPTION
 
 TEXT = "Go down the hall, um, turn left at the printer, and the lab is the second door"

@@ -9,7 +9,7 @@ import math
 import pytest
 
 from dnia.errors import DniaError
-from dnia.eval.current import RunInfo, record_mode
+from dnia.eval.append_log import identity_key
 from dnia.eval.metrics import kl_divergence, rho
 from dnia.eval.report import (
     METHOD_LABELS,
@@ -21,7 +21,8 @@ from dnia.eval.report import (
     sensitivity_rows,
     write_report,
 )
-from dnia.eval.results import ResultsFile, identity_key, item_sha256
+from dnia.eval.results import ResultsFile, item_sha256
+from dnia.eval.run.current import RunInfo, record_mode
 from dnia.labels import smoothed_one_hot
 
 CLIPS = [("LU_001", "LU", 1), ("LU_002", "LU", 2), ("VU_001", "VU", 1), ("VU_002", "VU", 4)]

@@ -7,10 +7,9 @@ import json
 import pytest
 
 from dnia.errors import DniaError
+from dnia.eval.append_log import identity_key, identity_slug
 from dnia.eval.results import (
     ResultsFile,
-    identity_key,
-    identity_slug,
     item_sha256,
     read_results,
     read_rows,

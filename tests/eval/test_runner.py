@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 
 from dnia.errors import DniaError, StaleTableError
-from dnia.eval.cue_texts import load_cue_texts, threshold_cue_texts
 from dnia.eval.report import write_report
 from dnia.eval.results import read_rows, results_files
-from dnia.eval.runner import grid_modes, run_eval
+from dnia.eval.run.runner import grid_modes, run_eval
+from dnia.prompting.cue_texts import load_cue_texts, threshold_cue_texts
 from dnia.prompting.modes import parse_mode
 from dnia.root import open_root
 from tests.eval.cue_root import TEXTS, make_cue_root
@@ -209,7 +209,7 @@ def test_a_finished_run_rerun_never_loads_the_weights(tmp_path, tiny_folder, cap
     root = make_cue_root(tmp_path / "root")
     spec = f"hf:{tiny_folder}"
     kw = dict(out=tmp_path / "o", generator=spec, cache_dir=tmp_path / "cache", max_new_tokens=8)
-    caplog.set_level(logging.INFO, logger="dnia.eval.scorers.hf")
+    caplog.set_level(logging.INFO, logger="dnia.eval.scorers.hf.scorer")
     first = run_eval(root, spec, "transcript,reasoning", **kw)
     assert first.scored == 6
     loads = [r for r in caplog.records if "loading the weights" in r.getMessage()]

@@ -13,11 +13,11 @@ import pytest
 from click.testing import CliRunner
 
 from dnia.cli import main
-from dnia.eval.current import record_path
 from dnia.eval.metrics import kl_divergence
 from dnia.eval.report import write_report
 from dnia.eval.results import read_rows, results_files
-from dnia.eval.runner import run_eval
+from dnia.eval.run.current import record_path
+from dnia.eval.run.runner import run_eval
 from dnia.labels import distribution_from_votes
 from dnia.paths import sample_root
 from tests.eval.cue_root import make_cue_root
@@ -58,8 +58,8 @@ def summary_row(output: str, mode: str = "transcript") -> list[str]:
 
 
 def current_of(out: Path) -> list[dict]:
-    from dnia.eval.current import current_rows
     from dnia.eval.results import read_results
+    from dnia.eval.run.current import current_rows
 
     return current_rows(out, read_results(out)).rows
 
@@ -170,7 +170,7 @@ def test_a_changed_scorer_option_rescores_an_unchanged_rerun_scores_nothing(
     root = sample_copy(tmp_path)
     out = tmp_path / "o"
     spec = f"hf:{tiny_folder}"
-    caplog.set_level(logging.INFO, logger="dnia.eval.scorers.hf")
+    caplog.set_level(logging.INFO, logger="dnia.eval.scorers.hf.scorer")
     first = run_eval(root, spec, "transcript", out=out, scorer_options={"threads": 1})
     assert first.scored == 10 and weight_loads(caplog) == 1
     caplog.clear()
@@ -197,7 +197,7 @@ def test_a_changed_scorer_option_rescores_an_unchanged_rerun_scores_nothing(
 
 
 def _key(outcome) -> str:
-    from dnia.eval.results import identity_key
+    from dnia.eval.append_log import identity_key
 
     return identity_key(outcome.scorer_identity)
 

@@ -30,6 +30,19 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 LAYER_OF = {name: i for i, names in enumerate(LAYERS) for name in names}
 
+#: The parts of ``dnia.eval`` by layer (docs/architecture.md, "Inside eval/"): the metrics
+#: and results file at the bottom, then scorers, the generation stages, stage 1
+#: (``options``), a run, and the report of a run's results on top.
+EVAL_LAYERS: tuple[tuple[str, ...], ...] = (
+    ("metrics", "append_log", "results"),
+    ("gencache", "scorers"),
+    ("attack", "reasoning"),
+    ("options",),
+    ("run",),
+    ("report",),
+)
+EVAL_LAYER_OF = {name: i for i, names in enumerate(EVAL_LAYERS) for name in names}
+
 MAX_FUNCTION_LINES = 100
 MAX_MODULE_LINES = 500
 LONG_MODULE_REASON = "over 500 lines because"
@@ -78,6 +91,101 @@ def test_layers_import_downwards_only() -> None:
             if imported in LAYER_OF and LAYER_OF[imported] > LAYER_OF[part]:
                 wrong.append(f"{path.relative_to(PACKAGE.parent)}:{line} imports dnia.{imported}")
     assert wrong == [], "a lower layer imports a higher one:\n" + "\n".join(wrong)
+
+
+def _eval_part(path: Path) -> str | None:
+    """The module or subpackage of ``dnia.eval`` that ``path`` belongs to (None outside eval)."""
+    rel = path.relative_to(PACKAGE)
+    if rel.parts[0] != "eval" or rel.parts[1] == "__init__.py":
+        return None
+    return rel.parts[1].removesuffix(".py")
+
+
+def _eval_imports(tree: ast.AST) -> list[tuple[int, str]]:
+    """(line, part of dnia.eval) of each import of ``dnia.eval.<part>`` in ``tree``."""
+    out: list[tuple[int, str]] = []
+    for n in ast.walk(tree):
+        if isinstance(n, ast.ImportFrom) and n.module and n.level == 0:
+            if n.module.startswith("dnia.eval."):
+                out.append((n.lineno, n.module.split(".")[2]))
+            elif n.module == "dnia.eval":
+                out += [(n.lineno, a.name) for a in n.names]
+        elif isinstance(n, ast.Import):
+            out += [
+                (n.lineno, a.name.split(".")[2])
+                for a in n.names
+                if a.name.count(".") >= 2 and a.name.startswith("dnia.eval.")
+            ]
+    return out
+
+
+def test_every_part_of_eval_has_a_layer() -> None:
+    parts = {_eval_part(p) for p in _modules()} - {None}
+    assert parts - set(EVAL_LAYER_OF) == set(), "add the new part of eval/ to EVAL_LAYERS"
+    assert set(EVAL_LAYER_OF) - parts == set(), "EVAL_LAYERS names a part eval/ no longer has"
+
+
+def test_eval_parts_import_downwards_only() -> None:
+    wrong = []
+    for path in _modules():
+        part = _eval_part(path)
+        if part is None:
+            continue
+        for line, imported in _eval_imports(ast.parse(path.read_text())):
+            if EVAL_LAYER_OF.get(imported, -1) > EVAL_LAYER_OF[part]:
+                wrong.append(
+                    f"{path.relative_to(PACKAGE.parent)}:{line} imports dnia.eval.{imported}"
+                )
+    assert wrong == [], "a lower part of eval/ imports a higher one:\n" + "\n".join(wrong)
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def _top_level_imports(tree: ast.Module, known: set[str]) -> set[str]:
+    """The dnia modules a module imports when it is loaded (not inside functions)."""
+    out: set[str] = set()
+    for n in tree.body:
+        if isinstance(n, ast.If):  # ``if TYPE_CHECKING:`` imports nothing at run time
+            continue
+        if (
+            isinstance(n, ast.ImportFrom)
+            and n.module
+            and n.level == 0
+            and n.module.startswith("dnia")
+        ):
+            subs = {f"{n.module}.{a.name}" for a in n.names} & known
+            out |= subs or ({n.module} & known)
+        elif isinstance(n, ast.Import):
+            out |= {a.name for a in n.names} & known
+    return out
+
+
+def test_no_module_imports_itself_through_others() -> None:
+    """No import cycle among dnia's modules at load time: a cycle makes the import order matter."""
+    paths = {_module_name(p): p for p in _modules()}
+    graph = {
+        m: _top_level_imports(ast.parse(p.read_text()), set(paths)) - {m} for m, p in paths.items()
+    }
+    state: dict[str, int] = {}
+    cycles: list[str] = []
+
+    def visit(m: str, stack: list[str]) -> None:
+        state[m] = 1
+        for d in sorted(graph[m]):
+            if state.get(d) == 1:
+                cycles.append(" -> ".join([*stack[stack.index(d) :], d]))
+            elif d not in state:
+                visit(d, [*stack, d])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [m])
+    assert cycles == [], "import cycles:\n" + "\n".join(cycles)
 
 
 def test_no_function_is_over_100_lines() -> None:

@@ -13,11 +13,13 @@ from dnia.transcribe.wer import (
     pooled_wer,
     word_edits,
 )
+from dnia.vocabulary import FILLERS
 
 
-def test_the_hesitation_tokens_and_the_papers_prompt_are_the_issue_s() -> None:
-    expected = ["um", "uh", "umm", "uhh", "uhm", "hmm", "hm", "mm", "er", "erm", "ah", "eh"]
-    assert sorted(HESITATIONS) == sorted(expected)
+def test_the_hesitation_tokens_are_the_one_filler_list_and_the_papers_prompt() -> None:
+    expected = ["um", "uh", "umm", "uhh", "uhm", "hmm", "hm", "mm", "er", "err", "erm", "ah"]
+    assert sorted(HESITATIONS) == sorted([*expected, "ahh", "eh"])
+    assert frozenset(FILLERS) == HESITATIONS
     assert PAPER_PROMPT == "Umm, let me think like, hmm... Okay, here's what I'm, like, thinking."
     assert hesitations_in(PAPER_PROMPT) == ["umm", "hmm"]
 

@@ -1,7 +1,7 @@
 """``dnia eval report DIR``: the paper's tables and figures from a folder of results.
 
 Reads the results files of ``DIR/results/`` (:mod:`dnia.eval.results`) and
-reports their **current** rows only (:mod:`dnia.eval.current`): the clips of
+reports their **current** rows only (:mod:`dnia.eval.run.current`): the clips of
 the latest run into DIR, as that run read them, and for each model and mode
 the items of its latest run on those clips; rows for other clips or other
 inputs (a changed label or rho*, a cut annotation) are ignored, and the

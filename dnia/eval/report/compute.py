@@ -1,7 +1,7 @@
 """The report's numbers: the current result rows of a folder, reduced to cells and tests.
 
 :func:`load_rows` reads the current rows of ``DIR/results/``
-(:mod:`dnia.eval.current`); :func:`compute` turns them into a
+(:mod:`dnia.eval.run.current`); :func:`compute` turns them into a
 :class:`ReportData`: one :class:`Cell` per model, mode and group, the
 McNemar tests between modes, the human choices, the confidence over the
 agreeing clips (Figure 3a) and the confidence changes dC.
@@ -18,8 +18,8 @@ from typing import Any
 from dnia import vocabulary
 from dnia.errors import DniaError
 from dnia.eval import metrics
-from dnia.eval.current import CurrentRows, current_rows
 from dnia.eval.results import RESULTS_DIR, read_results
+from dnia.eval.run.current import CurrentRows, current_rows
 from dnia.prompting.modes import Mode, ModeError, parse_mode
 from dnia.vocabulary import LETTERS
 
@@ -82,7 +82,7 @@ def mode_or_none(name: str) -> Mode | None:
 
 
 def load_rows(out_dir: str | Path) -> CurrentRows:
-    """The current result rows of ``out_dir/results/`` (:func:`dnia.eval.current.current_rows`).
+    """The current result rows of ``out_dir/results/`` (:func:`dnia.eval.run.current.current_rows`).
 
     Raises
     ------

@@ -35,7 +35,7 @@ SIGN_SLIP_NOTE = (
 
 
 def ignored_note(ignored: int) -> str:
-    """The report's sentence on the results it left out (see :mod:`dnia.eval.current`)."""
+    """The report's sentence on the results it left out (see :mod:`dnia.eval.run.current`)."""
     if not ignored:
         return "Every result in the folder is current (the clips and inputs of the latest run)."
     s = "" if ignored == 1 else "s"

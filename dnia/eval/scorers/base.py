@@ -93,3 +93,17 @@ class Generator(ABC):
             f"{self.spec or type(self).__name__}: this generator cannot constrain its answer "
             f"to a JSON schema; use an hf: or openai: generator"
         )
+
+
+#: The schema's name where a server asks for one (OpenAI's ``json_schema.name``).
+SCHEMA_NAME = "dnia_next_steps"
+
+
+def check_decoding(temperature: float, seed: int) -> None:
+    """Raise :class:`DniaError` for a negative temperature or a seed that is not an int."""
+    if not isinstance(temperature, (int, float)) or isinstance(temperature, bool):
+        raise DniaError(f"temperature must be a number, got {temperature!r}")
+    if not temperature >= 0:
+        raise DniaError(f"temperature must be 0 (greedy) or positive, got {temperature!r}")
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise DniaError(f"seed must be an integer, got {seed!r}")

@@ -24,7 +24,7 @@ Names
     on the order or batching of the items, so a resumed run draws the same.
 ``keyword``
     Reads the transcript: when it shows language uncertainty by the lexicon
-    of :mod:`dnia.eval.lexicon` (:func:`dnia.eval.lexicon.is_hedged`: a strong
+    of :mod:`dnia.prompting.lexicon` (:func:`dnia.prompting.lexicon.is_hedged`: a strong
     hedge such as "maybe" or "I think", a filler such as "um", or a speech
     repair such as "sorry"; whole words, case-insensitive; the weak modal
     hedges "should", "may", "might", "could" do not count), the pick is the
@@ -46,8 +46,8 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.eval import lexicon
 from dnia.eval.scorers.base import Scorer
+from dnia.prompting import lexicon
 from dnia.prompting.item import PromptItem
 from dnia.vocabulary import LETTERS
 

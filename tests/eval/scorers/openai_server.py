@@ -1,6 +1,6 @@
 """A real HTTP server on 127.0.0.1 that speaks the OpenAI completions and chat protocols.
 
-It serves a real local model (an :class:`dnia.eval.scorers.hf.HfScorer` and
+It serves a real local model (an :class:`dnia.eval.scorers.hf.scorer.HfScorer` and
 its tokenizer): the next-token log-softmax over the whole vocabulary after
 the prompt, with the request's ``logit_bias`` added to the logits, and the
 ``logprobs`` / ``top_logprobs`` most likely tokens; ``max_tokens > 1`` is
@@ -22,7 +22,7 @@ Every request is recorded (path, body, fault, arrival time, whether the
 Authorization header carried the expected key).
 
 Served by a model that hears audio (``scorer.hears_audio``, an
-:class:`dnia.eval.scorers.hf_audio.HfAudioScorer`), a chat message whose
+:class:`dnia.eval.scorers.hf.audio.HfAudioScorer`), a chat message whose
 content holds an ``input_audio`` part is heard: the part is base64-decoded,
 read as a WAV file (the sha256 of its int16 samples is recorded in
 ``heard``) and given to the model where the part stood, between the text
@@ -206,7 +206,7 @@ class _Handler(BaseHTTPRequestHandler):
         max_tokens = int(body.get("max_tokens", 16))
         with state.model_lock:
             if max_tokens > 1:
-                from dnia.eval.scorers.hf import HfGenerator
+                from dnia.eval.scorers.hf.generator import HfGenerator
 
                 gen = HfGenerator(scorer.model, tok, name="served")
                 system, user = _chat_parts(body) if chat else (None, prompt)

@@ -34,7 +34,7 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
 
 LOAD = """
-from dnia.eval.scorers.hf_loading import load_weights
+from dnia.eval.scorers.hf.loading import load_weights
 load_weights("tiny", {folder!r}, device="cpu")
 """
 
@@ -65,7 +65,7 @@ def test_loading_weights_on_the_cpu_keeps_freed_memory(tiny_lm_folder):
 
 def test_the_environment_turns_it_off(tiny_lm_folder):
     setup = LOAD.format(folder=str(tiny_lm_folder)) + (
-        "from dnia.eval.scorers.cpu_memory import keep_freed_memory\n"
+        "from dnia.eval.scorers.hf.fast.cpu_memory import keep_freed_memory\n"
         "assert keep_freed_memory() is False\n"
     )
     assert _faults(setup, DNIA_KEEP_FREED_MEMORY="0") > 0.9 * PAGES

@@ -19,8 +19,8 @@ pytest.importorskip("transformers", reason="the hf: backend needs transformers")
 
 from transformers.integrations.sdpa_attention import sdpa_attention_forward  # noqa: E402
 
-from dnia.eval.scorers import grouped_attention  # noqa: E402
-from dnia.eval.scorers.grouped_attention import (  # noqa: E402
+from dnia.eval.scorers.hf.fast import grouped_attention  # noqa: E402
+from dnia.eval.scorers.hf.fast.grouped_attention import (  # noqa: E402
     NAME,
     QUERY_BLOCK,
     grouped_sdpa,
@@ -121,7 +121,7 @@ def test_smollm2_padded_batch_after_a_cache_equals_stock_attention(
 ) -> None:
     """A real model on the grouped path: next-token logits of a right-padded batch after a
     shared cache equal those of the same pass on transformers' own attention."""
-    from dnia.eval.scorers.hf import HfScorer
+    from dnia.eval.scorers.hf.scorer import HfScorer
 
     scorer = HfScorer.from_pretrained(str(smollm2_folder), dtype="float32", batch_size=4)
     scorer.load()

@@ -11,7 +11,8 @@ import pytest
 
 from dnia.errors import DniaError
 from dnia.eval.scorers import load_generator, load_scorer
-from dnia.eval.scorers.hf import HfGenerator, HfScorer
+from dnia.eval.scorers.hf.generator import HfGenerator
+from dnia.eval.scorers.hf.scorer import HfScorer
 from dnia.prompting.item import PromptItem
 from tests.eval.conftest import build_tiny_gpt2, train_tokenizer
 
@@ -121,7 +122,7 @@ def test_verify_catches_a_model_with_unusual_positions(tiny_lm, caplog):
     model.forward = restarting_positions
     scorer = HfScorer(model, tokenizer, name="odd", batch_size=4)
     items = _items()
-    with caplog.at_level(logging.WARNING, logger="dnia.eval.scorers.hf"):
+    with caplog.at_level(logging.WARNING, logger="dnia.eval.scorers.hf.scorer"):
         got = scorer.score(items)
     assert any("plain passes" in r.message for r in caplog.records)
     assert scorer._fast is False
@@ -270,7 +271,7 @@ def test_a_prompt_longer_than_the_context_is_a_clear_error(tiny_lm):
 
 
 def test_batches_are_packed_at_the_least_cost_of_padding_and_passes():
-    from dnia.eval.scorers.tree_passes import pack_batches
+    from dnia.eval.scorers.hf.fast.tree_passes import pack_batches
 
     def cost(batches, lengths, pass_tokens):
         return sum(pass_tokens + lengths[b[0]] * len(b) for b in batches)
@@ -317,7 +318,7 @@ def _plain_generate(gen, prompts, system, max_new_tokens):
     SDPA attention, its own cache)."""
     import torch
 
-    from dnia.eval.scorers.grouped_attention import stock_attention
+    from dnia.eval.scorers.hf.fast.grouped_attention import stock_attention
 
     out = []
     for p in prompts:
@@ -370,7 +371,7 @@ def test_answers_that_end_leave_the_batch_and_the_rest_equal_plain_generate(
     import torch
 
     from dnia.eval.reasoning import SYSTEM_PROMPT
-    from dnia.eval.scorers import hf
+    from dnia.eval.scorers.hf import generator as hf
 
     gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=4)
     prompts = _reasoning_prompts(7)

@@ -15,10 +15,10 @@ import pytest
 import soundfile as sf
 
 from dnia.errors import DniaError
-from dnia.eval.audio_inputs import clip_audio
 from dnia.eval.metrics import rho
 from dnia.eval.results import read_rows, results_files
-from dnia.eval.runner import run_eval
+from dnia.eval.run.audio_inputs import clip_audio
+from dnia.eval.run.runner import run_eval
 from dnia.eval.scorers import load_scorer
 from dnia.fsutil import sha256_file
 from dnia.paths import sample_root
@@ -244,7 +244,7 @@ def test_the_readme_walk_through_puts_audio_rows_beside_text_rows(
 def test_letters_that_are_not_single_tokens_are_refused_up_front(tiny_audio_folder: Path) -> None:
     from transformers import Qwen2AudioProcessor, WhisperFeatureExtractor
 
-    from dnia.eval.scorers.hf_audio import HfAudioScorer
+    from dnia.eval.scorers.hf.audio import HfAudioScorer
     from tests.eval.conftest import train_tokenizer
 
     bytes_only = train_tokenizer(vocab_size=257)  # nothing merged: " A" is two tokens

@@ -3,7 +3,7 @@ folder looked for and the Hub id.
 
 The Hub is a real HTTP server on 127.0.0.1 (``HF_ENDPOINT``) that counts the
 requests and answers 404 ``RepoNotFound``, at once or after a delay longer
-than :data:`dnia.eval.models.HUB_TIMEOUT_S` and shorter than huggingface_hub's
+than :data:`dnia.eval.scorers.hf.models.HUB_TIMEOUT_S` and shorter than huggingface_hub's
 own 10 s timeouts (so only the short timeout gives up before the answer).
 """
 
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from dnia.eval.models import HUB_TIMEOUT_S
+from dnia.eval.scorers.hf.models import HUB_TIMEOUT_S
 from dnia.paths import sample_root
 from tests.synth import REPO
 

@@ -11,9 +11,10 @@ import pytest
 
 from dnia.errors import DniaError
 from dnia.eval.scorers import load_generator, load_scorer
-from dnia.eval.scorers.hf import HfGenerator, HfScorer
-from dnia.eval.scorers.openai import PAPER_LETTER_IDS
-from dnia.eval.scorers.openai_client import parse_retry_after, public_url
+from dnia.eval.scorers.hf.generator import HfGenerator
+from dnia.eval.scorers.hf.scorer import HfScorer
+from dnia.eval.scorers.openai.client import parse_retry_after, public_url
+from dnia.eval.scorers.openai.scorer import PAPER_LETTER_IDS
 from dnia.prompting.item import PromptItem
 from tests.eval.scorers.openai_server import FakeOpenAI
 
@@ -116,7 +117,7 @@ def test_faults_are_retried_and_nothing_is_lost_or_duplicated(local, items, key,
         scorer = load_scorer(
             "openai:tiny", base_url=srv.base_url, endpoint="completions", concurrency=2, **FAST
         )
-        with caplog.at_level(logging.INFO, logger="dnia.eval.scorers.openai"):
+        with caplog.at_level(logging.INFO, logger="dnia.eval.scorers.openai.scorer"):
             got = scorer.score(items)
         seen = [s for s in srv.state.seen if s.path == "/v1/completions" and s.body.get("logprobs")]
     assert len(got) == len(items)

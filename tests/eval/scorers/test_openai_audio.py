@@ -14,10 +14,10 @@ import pytest
 import soundfile as sf
 
 from dnia.errors import DniaError
-from dnia.eval.audio_inputs import clip_audio
 from dnia.eval.metrics import rho
 from dnia.eval.results import read_rows, results_files
-from dnia.eval.runner import run_eval
+from dnia.eval.run.audio_inputs import clip_audio
+from dnia.eval.run.runner import run_eval
 from dnia.eval.scorers import load_scorer
 from dnia.paths import sample_root
 from dnia.prompting.modes import parse_modes
@@ -122,7 +122,7 @@ def test_429_and_5xx_are_retried_and_each_item_is_answered_once(served, items, k
         scorer = load_scorer(
             "openai-audio:tiny-audio", base_url=srv.base_url, concurrency=2, **FAST
         )
-        with caplog.at_level(logging.INFO, logger="dnia.eval.scorers.openai"):
+        with caplog.at_level(logging.INFO, logger="dnia.eval.scorers.openai.scorer"):
             got = scorer.score(chosen)
         seen = [s for s in srv.state.seen if s.path == "/v1/chat/completions"]
         heard = list(srv.state.heard)

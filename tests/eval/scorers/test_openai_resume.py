@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from dnia.eval.results import read_rows, results_files
-from dnia.eval.scorers.hf import HfScorer
+from dnia.eval.scorers.hf.scorer import HfScorer
 from tests.eval.kill import kill_when_written
 from tests.eval.scorers.openai_server import FakeOpenAI
 from tests.synth import REPO

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from dnia.eval import attack
-from dnia.eval.cue_texts import CueTexts
-from dnia.eval.runner import grid_modes, run_eval
-from dnia.eval.scorers.prefix_tree import build_tree, computed_tokens
+from dnia.eval.run.runner import grid_modes, run_eval
+from dnia.eval.scorers.hf.fast.prefix_tree import build_tree, computed_tokens
 from dnia.paths import sample_root
+from dnia.prompting.cue_texts import CueTexts
 from dnia.prompting.prompts import build_prompts
 from dnia.root import open_root
 

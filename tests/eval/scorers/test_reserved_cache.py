@@ -11,7 +11,7 @@ pytest.importorskip("transformers", reason="the hf: backend needs transformers")
 
 from transformers import DynamicCache  # noqa: E402
 
-from dnia.eval.scorers.reserved_cache import reserved_cache  # noqa: E402
+from dnia.eval.scorers.hf.fast.reserved_cache import reserved_cache  # noqa: E402
 
 
 def _steps(seed: int, batch: int, lengths: list[int]):

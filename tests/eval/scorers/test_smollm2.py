@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from dnia.errors import DependencyError, DniaError
-from dnia.eval import models
 from dnia.eval.scorers import load_generator, load_scorer
+from dnia.eval.scorers.hf import models
 from dnia.sources import read_annotation
 
 #: " A" .. " E" in SmolLM2's tokenizer (each a single token).

@@ -1,4 +1,4 @@
-"""``dnia.eval.json_decoding.JsonConstraint``: lm-format-enforcer as dnia configures it.
+"""``dnia.eval.scorers.hf.json_decoder.JsonConstraint``: lm-format-enforcer as dnia configures it.
 
 With SmolLM2-135M-Instruct's real tokenizer (its ``clean_up_tokenization_spaces``
 is on), token by token, the way ``model.generate`` calls ``prefix_allowed_tokens_fn``.
@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from dnia.eval.json_decoding import (
+from dnia.eval.options.schema import options_schema
+from dnia.eval.scorers.hf.json_decoder import (
     MAX_CONSECUTIVE_WHITESPACES,
     decode_as_generated,
     json_string_alphabet,
-    options_schema,
     whole_token,
 )
 
@@ -37,7 +37,7 @@ def tokenizer(smollm2_folder: Path):
 
 @pytest.fixture(scope="module")
 def constraint(tokenizer):
-    from dnia.eval.json_decoding import JsonConstraint
+    from dnia.eval.scorers.hf.json_decoder import JsonConstraint
 
     return JsonConstraint(tokenizer)
 

@@ -37,7 +37,7 @@ import requests
 from dnia.errors import DniaError
 
 # The backend's logger, as before the client had a module of its own.
-log = logging.getLogger("dnia.eval.scorers.openai")
+log = logging.getLogger("dnia.eval.scorers.openai.scorer")
 
 ENV_BASE_URL = "OPENAI_BASE_URL"
 ENV_API_KEY = "OPENAI_API_KEY"

@@ -1,9 +1,9 @@
 """Loading for the ``hf:`` backend: tokenizer, config and weights, dtype, device, revision.
 
 ``from_pretrained`` (:meth:`LazyWeights.from_pretrained`, shared by
-:class:`dnia.eval.scorers.hf.HfScorer` and
-:class:`dnia.eval.scorers.hf.HfGenerator`): the model is resolved
-(:func:`dnia.eval.models.resolve`, which also gives the revision that
+:class:`dnia.eval.scorers.hf.scorer.HfScorer` and
+:class:`dnia.eval.scorers.hf.generator.HfGenerator`): the model is resolved
+(:func:`dnia.eval.scorers.hf.models.resolve`, which also gives the revision that
 identifies the weights), its tokenizer and config are read and checked at
 once (a bad name, folder, device or a model that is not a causal LM fails
 before anything runs), but the weights are loaded on the first prompt to
@@ -11,10 +11,10 @@ score or generate.  The identity of a scorer needs no weights, so a finished
 run re-run (every item already in the results) never loads them.
 
 A model loaded on torch's SDPA attention with grouped query heads is
-switched to :mod:`dnia.eval.scorers.grouped_attention` (the same
+switched to :mod:`dnia.eval.scorers.hf.fast.grouped_attention` (the same
 attention, without copying keys and values per query head).  Weights
 loaded on the CPU also set glibc's allocator to keep freed memory for the
-next forward pass (:mod:`dnia.eval.scorers.cpu_memory`; off with
+next forward pass (:mod:`dnia.eval.scorers.hf.fast.cpu_memory`; off with
 ``DNIA_KEEP_FREED_MEMORY=0``).
 
 torch and transformers are imported only when a model is opened.
@@ -28,37 +28,16 @@ from collections.abc import Callable
 from typing import Any, Self
 
 from dnia.errors import DependencyError, DniaError
-from dnia.eval.models import resolve
-from dnia.eval.scorers.cpu_memory import keep_freed_memory
-from dnia.eval.scorers.grouped_attention import use_grouped_attention
+from dnia.eval.scorers.hf.deps import import_torch, import_transformers
+from dnia.eval.scorers.hf.fast.cpu_memory import keep_freed_memory
+from dnia.eval.scorers.hf.fast.grouped_attention import use_grouped_attention
+from dnia.eval.scorers.hf.models import resolve
 
 # The backend's logger, as before loading had a module of its own.
-log = logging.getLogger("dnia.eval.scorers.hf")
+log = logging.getLogger("dnia.eval.scorers.hf.scorer")
 
 #: The ``dtype=`` names the backend accepts.
 DTYPES: tuple[str, ...] = ("float32", "bfloat16", "float16")
-
-
-def import_torch() -> Any:
-    """The ``torch`` module, or a :class:`DependencyError` saying how to install it."""
-    try:
-        import torch  # deferred: torch
-    except ImportError as exc:
-        raise DependencyError(
-            "the hf: backend needs torch and transformers: pip install 'dnia[eval]'"
-        ) from exc
-    return torch
-
-
-def import_transformers() -> Any:
-    """The ``transformers`` module, or a :class:`DependencyError` saying how to install it."""
-    try:
-        import transformers  # deferred: transformers
-    except ImportError as exc:
-        raise DependencyError(
-            "the hf: backend needs transformers: pip install 'dnia[eval]'"
-        ) from exc
-    return transformers
 
 
 def check_dtype(dtype: str) -> str:
@@ -123,7 +102,7 @@ def open_model(
     -------
     (tokenizer, config, resolved)
         The tokenizer, the model's ``transformers`` config (checked to be a
-        causal LM) and the :class:`dnia.eval.models.ResolvedModel`.
+        causal LM) and the :class:`dnia.eval.scorers.hf.models.ResolvedModel`.
 
     Raises
     ------
@@ -284,7 +263,7 @@ class LazyWeights:
         device, dtype, threads, attn_implementation:
             Where and how the weights load (:func:`load_weights`).
         cache:
-            The cache root for converted models (:func:`dnia.eval.models.resolve`).
+            The cache root for converted models (:func:`dnia.eval.scorers.hf.models.resolve`).
         **options:
             The class's own options (``batch_size``; ``verify`` for the
             scorer), passed to its constructor; ``batch_size`` is checked

@@ -3,7 +3,7 @@
 GPT-4o-style audio chat models, and any OpenAI-compatible server that takes
 an ``input_audio`` content part (vLLM serving Qwen2-Audio, say).  Everything
 but the message is the ``openai:`` scorer's chat path
-(:mod:`dnia.eval.scorers.openai`): the base URL (``base_url=``, else
+(:mod:`dnia.eval.scorers.openai.scorer`): the base URL (``base_url=``, else
 ``OPENAI_BASE_URL``), the key (``OPENAI_API_KEY`` only, never written
 anywhere), ``max_tokens: 1``, ``temperature: 0``, ``logprobs: true`` and
 ``top_logprobs`` on the first token of the reply, the logit bias on
@@ -30,8 +30,8 @@ from typing import Any
 
 from dnia.errors import DniaError
 from dnia.eval.scorers.audio_clip import hear, wav_bytes
-from dnia.eval.scorers.openai import OpenAIScorer
-from dnia.eval.scorers.openai_client import check_positive_int
+from dnia.eval.scorers.openai.client import check_positive_int
+from dnia.eval.scorers.openai.scorer import OpenAIScorer
 from dnia.prompting.item import PromptItem
 
 #: The spec's backend name.
@@ -64,7 +64,7 @@ class OpenAIAudioScorer(OpenAIScorer):
         Resample every clip to this rate (Hz) before sending it; default
         each clip's own rate.
     **options:
-        As for :class:`~dnia.eval.scorers.openai.OpenAIScorer`, but
+        As for :class:`~dnia.eval.scorers.openai.scorer.OpenAIScorer`, but
         ``endpoint`` (always ``chat``).
     """
 

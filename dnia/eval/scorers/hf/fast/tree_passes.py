@@ -1,8 +1,8 @@
 """The forward passes of the ``hf:`` scorer: a prefix tree of prompts, each shared run once.
 
-:class:`TreePasses` is the half of :class:`dnia.eval.scorers.hf.HfScorer`
+:class:`TreePasses` is the half of :class:`dnia.eval.scorers.hf.scorer.HfScorer`
 that runs the model.  The prompts of one call are arranged in a prefix tree
-over their token ids (:func:`dnia.eval.scorers.prefix_tree.build_tree`);
+over their token ids (:func:`dnia.eval.scorers.hf.fast.prefix_tree.build_tree`);
 the tree is walked in waves of up to ``batch_size`` nodes (a node's cache
 covers the tokens its items share), depth first from wave to wave:
 
@@ -48,8 +48,8 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from dnia.eval.scorers.hf_loading import import_torch
-from dnia.eval.scorers.prefix_tree import Node, build_tree
+from dnia.eval.scorers.hf.deps import import_torch
+from dnia.eval.scorers.hf.fast.prefix_tree import Node, build_tree
 
 #: What one forward pass costs beyond its tokens, in token computations (packing batches).
 PASS_TOKENS = 25

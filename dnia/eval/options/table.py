@@ -18,7 +18,7 @@ from dnia.prompting.prompts import prompt_sha256
 from dnia.root import Root
 
 if TYPE_CHECKING:
-    from dnia.eval.options_outcome import OptionsOutcome
+    from dnia.eval.options.outcome import OptionsOutcome
 
 
 def read_options(path: str | Path) -> dict[str, dict[str, Any]]:

@@ -41,7 +41,8 @@ from pathlib import Path
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.eval.results import RESULTS_DIR, canonical_json, row_key
+from dnia.eval.append_log import canonical_json
+from dnia.eval.results import RESULTS_DIR, row_key
 from dnia.fsutil import atomic_write_text
 from dnia.lock import flocked
 

@@ -7,7 +7,7 @@ local folder or a Hub name in the local Hugging Face cache.
 
 Scoring (:class:`HfAudioScorer`)
 --------------------------------
-Exactly as ``hf:`` scores (:mod:`dnia.eval.scorers.hf`): the natural-log
+Exactly as ``hf:`` scores (:mod:`dnia.eval.scorers.hf.scorer`): the natural-log
 probabilities of the next tokens ``" A"`` .. ``" E"`` (each a single token of
 the model's tokenizer, checked when the model is opened), ``log_softmax``
 over the whole vocabulary in float32 at the prompt's last position, the
@@ -46,24 +46,23 @@ from collections.abc import Sequence
 from typing import Any, Self
 
 from dnia.errors import DniaError
-from dnia.eval.models import resolve
 from dnia.eval.scorers.audio_clip import hear
 from dnia.eval.scorers.base import Scorer
-from dnia.eval.scorers.hf import letter_token_ids
-from dnia.eval.scorers.hf_loading import (
+from dnia.eval.scorers.hf.deps import import_torch, import_transformers
+from dnia.eval.scorers.hf.fast.tree_passes import pack_batches
+from dnia.eval.scorers.hf.loading import (
     LazyWeights,
     check_batch_size,
     check_dtype,
     check_threads,
     context_length,
     first_line,
-    import_torch,
-    import_transformers,
     load_weights,
     pad_token_id,
     torch_device,
 )
-from dnia.eval.scorers.tree_passes import pack_batches
+from dnia.eval.scorers.hf.models import resolve
+from dnia.eval.scorers.hf.scorer import letter_token_ids
 from dnia.prompting.item import PromptItem
 
 log = logging.getLogger(__name__)
@@ -170,7 +169,7 @@ class HfAudioScorer(LazyWeights, Scorer):
     name:
         The model's name for identity and messages (a folder, a Hub name).
     revision:
-        What identifies the weights (:func:`dnia.eval.models.resolve`).
+        What identifies the weights (:func:`dnia.eval.scorers.hf.models.resolve`).
     dtype:
         The model's dtype; default read from the weights.
     batch_size:

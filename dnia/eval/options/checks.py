@@ -1,6 +1,6 @@
 """Stage 1's answer read and checked: a reasoning and five next-step options.
 
-:func:`parse_answer` reads the JSON of :func:`dnia.eval.json_decoding.options_schema`
+:func:`parse_answer` reads the JSON of :func:`dnia.eval.options.schema.options_schema`
 (``{"Reasoning": ..., "Answer": {"A": ..., ..., "E": ...}}``) from a
 generator's answer; :func:`check_options` applies the mechanical checks the
 paper's system prompt states and the release's options all pass:

@@ -44,6 +44,8 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from dnia.vocabulary import FILLERS as VOCAL_FILLERS
+
 #: The kinds of marker, in the order the paper lists them (plus discourse words).
 KINDS: tuple[str, ...] = ("hedge", "filler", "repair", "discourse")
 
@@ -84,22 +86,10 @@ HEDGES: tuple[str, ...] = (
 #: Modal verbs that hedge ("you should turn left"), weak evidence of uncertainty.
 WEAK_HEDGES: tuple[str, ...] = ("should", "may", "might", "could")
 
-#: Hesitation signals.  ``...`` and "like," are handled by dedicated patterns.
+#: Hesitation signals: the vocalised fillers of :data:`dnia.vocabulary.FILLERS` and stalling
+#: phrases.  ``...`` and "like," are handled by dedicated patterns.
 FILLERS: tuple[str, ...] = (
-    "uh",
-    "uhh",
-    "uhm",
-    "um",
-    "umm",
-    "hmm",
-    "hm",
-    "mm",
-    "er",
-    "err",
-    "erm",
-    "ah",
-    "ahh",
-    "eh",
+    *VOCAL_FILLERS,
     "you know",
     "let me think",
     "let me see",

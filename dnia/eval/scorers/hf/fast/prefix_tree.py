@@ -10,7 +10,7 @@ items share; its ``children`` extend it by a further shared run, its
 batched).  A branch is kept only where it saves at least ``min_saving``
 token computations (a forward pass has a fixed cost too).
 
-Pure Python: no model, no torch (:class:`dnia.eval.scorers.hf.HfScorer`
+Pure Python: no model, no torch (:class:`dnia.eval.scorers.hf.scorer.HfScorer`
 runs the tree).
 """
 

@@ -9,10 +9,10 @@
    a cue block for ``cue``, stops the run before anything is generated, the
    message naming the clips and the command that fills the gap;
 2. the answer, decoded to the JSON schema
-   :func:`dnia.eval.json_decoding.options_schema` (``generate_json``:
+   :func:`dnia.eval.options.schema.options_schema` (``generate_json``:
    lm-format-enforcer for ``hf:``, the server's ``response_format`` for
    ``openai:``), greedy first;
-3. the mechanical checks of :mod:`dnia.eval.choice_checks` (five non-empty
+3. the mechanical checks of :mod:`dnia.eval.options.checks` (five non-empty
    distinct options, E the release's fallback); a set that fails is
    generated again at ``retry_temperature`` with seed 1, 2, ... up to
    ``retries`` times, and a clip still failing is reported as failed with
@@ -45,7 +45,9 @@ from tqdm import tqdm
 
 from dnia import paths
 from dnia.errors import DniaError, few
-from dnia.eval.choice_checks import (
+from dnia.eval.append_log import iter_batches
+from dnia.eval.gencache import GenerationCache, generation_hash
+from dnia.eval.options.checks import (
     AnswerRejected,
     ExtraCheck,
     OptionSet,
@@ -53,16 +55,14 @@ from dnia.eval.choice_checks import (
     option_warnings,
     parse_answer,
 )
-from dnia.eval.cue_texts import load_cue_texts
-from dnia.eval.gencache import GenerationCache, generation_hash
-from dnia.eval.json_decoding import options_schema, schema_json, schema_sha256, token_budget
-from dnia.eval.options_outcome import Attempt, ClipOptions, OptionsOutcome
-from dnia.eval.options_table import read_options, with_generated_choices, write_options
+from dnia.eval.options.outcome import Attempt, ClipOptions, OptionsOutcome
+from dnia.eval.options.schema import options_schema, schema_json, schema_sha256, token_budget
+from dnia.eval.options.table import read_options, with_generated_choices, write_options
 from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
-from dnia.eval.results import iter_batches
 from dnia.eval.scorers import load_generator
 from dnia.ingest.recordings import fill_annotation, format_choices, owns_annotation
 from dnia.lock import root_lock
+from dnia.prompting.cue_texts import load_cue_texts
 from dnia.prompting.modes import parse_mode
 from dnia.prompting.prompts import prompt_sha256
 from dnia.root import Root, open_root
@@ -88,7 +88,7 @@ def default_cache_dir() -> Path:
 def check_answer(output: str, extra_checks: Sequence[ExtraCheck] = ()) -> OptionSet:
     """A generator's answer parsed and put through the mechanical checks.
 
-    Beside :func:`dnia.eval.choice_checks.check_options`, each option must
+    Beside :func:`dnia.eval.options.checks.check_options`, each option must
     read back from an annotation's ``choices`` field unchanged
     (:func:`dnia.ingest.recordings.format_choices`).
 
@@ -306,11 +306,11 @@ def generate_options(
         The retries' temperature (their seeds are 1, 2, ...).
     max_new_tokens:
         Cap on each answer, in tokens; default
-        :func:`dnia.eval.json_decoding.token_budget` of the schema.
+        :func:`dnia.eval.options.schema.token_budget` of the schema.
     schema:
         The answer's JSON schema; default :func:`options_schema`.
     extra_checks:
-        Stricter checks of a parsed set (:mod:`dnia.eval.choice_checks`).
+        Stricter checks of a parsed set (:mod:`dnia.eval.options.checks`).
     force:
         Generate again even where the cache has an answer (the new answers
         are cached).

@@ -4,7 +4,7 @@
 
 1. read ``ROOT/annotation.csv`` (strictly; ``--limit N`` keeps the first N
    clips of each LU/VU group, ``--limit-total N`` the first N clips:
-   :mod:`dnia.eval.selection`), and the human label distributions rho* (:mod:`dnia.clips_table`,
+   :mod:`dnia.eval.run.selection`), and the human label distributions rho* (:mod:`dnia.clips_table`,
    :mod:`dnia.labels`; from a votes CSV if given, else from the root's own
    ``votes/``: :mod:`dnia.annotate.evidence`);
 2. for cue modes, read ``ROOT/derived/cues.parquet`` (checked fresh against
@@ -15,7 +15,7 @@
    or ``+wording=directional``) from the table's time and direction;
    text-only modes read no audio and no derived table; audio modes
    (``audio``, ``audio+cues``: a scorer that hears audio only,
-   :mod:`dnia.eval.audio_inputs`) hash each clip's audio file, an input of
+   :mod:`dnia.eval.run.audio_inputs`) hash each clip's audio file, an input of
    its result;
 3. per mode: the attack paraphrases (:mod:`dnia.eval.attack`), then the
    reasonings (:mod:`dnia.eval.reasoning`), then the prompts
@@ -32,55 +32,56 @@
    older label or rho*) has its log-probabilities copied, not scored again
    (except for a scorer whose scores depend on the clip and mode,
    ``baseline:random``);
-5. after the scoring, the run record (:mod:`dnia.eval.current`) says which
+5. after the scoring, the run record (:mod:`dnia.eval.run.current`) says which
    rows are this run's, so the report uses the current items only (a killed
    run leaves its rows to the next run, which serves them);
 6. a progress bar shows prompts per second.
 
 :func:`grid_modes` lists the paper's whole grid for ``dnia eval grid``.
 
-The module is over 500 lines because a run's steps share one state (the
-scorer's identity, the rows already written, the results file) and read in
-the order they run; the cue blocks are in :mod:`dnia.eval.cue_texts`, the
-results file in :mod:`dnia.eval.results`, the run record in
-:mod:`dnia.eval.current`.
+The plan of a run (its shared state, the rows already written, each mode's
+items sorted into cached, copied and to score) is in
+:mod:`dnia.eval.run.plan`, what it did in :mod:`dnia.eval.run.outcome`; the
+cue blocks are in :mod:`dnia.prompting.cue_texts`, the results file in
+:mod:`dnia.eval.results`, the run record in :mod:`dnia.eval.run.current`.
 """
 
 from __future__ import annotations
 
-import json
-import math
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from dnia import __version__
 from dnia.annotate.evidence import check_rho, label_inputs
 from dnia.errors import DniaError
-from dnia.eval import attack as attack_mod
-from dnia.eval import reasoning as reasoning_mod
-from dnia.eval.audio_inputs import check_hears_audio, clip_audio
-from dnia.eval.cue_texts import CueTexts
-from dnia.eval.current import RunInfo, clip_fingerprint, read_record, record_mode
-from dnia.eval.options_table import with_generated_choices
-from dnia.eval.readiness import check_ready
+from dnia.eval.options.table import with_generated_choices
 from dnia.eval.results import (
-    AUDIO_INPUT_FIELDS,
-    INPUT_FIELDS,
     ResultsFile,
-    canonical_json,
-    identity_key,
-    item_sha256,
     results_path,
 )
+from dnia.eval.run.audio_inputs import check_hears_audio, clip_audio
+from dnia.eval.run.current import read_record, record_mode
+from dnia.eval.run.outcome import ModeOutcome, RunOutcome
+from dnia.eval.run.plan import (
+    Earlier,
+    Inputs,
+    Run,
+    Scoring,
+    Todo,
+    attack_paraphrases,
+    by_clips,
+    mode_reasonings,
+    plan_mode,
+)
+from dnia.eval.run.readiness import check_ready
+from dnia.eval.run.selection import select_clips
 from dnia.eval.scorers import GENERATORS, load_generator, load_scorer, parse_spec
-from dnia.eval.selection import select_clips
-from dnia.prompting.destination import destination
+from dnia.prompting.cue_texts import CueTexts
 from dnia.prompting.modes import (
     PAPER_METHODS,
     SENSITIVITY_THRESHOLDS,
@@ -89,53 +90,14 @@ from dnia.prompting.modes import (
     parse_mode,
     parse_modes,
 )
-from dnia.prompting.prompts import build_prompts, prompt_sha256
+from dnia.prompting.prompts import build_prompts
 from dnia.root import open_root
-from dnia.vocabulary import LETTERS
 
 #: Prompts scored and appended together (a kill loses at most one chunk).
 CHUNK_SIZE = 32
 
 #: Where the choices of the prompts come from: the annotation, or ``dnia options``.
 CHOICES_FROM: tuple[str, ...] = ("release", "generated")
-
-
-@dataclass
-class ModeOutcome:
-    """What a run did for one mode.
-
-    ``items`` = ``scored`` (prompts sent to the scorer) + ``reused`` (log-probabilities
-    copied from a row of the same scorer and prompt) + ``cached`` (rows served as they
-    were).  ``stale`` counts the items, scored or reused, whose earlier rows were
-    ignored because an input changed (label, rho*, prompt, reasoning, paraphrase);
-    ``stale_reused`` those of them that were reused.
-    """
-
-    mode: str
-    items: int = 0
-    scored: int = 0
-    cached: int = 0
-    reused: int = 0
-    stale: int = 0
-    stale_reused: int = 0
-    seconds: float = 0.0
-    reasoning_sources: dict[str, int] = field(default_factory=dict)
-    attack_fallbacks: int = 0
-
-
-@dataclass
-class RunOutcome:
-    """What :func:`run_eval` did: where the results are, and per mode."""
-
-    results_path: Path
-    scorer_identity: dict[str, Any]
-    modes: list[ModeOutcome]
-    clips: int
-
-    @property
-    def scored(self) -> int:
-        """Prompts sent to the scorer in this run."""
-        return sum(m.scored for m in self.modes)
 
 
 def grid_modes(*, attack: str = "rule", with_sensitivity: bool = True) -> list[Mode]:
@@ -179,336 +141,20 @@ def _label_rows(
     return {row["clip_id"]: row for row in rows}
 
 
-# --- the run --------------------------------------------------------------------------------
-
-
-def _inputs(label_row: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
-    """An item's inputs besides its prompt (:data:`dnia.eval.results.INPUT_FIELDS`), as JSON reads them back."""
-    inputs = {
-        "label": int(label_row["label"]),
-        "answer": label_row["answer"],
-        "uncertainty": label_row["uncertainty"],
-        "label_distribution": [float(x) for x in label_row["label_distribution"]],
-        "label_source": label_row["label_source"],
-    }
-    inputs.update({k: v for k, v in extra.items() if k in INPUT_FIELDS or k in AUDIO_INPUT_FIELDS})
-    # Through JSON and back, so the hash of these inputs equals the hash of the row read later.
-    return json.loads(canonical_json(inputs))
-
-
-@dataclass
-class _Scoring:
-    """The scorer of a run: the object, its spec and identity, and whether scores may be copied.
-
-    ``per_item``: the scores depend on the clip and mode (``baseline:random``), not
-    on the prompt alone, so they are never copied to another item.
-    """
-
-    scorer: Any
-    spec: str
-    identity: dict[str, Any]
-    key: str
-    per_item: bool
-
-    @classmethod
-    def of(cls, scorer: Any, spec: str) -> _Scoring:
-        identity = scorer.identity()
-        per_item = bool(getattr(scorer, "scores_depend_on_item", False))
-        return cls(scorer, spec, identity, identity_key(identity), per_item)
-
-    def reuse_key(
-        self, prompt_hash: str, mode_name: str, clip_id: str, audio_sha256: str | None = None
-    ) -> tuple[str, ...]:
-        """What a row must share with an item to lend it its log-probabilities (the audio
-        heard too, for audio modes)."""
-        key = (prompt_hash, mode_name, clip_id) if self.per_item else (prompt_hash,)
-        return (*key, audio_sha256) if audio_sha256 else key
-
-    def row(
-        self,
-        item: Any,
-        logprobs: Sequence[float],
-        inputs: Mapping[str, Any],
-        prompt_hash: str,
-        reused_from: str | None = None,
-    ) -> dict[str, Any]:
-        """A results row of this scorer: the item, its log-probabilities, rho, pick and KL.
-
-        ``reused_from`` names the mode whose row lent the log-probabilities.
-        """
-        from dnia.eval.metrics import kl_divergence, pick, rho  # deferred: numpy
-
-        lp = [float(x) for x in logprobs]
-        if len(lp) != len(LETTERS) or any(math.isnan(x) or x == math.inf for x in lp):
-            raise DniaError(
-                f"{self.spec}: expected five finite log-probabilities for {item.clip_id} "
-                f"({item.mode}), got {lp}"
-            )
-        dist = rho(lp)
-        k = pick(lp)
-        label_fields = ("label", "answer", "uncertainty", "label_distribution", "label_source")
-        row = {
-            "clip_id": item.clip_id,
-            "mode": item.mode,
-            "prompt_sha256": prompt_hash,
-            "logprobs": lp,
-            "rho": [float(x) for x in dist],
-            "pick": int(k),
-            "choice": LETTERS[int(k)],
-            **{f: inputs[f] for f in label_fields},
-            "kl": kl_divergence(dist, inputs["label_distribution"]),
-            "scorer": dict(self.identity),
-            "scorer_key": self.key,
-            "spec": self.spec,
-            "toolkit_version": __version__,
-        }
-        row.update({k: v for k, v in inputs.items() if k not in label_fields})
-        if reused_from is not None:
-            row["reused_from"] = reused_from
-        return row
-
-
 def _progress(total: int, desc: str, enabled: bool | None):
     show = sys.stderr.isatty() if enabled is None else enabled
     return tqdm(total=total, desc=desc, unit="prompt", disable=not (show and total), leave=True)
 
 
-@dataclass(frozen=True)
-class _Inputs:
-    """What a run reads before any model: the clips, their label rows, cue blocks and audio."""
-
-    records: Sequence[Any]
-    labels: Mapping[str, Mapping[str, Any]]
-    cues: CueTexts
-    audio: Mapping[str, Any]
-
-
-@dataclass
-class _Run:
-    """What every mode of one :func:`run_eval` call shares."""
-
-    out: str | Path
-    records: Sequence[Any]
-    labels: Mapping[str, Mapping[str, Any]]
-    cues: CueTexts
-    audio: Mapping[str, Any]
-    scoring: _Scoring
-    gen: Any
-    gen_identity: dict[str, Any] | None
-    cache_root: Path | None
-    max_new_tokens: int | None
-    chunk_size: int
-    progress: bool | None
-    info: RunInfo
-
-    @classmethod
-    def start(
-        cls,
-        out: str | Path,
-        root: Any,
-        inputs: _Inputs,
-        scoring: _Scoring,
-        gen: Any,
-        cache_dir: str | Path | None,
-        max_new_tokens: int | None,
-        chunk_size: int,
-        progress: bool | None,
-    ) -> _Run:
-        """A run's shared state, with its run record's clip fingerprints (``root``: an open root)."""
-        records, labels = inputs.records, inputs.labels
-        fingerprints = {rec.clip_id: clip_fingerprint(rec, labels[rec.clip_id]) for rec in records}
-        return cls(
-            out=out,
-            records=records,
-            labels=labels,
-            cues=inputs.cues,
-            audio=inputs.audio,
-            scoring=scoring,
-            gen=gen,
-            gen_identity=gen.identity() if gen is not None else None,
-            cache_root=Path(cache_dir) if cache_dir is not None else None,
-            max_new_tokens=max_new_tokens,
-            chunk_size=chunk_size,
-            progress=progress,
-            info=RunInfo.new(fingerprints, root.path),
-        )
-
-
-@dataclass
-class _Earlier:
-    """The rows already in the results file of this scorer, as the run reuses them."""
-
-    by_hash: dict[tuple[str, ...], Mapping[str, Any]] = field(default_factory=dict)
-    scored_before: set[tuple[str, str]] = field(default_factory=set)
-
-    @classmethod
-    def of(cls, rows: Sequence[Mapping[str, Any]], scoring: _Scoring) -> _Earlier:
-        out = cls()
-        for row in rows:
-            if row["scorer_key"] == scoring.key:
-                out.add(row, scoring)
-                out.scored_before.add((row["mode"], row["clip_id"]))
-        return out
-
-    def add(self, row: Mapping[str, Any], scoring: _Scoring) -> None:
-        """Offer a row's log-probabilities to later items (the first row of a key is kept)."""
-        key = scoring.reuse_key(
-            row["prompt_sha256"], row["mode"], row["clip_id"], row.get("audio_sha256")
-        )
-        self.by_hash.setdefault(key, row)
-
-
-def _paraphrases(
-    run: _Run, mode: Mode, texts: Mapping[str, str] | None, outcome: ModeOutcome
-) -> dict[str, Any] | None:
-    """The attack paraphrase of every clip, ``None`` for a mode without an attack."""
-    if mode.attack is None:
-        return None
-    requests = attack_mod.attack_requests(run.records, texts)
-    if mode.attack == "rule":
-        paraphrases = attack_mod.rule_attack(requests)
-    else:
-        paraphrases = attack_mod.llm_paraphrase(
-            requests,
-            run.gen,
-            cache_dir=(run.cache_root / attack_mod.CACHE_SUBDIR) if run.cache_root else None,
-            max_new_tokens=run.max_new_tokens or attack_mod.MAX_NEW_TOKENS,
-            progress=run.progress,
-        )
-    outcome.attack_fallbacks = sum(1 for p in paraphrases.values() if p.fallback is not None)
-    return paraphrases
-
-
-def _reasonings(
-    run: _Run,
-    mode: Mode,
-    texts: Mapping[str, str] | None,
-    paraphrases: Mapping[str, Any] | None,
-    outcome: ModeOutcome,
-) -> dict[str, Any] | None:
-    """The reasoning of every clip, ``None`` for a mode without reasoning."""
-    if not mode.reasoning:
-        return None
-    found = reasoning_mod.generate_reasonings(
-        reasoning_mod.reasoning_requests(run.records, mode, texts, paraphrases),
-        run.gen,
-        goals={rec.clip_id: destination(rec.transcription) for rec in run.records},
-        cache_dir=(run.cache_root / reasoning_mod.CACHE_SUBDIR) if run.cache_root else None,
-        max_new_tokens=run.max_new_tokens or reasoning_mod.MAX_NEW_TOKENS,
-        progress=run.progress,
-        desc=f"reasoning {mode.name}",
-    )
-    for x in found.values():
-        outcome.reasoning_sources[x.source] = outcome.reasoning_sources.get(x.source, 0) + 1
-    return found
-
-
-def _item_inputs(
-    run: _Run,
-    mode: Mode,
-    clip_id: str,
-    found: Mapping[str, Any] | None,
-    paraphrases: Mapping[str, Any] | None,
-) -> dict[str, Any]:
-    """An item's inputs: its label row, and its reasoning, generator and paraphrase."""
-    extra: dict[str, Any] = {}
-    if found is not None:
-        extra["reasoning"] = found[clip_id].text
-        extra["reasoning_source"] = found[clip_id].source
-    if run.gen_identity is not None and mode.needs_model_output:
-        extra["generator"] = run.gen_identity
-    if paraphrases is not None:
-        p = paraphrases[clip_id]
-        extra["attack_transcription"] = p.transcription
-        extra["attack_fallback"] = p.fallback
-    if mode.has_audio:
-        extra["audio_sha256"] = run.audio[clip_id].sha256
-    return _inputs(run.labels[clip_id], extra)
-
-
-def _plan(
-    run: _Run,
-    mode: Mode,
-    items: Sequence[Any],
-    found: Mapping[str, Any] | None,
-    paraphrases: Mapping[str, Any] | None,
-    results: ResultsFile,
-    earlier: _Earlier,
-    outcome: ModeOutcome,
-) -> tuple[list[_Todo], list[dict[str, Any]], dict[str, str]]:
-    """Sort a mode's items: served as they are, copied from a row of the same prompt, or to score.
-
-    Returns ``(todo, copies, done)``: the items to score, the copied rows,
-    and ``clip_id -> item hash`` of every item.
-    """
-    scoring = run.scoring
-    todo: list[_Todo] = []
-    copies: list[dict[str, Any]] = []
-    done: dict[str, str] = {}
-    for item in items:
-        h = prompt_sha256(item.prompt)
-        inputs = _item_inputs(run, mode, item.clip_id, found, paraphrases)
-        sha = item_sha256({**inputs, "prompt_sha256": h})
-        done[item.clip_id] = sha
-        if (scoring.key, mode.name, item.clip_id, sha) in results.keys:
-            outcome.cached += 1
-            continue
-        stale = (mode.name, item.clip_id) in earlier.scored_before
-        outcome.stale += stale
-        src = earlier.by_hash.get(
-            scoring.reuse_key(h, mode.name, item.clip_id, inputs.get("audio_sha256"))
-        )
-        if src is not None:
-            copies.append(scoring.row(item, src["logprobs"], inputs, h, src["mode"]))
-            outcome.stale_reused += stale
-            continue
-        todo.append(_Todo(item, h, inputs, outcome, bool(stale)))
-    return todo, copies, done
-
-
-@dataclass
-class _Todo:
-    """An item to score: its prompt hash and inputs, its mode's outcome, and whether an
-    earlier row of it was stale."""
-
-    item: Any
-    prompt_hash: str
-    inputs: dict[str, Any]
-    outcome: ModeOutcome
-    stale: bool
-
-    def key(self, scoring: _Scoring) -> tuple[str, ...]:
-        """What an item must share with this one to take its log-probabilities."""
-        return scoring.reuse_key(
-            self.prompt_hash, self.item.mode, self.item.clip_id, self.inputs.get("audio_sha256")
-        )
-
-
-def _by_clips(run: _Run, todo: Sequence[_Todo]) -> list[list[_Todo]]:
-    """``todo`` in chunks of whole clips (every mode of a clip in one chunk, in annotation
-    order), each chunk at least ``run.chunk_size`` items but the last: one scorer call sees
-    every prompt of its clips, so their shared tokens are computed once."""
-    order = {rec.clip_id: i for i, rec in enumerate(run.records)}
-    clips: dict[str, list[_Todo]] = {}
-    for t in sorted(todo, key=lambda t: order.get(t.item.clip_id, len(order))):
-        clips.setdefault(t.item.clip_id, []).append(t)
-    chunks: list[list[_Todo]] = [[]]
-    for members in clips.values():
-        if len(chunks[-1]) >= run.chunk_size:
-            chunks.append([])
-        chunks[-1].extend(members)
-    return [c for c in chunks if c]
-
-
-def _score(run: _Run, todo: Sequence[_Todo], results: ResultsFile, earlier: _Earlier) -> None:
+def _score(run: Run, todo: Sequence[Todo], results: ResultsFile, earlier: Earlier) -> None:
     """Score ``todo`` (the items of every mode) clip by clip, each chunk appended (and offered
     for reuse) before the next; an item with the prompt of one scored in the same chunk
     takes its log-probabilities."""
     scoring = run.scoring
     bar = _progress(len(todo), "scoring", run.progress)
     try:
-        for chunk in _by_clips(run, todo):
-            unique: dict[tuple[str, ...], _Todo] = {}
+        for chunk in by_clips(run, todo):
+            unique: dict[tuple[str, ...], Todo] = {}
             for t in chunk:
                 unique.setdefault(t.key(scoring), t)
             firsts = list(unique.values())
@@ -549,20 +195,20 @@ class _Prepared:
 
     mode: Mode
     outcome: ModeOutcome
-    todo: list[_Todo]
+    todo: list[Todo]
     done: dict[str, str]
 
 
-def _prepare_mode(run: _Run, mode: Mode, results: ResultsFile, earlier: _Earlier) -> _Prepared:
+def _prepare_mode(run: Run, mode: Mode, results: ResultsFile, earlier: Earlier) -> _Prepared:
     """One mode's paraphrases, reasonings and prompts, its rows served or copied from
     earlier rows, and what is left to score."""
     t0 = time.perf_counter()
     outcome = ModeOutcome(mode.name)
     texts = run.cues.of(mode)
     # 1. attack paraphrases
-    paraphrases = _paraphrases(run, mode, texts, outcome)
+    paraphrases = attack_paraphrases(run, mode, texts, outcome)
     # 2. reasonings
-    found = _reasonings(run, mode, texts, paraphrases, outcome)
+    found = mode_reasonings(run, mode, texts, paraphrases, outcome)
     reasonings = {c: x.text for c, x in found.items()} if found is not None else None
     # 3. prompts
     items = build_prompts(
@@ -575,7 +221,7 @@ def _prepare_mode(run: _Run, mode: Mode, results: ResultsFile, earlier: _Earlier
     )
     outcome.items = len(items)
     # 4. what is served, copied or left to score
-    todo, copies, done = _plan(run, mode, items, found, paraphrases, results, earlier, outcome)
+    todo, copies, done = plan_mode(run, mode, items, found, paraphrases, results, earlier, outcome)
     results.append(copies)
     outcome.reused = len(copies)
     outcome.seconds = time.perf_counter() - t0
@@ -583,7 +229,7 @@ def _prepare_mode(run: _Run, mode: Mode, results: ResultsFile, earlier: _Earlier
 
 
 def _run_modes(
-    run: _Run, modes: Sequence[Mode], results: ResultsFile, earlier: _Earlier
+    run: Run, modes: Sequence[Mode], results: ResultsFile, earlier: Earlier
 ) -> list[ModeOutcome]:
     """Every mode prepared, then all their items scored as one workload, then the run record."""
     prepared = [_prepare_mode(run, mode, results, earlier) for mode in modes]
@@ -618,7 +264,7 @@ def _select(
     """Check the options and read the root: ``(root, modes, records kept, label rows)``.
 
     With ``choices_from="generated"`` the records carry the choices of
-    ``ROOT/derived/options.parquet`` (:func:`dnia.eval.options_table.with_generated_choices`).
+    ``ROOT/derived/options.parquet`` (:func:`dnia.eval.options.table.with_generated_choices`).
     """
     if choices_from not in CHOICES_FROM:
         raise DniaError(f"choices_from {choices_from!r}: expected one of {', '.join(CHOICES_FROM)}")
@@ -756,18 +402,18 @@ def run_eval(
         root, modes, out, limit, limit_total, chunk_size, (votes, rho), cue_wording, choices_from
     )
     check_hears_audio(model, parsed)
-    inputs = _Inputs(
+    inputs = Inputs(
         records, labels, CueTexts.load(r, records, parsed), clip_audio(r, records, parsed)
     )
     scorer, spec, gen, owned = _load_models(
         model, generator, parsed, records, scorer_options, generator_options
     )
-    scoring = _Scoring.of(scorer, spec)
-    run = _Run.start(out, r, inputs, scoring, gen, cache_dir, max_new_tokens, chunk_size, progress)
+    scoring = Scoring.of(scorer, spec)
+    run = Run.start(out, r, inputs, scoring, gen, cache_dir, max_new_tokens, chunk_size, progress)
     path = results_path(out, scoring.identity)
     try:
         with ResultsFile(path) as results:
-            earlier = _Earlier.of(results.rows, scoring)
+            earlier = Earlier.of(results.rows, scoring)
             outcomes = _run_modes(run, parsed, results, earlier)
     finally:
         _close(owned)

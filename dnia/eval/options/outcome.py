@@ -1,6 +1,6 @@
 """What one run of stage 1 gives: each clip's attempts, its options, and the run's counts.
 
-:func:`dnia.eval.stage_one.generate_options` returns an :class:`OptionsOutcome`;
+:func:`dnia.eval.options.generate.generate_options` returns an :class:`OptionsOutcome`;
 ``dnia options --json`` prints its :meth:`OptionsOutcome.as_dict`.
 """
 
@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dnia.eval.choice_checks import OptionSet
+from dnia.eval.options.checks import OptionSet
 
 
 @dataclass(frozen=True)

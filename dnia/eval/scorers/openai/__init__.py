@@ -1,0 +1,1 @@
+"""OpenAI-compatible endpoints (``openai:``, ``openai-audio:``): scorer, generator, HTTP client, audio."""
