@@ -27,6 +27,10 @@ DERIVED_DIR = "derived"
 #: itself (``ROOT/.dnia-output.json``: command ``ingest``, annotation ``recordings``).
 RECORDINGS_MARKER: dict[str, str] = {"command": "ingest", "annotation": "recordings"}
 
+#: The annotation column in which ``dnia ingest --recordings`` flags a clip whose
+#: recording changed under fields a person filled (``dnia validate`` warns until it is cleared).
+REVIEW_COLUMN = "review"
+
 #: File extensions counted as audio when listing a root's audio folder.
 AUDIO_EXTENSIONS: tuple[str, ...] = (".wav", ".flac", ".ogg", ".aiff", ".aif")
 

@@ -20,6 +20,9 @@ annotation
     ``annotation.missing_choices`` (``dnia options``),
     ``annotation.missing_type`` (the organiser fills the ``type`` column),
     ``annotation.missing_label`` (listeners' votes, ``dnia annotate``).
+    ``annotation.review`` (a warning): the ``review`` column of a clip is
+    not empty, e.g. ``dnia ingest --recordings --force`` replaced its
+    recording under fields a person filled; clear the cell once checked.
 audio
     ``audio.missing``, ``audio.unreadable`` (also an empty file),
     ``audio.truncated``, ``audio.container`` (the bytes are another format
@@ -60,7 +63,7 @@ from dnia import manifest as manifest_mod
 from dnia.audio.facts import AudioFacts, container_mismatch
 from dnia.errors import DniaError
 from dnia.findings import Report
-from dnia.root import Root, open_root
+from dnia.root import REVIEW_COLUMN, Root, open_root
 from dnia.sources import (
     Annotation,
     ClipRecord,
@@ -135,6 +138,13 @@ def check_records(
         check_missing(report, records, file)
     for r in records:
         where = dict(clip_id=r.clip_id, file=file, row=r.row)
+        if r.extra.get(REVIEW_COLUMN, "").strip():
+            report.warning(
+                "annotation.review",
+                f"{file} row {r.row} ({r.clip_id}) field '{REVIEW_COLUMN}': "
+                f"{r.extra[REVIEW_COLUMN].strip()}",
+                **where,
+            )
         prefix = r.clip_id.split("_", 1)[0].upper()
         if r.uncertainty is None:
             pass  # reported by check_missing

@@ -82,7 +82,9 @@ def print_outcome(
     "--force",
     is_flag=True,
     help="Replace the annotation.csv and audio/ (and manifest) of an existing root that "
-    "'dnia ingest' or 'dnia download' laid out; a copy of your own is never replaced.",
+    "'dnia ingest' or 'dnia download' laid out; a copy of your own is never replaced.  The "
+    "annotation replaced is kept as a dated copy in ROOT/.annotation-history/.  With "
+    "--recordings it never drops a filled field (see below).",
 )
 @click.option(
     "--max-bytes",
@@ -153,6 +155,13 @@ def ingest(
     own): each file becomes a clip, its id the file name without the
     extension, and dnia writes the annotation (transcription, choices, type
     and label empty; validate lists them as annotation.missing_* warnings).
+    Run again on that root (with or without --force) it merges: clips
+    still in SOURCE keep every field filled since, new recordings are
+    added, clips whose recordings are gone keep their rows and audio and
+    are reported; a recording that changed is refused, or with --force
+    replaced, its clip keeping its fields and flagged in the annotation's
+    'review' column (validate warns until you clear it).  The annotation
+    as it was is kept in ROOT/.annotation-history/.
 
     Exit 0 when the root was laid out (validation findings are printed;
     --strict makes errors exit 1), 2 when SOURCE is refused or unreadable.
@@ -160,7 +169,12 @@ def ingest(
     root = Path(to) if to else default_target()
     if recordings and annotation:
         fail(f"{annotation}: --recordings writes its own annotation; drop --annotation")
-    options = dict(force=force, max_bytes=max_bytes, max_ratio=max_ratio)
+    options = dict(
+        force=force,
+        max_bytes=max_bytes,
+        max_ratio=max_ratio,
+        after=lambda r: finish_root(r, jobs=jobs),  # under the root's lock
+    )
     if recordings:
         result = ingest_recordings(source, root, follow_links=follow_links, **options)
     else:
@@ -175,7 +189,7 @@ def ingest(
     )
     for note in result.notes:
         click.echo(f"note        {note}")
-    report, written = finish_root(root, jobs=jobs)
+    report, written = result.after
     code = print_outcome(root, report, written, strict=strict)
     if recordings:
         click.echo(

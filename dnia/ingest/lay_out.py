@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
-import functools
 import os
 import shutil
 import stat
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from dnia.fsutil import fsync_dir
+from dnia.history import keep_history
 from dnia.ingest.archives import check_sizes
 from dnia.ingest.entry import (
     DEFAULT_MAX_BYTES,
@@ -35,7 +36,7 @@ from dnia.ingest.stage import (
     remove_empty,
     same_or_nested,
 )
-from dnia.lock import root_lock
+from dnia.lock import lock_new_root, writing_root
 from dnia.outputs import MARKER, check_output, write_marker
 from dnia.root import ANNOTATION, AUDIO_DIR
 
@@ -60,6 +61,11 @@ class IngestResult:
         True when an existing ``annotation.csv``/``audio/`` was replaced.
     notes:
         Lines worth telling the user.
+    history:
+        The dated copy of the annotation this run replaced
+        (``ROOT/.annotation-history/...``), ``None`` when none was.
+    after:
+        What the ``after`` callable of :func:`ingest` returned.
     """
 
     root: Path
@@ -69,23 +75,16 @@ class IngestResult:
     left_out: int
     replaced: bool
     notes: list[str] = field(default_factory=list)
+    history: Path | None = None
+    after: Any = None
 
 
-def _locking_existing_root(fn: Any) -> Any:
-    """Hold the lock of ``to`` while ``fn`` writes into it, when it is an existing folder."""
-
-    @functools.wraps(fn)
-    def wrapper(source: str | os.PathLike, to: str | os.PathLike, *args: Any, **kwargs: Any):
-        target = Path(to).expanduser()
-        if not target.is_dir():
-            return fn(source, to, *args, **kwargs)
-        with root_lock(target, "ingest"):
-            return fn(source, to, *args, **kwargs)
-
-    return wrapper
+#: What :func:`ingest` calls with the staging folder once the source is in it, before
+#: anything in ROOT changes: it may rewrite the stage's ``annotation.csv`` and ``audio/``
+#: and returns further fields for the root's marker.
+Prepare = Callable[[Path], dict[str, Any]]
 
 
-@_locking_existing_root
 def ingest(
     source: str | Path,
     to: str | Path,
@@ -98,6 +97,9 @@ def ingest(
     follow_links: bool = False,
     show_progress: bool | None = None,
     marker_fields: dict[str, Any] | None = None,
+    prepare: Prepare | None = None,
+    merge_into: bool = False,
+    after: Callable[[Path], Any] | None = None,
 ) -> IngestResult:
     """Lay out the root ``to`` from ``source`` (see :mod:`dnia.ingest` for every rule).
 
@@ -111,7 +113,9 @@ def ingest(
     annotation:
         An annotation CSV to use instead of (or in the absence of) one in ``source``.
     force:
-        Replace the ``annotation.csv`` and ``audio/`` of an existing root.
+        Replace the ``annotation.csv`` and ``audio/`` of an existing root.  An
+        annotation replaced by different bytes is kept first as a dated copy
+        in ``ROOT/.annotation-history/`` (:mod:`dnia.history`).
     max_bytes:
         The most bytes an archive may declare in all.
     max_ratio:
@@ -131,45 +135,91 @@ def ingest(
         :attr:`dnia.root.Root.owns_annotation` knows the annotation is dnia's).
         The marker is written anew on every ingest, so ingesting a release
         over such a root with ``force`` makes its annotation read only again.
+    prepare:
+        Called with the staging folder once the annotation and the audio are
+        in it and before ROOT changes (``ingest --recordings`` merges the
+        root's annotation there); its fields go into the marker too.  An
+        :class:`IngestError` it raises leaves ROOT as it was.
+    merge_into:
+        ``prepare`` merges into an existing root dnia laid out, so such a root
+        needs no ``force`` (``prepare`` refuses what it cannot merge).
+    after:
+        Called with ``to`` once it is in place, still under its lock (the CLI
+        writes the manifest and validates there); its value is
+        :attr:`IngestResult.after`.
+
+    The root (an existing one, else ``<parent>/.<name>.dnia.lock`` beside a
+    new one) is locked for the run (:func:`dnia.lock.writing_root`), and a
+    new root is born locked (:func:`dnia.lock.lock_new_root`).
 
     Raises
     ------
     IngestError
         One line naming the source and, where one is to blame, the entry;
         nothing has been written then.
+    RootLocked
+        Another command writes into ``to`` (or lays it out).
     """
     source, to = Path(source), Path(to)
-    ann_path = _check_request(source, to, annotation, force, max_bytes, max_ratio)
-    src = Source(source, follow_links=follow_links)
-    try:
-        check_names(source, src.entries)
-        check_sizes(source, src.kind, src.entries, src.bytes, max_bytes, max_ratio, max_entries)
-        plan = plan_layout(src, ann_path)
-        exists = to.is_dir()
-        stage, created = _open_stage(to, exists)
+    request = (source, to, annotation, force or merge_into, max_bytes, max_ratio)
+    _check_request(*request)  # refused before even a lock file is made
+    with writing_root(to, MARKER_COMMAND):
+        ann_path = _check_request(*request)  # again: another run may have finished meanwhile
+        src = Source(source, follow_links=follow_links)
         try:
-            annotation_from = _fill_stage(src, plan, stage, ann_path, show_progress)
-            fields = marker_fields or {}
-            if not exists:
-                write_marker(stage, MARKER_COMMAND, **fields)
-            replaced = commit_stage(stage, to, exists)
-            if exists:
-                write_marker(to, MARKER_COMMAND, **fields)
-        except BaseException:
-            shutil.rmtree(stage, ignore_errors=True)
-            remove_empty(created)
-            raise
-    finally:
-        src.close()
-    return IngestResult(
-        root=to,
-        kind=src.kind,
-        annotation_from=annotation_from,
-        audio_files=len(plan.audio),
-        left_out=plan.left_out,
-        replaced=replaced,
-        notes=plan.notes,
-    )
+            check_names(source, src.entries)
+            check_sizes(source, src.kind, src.entries, src.bytes, max_bytes, max_ratio, max_entries)
+            plan = plan_layout(src, ann_path)
+            exists = to.is_dir()
+            stage, created = _open_stage(to, exists)
+            try:
+                annotation_from = _fill_stage(src, plan, stage, ann_path, show_progress)
+                fields = dict(marker_fields or {})
+                if prepare is not None:
+                    fields.update(prepare(stage))
+                replaced, kept = _commit(stage, to, exists, fields)
+            except BaseException:
+                shutil.rmtree(stage, ignore_errors=True)
+                remove_empty(created)
+                raise
+        finally:
+            src.close()
+        result = IngestResult(
+            root=to,
+            kind=src.kind,
+            annotation_from=annotation_from,
+            audio_files=len(plan.audio),
+            left_out=plan.left_out,
+            replaced=replaced,
+            notes=list(plan.notes),
+            history=kept,
+        )
+        if kept is not None:
+            result.notes.append(f"the annotation as it was is kept in {kept}")
+        if after is not None:
+            result.after = after(to)
+    return result
+
+
+def _commit(
+    stage: Path, to: Path, exists: bool, fields: dict[str, Any]
+) -> tuple[bool, Path | None]:
+    """Rename the stage into place (keeping a replaced annotation's copy first); the marker.
+
+    Returns whether existing pieces were replaced, and the dated copy of the
+    annotation replaced (``None`` when its bytes stay the same).
+    """
+    if not exists:
+        write_marker(stage, MARKER_COMMAND, **fields)
+        lock_new_root(stage, to, MARKER_COMMAND)  # the root appears locked
+        return commit_stage(stage, to, exists), None
+    old, new = to / ANNOTATION, stage / ANNOTATION
+    kept = None
+    if old.is_file() and new.is_file() and old.read_bytes() != new.read_bytes():
+        kept = keep_history(to)
+    replaced = commit_stage(stage, to, exists)
+    write_marker(to, MARKER_COMMAND, **fields)
+    return replaced, kept
 
 
 def _check_request(

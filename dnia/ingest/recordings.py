@@ -20,21 +20,31 @@ does not own.
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import os
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from dnia.errors import DniaError
+from dnia.errors import DniaError, few
 from dnia.fsutil import atomic_write_text
+from dnia.history import HISTORY_DIR
 from dnia.ingest.entry import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, IngestError
 from dnia.ingest.lay_out import IngestResult, ingest
+from dnia.ingest.merge import Merge, merge_stage, read_old, staged_shas
 from dnia.ingest.plan import plan_layout
 from dnia.ingest.source import Source
-from dnia.root import ANNOTATION, AUDIO_EXTENSIONS, RECORDINGS_MARKER, Root
+from dnia.root import (
+    ANNOTATION,
+    AUDIO_DIR,
+    AUDIO_EXTENSIONS,
+    RECORDINGS_MARKER,
+    REVIEW_COLUMN,
+    Root,
+)
 from dnia.sources import FALLBACK_OPTION, REQUIRED_COLUMNS, parse_choices
 from dnia.vocabulary import LETTERS
 
@@ -104,25 +114,37 @@ def ingest_recordings(
     max_ratio: float = DEFAULT_MAX_RATIO,
     follow_links: bool = False,
     show_progress: bool | None = None,
+    after: Callable[[Path], Any] | None = None,
 ) -> IngestResult:
     """Lay out the root ``to`` from a folder or archive of recordings, with an annotation dnia owns.
 
     Every rule of :func:`dnia.ingest.ingest` holds (entries checked before
     anything is written, the root assembled aside and renamed in).  An
     ``annotation.csv`` inside ``source`` is left out: use plain ``dnia ingest``
-    for a release.
+    for a release.  ``after`` is as for :func:`dnia.ingest.ingest`.
+
+    Run again on a root of recordings (with or without ``force``), it merges
+    (:mod:`dnia.ingest.merge`): every field of the clips still there is kept,
+    new recordings are added, clips whose recordings are gone keep their rows
+    and are reported in the result's notes, and a changed recording (refused
+    without ``force``) keeps its clip's fields, flagged for review.  The
+    annotation as it was is kept in ``ROOT/.annotation-history/``.  Over a
+    release's root (``force`` needed) the annotation is replaced, its copy kept
+    there too.
 
     Raises
     ------
     IngestError
-        ``source`` holds no audio, or two files would give one clip id, or
-        any refusal of :func:`dnia.ingest.ingest`.
+        ``source`` holds no audio, or two files would give one clip id, or a
+        changed recording without ``force``, or any refusal of
+        :func:`dnia.ingest.ingest`.
     """
-    source = Path(source)
+    source, to = Path(source), Path(to)
     if not source.exists():
         raise IngestError(f"{source}: no such file or folder; expected a folder of recordings")
     names = _audio_names(source, follow_links)
     fields = {k: v for k, v in RECORDINGS_MARKER.items() if k != "command"}
+    merges: list[Merge] = []
     with tempfile.TemporaryDirectory(prefix="dnia-recordings-") as tmp:
         ann = Path(tmp) / ANNOTATION
         ann.write_text(recordings_annotation(names), encoding="utf-8", newline="")
@@ -137,10 +159,66 @@ def ingest_recordings(
             follow_links=follow_links,
             show_progress=show_progress,
             marker_fields=fields,
+            prepare=functools.partial(_prepare, to=to, force=force, merges=merges),
+            merge_into=True,
+            after=after,
         )
-    result.annotation_from = f"written by dnia ({len(names)} clips, to be filled)"
-    result.notes = [n for n in result.notes if not n.startswith("used --annotation")]
+    notes = [n for n in result.notes if not n.startswith("used --annotation")]
+    if merges:
+        m = merges[0]
+        result.annotation_from = (
+            f"{to / ANNOTATION} merged: {len(m.kept) + len(m.changed)} clips kept with every "
+            f"field, {len(m.added)} added, {len(m.gone)} gone from SOURCE"
+        )
+        notes = merge_notes(m) + notes
+        result.replaced = False  # merged, not replaced: the annotation line says how
+    else:
+        result.annotation_from = f"written by dnia ({len(names)} clips, to be filled)"
+    result.notes = notes
     return result
+
+
+def _prepare(stage: Path, *, to: Path, force: bool, merges: list[Merge]) -> dict[str, Any]:
+    """Merge the staged recordings with ``to``'s annotation (run under ``to``'s lock).
+
+    A first ingest (no root yet) only records the recordings' sha256s; a root
+    of recordings is merged into; anything else there needs ``force`` and is
+    replaced.
+    """
+    exists = to.is_dir() and stage.parent.resolve() == to.resolve()
+    old = read_old(to) if exists and owns_annotation(to) else None
+    if old is not None:
+        fields, merge = merge_stage(stage, to, old, force=force)
+        merges.append(merge)
+        return fields
+    held = [n for n in (ANNOTATION, AUDIO_DIR) if (to / n).exists()] if exists else []
+    if held and not force:
+        raise IngestError(
+            f"{to}: already holds {' and '.join(held)} that 'dnia ingest --recordings' did not "
+            "write (a release's); pass --force to replace them (the annotation is kept in "
+            f"{HISTORY_DIR}/ first), or choose another ROOT; nothing was written"
+        )
+    return staged_shas(stage)
+
+
+def merge_notes(m: Merge) -> list[str]:
+    """The result's notes on a merge: clips gone, recordings changed, files left out."""
+    notes = []
+    if m.added:
+        notes.append(f"{len(m.added)} new clips added, their fields empty: {few(m.added)}")
+    if m.gone:
+        notes.append(
+            f"{len(m.gone)} clips whose recordings are not in SOURCE any more keep their rows "
+            f"and audio: {few(m.gone)}; delete those rows and audio/ files by hand if they "
+            "are to go"
+        )
+    if m.changed:
+        flagged = f"; {len(m.flagged)} flagged in the '{REVIEW_COLUMN}' column" if m.flagged else ""
+        notes.append(
+            f"{len(m.changed)} recordings changed, their audio replaced and their fields kept: "
+            f"{few(list(m.changed))}{flagged} (dnia validate lists them until you clear it)"
+        )
+    return notes + m.notes
 
 
 def format_choices(choices: Sequence[str]) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import secrets
 import shutil
 from pathlib import Path
@@ -78,11 +79,32 @@ def missing_parents(folder: Path) -> list[Path]:
     return missing
 
 
-def clean_leftovers(folder: Path, prefix: str) -> None:
+#: The random part of a staging folder's name (:func:`make_stage`): 8 hex digits.
+_STAGE_TOKEN = re.compile(r"[0-9a-f]{8}")
+
+
+def clean_leftovers(folder: Path, prefix: str) -> list[Path]:
+    """Remove the staging folders ``folder/prefix<8 hex digits>`` a killed run left.
+
+    Only names :func:`make_stage` gives with exactly this ``prefix`` match
+    (``.dnia-ingest-root-`` never matches the stage of a root named
+    ``root-b``), and the caller holds the lock that every run staging there
+    holds (:func:`dnia.lock.writing_root`), so no live run's folder is removed.
+
+    Returns
+    -------
+    list of Path
+        The folders removed.
+    """
+    removed = []
     if folder.is_dir():
         for p in folder.glob(prefix + "*"):
+            if not _STAGE_TOKEN.fullmatch(p.name[len(prefix) :]):
+                continue
             if p.is_dir() and not p.is_symlink():
                 shutil.rmtree(p, ignore_errors=True)
+                removed.append(p)
+    return removed
 
 
 def remove_empty(folders: list[Path]) -> None:
