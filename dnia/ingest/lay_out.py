@@ -161,10 +161,9 @@ def ingest(
         Another command writes into ``to`` (or lays it out).
     """
     source, to = Path(source), Path(to)
-    request = (source, to, annotation, force or merge_into, max_bytes, max_ratio)
-    _check_request(*request)  # refused before even a lock file is made
+    ann_path = _check_request(source, to, annotation, max_bytes, max_ratio)  # before a lock
     with writing_root(to, MARKER_COMMAND):
-        ann_path = _check_request(*request)  # again: another run may have finished meanwhile
+        _check_replace(to, force or merge_into)  # under the lock: another run may just have ended
         src = Source(source, follow_links=follow_links)
         try:
             check_names(source, src.entries)
@@ -226,11 +225,12 @@ def _check_request(
     source: Path,
     to: Path,
     annotation: str | Path | None,
-    force: bool,
     max_bytes: int,
     max_ratio: float,
 ) -> Path | None:
-    """Refuse what :func:`ingest` is asked before a source is opened; the ``annotation`` path.
+    """Refuse what :func:`ingest` is asked before a source is opened or a lock made.
+
+    Returns the ``annotation`` path.
 
     Raises
     ------
@@ -238,7 +238,7 @@ def _check_request(
         For a limit out of range.
     IngestError
         For a missing source or annotation, a ROOT inside SOURCE (or the other
-        way round), a ROOT that is a file, or a root :func:`ingest` may not replace.
+        way round), a ROOT that is a file, or one the output rule refuses.
     """
     if max_bytes <= 0:
         raise ValueError(f"max_bytes must be > 0, not {max_bytes}")
@@ -257,6 +257,17 @@ def _check_request(
     if to.exists() and not to.is_dir():
         raise IngestError(f"{to}: exists and is not a folder; expected a folder for the root")
     check_output(to, option="--to", output_is_root=True)
+    return ann_path
+
+
+def _check_replace(to: Path, force: bool) -> None:
+    """Refuse an existing root without ``force``, or one dnia did not lay out (lock held).
+
+    Raises
+    ------
+    IngestError
+        Nothing has been written then.
+    """
     existing = [n for n in (ANNOTATION, AUDIO_DIR) if (to / n).exists()]
     if existing and not force:
         raise IngestError(
@@ -269,7 +280,6 @@ def _check_request(
             f"laid out (no {MARKER}); --force replaces only a root dnia laid out, so nothing "
             "was written; move them away or choose another ROOT"
         )
-    return ann_path
 
 
 def _open_stage(to: Path, exists: bool) -> tuple[Path, list[Path]]:
