@@ -209,8 +209,12 @@ def test_refused_recordings_are_one_line_exit_2_and_write_nothing(tmp_path: Path
 def test_a_release_ingested_with_force_over_recordings_is_read_only_again(tmp_path: Path) -> None:
     root = recordings_root(tmp_path)
     assert Root(root).owns_annotation
+    # The same recordings again merge into it (issue 26): nothing changes, no --force needed.
+    before = (root / "annotation.csv").read_bytes()
     res = dnia("ingest", make_recordings(tmp_path / "more"), "--recordings", "--to", root)
-    assert res.exit_code == 2 and "pass --force" in one_error_line(res)
+    assert res.exit_code == 0, res.output
+    assert "3 clips kept with every field, 0 added, 0 gone" in res.output
+    assert (root / "annotation.csv").read_bytes() == before
 
     res = dnia("ingest", sample_root(), "--to", root, "--force", "-j", "1")
     assert res.exit_code == 0, res.output
