@@ -169,18 +169,10 @@ def ingest(
             check_names(source, src.entries)
             check_sizes(source, src.kind, src.entries, src.bytes, max_bytes, max_ratio, max_entries)
             plan = plan_layout(src, ann_path)
-            exists = to.is_dir()
-            stage, created = _open_stage(to, exists)
-            try:
-                annotation_from = _fill_stage(src, plan, stage, ann_path, show_progress)
-                fields = dict(marker_fields or {})
-                if prepare is not None:
-                    fields.update(prepare(stage))
-                replaced, kept = _commit(stage, to, exists, fields)
-            except BaseException:
-                shutil.rmtree(stage, ignore_errors=True)
-                remove_empty(created)
-                raise
+            fields = dict(marker_fields or {})
+            annotation_from, replaced, kept = _lay_out(
+                src, plan, to, ann_path, show_progress, fields, prepare
+            )
         finally:
             src.close()
         result = IngestResult(
@@ -198,6 +190,35 @@ def ingest(
         if after is not None:
             result.after = after(to)
     return result
+
+
+def _lay_out(
+    src: Source,
+    plan: Plan,
+    to: Path,
+    ann_path: Path | None,
+    show_progress: bool | None,
+    fields: dict[str, Any],
+    prepare: Prepare | None,
+) -> tuple[str, bool, Path | None]:
+    """Stage the planned root, let ``prepare`` see it, and commit it (lock held).
+
+    Returns where the annotation came from, whether existing pieces were
+    replaced, and the dated copy of the annotation replaced (or ``None``).
+    On any failure the stage (and the folders made for it) is removed.
+    """
+    exists = to.is_dir()
+    stage, created = _open_stage(to, exists)
+    try:
+        annotation_from = _fill_stage(src, plan, stage, ann_path, show_progress)
+        if prepare is not None:
+            fields.update(prepare(stage))
+        replaced, kept = _commit(stage, to, exists, fields)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        remove_empty(created)
+        raise
+    return annotation_from, replaced, kept
 
 
 def _commit(

@@ -35,6 +35,7 @@ import contextlib
 import csv
 import io
 import os
+import shutil
 import stat
 import time
 from dataclasses import dataclass, field
@@ -210,8 +211,6 @@ class _Merger:
         try:
             os.link(src, dst)
         except OSError:
-            import shutil
-
             shutil.copy2(src, dst)
 
     def flag(self, row: list[str], cid: str, old_sha: str | None, new_sha: str, stamp: str) -> None:
