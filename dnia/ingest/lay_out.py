@@ -148,17 +148,14 @@ def ingest(
         writes the manifest and validates there); its value is
         :attr:`IngestResult.after`.
 
-    The root (an existing one, else ``<parent>/.<name>.dnia.lock`` beside a
-    new one) is locked for the run (:func:`dnia.lock.writing_root`), and a
-    new root is born locked (:func:`dnia.lock.lock_new_root`).
-
     Raises
     ------
     IngestError
         One line naming the source and, where one is to blame, the entry;
         nothing has been written then.
     RootLocked
-        Another command writes into ``to`` (or lays it out).
+        Another command writes into ``to`` or lays it out: the root is locked
+        (a new one beside it) for the run, :func:`dnia.lock.writing_root`.
     """
     source, to = Path(source), Path(to)
     ann_path = _check_request(source, to, annotation, max_bytes, max_ratio)  # before a lock
@@ -182,11 +179,9 @@ def ingest(
             audio_files=len(plan.audio),
             left_out=plan.left_out,
             replaced=replaced,
-            notes=list(plan.notes),
+            notes=plan.notes + [f"the annotation as it was is kept in {kept}"] * bool(kept),
             history=kept,
         )
-        if kept is not None:
-            result.notes.append(f"the annotation as it was is kept in {kept}")
         if after is not None:
             result.after = after(to)
     return result
