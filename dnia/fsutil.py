@@ -156,7 +156,8 @@ class NotARegularFile(OSError):
     """A path names a FIFO, socket, device or folder where a regular file was expected."""
 
 
-def _kind(mode: int) -> str:
+def kind_of(mode: int) -> str:
+    """What a file of ``st_mode`` ``mode`` is, in words (``a FIFO (named pipe)``, ``a folder``)."""
     if stat.S_ISFIFO(mode):
         return "a FIFO (named pipe)"
     if stat.S_ISSOCK(mode):
@@ -165,6 +166,8 @@ def _kind(mode: int) -> str:
         return "a device"
     if stat.S_ISDIR(mode):
         return "a folder"
+    if stat.S_ISLNK(mode):
+        return "a symbolic link"
     return "not a regular file"
 
 
@@ -186,7 +189,7 @@ def read_regular(path: str | os.PathLike) -> bytes:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise NotARegularFile(
-                errno.EINVAL, f"{_kind(st.st_mode)}, not an audio file", str(path)
+                errno.EINVAL, f"{kind_of(st.st_mode)}, not an audio file", str(path)
             )
         os.set_blocking(fd, True)
         with os.fdopen(fd, "rb", closefd=False) as fh:

@@ -110,10 +110,11 @@ class Admin:
             self._last = (key, stats)
             return stats
 
-    def close(self) -> None:
-        """Stop the worker process."""
+    def close(self, *, wait: bool = False) -> None:
+        """Stop the worker process (``wait``: until it has exited, as the server stops, so no
+        semaphore or process outlives the server)."""
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool.shutdown(wait=wait, cancel_futures=True)
             self._pool = None
 
     async def check(self, request: Request) -> str:

@@ -21,6 +21,7 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from dnia.annotate.admin import Admin
+from dnia.annotate.clip_audio import AudioFolder
 from dnia.annotate.listener import Listener
 from dnia.annotate.store import VoteStore
 from dnia.annotate.study import Study
@@ -32,7 +33,8 @@ def create_app(study: Study, store: VoteStore) -> Starlette:
 
     The admin token is the store's current one (:meth:`VoteStore.rotate_admin_token`).
     """
-    listener = Listener(study, store, store.secret())
+    files = AudioFolder(study.audio_dir)
+    listener = Listener(study, store, store.secret(), files)
     admin = Admin(study, store)
 
     def html(fn):
@@ -62,7 +64,8 @@ def create_app(study: Study, store: VoteStore) -> Starlette:
         try:
             yield
         finally:
-            admin.close()
+            admin.close(wait=True)
+            files.close()
 
     app = Starlette(
         routes=routes,

@@ -6,7 +6,9 @@
 ``GET  /a/TOKEN/instructions``     the instructions again
 ``GET  /a/TOKEN/next``             redirect (303) to the clip to judge next, or ``done``
 ``GET  /a/TOKEN/c/CLIP``           the clip page (the current clip or one already judged)
-``GET  /a/TOKEN/audio/CLIP``       the clip's WAV file (HTTP Range requests answered 206)
+``GET  /a/TOKEN/audio/CLIP``       the clip's WAV file (HTTP Range requests answered 206;
+                                   a file gone or swapped: 404/409, see
+                                   :mod:`dnia.annotate.clip_audio`)
 ``POST /a/TOKEN/vote``             ``{clip_id, choice, listened_s, seconds_to_vote}``
 ``POST /a/TOKEN/timeout``          ``{clip_id, listened_s}``: the time ran out
 ``GET  /a/TOKEN/done``             nothing left to hear
@@ -25,9 +27,10 @@ from typing import Any
 
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
-from starlette.responses import FileResponse, RedirectResponse, Response
+from starlette.responses import RedirectResponse, Response
 
 from dnia.annotate.assign import next_clip, option_order
+from dnia.annotate.clip_audio import AudioFolder, ClipAudioResponse, byte_range
 from dnia.annotate.store import Annotator, Judged, VoteStore
 from dnia.annotate.study import Study
 from dnia.annotate.tokens import form_token
@@ -37,7 +40,6 @@ from dnia.annotate.web import (
     json_body,
     page,
     seconds_field,
-    secured,
     string_field,
 )
 from dnia.vocabulary import LETTERS
@@ -50,6 +52,8 @@ class Listener:
     study: Study
     store: VoteStore
     secret: str
+    #: The study's audio folder, opened once (:mod:`dnia.annotate.clip_audio`).
+    files: AudioFolder
     #: Votes per clip as last read, and when (``time.monotonic()`` seconds).
     _counts: dict[str, int] = field(default_factory=dict)
     _counts_at: float = float("-inf")
@@ -215,8 +219,13 @@ class Listener:
             if exc.status != 409:
                 raise
             raise Refused(403, f"clip {clip_id} is not yours to hear now") from None
-        response = FileResponse(self.study.audio[clip_id], media_type="audio/wav")
-        return secured(response)
+        clip = await run_in_threadpool(self.files.open, clip_id, self.study.audio[clip_id])
+        try:
+            span = byte_range(request.headers.get("range"), clip.size)
+        except Refused:
+            clip.close()
+            raise
+        return ClipAudioResponse(clip, span, head=request.method == "HEAD")  # type: ignore[return-value]
 
     # --- votes ------------------------------------------------------------------------
 

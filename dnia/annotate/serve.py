@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import ipaddress
+import logging
 import socket
+import sys
 from collections.abc import Callable
 
 from dnia.annotate.app import create_app
+from dnia.annotate.serve_lock import serve_lock
 from dnia.annotate.store import VoteStore
 from dnia.annotate.study import Study
+from dnia.annotate.web import LOG
 from dnia.errors import DniaError
 
 
@@ -43,8 +47,18 @@ def serve(
 ) -> None:
     """Serve ``study`` until interrupted; print the admin link first.
 
-    A new admin token is made at each start (the old link stops working).
+    A new admin token is made at each start (the old link stops working), so a
+    second server on the same root or SQLite database is refused while this one
+    runs (:mod:`dnia.annotate.serve_lock`), before anything is changed.
     """
+    with serve_lock(study.root, store.url, host=host, port=port):
+        _serve(study, store, host=host, port=port, say=say)
+
+
+def _serve(
+    study: Study, store: VoteStore, *, host: str, port: int, say: Callable[[str], None]
+) -> None:
+    """:func:`serve`, the locks held."""
     import uvicorn  # deferred: only the server needs it
 
     check_port_free(host, port)
@@ -58,6 +72,18 @@ def serve(
             f"warning: --host {host} serves the study to every machine that can reach this one; "
             "the links are the only protection and travel unencrypted (put it behind HTTPS)"
         )
+    _log_to_stderr()
     app = create_app(study, store)
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False)
     uvicorn.Server(config).run()
+
+
+def _log_to_stderr() -> None:
+    """Print what the app refuses because of the study's own state (:data:`LOG`): one line each."""
+    if not any(getattr(h, "dnia", False) for h in LOG.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("dnia annotate serve: %(message)s"))
+        handler.dnia = True  # type: ignore[attr-defined]
+        LOG.addHandler(handler)
+    LOG.setLevel(logging.WARNING)
+    LOG.propagate = False

@@ -89,6 +89,8 @@ class Study:
     records: dict[str, ClipRecord]
     audio: dict[str, Path]
     settings: StudySettings
+    #: The resolved ``ROOT/audio/`` folder every file of ``audio`` lies in.
+    audio_dir: Path = Path()
 
     @classmethod
     def of_root(cls, root: str | Path, settings: StudySettings | None = None) -> Study:
@@ -116,7 +118,7 @@ class Study:
         if not audio:
             raise DniaError(f"{r.audio_dir}: no clip of {r.annotation_path} has audio to listen to")
         kept = {rec.clip_id: rec for rec in records if rec.clip_id in audio}
-        return cls(Path(r.path).resolve(), kept, audio, settings or StudySettings())
+        return cls(Path(r.path).resolve(), kept, audio, settings or StudySettings(), folder)
 
     @property
     def clip_ids(self) -> list[str]:

@@ -11,18 +11,24 @@ Security rules kept here:
   and, where the browser says where it comes from (``Origin``,
   ``Sec-Fetch-Site``), come from this site;
 * a malformed request is answered 4xx with a one-line JSON or HTML reason,
-  never 500.
+  never 500: a body that is not JSON, nested too deeply for the parser, cut
+  short, or over :data:`MAX_BODY` bytes; a clip whose audio file has gone or
+  changed kind while the server runs (:mod:`dnia.annotate.clip_audio`); 503
+  where the database is unavailable.  What the study's own state caused (a
+  clip's audio, the database) is also logged, one warning line on stderr
+  (:data:`LOG`), never a traceback.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from jinja2 import Environment, FileSystemLoader, select_autoescape
-from starlette.requests import Request
+from starlette.requests import ClientDisconnect, Request
 from starlette.responses import HTMLResponse, JSONResponse, Response
 
 from dnia.annotate.store import StoreError
@@ -49,18 +55,26 @@ SECURITY_HEADERS: dict[str, str] = {
 
 #: The largest POST body read, in bytes.
 MAX_BODY = 4096
+#: The deepest nesting of arrays and objects a POST body may have (a vote is one flat object).
+MAX_DEPTH = 8
+
+#: Where the server says what the study's own state made it refuse (``dnia annotate serve``
+#: prints it on stderr, one line each, at warning level).
+LOG = logging.getLogger("dnia.annotate")
 
 
 class Refused(Exception):
     """A request the app answers with a one-line reason and a 4xx status.
 
-    (503 where the database or the figures' worker failed.)
+    (503 where the database or the figures' worker failed.)  ``logged``: the
+    study's own state caused it (a clip's audio file), so :data:`LOG` says so too.
     """
 
-    def __init__(self, status: int, reason: str) -> None:
+    def __init__(self, status: int, reason: str, *, logged: bool = False) -> None:
         super().__init__(reason)
         self.status = status
         self.reason = reason
+        self.logged = logged
 
 
 def page(template: str, status: int = 200, **context: Any) -> HTMLResponse:
@@ -108,17 +122,50 @@ async def json_body(request: Request, secret: str, token_hash: str) -> dict[str,
     if not sent or not same(sent, form_token(secret, token_hash)):
         raise Refused(403, "missing or wrong form token (reload the page)")
     raw = b""
-    async for chunk in request.stream():
-        raw += chunk
-        if len(raw) > MAX_BODY:
-            raise Refused(413, f"body over {MAX_BODY} bytes")
+    try:
+        async for chunk in request.stream():
+            raw += chunk
+            if len(raw) > MAX_BODY:
+                raise Refused(413, f"body over {MAX_BODY} bytes")
+    except ClientDisconnect:
+        raise Refused(400, "the request body was cut short") from None
+    if json_depth(raw) > MAX_DEPTH:
+        raise Refused(400, f"the body nests arrays or objects deeper than {MAX_DEPTH} levels")
     try:
         body = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, ValueError):
         raise Refused(400, "the body is not valid JSON") from None
+    except RecursionError:  # belt and braces: the depth check above comes first
+        raise Refused(400, "the body is nested too deeply to be a vote") from None
     if not isinstance(body, dict):
         raise Refused(400, "the body must be a JSON object")
     return body
+
+
+def json_depth(raw: bytes) -> int:
+    """The deepest nesting of ``[`` and ``{`` in the JSON text ``raw``, strings skipped.
+
+    Counted before parsing, so a body of thousands of ``[`` under :data:`MAX_BODY`
+    never reaches the parser's recursion (whatever the thread's stack).
+    """
+    depth = deepest = 0
+    in_string = escaped = False
+    for byte in raw:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif byte == 0x5C:  # backslash
+                escaped = True
+            elif byte == 0x22:  # closing quote
+                in_string = False
+        elif byte == 0x22:
+            in_string = True
+        elif byte in (0x5B, 0x7B):  # [ {
+            depth += 1
+            deepest = max(deepest, depth)
+        elif byte in (0x5D, 0x7D):  # ] }
+            depth -= 1
+    return deepest
 
 
 def seconds_field(body: Mapping[str, Any], key: str) -> float | None:
@@ -148,15 +195,32 @@ def refusals(handler: Callable[..., Any], *, html: bool) -> Callable[..., Any]:
         try:
             return await handler(request)
         except Refused as exc:
+            if exc.logged or exc.status >= 500:
+                LOG.warning(
+                    "%s %s: answered %d: %s",
+                    request.method,
+                    _shown(request),
+                    exc.status,
+                    exc.reason,
+                )
             if html:
                 return message(exc.status, "Not available", exc.reason)
             return answer({"error": exc.reason}, exc.status)
         except StoreError as exc:
+            LOG.warning("%s %s: answered 503: %s", request.method, _shown(request), exc)
             if html:
                 return message(503, "The study's database is not available", str(exc))
             return answer({"error": f"the study's database is not available: {exc}"}, 503)
 
     return wrapped
+
+
+def _shown(request: Request) -> str:
+    """The request's path for a log line, the secret token in it masked."""
+    parts = request.url.path.split("/")
+    if len(parts) > 2 and parts[1] in ("a", "admin"):
+        parts[2] = "TOKEN"
+    return "/".join(parts)[:200]
 
 
 class SecurityHeaders:
