@@ -12,8 +12,8 @@ count).  So :func:`serve_lock` holds an exclusive ``flock`` on
 for as long as the server runs.  The file names the holder (pid, host,
 address, since); a second ``serve`` stops at once, exit 2, with one line
 naming the first one's pid and port.  The kernel releases an ``flock`` when
-its holder dies however it dies, so a file left by a killed server never
-blocks the next one.  A lock file is opened without following a symbolic
+its holder dies however it dies, so a file left by a killed (or SIGTERMed:
+uvicorn ends the process with the signal) server never blocks the next one.  A lock file is opened without following a symbolic
 link and must be a regular file: anything else there is refused, naming it.
 
 A PostgreSQL database has no file here to lock: servers on several
@@ -89,9 +89,13 @@ def _open(path: Path) -> int:
     try:
         fd = os.open(path, _FLAGS, 0o600)
     except OSError as exc:
-        if exc.errno in (errno.ELOOP, errno.EMLINK):
+        try:
+            mode = os.lstat(path).st_mode
+        except OSError:
+            mode = stat.S_IFREG
+        if not stat.S_ISREG(mode):
             raise DniaError(
-                f"{path}: is a symbolic link; the server's lock file must be a regular file "
+                f"{path}: is {kind_of(mode)}; the server's lock file must be a regular file "
                 "(remove it)"
             ) from None
         raise DniaError(
