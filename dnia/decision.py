@@ -332,7 +332,9 @@ class Decider:
 def _mono(samples: np.ndarray) -> np.ndarray:
     x = np.asarray(samples, dtype=np.float32)
     if x.ndim == 2:
-        x = x.mean(axis=1, dtype=np.float64).astype(np.float32)
+        from dnia.audio.decode import mix_to_mono  # deferred: soundfile
+
+        x = mix_to_mono(x)
     if x.ndim != 1 or x.size == 0:
         raise DniaError(f"decide: expected mono samples of shape (frames,), got shape {x.shape}")
     return x

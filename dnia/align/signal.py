@@ -3,8 +3,9 @@
 Every backend takes float32 mono samples at any rate (``Aligner.align``) and
 resamples internally: Whisper and wav2vec2 models need 16 kHz float32,
 pocketsphinx 16 kHz int16.  Resampling is polyphase (scipy's
-``resample_poly``), which is exact in rate for the release's 48 kHz
-(48000 / 16000 = 3).
+``resample_poly``, computed in blocks by :mod:`dnia.align.resample` so that
+no float64 copy of a whole clip is made), which is exact in rate for the
+release's 48 kHz (48000 / 16000 = 3).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from math import gcd
 import numpy as np
 
 from dnia.align.base import release_words
+from dnia.align.resample import resample_float32
 from dnia.errors import AudioError, DniaError
 
 #: The sample rate every bundled model expects, Hz.
@@ -62,11 +64,9 @@ def to_model_rate(audio: np.ndarray, sample_rate: int, rate: int = MODEL_RATE) -
     sample_rate = int(sample_rate)
     if sample_rate == rate:
         return np.ascontiguousarray(x)
-    from scipy.signal import resample_poly  # deferred: scipy
-
     g = gcd(sample_rate, rate)
-    y = resample_poly(x.astype(np.float64), rate // g, sample_rate // g)
-    return np.ascontiguousarray(y, dtype=np.float32)
+    # scipy's resample_poly, block by block: no float64 copy of the whole clip
+    return resample_float32(x, rate // g, sample_rate // g)
 
 
 def to_int16(audio: np.ndarray) -> np.ndarray:

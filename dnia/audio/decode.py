@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import soundfile as sf
 
+from dnia.audio.clip_file import check_duration, header_frames, open_clip
 from dnia.audio.facts import SILENT_BELOW_DBFS, soundfile_reason, wav_damage
 from dnia.audio.wav import pcm16_to_float32, pcm16_view
 from dnia.errors import AudioError, DniaError
@@ -154,23 +155,35 @@ class MonoAudio:
     warnings: list[str]  # what is wrong with it (truncated, all-silent), without the path
 
 
-def load_mono(path: str | Path) -> MonoAudio:
+def load_mono(path: str | Path, *, max_duration_s: float | None = None) -> MonoAudio:
     """Read a clip: float32 mono samples, rate, checksum, notes and warnings.
 
     Multi-channel audio is averaged to mono and a note says so.  A truncated
     file (a WAV data chunk, or a header's frame count, promising more than
     the file holds) and an all-silent one (peak below
     :data:`~dnia.audio.facts.SILENT_BELOW_DBFS` dBFS) are read and get a
-    warning.
+    warning.  Memory: the file's bytes, its float32 samples and (for
+    several channels) the float32 mono mix; nothing in float64.
+
+    Parameters
+    ----------
+    max_duration_s:
+        Refuse a clip longer than this many seconds, from its header, before
+        decoding it (None: no limit; the commands pass ``--max-duration-s``).
 
     Raises
     ------
     DniaError
-        Naming the file: it cannot be read, is empty (0 bytes), cannot be
+        Naming the file: not a regular file (a FIFO, a device), longer than
+        ``max_duration_s``, it cannot be read, is empty (0 bytes), cannot be
         decoded or holds no samples.
     """
     try:
-        data = Path(path).read_bytes()
+        with open_clip(path) as fh:
+            found = header_frames(fh) if max_duration_s is not None else None
+            if found is not None:
+                check_duration(path, *found, max_duration_s)
+            data = fh.read()
     except OSError as exc:
         raise DniaError(f"{path}: cannot read ({exc.strerror or exc})") from None
     if not data:
@@ -186,12 +199,30 @@ def load_mono(path: str | Path) -> MonoAudio:
     notes: list[str] = []
     if x.shape[1] > 1:
         notes.append(f"{x.shape[1]} channels averaged to mono")
-        mono = x.mean(axis=1, dtype="float64").astype("float32")
+        mono = mix_to_mono(x)
     else:
-        mono = x[:, 0].copy()
+        mono = x.reshape(-1)  # (frames, 1) -> (frames,): a view, no copy
     if mono.size == 0:
         raise DniaError(f"{path}: the audio has no samples")
     return MonoAudio(mono, int(sr), sha, notes, _audio_warnings(data, x, declared, sr))
+
+
+#: Frames averaged at a time by :func:`mix_to_mono` (float64 only within a block).
+MIX_BLOCK_FRAMES = 1 << 16
+
+
+def mix_to_mono(x: np.ndarray) -> np.ndarray:
+    """The mean of the channels of ``x`` (frames, channels), float32, shape (frames,).
+
+    The same values as ``x.mean(axis=1, dtype=float64).astype(float32)``,
+    computed :data:`MIX_BLOCK_FRAMES` frames at a time, so no float64 copy of
+    a whole clip is made.
+    """
+    out = np.empty(x.shape[0], dtype=np.float32)
+    for i in range(0, x.shape[0], MIX_BLOCK_FRAMES):
+        block = x[i : i + MIX_BLOCK_FRAMES]
+        out[i : i + len(block)] = block.mean(axis=1, dtype=np.float64)
+    return out
 
 
 def _audio_warnings(data: bytes, x: np.ndarray, declared: int, sr: int) -> list[str]:
@@ -208,7 +239,7 @@ def _audio_warnings(data: bytes, x: np.ndarray, declared: int, sr: int) -> list[
         warnings.append(
             f"truncated: the header declares {declared} frames but {x.shape[0]} decode; {present}"
         )
-    peak = float(abs(x).max())
+    peak = float(max(x.max(), -x.min())) if x.size else 0.0  # no |x| copy of the clip
     if peak == 0.0 or 20.0 * math.log10(peak) < SILENT_BELOW_DBFS:
         level = "all zero" if peak == 0.0 else f"peak {20.0 * math.log10(peak):.1f} dBFS"
         warnings.append(f"all-silent ({level}); its cues describe no speech")

@@ -77,6 +77,25 @@ jobs_option = click.option(
     help="Worker processes; 0 means one per CPU core.",
 )
 
+#: ``--max-duration-s``: the longest clip ``transcribe``, ``decide`` and ``ingest --recordings``
+#: take, checked from the file's header before decoding (:mod:`dnia.audio.clip_file`).
+MAX_DURATION_HELP = (
+    "Refuse a clip longer than this many seconds (read from its header, before decoding)."
+)
+
+
+def max_duration_option(help: str = MAX_DURATION_HELP) -> Callable[[F], F]:
+    """The ``--max-duration-s`` option (seconds, finite, > 0; default 600)."""
+    return click.option(
+        "--max-duration-s",
+        "max_duration_s",
+        type=click.FloatRange(min=0, min_open=True),
+        default=600.0,
+        show_default=True,
+        help=help,
+    )
+
+
 #: ``--rho``: how votes become the label distributions (``dnia export``, ``dnia eval``).
 rho_option = click.option(
     "--rho",

@@ -6,7 +6,7 @@ import json
 
 import click
 
-from dnia.cli.common import handle_errors
+from dnia.cli.common import handle_errors, max_duration_option
 from dnia.errors import DniaError
 from dnia.transcribe.wer import PAPER_PROMPT
 
@@ -48,6 +48,7 @@ def _split_choices(text: str | None) -> list[str] | None:
     help="Transcribe without the paper's initial prompt.",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (keys below).")
+@max_duration_option()
 @handle_errors
 def decide(
     audio: str,
@@ -57,6 +58,7 @@ def decide(
     whisper_model: str | None,
     no_initial_prompt: bool,
     as_json: bool,
+    max_duration_s: float,
 ) -> None:
     """Apply Beyond Text to one recording, as a robot would: transcript (Whisper with
     the paper's disfluency prompt, word times), cue block (Algorithm 1 and the
@@ -73,7 +75,8 @@ def decide(
 
     In Python, dnia.Decider(...)(samples, sample_rate, choices=...) keeps the
     models loaded between calls.  Exit 0, or 2 for a usage or input error
-    (five choices with E the fallback, a readable AUDIO).
+    (five choices with E the fallback, a readable AUDIO: a regular file no
+    longer than --max-duration-s, checked before any model loads).
     """
     from dnia.audio.decode import load_mono  # deferred: numpy, soundfile
     from dnia.decision import Decider, check_choices  # deferred: numpy and the models
@@ -83,7 +86,7 @@ def decide(
         check_choices(given)
     if given is None and not generator:
         raise DniaError('decide needs --choices "c1|c2|c3|c4|c5" or --generator SPEC')
-    clip = load_mono(audio)
+    clip = load_mono(audio, max_duration_s=max_duration_s)
     decider = Decider(
         model,
         generator=generator,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from dnia.cli.common import fail, handle_errors, jobs_option
+from dnia.cli.common import fail, handle_errors, jobs_option, max_duration_option
 from dnia.download import default_target
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
 from dnia.ingest import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, finish_root
@@ -113,6 +113,10 @@ def print_outcome(
     "choices, type and label empty until 'dnia transcribe --fill', 'dnia options', you "
     "(the type column) and 'dnia annotate' (the votes) fill them.",
 )
+@max_duration_option(
+    "With --recordings: refuse SOURCE, naming the file, when a recording lasts longer than "
+    "this many seconds (read from its header)."
+)
 @click.option("--strict", is_flag=True, help="Exit 1 when the validation finds errors.")
 @jobs_option
 @handle_errors
@@ -125,6 +129,7 @@ def ingest(
     max_ratio: float,
     follow_links: bool,
     recordings: bool,
+    max_duration_s: float,
     strict: bool,
     jobs: int,
 ) -> None:
@@ -153,6 +158,8 @@ def ingest(
     own): each file becomes a clip, its id the file name without the
     extension, and dnia writes the annotation (transcription, choices, type
     and label empty; validate lists them as annotation.missing_* warnings).
+    A recording longer than --max-duration-s is refused before anything is
+    written.
 
     Exit 0 when the root was laid out (validation findings are printed;
     --strict makes errors exit 1), 2 when SOURCE is refused or unreadable.
@@ -162,7 +169,9 @@ def ingest(
         fail(f"{annotation}: --recordings writes its own annotation; drop --annotation")
     options = dict(force=force, max_bytes=max_bytes, max_ratio=max_ratio)
     if recordings:
-        result = ingest_recordings(source, root, follow_links=follow_links, **options)
+        result = ingest_recordings(
+            source, root, follow_links=follow_links, max_duration_s=max_duration_s, **options
+        )
     else:
         result = run_ingest(
             source, root, annotation=annotation, follow_links=follow_links, **options

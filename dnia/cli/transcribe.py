@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from dnia.cli.common import fail, handle_errors, jobs_option, root_argument
+from dnia.cli.common import fail, handle_errors, jobs_option, max_duration_option, root_argument
 from dnia.fsutil import atomic_write_text
 from dnia.transcribe.report import ClipOutcome, clip_line
 from dnia.transcribe.wer import PAPER_PROMPT
@@ -60,6 +60,7 @@ from dnia.transcribe.wer import PAPER_PROMPT
     default=None,
     help="Also write the report (per clip text, WER, hesitations; the pooled WER) as JSON.",
 )
+@max_duration_option()
 @click.pass_context
 @handle_errors
 def transcribe(
@@ -73,6 +74,7 @@ def transcribe(
     fill: bool,
     force: bool,
     json_path: str | None,
+    max_duration_s: float,
 ) -> None:
     """Transcribe every clip of ROOT with Whisper and score it against the annotation.
 
@@ -93,7 +95,8 @@ def transcribe(
     unchanged is not transcribed again; --force transcribes all.  An interrupted
     run resumes.  A clip that fails is reported with its reason and the others go
     on; clips without audio are reported and skipped.  ROOT is locked while the
-    run lasts.
+    run lasts.  A clip that is not a regular file (a FIFO, a device) or lasts
+    longer than --max-duration-s (from its header) fails before any decoding.
 
     Exit 0 when every clip with audio has its transcript, 1 when any failed or no
     clip has audio (nothing to do; no table is written), 2 for a usage error (a
@@ -113,6 +116,7 @@ def transcribe(
         force=force,
         fill=fill,
         on_outcome=_show,
+        max_duration_s=max_duration_s,
     )
     for note in report.notes:
         click.echo(f"dnia: {note}", err=True)

@@ -28,8 +28,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from dnia.audio.clip_file import DEFAULT_MAX_DURATION_S
 from dnia.errors import DniaError
 from dnia.fsutil import atomic_write_text
+from dnia.ingest.durations import check_durations
 from dnia.ingest.entry import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, IngestError
 from dnia.ingest.lay_out import IngestResult, ingest
 from dnia.ingest.plan import plan_layout
@@ -104,6 +106,7 @@ def ingest_recordings(
     max_ratio: float = DEFAULT_MAX_RATIO,
     follow_links: bool = False,
     show_progress: bool | None = None,
+    max_duration_s: float | None = DEFAULT_MAX_DURATION_S,
 ) -> IngestResult:
     """Lay out the root ``to`` from a folder or archive of recordings, with an annotation dnia owns.
 
@@ -117,11 +120,16 @@ def ingest_recordings(
     IngestError
         ``source`` holds no audio, or two files would give one clip id, or
         any refusal of :func:`dnia.ingest.ingest`.
+    ClipRefused
+        A recording lasts longer than ``max_duration_s`` seconds (from its
+        header; None: no limit); nothing was written.
     """
     source = Path(source)
     if not source.exists():
         raise IngestError(f"{source}: no such file or folder; expected a folder of recordings")
     names = _audio_names(source, follow_links)
+    if max_duration_s is not None:
+        check_durations(source, follow_links, max_duration_s)
     fields = {k: v for k, v in RECORDINGS_MARKER.items() if k != "command"}
     with tempfile.TemporaryDirectory(prefix="dnia-recordings-") as tmp:
         ann = Path(tmp) / ANNOTATION

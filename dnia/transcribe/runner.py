@@ -19,7 +19,8 @@ Resumable
     the end (also when interrupted): a killed run leaves a complete table of
     the clips done so far, and the next run transcribes only the rest.
 Failures
-    A clip that fails (unreadable or empty audio, a model error) is reported
+    A clip that fails (unreadable or empty audio, not a regular file, longer
+    than ``max_duration_s`` by its header, a model error) is reported
     with its reason and left out of the table; the others go on.  A clip
     whose audio is absent is reported and skipped (a transcript computed
     earlier for it under the same request is kept).
@@ -43,6 +44,7 @@ from typing import Any
 from dnia.align.options import check_positive, default_threads
 from dnia.align.registry import forget_aligners
 from dnia.align.whisper_models import DEFAULT_MODEL, WhisperSource, resolve_whisper_model
+from dnia.audio.clip_file import DEFAULT_MAX_DURATION_S, ClipRefused, check_clip
 from dnia.errors import DependencyError, DniaError, NothingToDoError
 from dnia.fsutil import clean_temporaries, sha256_file
 from dnia.lock import root_lock
@@ -185,16 +187,42 @@ def model_provenance(aligner: Any) -> dict[str, Any]:
     }
 
 
+def _refused(path: Path, max_duration_s: float | None) -> str | None:
+    """Why the clip file ``path`` is refused before decoding (a FIFO, too long), else None.
+
+    None also where it is missing or unreadable: :func:`_plan` says that itself.
+    """
+    try:
+        check_clip(path, max_duration_s)
+    except ClipRefused as exc:
+        return str(exc)
+    except OSError:
+        return None
+    return None
+
+
 def _plan(
-    root: Root, records: Sequence[ClipRecord], prev: _Previous, collector: _Collector
+    root: Root,
+    records: Sequence[ClipRecord],
+    prev: _Previous,
+    collector: _Collector,
+    max_duration_s: float | None = None,
 ) -> list[ClipRecord]:
-    """Reuse what is up to date (into ``collector.ready``); return the clips to transcribe."""
+    """Reuse what is up to date (into ``collector.ready``); return the clips to transcribe.
+
+    A clip that is not a regular file or lasts over ``max_duration_s`` seconds
+    (from its header) fails here, before any model loads.
+    """
     todo: list[ClipRecord] = []
     outcomes = collector.outcomes
     for rec in records:
         cid = rec.clip_id
         path = root.audio_path(rec)
         old = prev.transcripts.get(cid)
+        refused = _refused(path, max_duration_s)
+        if refused is not None:
+            outcomes.report(cid, "failed", refused)
+            continue
         if not path.is_file():
             if old is not None:
                 collector.ready[cid] = old
@@ -258,7 +286,11 @@ def _resolve_model(model: str | None) -> tuple[str | None, WhisperSource]:
 
 
 def _tasks(
-    collector: _Collector, todo: list[ClipRecord], model: str | None, jobs: int | None
+    collector: _Collector,
+    todo: list[ClipRecord],
+    model: str | None,
+    jobs: int | None,
+    max_duration_s: float | None = None,
 ) -> tuple[list[TranscribeTask], int]:
     """The tasks of the clips to transcribe and the number of workers.
 
@@ -275,7 +307,9 @@ def _tasks(
             forget_aligners()
     root = collector.root
     tasks = [
-        TranscribeTask(r.clip_id, str(root.audio_path(r)), model, prompt, beam, threads)
+        TranscribeTask(
+            r.clip_id, str(root.audio_path(r)), model, prompt, beam, threads, max_duration_s
+        )
         for r in todo
     ]
     return tasks, n_jobs
@@ -337,6 +371,7 @@ def transcribe_root(
     progress: bool | None = None,
     checkpoint_s: float = CHECKPOINT_S,
     on_outcome: Callable[[ClipOutcome], None] | None = None,
+    max_duration_s: float | None = DEFAULT_MAX_DURATION_S,
 ) -> TranscribeReport:
     """Transcribe every clip of ``root`` with faster-whisper (see the module docstring).
 
@@ -367,6 +402,9 @@ def transcribe_root(
         Seconds between intermediate writes of the table.
     on_outcome:
         Called with each clip's outcome as it is known.
+    max_duration_s:
+        A clip longer than this many seconds (from its header) fails before
+        it is decoded, as does one that is not a regular file (None: no limit).
 
     Raises
     ------
@@ -401,14 +439,14 @@ def transcribe_root(
         collector = _Collector(
             root, records, request, prev.model, prev.filled, outcomes, checkpoint_s
         )
-        todo = _plan(root, records, prev, collector)
+        todo = _plan(root, records, prev, collector, max_duration_s)
         if (
             not todo
             and not collector.ready
             and all(o.status == "no-audio" for o in outcomes.values())
         ):
             raise _nothing_to_do(root, records)
-        tasks, n_jobs = _tasks(collector, todo, model, jobs)
+        tasks, n_jobs = _tasks(collector, todo, model, jobs, max_duration_s)
         _run(collector, tasks, {r.clip_id: r for r in records}, n_jobs, progress)
         filled = _fill(collector) if fill else []
         if filled:

@@ -32,6 +32,8 @@ class TranscribeTask:
     beam_size: int
     #: CPU threads of the model in this worker.
     threads: int
+    #: Refuse the clip if its header says it lasts longer, seconds (None: no limit).
+    max_duration_s: float | None = None
 
 
 def model_for(model: str | None, beam_size: int, threads: int) -> FasterWhisperAligner:
@@ -89,7 +91,7 @@ def run_clip(task: TranscribeTask) -> dict[str, Any]:
         when it failed (unreadable or empty audio, a model error).
     """
     try:
-        audio = load_mono(task.path)
+        audio = load_mono(task.path, max_duration_s=task.max_duration_s)
         model = model_for(task.model, task.beam_size, task.threads)
         alignment = model.transcribe(audio.samples, audio.sample_rate, task.initial_prompt)
     except Exception as exc:  # one clip's failure must not stop the others
