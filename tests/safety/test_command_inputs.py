@@ -137,6 +137,8 @@ FLOAT_BASE: dict[str, list[str]] = {
     "download": ["download", "--annotation-only", "--to", "OUT"],
     "ingest": ["ingest", "ROOT", "--to", "OUT"],
     "annotate serve": ["annotate", "serve", "ROOT", "--host", "203.0.113.7"],
+    "transcribe": ["transcribe", "ROOT"],
+    "decide": ["decide", "ROOT/annotation.csv", "--choices", "a|b|c|d|e"],
 }
 
 
