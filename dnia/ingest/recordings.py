@@ -29,9 +29,11 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from dnia.audio.clip_file import DEFAULT_MAX_DURATION_S
 from dnia.errors import DniaError, few
 from dnia.fsutil import atomic_write_text
 from dnia.history import HISTORY_DIR
+from dnia.ingest.durations import check_durations
 from dnia.ingest.entry import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, IngestError
 from dnia.ingest.lay_out import IngestResult, ingest
 from dnia.ingest.merge import Merge, merge_stage, read_old, staged_shas
@@ -115,6 +117,7 @@ def ingest_recordings(
     follow_links: bool = False,
     show_progress: bool | None = None,
     after: Callable[[Path], Any] | None = None,
+    max_duration_s: float | None = DEFAULT_MAX_DURATION_S,
 ) -> IngestResult:
     """Lay out the root ``to`` from a folder or archive of recordings, with an annotation dnia owns.
 
@@ -138,11 +141,16 @@ def ingest_recordings(
         ``source`` holds no audio, or two files would give one clip id, or a
         changed recording without ``force``, or any refusal of
         :func:`dnia.ingest.ingest`.
+    ClipRefused
+        A recording lasts longer than ``max_duration_s`` seconds (from its
+        header; None: no limit); nothing was written.
     """
     source, to = Path(source), Path(to)
     if not source.exists():
         raise IngestError(f"{source}: no such file or folder; expected a folder of recordings")
     names = _audio_names(source, follow_links)
+    if max_duration_s is not None:
+        check_durations(source, follow_links, max_duration_s)
     fields = {k: v for k, v in RECORDINGS_MARKER.items() if k != "command"}
     merges: list[Merge] = []
     with tempfile.TemporaryDirectory(prefix="dnia-recordings-") as tmp:
