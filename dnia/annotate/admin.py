@@ -16,6 +16,7 @@ a listener's vote, and again only when the votes have changed.
 from __future__ import annotations
 
 import asyncio
+import functools
 import multiprocessing
 from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor
@@ -30,6 +31,7 @@ from dnia.annotate.store import VoteStore
 from dnia.annotate.study import Study
 from dnia.annotate.votes_csv import iso_utc, votes_csv_text
 from dnia.annotate.web import Refused, answer, page, secured
+from dnia.labels import VoteTally, current_hashes, tally_votes
 from dnia.sources import ClipRecord
 
 
@@ -39,11 +41,23 @@ def study_stats(
     """The agreement figures of the votes in ``store`` (:func:`dnia.annotate.stats.agreement_stats`).
 
     ``records`` (the annotation's rows by clip id) give each clip's LU/VU tag
-    and release label.
+    and release label, and their current choices, which the votes are checked
+    against (:func:`counted_votes`).
     """
+    tally = counted_votes(records, store)
     return figures_of(
-        store.votes(), store.timeouts(), *clip_facts(records), with_reliability=with_reliability
+        tally.votes,
+        store.timeouts(),
+        *clip_facts(records),
+        with_reliability=with_reliability,
+        notes=tally.notes(store.shown),
     )
+
+
+def counted_votes(records: Mapping[str, ClipRecord], store: VoteStore) -> VoteTally:
+    """The store's votes that count (:func:`dnia.labels.tally_votes`) against ``records``."""
+    choices, transcripts = current_hashes(records.values())
+    return tally_votes(store.records(), choices=choices, transcripts=transcripts)
 
 
 def clip_facts(
@@ -63,6 +77,7 @@ def figures_of(
     release: Mapping[str, str | None],
     *,
     with_reliability: bool = True,
+    notes: Any = (),
 ) -> Any:
     """:func:`dnia.annotate.stats.agreement_stats` of plain data (what the worker process runs)."""
     from dnia.annotate.stats import agreement_stats  # deferred: numpy, krippendorff, statsmodels
@@ -73,6 +88,7 @@ def figures_of(
         release=release,
         timeouts=timeouts,
         with_reliability=with_reliability,
+        notes=notes,
     )
 
 
@@ -88,10 +104,11 @@ class Admin:
 
     async def figures(self) -> Any:
         """The agreement figures now: from the worker process, or remembered if no vote changed."""
-        votes, timeouts = await run_in_threadpool(
-            lambda: (tuple(self.store.votes()), self.store.timeouts())
+        tally, timeouts = await run_in_threadpool(
+            lambda: (counted_votes(self.study.records, self.store), self.store.timeouts())
         )
-        key = (votes, tuple(sorted(timeouts.items())))
+        votes, notes = tally.votes, tuple(tally.notes(self.store.shown))
+        key = (votes, tuple(sorted(timeouts.items())), notes)
         async with self._lock:
             if self._last is not None and self._last[0] == key:
                 return self._last[1]
@@ -101,9 +118,10 @@ class Admin:
             uncertainty, release = clip_facts(self.study.records)
             loop = asyncio.get_running_loop()
             try:
-                stats = await loop.run_in_executor(
-                    self._pool, figures_of, list(votes), timeouts, uncertainty, release
+                run = functools.partial(
+                    figures_of, list(votes), timeouts, uncertainty, release, notes=list(notes)
                 )
+                stats = await loop.run_in_executor(self._pool, run)
             except Exception as exc:  # the worker died or the fit failed: say so, start afresh
                 self.close()
                 raise Refused(503, f"the figures could not be computed ({exc})") from None

@@ -10,7 +10,11 @@ from, first match wins:
 3. ``ROOT/votes/votes.csv`` (a study served from PostgreSQL, exported there).
 
 Timed-out presentations are not votes and are not read.  A clip without
-votes keeps its majority-label distribution.
+votes keeps its majority-label distribution.  Which of the votes read count
+is decided in one place, :func:`dnia.labels.tally_votes`: votes set aside,
+cast on other option texts (or another transcription shown) than the clip's
+current ones, or cast before the clip could have been heard are left out,
+and :attr:`VoteEvidence.notes` says how many and on which clips.
 
 Two rules turn votes into rho* (``rho``):
 
@@ -30,12 +34,21 @@ from __future__ import annotations
 
 import hashlib
 import sqlite3
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from dnia.errors import AnnotationError, DniaError
-from dnia.labels import EPS, Vote, read_vote_rows, vote_counts
+from dnia.labels import (
+    EPS,
+    Vote,
+    VoteRecord,
+    current_hashes,
+    read_vote_records,
+    tally_votes,
+    vote_counts,
+)
 from dnia.vocabulary import LETTERS
 
 #: The folder of a root that holds the study's votes.
@@ -47,11 +60,19 @@ CSV_NAME = "votes.csv"
 #: The rules that turn votes into rho*, the default first.
 RHO_CHOICES: tuple[str, ...] = ("votes", "dawid-skene")
 
-#: The query that reads every vote (not the timed-out presentations) of the store's tables.
-_VOTES_SQL = (
-    "SELECT v.clip_id, a.name, v.choice FROM votes v JOIN annotators a ON a.id = v.annotator_id "
-    "WHERE v.choice IS NOT NULL ORDER BY v.clip_id, a.name"
-)
+#: The columns of ``votes`` read beside clip, name and choice where the database has them
+#: (schema version 2 on; null on older votes: :mod:`dnia.annotate.tables`).
+_META_COLUMNS = ("choices_sha256", "transcript_sha256", "heard", "heard_reason", "discarded_at")
+
+
+def _votes_sql(have: set[str]) -> str:
+    """The query that reads every vote (not the timed-out presentations) of the store's tables."""
+    extra = ", ".join(f"v.{c}" if c in have else f"NULL AS {c}" for c in _META_COLUMNS)
+    return (
+        f"SELECT v.clip_id, a.name, v.choice, {extra} FROM votes v "
+        "JOIN annotators a ON a.id = v.annotator_id "
+        "WHERE v.choice IS NOT NULL ORDER BY v.clip_id, a.name"
+    )
 
 
 def default_db_path(root: str | Path) -> Path:
@@ -75,21 +96,34 @@ class VoteEvidence:
     Attributes
     ----------
     votes:
-        ``(clip_id, annotator, choice)`` per vote, sorted.
+        ``(clip_id, annotator, choice)`` per vote that counts, sorted
+        (:func:`dnia.labels.tally_votes`).
     origin:
         The CSV or database file they were read from.
+    notes:
+        At most two lines: the votes left out and why, and the votes whose
+        options cannot be checked (:meth:`dnia.labels.VoteTally.notes`).
+    read:
+        Every vote read, the uncounted ones too (what the cache key hashes).
     """
 
     votes: tuple[Vote, ...]
     origin: Path
+    notes: tuple[str, ...] = ()
+    read: tuple[VoteRecord, ...] = ()
 
     def counts(self) -> dict[str, list[int]]:
         """Vote counts over A..E by clip id."""
         return vote_counts(self.votes)
 
     def fingerprint(self) -> str:
-        """sha256 of the votes themselves (not the file: a database's bytes move with its WAL)."""
-        blob = "\n".join("\x1f".join(v) for v in self.votes).encode("utf-8")
+        """sha256 of the votes read (not the file: a database's bytes move with its WAL)."""
+        rows = (
+            sorted(repr(r) for r in self.read)
+            if self.read
+            else ["\x1f".join(v) for v in self.votes]
+        )
+        blob = "\n".join(rows).encode("utf-8")
         return hashlib.sha256(blob).hexdigest()
 
 
@@ -110,7 +144,15 @@ def _read_only_uri(path: Path) -> str:
 
 
 def read_db_votes(path: str | Path) -> list[Vote]:
-    """Every vote in a ``dnia annotate`` SQLite database, opened read-only.
+    """``(clip_id, annotator, choice)`` of every vote in a ``dnia annotate`` SQLite database.
+
+    Every vote read, whatever it was cast on (:func:`read_db_records`).
+    """
+    return [r.vote for r in read_db_records(path)]
+
+
+def read_db_records(path: str | Path) -> list[VoteRecord]:
+    """Every vote in a ``dnia annotate`` SQLite database, opened read-only, with its hashes.
 
     Raises
     ------
@@ -125,7 +167,8 @@ def read_db_votes(path: str | Path) -> list[Vote]:
             f"{path}: cannot open the votes database ({exc})", file=str(path)
         ) from None
     try:
-        rows = con.execute(_VOTES_SQL).fetchall()
+        have = {row[1] for row in con.execute("PRAGMA table_info(votes)")}
+        rows = con.execute(_votes_sql(have)).fetchall()
     except sqlite3.Error as exc:
         raise AnnotationError(
             f"{path}: not a dnia annotate votes database ({exc})", file=str(path)
@@ -134,27 +177,55 @@ def read_db_votes(path: str | Path) -> list[Vote]:
         con.close()
     bad = [r for r in rows if r[2] not in LETTERS]
     if bad:
-        clip, who, choice = bad[0]
+        clip, who, choice = bad[0][:3]
         raise AnnotationError(
             f"{path}: clip {clip}, annotator {who!r}: choice {choice!r}; expected one letter A-E",
             file=str(path),
         )
-    return [(str(c), str(a), str(x)) for c, a, x in rows]
+    return [
+        VoteRecord(
+            str(c),
+            str(a),
+            str(x),
+            choices_sha256=opts,
+            transcript_sha256=shown,
+            heard=None if heard is None else bool(heard),
+            heard_reason=why,
+            discarded=dropped is not None,
+        )
+        for c, a, x, opts, shown, heard, why, dropped in rows
+    ]
 
 
-def read_evidence(root: str | Path, votes_path: str | Path | None = None) -> VoteEvidence | None:
+def read_evidence(
+    root: str | Path,
+    votes_path: str | Path | None = None,
+    *,
+    records: Iterable[Any] | None = None,
+    keep_unheard: bool = False,
+) -> VoteEvidence | None:
     """The votes for ``root``: ``votes_path`` if given, else the root's own (module docstring).
 
-    Returns None where there is no votes file or it holds no vote.
+    ``records`` are the annotation's clips (read from ``root`` where not
+    given): their current choices and transcriptions are what each vote is
+    checked against.  ``keep_unheard`` counts the votes cast before the clip
+    could have been heard too.  Returns None where there is no votes file or
+    it holds no vote.
     """
     path = Path(votes_path) if votes_path is not None else root_votes_file(root)
     if path is None:
         return None
     is_db = votes_path is None and path.name == DB_NAME
-    votes = read_db_votes(path) if is_db else read_vote_rows(path)
-    if not votes:
+    read = read_db_records(path) if is_db else read_vote_records(path)
+    if not read:
         return None
-    return VoteEvidence(tuple(sorted(votes)), path)
+    if records is None:
+        from dnia.root import open_root  # deferred: the root's annotation
+
+        records = open_root(root).records()
+    choices, transcripts = current_hashes(records)
+    tally = tally_votes(read, choices=choices, transcripts=transcripts, keep_unheard=keep_unheard)
+    return VoteEvidence(tally.votes, path, tuple(tally.notes(path)), tuple(read))
 
 
 def check_rho(rho: str) -> str:
@@ -183,15 +254,22 @@ def smooth_posterior(p: list[float], eps: float = EPS) -> tuple[list[float], str
 
 
 def label_inputs(
-    root: str | Path, votes_path: str | Path | None = None, rho: str = "votes"
+    root: str | Path,
+    votes_path: str | Path | None = None,
+    rho: str = "votes",
+    *,
+    records: Iterable[Any] | None = None,
+    keep_unheard: bool = False,
 ) -> tuple[VoteEvidence | None, Mapping[str, tuple[list[float], str]] | None]:
-    """The votes of ``root`` and, for ``rho="dawid-skene"``, their distributions.
+    """The votes of ``root`` that count and, for ``rho="dawid-skene"``, their distributions.
 
     With ``rho="votes"`` the second value is None: the clips table makes rho*
-    from the counts itself.
+    from the counts itself.  ``records`` and ``keep_unheard``: :func:`read_evidence`.
     """
     check_rho(rho)
-    evidence = read_evidence(root, votes_path)
+    evidence = read_evidence(root, votes_path, records=records, keep_unheard=keep_unheard)
+    if evidence is not None and not evidence.votes and rho != "votes":
+        raise DniaError(f"rho {rho!r} needs votes: {evidence.notes[0] if evidence.notes else ''}")
     if evidence is None and rho != "votes":
         raise DniaError(
             f"rho {rho!r} needs votes: {votes_path or Path(root) / VOTES_DIR} holds none "

@@ -15,6 +15,16 @@
 A listener may open, hear and vote on only the clip last served to them
 and the clips they have judged; every id is looked up in the study's
 annotation, never used as a path.  A revoked or unknown link gets 403/404.
+
+Which clip is served is chosen inside the store's write lock against each
+clip's votes plus the other listeners' open assignments
+(:mod:`dnia.annotate.slots`), so no clip is served to more listeners than
+the votes-per-clip cap allows.  Each vote is stored with what it was cast on
+(the hashes of the five option texts, of the transcription where it was
+shown, of the instructions) and whether it could have been heard: a vote
+that arrives sooner after the server first answered that listener's request
+for the clip's audio than the clip lasts, less :data:`HEARD_TOLERANCE_S`,
+or with no audio sent at all, is stored ``heard`` false with the reason.
 """
 
 from __future__ import annotations
@@ -27,8 +37,9 @@ from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 from starlette.responses import FileResponse, RedirectResponse, Response
 
+from dnia.annotate import slots
 from dnia.annotate.assign import next_clip, option_order
-from dnia.annotate.store import Annotator, Judged, VoteStore
+from dnia.annotate.store import Annotator, ClipFull, Judged, Meaning, VoteStore
 from dnia.annotate.study import Study
 from dnia.annotate.tokens import form_token
 from dnia.annotate.web import (
@@ -40,7 +51,12 @@ from dnia.annotate.web import (
     secured,
     string_field,
 )
+from dnia.labels import choices_sha256, text_sha256
 from dnia.vocabulary import LETTERS
+
+#: Seconds a vote may arrive sooner than the clip lasts, counted from the server's first
+#: answer to the listener's request for its audio, and still count as heard.
+HEARD_TOLERANCE_S = 0.5
 
 
 @dataclass
@@ -50,12 +66,13 @@ class Listener:
     study: Study
     store: VoteStore
     secret: str
-    #: Votes per clip as last read, and when (``time.monotonic()`` seconds).
-    _counts: dict[str, int] = field(default_factory=dict)
-    _counts_at: float = float("-inf")
+    #: The hash of the instructions as served (kept in the store's ``study`` table).
+    instructions_sha256: str = field(default="")
 
-    #: Seconds the vote counts that order the clips may be old (another server's votes).
-    COUNTS_MAX_AGE_S = 1.0
+    def __post_init__(self) -> None:
+        text = "\n\n".join(self.study.settings.instruction_paragraphs())
+        self.instructions_sha256 = text_sha256(text)
+        self.store.keep_text("instructions", self.instructions_sha256, text)
 
     # --- who is asking ----------------------------------------------------------------
 
@@ -76,12 +93,10 @@ class Listener:
         """The listener asking and the clips they judged, in one trip to the database thread."""
         return await run_in_threadpool(self._visit, request.path_params["token"])
 
-    def counts(self) -> dict[str, int]:
-        """Votes per clip, re-read when older than :attr:`COUNTS_MAX_AGE_S`."""
-        now = time.monotonic()
-        if now - self._counts_at > self.COUNTS_MAX_AGE_S:
-            self._counts, self._counts_at = self.store.counts(), now
-        return self._counts
+    @property
+    def open_s(self) -> float | None:
+        """Seconds an assignment stays open (:func:`dnia.annotate.slots.open_for_s`)."""
+        return slots.open_for_s(self.study.settings.time_limit_s)
 
     def base(self, request: Request) -> str:
         return f"/a/{request.path_params['token']}"
@@ -131,28 +146,33 @@ class Listener:
         return RedirectResponse(self.base(request) + where, status_code=303)
 
     def _assign(self, token: str) -> str | None:
-        """The clip to serve the listener of ``token`` now (remembered as their current clip)."""
-        person, done = self._visit(token)
-        judged = {j.clip_id for j in done}
-        counts = self.counts()
+        """The clip to serve the listener of ``token`` now (remembered as their current clip).
+
+        Their current clip again while it is unjudged and their assignment
+        of it is open or the clip has room; else the next by
+        :func:`dnia.annotate.assign.next_clip` against votes plus the others'
+        open assignments.  Chosen inside the store's write lock.
+        """
+        person = self._person(token)
         cap = self.study.settings.votes_per_clip
-        current = person.current_clip
-        if (
-            current in self.study.records
-            and current not in judged
-            and (cap is None or counts.get(current, 0) < cap)
-        ):
-            return current
-        clip = next_clip(
-            self.study.clip_ids,
-            seed=person.seed,
-            judged=judged,
-            counts=counts,
-            votes_per_clip=cap,
-        )
-        if clip is not None and clip != current:
-            self.store.set_current(person.id, clip)
-        return clip
+        open_s = self.open_s
+
+        def choose(
+            current: str | None, served_at: float | None, judged: set[str], load: dict[str, int]
+        ) -> str | None:
+            if current in self.study.records and current not in judged:
+                held = slots.holds(served_at, current, current, now=time.time(), open_s=open_s)
+                if held or cap is None or load.get(current, 0) < cap:
+                    return current
+            return next_clip(
+                self.study.clip_ids,
+                seed=person.seed,
+                judged=judged,
+                counts=load,
+                votes_per_clip=cap,
+            )
+
+        return self.store.assign(person.id, choose, open_s=open_s)
 
     async def clip(self, request: Request) -> Response:
         clip_id = self.known_clip(request.path_params["clip_id"])
@@ -210,7 +230,7 @@ class Listener:
     async def audio(self, request: Request) -> Response:
         clip_id = self.known_clip(request.path_params["clip_id"])
         try:
-            await run_in_threadpool(self._mine, request.path_params["token"], clip_id)
+            await run_in_threadpool(self._hear, request.path_params["token"], clip_id)
         except Refused as exc:
             if exc.status != 409:
                 raise
@@ -218,7 +238,41 @@ class Listener:
         response = FileResponse(self.study.audio[clip_id], media_type="audio/wav")
         return secured(response)
 
+    def _hear(self, token: str, clip_id: str) -> None:
+        """Check the clip is the listener's to hear; note when its audio was first sent."""
+        person, _, _ = self._mine(token, clip_id)
+        self.store.serve_audio(person.id, clip_id)
+
     # --- votes ------------------------------------------------------------------------
+
+    def meaning(self, person: Annotator, clip_id: str, now: float) -> Meaning:
+        """What a vote on ``clip_id`` is cast on, and whether it could have been heard by ``now``."""
+        record = self.study.records[clip_id]
+        shown = self.study.settings.transcript
+        heard, why = self._heard(person, clip_id, now)
+        return Meaning(
+            choices_sha256=choices_sha256(record.choices),
+            transcript_sha256=text_sha256(record.transcription) if shown else None,
+            instructions_sha256=self.instructions_sha256 or None,
+            heard=heard,
+            heard_reason=why,
+        )
+
+    def _heard(self, person: Annotator, clip_id: str, now: float) -> tuple[bool | None, str | None]:
+        """``heard`` and ``heard_reason`` of a vote arriving at ``now`` (module docstring)."""
+        served = self.store.audio_served_at(person.id, clip_id)
+        if served is None:
+            return False, "no audio of this clip was sent to this listener before the vote"
+        duration = self.study.durations.get(clip_id)
+        if duration is None:
+            return None, None
+        after = now - served
+        if after < duration - HEARD_TOLERANCE_S:
+            return False, (
+                f"voted {after:.2f} s after the audio was first sent; the clip lasts "
+                f"{duration:.2f} s (tolerance {HEARD_TOLERANCE_S:g} s)"
+            )
+        return True, None
 
     async def vote(self, request: Request) -> Response:
         token = request.path_params["token"]
@@ -237,19 +291,23 @@ class Listener:
         self, token: str, clip_id: str, choice: str, listened: float | None, to_vote: float | None
     ) -> None:
         """Check the clip is the listener's to judge, then commit the vote."""
-        person, seen, before = self._mine(token, clip_id)
+        person, _, _ = self._mine(token, clip_id)
         settings = self.study.settings
-        self.store.cast(
-            person.id,
-            clip_id,
-            choice,
-            shown_order=option_order(person.seed, clip_id, shuffle=settings.shuffle_options),
-            listened_s=listened,
-            seconds_to_vote=to_vote,
-            settings=settings.stored(),
-        )
-        if not seen or before is None:  # a new vote, not a changed one
-            self._counts[clip_id] = self._counts.get(clip_id, 0) + 1
+        try:
+            self.store.cast(
+                person.id,
+                clip_id,
+                choice,
+                shown_order=option_order(person.seed, clip_id, shuffle=settings.shuffle_options),
+                listened_s=listened,
+                seconds_to_vote=to_vote,
+                settings=settings.stored(),
+                meaning=self.meaning(person, clip_id, time.time()),
+                cap=settings.votes_per_clip,
+                open_s=self.open_s,
+            )
+        except ClipFull as exc:
+            raise Refused(409, str(exc)) from None
 
     async def timeout(self, request: Request) -> Response:
         token = request.path_params["token"]

@@ -23,7 +23,7 @@ import math
 import statistics
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from dnia.annotate.dawid_skene import check_votes, dawid_skene
@@ -65,6 +65,9 @@ class AgreementStats:
         (Dawid-Skene probability, 0..1, that their vote is the true option).
     timeouts:
         clip -> presentations that timed out without a vote.
+    notes:
+        Lines saying which votes were left out of these figures and why
+        (:meth:`dnia.labels.VoteTally.notes`), as given.
     """
 
     n_votes: int
@@ -78,6 +81,7 @@ class AgreementStats:
     majority: dict[str, object]
     annotators: dict[str, dict[str, object]]
     timeouts: dict[str, int]
+    notes: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """All fields as JSON-safe Python (a NaN or infinity becomes ``None``)."""
@@ -100,7 +104,7 @@ class AgreementStats:
         if self.timeouts:
             total = sum(self.timeouts.values())
             out.append(f"timeouts: {total} timed-out presentations on {len(self.timeouts)} clips")
-        return out
+        return out + list(self.notes)
 
 
 def _json_safe(value: Any) -> Any:
@@ -388,6 +392,7 @@ def agreement_stats(
     release: Mapping[str, str | None],
     timeouts: Mapping[str, int] | None = None,
     with_reliability: bool = True,
+    notes: Sequence[str] = (),
 ) -> AgreementStats:
     """Every agreement figure of the votes.
 
@@ -429,4 +434,5 @@ def agreement_stats(
         majority=_majority(counts, release),
         annotators=annotators,
         timeouts=_timeouts(timeouts),
+        notes=list(notes),
     )

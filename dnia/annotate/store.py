@@ -4,40 +4,60 @@ By default SQLite at ``ROOT/votes/votes.sqlite`` in WAL mode with
 ``synchronous=FULL``: each vote is one ``INSERT ... ON CONFLICT DO UPDATE``
 committed (and on disk) before the web app answers, so a vote the browser
 saw acknowledged survives ``kill -9`` of the server, and a vote sent twice
-(a retry, a double click) stays one row.  Any SQLAlchemy URL works
-(``postgresql://user@host/db`` for a study served from several machines;
-``postgresql://`` means the psycopg 3 driver the ``annotate`` extra installs).
+(a retry, a double click) stays one row.  Any SQLAlchemy URL of SQLite or
+PostgreSQL works (``postgresql://user@host/db`` for a study served from
+several machines; ``postgresql://`` means the psycopg 3 driver the
+``annotate`` extra installs); :func:`dnia.annotate.db_url.check_db_url`
+refuses the rest in one line.
 
-Tables: :mod:`dnia.annotate.tables`.  Tokens are stored as their sha256
+The database has a schema version: a writing store upgrades an older one in
+place (:mod:`dnia.annotate.migrations`); a read-only store
+(``read_only=True``: ``annotators``, ``stats``, ``export``) never creates,
+upgrades or writes anything and reads the columns its version has.  File
+modes and the write lock: :mod:`dnia.annotate.engine`.  Tables:
+:mod:`dnia.annotate.tables`.  Tokens are stored as their sha256
 (:mod:`dnia.annotate.tokens`).
 """
 
 from __future__ import annotations
 
-import json
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import sqlalchemy as sa
-from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
+from dnia.annotate import slots
+from dnia.annotate.db_url import DbUrlError, check_db_url, sqlite_file
+from dnia.annotate.engine import (
+    create_private_file,
+    locked,
+    make_private_folder,
+    server_engine,
+    sqlite_engine,
+)
 from dnia.annotate.evidence import default_db_path
-from dnia.annotate.tables import ANNOTATORS, METADATA, STUDY, VOTES
+from dnia.annotate.migrations import SchemaError, prepare, stored_version
+from dnia.annotate.tables import ANNOTATORS, AUDIO_SERVED, STUDY, VOTES
 from dnia.annotate.tokens import hash_token, new_token, well_formed
-from dnia.errors import DniaError
-from dnia.labels import Vote
-from dnia.vocabulary import LETTERS
+from dnia.annotate.vote_rows import ClipFull, Judged, Meaning, StoreError, VoteRows, reason
+
+__all__ = [
+    "Annotator",
+    "ClipFull",
+    "Judged",
+    "Meaning",
+    "StoreError",
+    "VoteStore",
+    "check_name",
+    "database_url",
+]
 
 #: The longest annotator name, in characters.
 MAX_NAME = 200
-
-
-class StoreError(DniaError):
-    """The vote database cannot be opened or refused a change (names the database)."""
 
 
 @dataclass(frozen=True)
@@ -50,35 +70,31 @@ class Annotator:
     token_hash: str
     revoked: bool
     current_clip: str | None
+    current_served_at: float | None = None
 
 
-class Judged(NamedTuple):
-    """One clip a listener has judged: their choice (None: timed out) and when first (Unix s)."""
-
-    clip_id: str
-    choice: str | None
-    first_voted_at: float
+#: How a clip to serve is chosen inside the store's lock:
+#: ``(current clip, its served time, clips judged, load per clip) -> clip or None``.
+Chooser = Callable[[str | None, float | None, set[str], dict[str, int]], str | None]
 
 
 def database_url(root: str | Path, db: str | None = None) -> str:
-    """The SQLAlchemy URL of the store: ``db`` if given, else SQLite at ``ROOT/votes/votes.sqlite``."""
+    """The SQLAlchemy URL of the store: ``db`` if given (checked), else ``ROOT/votes/votes.sqlite``.
+
+    Raises
+    ------
+    StoreError
+        ``db`` is not a URL of a database that keeps votes (:func:`check_db_url`).
+    """
     if db:
-        if db.startswith("postgresql://"):
-            return "postgresql+psycopg://" + db.removeprefix("postgresql://")
-        return db
+        try:
+            return check_db_url(db)
+        except DbUrlError as exc:
+            raise StoreError(str(exc)) from None
     return f"sqlite:///{default_db_path(root).resolve()}"
 
 
-def _on_sqlite_connect(dbapi_connection: Any, _record: Any) -> None:
-    cur = dbapi_connection.cursor()
-    cur.execute("PRAGMA journal_mode=WAL")
-    cur.execute("PRAGMA synchronous=FULL")
-    cur.execute("PRAGMA foreign_keys=ON")
-    cur.execute("PRAGMA busy_timeout=30000")
-    cur.close()
-
-
-class VoteStore:
+class VoteStore(VoteRows):
     """Listeners and votes in one database (module docstring).
 
     Parameters
@@ -86,58 +102,86 @@ class VoteStore:
     url:
         An SQLAlchemy URL (:func:`database_url`).
     create:
-        Create the tables where they are missing (the default); with False
-        a database without them is an error.
+        Create the database and its tables where they are missing (the
+        default); with False a database without them is an error.
+    read_only:
+        Never create, upgrade or write anything (implies ``create=False``).
     """
 
-    def __init__(self, url: str, *, create: bool = True) -> None:
+    def __init__(self, url: str, *, create: bool = True, read_only: bool = False) -> None:
         self.url = url
-        shown = sa.engine.make_url(url).render_as_string(hide_password=True)
+        self.read_only = read_only
+        try:
+            shown = sa.engine.make_url(url).render_as_string(hide_password=True)
+        except SQLAlchemyError:
+            shown = url
         self.shown = shown
         try:
-            if url.startswith("sqlite"):
-                self.engine = sa.create_engine(
-                    url, connect_args={"timeout": 30, "check_same_thread": False}
-                )
-                sa.event.listen(self.engine, "connect", _on_sqlite_connect)
+            self.engine = self._engine(url, create=create and not read_only)
+            if read_only:
+                self._open_read_only()
             else:
-                self.engine = sa.create_engine(url, pool_pre_ping=True, pool_size=10)
-            if create:
-                METADATA.create_all(self.engine)
-            elif not sa.inspect(self.engine).has_table("votes"):
-                raise StoreError(f"{shown}: no votes database here (nothing was served yet)")
-        except (SQLAlchemyError, ImportError) as exc:
-            raise StoreError(f"{shown}: cannot open the vote database ({_reason(exc)})") from None
+                with locked(self.engine) as con:
+                    self.upgraded_from, self.version = prepare(con, create=create)
+                self._vote_columns = set(VOTES.c.keys())
+                self._has_audio = True
+        except (SchemaError, DbUrlError) as exc:
+            raise StoreError(f"{shown}: {exc}") from None
+        except (SQLAlchemyError, ImportError, OSError) as exc:
+            raise StoreError(f"{shown}: cannot open the vote database ({reason(exc)})") from None
+
+    def _engine(self, url: str, *, create: bool) -> sa.Engine:
+        if sa.engine.make_url(url).get_backend_name() != "sqlite":
+            return server_engine(url, read_only=self.read_only)
+        path = sqlite_file(url)
+        if path is None:
+            check_db_url(url)  # raises the in-memory refusal
+            raise DbUrlError(f"{url}: not an SQLite file URL")
+        if not path.is_file():
+            if not create:
+                raise SchemaError(f"{path}: no votes database (nothing was served yet)")
+            create_private_file(path)
+        return sqlite_engine(path, read_only=self.read_only)
+
+    def _open_read_only(self) -> None:
+        with self.engine.connect() as con:
+            version = stored_version(con)
+            if version is None:
+                raise SchemaError("no votes database here (nothing was served yet)")
+            inspector = sa.inspect(con)
+            self._vote_columns = {c["name"] for c in inspector.get_columns("votes")}
+            self._has_audio = inspector.has_table(AUDIO_SERVED.name)
+        self.upgraded_from, self.version = version, version
 
     @classmethod
-    def for_root(cls, root: str | Path, db: str | None = None, *, create: bool = True) -> VoteStore:
-        """The store of ``root``: ``db`` (a URL) or ``ROOT/votes/votes.sqlite`` (folder made)."""
+    def for_root(
+        cls,
+        root: str | Path,
+        db: str | None = None,
+        *,
+        create: bool = True,
+        read_only: bool = False,
+    ) -> VoteStore:
+        """The store of ``root``: ``db`` (a URL) or ``ROOT/votes/votes.sqlite``.
+
+        A writing store creates ``votes/`` (private: :mod:`dnia.annotate.engine`);
+        a read-only one, or one with ``create`` false, never creates anything.
+        """
+        url = database_url(root, db)
         if not db:
-            folder = default_db_path(root).parent
-            if not create and not folder.joinpath(default_db_path(root).name).is_file():
-                raise StoreError(
-                    f"{default_db_path(root)}: no votes database (run dnia annotate invite)"
-                )
-            folder.mkdir(parents=True, exist_ok=True)
-        return cls(database_url(root, db), create=create)
+            path = default_db_path(root)
+            if (read_only or not create) and not path.is_file():
+                raise StoreError(f"{path}: no votes database (run dnia annotate invite)")
+            if not read_only:
+                try:
+                    make_private_folder(path.parent)
+                except OSError as exc:
+                    raise StoreError(f"{path.parent}: cannot create it ({exc.strerror})") from None
+        return cls(url, create=create, read_only=read_only)
 
     def close(self) -> None:
         """Close every pooled connection."""
         self.engine.dispose()
-
-    def _write(self, statement: Any) -> Any:
-        try:
-            with self.engine.begin() as con:
-                return con.execute(statement)
-        except SQLAlchemyError as exc:
-            raise StoreError(f"{self.shown}: {_reason(exc)}") from None
-
-    def _read(self, statement: Any) -> list[Any]:
-        try:
-            with self.engine.connect() as con:
-                return list(con.execute(statement))
-        except SQLAlchemyError as exc:
-            raise StoreError(f"{self.shown}: {_reason(exc)}") from None
 
     # --- listeners ------------------------------------------------------------------
 
@@ -157,7 +201,7 @@ class VoteStore:
         except IntegrityError:
             raise StoreError(f"annotator {name!r} is already invited") from None
         except SQLAlchemyError as exc:
-            raise StoreError(f"{self.shown}: {_reason(exc)}") from None
+            raise StoreError(f"{self.shown}: {reason(exc)}") from None
         return token
 
     def revoke(self, name: str) -> None:
@@ -179,20 +223,33 @@ class VoteStore:
         rows = self._read(sa.select(ANNOTATORS).where(ANNOTATORS.c.token_hash == hash_token(token)))
         if not rows:
             return None
-        r = rows[0]
+        r = rows[0]._mapping
         return Annotator(
-            r.id, r.name, r.seed, r.token_hash, r.revoked_at is not None, r.current_clip
+            r["id"],
+            r["name"],
+            r["seed"],
+            r["token_hash"],
+            r["revoked_at"] is not None,
+            r["current_clip"],
+            r.get("current_served_at"),
         )
 
     def annotators(self) -> list[dict[str, Any]]:
-        """Every listener with their progress: votes, timeouts, last vote time, revoked."""
+        """Every listener with their progress: votes, unheard, timeouts, last vote time, revoked."""
         v = VOTES.c
+        heard = self._vote_column("heard")
+        unheard = (
+            sa.func.sum(sa.case((heard.is_(False), 1), else_=0))
+            if "heard" in self._vote_columns
+            else sa.literal(0)
+        )
         stats = (
             sa.select(
                 v.annotator_id,
                 sa.func.count(v.choice).label("votes"),
                 sa.func.sum(sa.case((v.timed_out, 1), else_=0)).label("timeouts"),
                 sa.func.max(v.voted_at).label("last"),
+                unheard.label("unheard"),
             )
             .group_by(v.annotator_id)
             .subquery()
@@ -200,7 +257,13 @@ class VoteStore:
         a = ANNOTATORS.c
         query = (
             sa.select(
-                a.name, a.created_at, a.revoked_at, stats.c.votes, stats.c.timeouts, stats.c.last
+                a.name,
+                a.created_at,
+                a.revoked_at,
+                stats.c.votes,
+                stats.c.timeouts,
+                stats.c.last,
+                stats.c.unheard,
             )
             .select_from(ANNOTATORS.outerjoin(stats, stats.c.annotator_id == a.id))
             .order_by(a.created_at, a.name)
@@ -211,6 +274,7 @@ class VoteStore:
                 "created_at": r.created_at,
                 "revoked_at": r.revoked_at,
                 "votes": int(r.votes or 0),
+                "unheard": int(r.unheard or 0),
                 "timeouts": int(r.timeouts or 0),
                 "last_vote_at": r.last,
             }
@@ -218,10 +282,44 @@ class VoteStore:
         ]
 
     def set_current(self, annotator_id: int, clip_id: str) -> None:
-        """Remember the clip last served to a listener."""
+        """Make ``clip_id`` the clip served to a listener now (no cap check: :meth:`assign`)."""
         self._write(
-            ANNOTATORS.update().where(ANNOTATORS.c.id == annotator_id).values(current_clip=clip_id)
+            ANNOTATORS.update()
+            .where(ANNOTATORS.c.id == annotator_id)
+            .values(current_clip=clip_id, current_served_at=time.time())
         )
+
+    def assign(self, annotator_id: int, choose: Chooser, *, open_s: float | None) -> str | None:
+        """Serve a listener a clip: ``choose`` picks it from the load, inside the write lock.
+
+        ``choose`` gets the listener's current clip and when it was served,
+        the clips they judged, and each clip's votes plus the open assignments
+        of the other listeners (:mod:`dnia.annotate.slots`; ``open_s``: how
+        long an assignment stays open).  The clip it returns becomes their
+        current clip, served now; None leaves them without one.
+        """
+        a = ANNOTATORS.c
+        now = time.time()
+        try:
+            with locked(self.engine) as con:
+                me = con.execute(
+                    sa.select(a.current_clip, a.current_served_at).where(a.id == annotator_id)
+                ).first()
+                if me is None:
+                    return None
+                mine = VOTES.c.annotator_id == annotator_id
+                judged = {r.clip_id for r in con.execute(sa.select(VOTES.c.clip_id).where(mine))}
+                others = slots.load(con, now=now, open_s=open_s, exclude=annotator_id)
+                clip = choose(me.current_clip, me.current_served_at, judged, others)
+                if clip is not None:
+                    con.execute(
+                        ANNOTATORS.update()
+                        .where(a.id == annotator_id)
+                        .values(current_clip=clip, current_served_at=now)
+                    )
+                return clip
+        except SQLAlchemyError as exc:
+            raise StoreError(f"{self.shown}: {reason(exc)}") from None
 
     # --- the study's secrets --------------------------------------------------------
 
@@ -233,6 +331,11 @@ class VoteStore:
     def put(self, key: str, value: str) -> None:
         """Set a value of the ``study`` table."""
         self._write(self._upsert(STUDY, {"key": key, "value": value}, ["key"], {"value": value}))
+
+    def keep_text(self, kind: str, sha256: str, text: str) -> None:
+        """Keep ``text`` under ``study`` key ``KIND:SHA256`` (the instructions a vote names)."""
+        row = {"key": f"{kind}:{sha256}", "value": text}
+        self._write(self._upsert_nothing(STUDY, row, ["key"]))
 
     def rotate_admin_token(self) -> str:
         """A new admin token (the old one stops working); returned once, stored hashed."""
@@ -256,150 +359,6 @@ class VoteStore:
 
     # --- votes ----------------------------------------------------------------------
 
-    def _insert(self, table: sa.Table) -> Any:
-        dialect = self.engine.dialect.name
-        if dialect == "sqlite":
-            return sqlite.insert(table)
-        if dialect == "postgresql":
-            return postgresql.insert(table)
-        raise StoreError(
-            f"{self.shown}: database {dialect!r} is not supported (SQLite or PostgreSQL)"
-        )
-
-    def _upsert(
-        self, table: sa.Table, row: Mapping[str, Any], keys: list[str], update: Mapping[str, Any]
-    ) -> Any:
-        return (
-            self._insert(table)
-            .values(**row)
-            .on_conflict_do_update(index_elements=keys, set_=update)
-        )
-
-    def _upsert_nothing(self, table: sa.Table, row: Mapping[str, Any], keys: list[str]) -> Any:
-        return self._insert(table).values(**row).on_conflict_do_nothing(index_elements=keys)
-
-    def cast(
-        self,
-        annotator_id: int,
-        clip_id: str,
-        choice: str,
-        *,
-        shown_order: str,
-        listened_s: float | None,
-        seconds_to_vote: float | None,
-        settings: Mapping[str, Any],
-    ) -> None:
-        """Record (or change) a listener's vote on a clip; committed when this returns.
-
-        A changed vote replaces the choice, the time and ``seconds_to_vote``;
-        ``listened_s`` keeps the largest of the visits' (seconds).
-        """
-        if choice not in LETTERS:
-            raise StoreError(f"clip {clip_id}: choice {choice!r}; expected one letter A-E")
-        now = time.time()
-        values = {
-            "choice": choice,
-            "timed_out": False,
-            "shown_order": shown_order,
-            "listened_s": listened_s,
-            "seconds_to_vote": seconds_to_vote,
-            "voted_at": now,
-            "settings": json.dumps(dict(settings), sort_keys=True),
-        }
-        row = {"annotator_id": annotator_id, "clip_id": clip_id, "first_voted_at": now, **values}
-        insert = self._insert(VOTES).values(**row)
-        # A vote changed on a revisit (heard again or not) keeps the most listened in one
-        # visit: a revisit needs no replay, and a retried request must not count twice.
-        old, new = sa.func.coalesce(VOTES.c.listened_s, 0.0), insert.excluded.listened_s
-        update = {**values, "listened_s": sa.case((new > old, new), else_=VOTES.c.listened_s)}
-        keys = ["annotator_id", "clip_id"]
-        self._write(insert.on_conflict_do_update(index_elements=keys, set_=update))
-
-    def time_out(
-        self,
-        annotator_id: int,
-        clip_id: str,
-        *,
-        shown_order: str,
-        listened_s: float | None,
-        settings: Mapping[str, Any],
-    ) -> None:
-        """Record that a clip's time ran out unvoted (never replaces a vote)."""
-        now = time.time()
-        row = {
-            "annotator_id": annotator_id,
-            "clip_id": clip_id,
-            "choice": None,
-            "timed_out": True,
-            "shown_order": shown_order,
-            "listened_s": listened_s,
-            "seconds_to_vote": None,
-            "first_voted_at": now,
-            "voted_at": now,
-            "settings": json.dumps(dict(settings), sort_keys=True),
-        }
-        self._write(self._upsert_nothing(VOTES, row, ["annotator_id", "clip_id"]))
-
-    def judged(self, annotator_id: int) -> list[Judged]:
-        """The clips a listener has judged, in the order they first judged them."""
-        v = VOTES.c
-        query = (
-            sa.select(v.clip_id, v.choice, v.first_voted_at)
-            .where(v.annotator_id == annotator_id)
-            .order_by(v.first_voted_at, v.id)
-        )
-        return [Judged._make(r) for r in self._read(query)]
-
-    def judged_choice(self, annotator_id: int, clip_id: str) -> tuple[bool, str | None]:
-        """Whether a listener has judged ``clip_id``, and their choice (None: timed out)."""
-        v = VOTES.c
-        query = sa.select(v.choice).where(v.annotator_id == annotator_id, v.clip_id == clip_id)
-        rows = self._read(query)
-        return (True, rows[0].choice) if rows else (False, None)
-
-    def counts(self) -> dict[str, int]:
-        """Votes per clip (timed-out presentations not counted)."""
-        v = VOTES.c
-        query = (
-            sa.select(v.clip_id, sa.func.count().label("n"))
-            .where(v.choice.is_not(None))
-            .group_by(v.clip_id)
-        )
-        return {r.clip_id: int(r.n) for r in self._read(query)}
-
-    def timeouts(self) -> dict[str, int]:
-        """Timed-out presentations per clip."""
-        v = VOTES.c
-        query = (
-            sa.select(v.clip_id, sa.func.count().label("n")).where(v.timed_out).group_by(v.clip_id)
-        )
-        return {r.clip_id: int(r.n) for r in self._read(query)}
-
-    def rows(self) -> Iterator[dict[str, Any]]:
-        """Every vote (not the timeouts) with its listener's name, by clip then name."""
-        v, a = VOTES.c, ANNOTATORS.c
-        query = (
-            sa.select(
-                v.clip_id,
-                a.name.label("annotator"),
-                v.choice,
-                v.shown_order,
-                v.listened_s,
-                v.seconds_to_vote,
-                v.voted_at,
-                v.settings,
-            )
-            .select_from(VOTES.join(ANNOTATORS, a.id == v.annotator_id))
-            .where(v.choice.is_not(None))
-            .order_by(v.clip_id, a.name)
-        )
-        for r in self._read(query):
-            yield dict(r._mapping)
-
-    def votes(self) -> list[Vote]:
-        """``(clip_id, annotator, choice)`` of every vote."""
-        return [(r["clip_id"], r["annotator"], r["choice"]) for r in self.rows()]
-
 
 def check_name(name: str) -> str:
     """An annotator name as given, or a :class:`StoreError` saying what is wrong with it."""
@@ -411,9 +370,3 @@ def check_name(name: str) -> str:
     if any(not ch.isprintable() for ch in clean):
         raise StoreError(f"annotator name {clean!r}: control characters are not allowed")
     return clean
-
-
-def _reason(exc: BaseException) -> str:
-    """The first line of a database error, without SQLAlchemy's background link."""
-    text = str(getattr(exc, "orig", None) or exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__

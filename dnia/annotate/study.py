@@ -81,14 +81,33 @@ class StudySettings:
         return [" ".join(p.split()) for p in text.split("\n\n") if p.strip()]
 
 
+def clip_duration_s(path: Path) -> float | None:
+    """A clip's duration in seconds from its file's header; None where it cannot be read."""
+    import soundfile  # deferred: libsndfile
+
+    try:
+        info = soundfile.info(str(path))
+    except (RuntimeError, OSError, ValueError):
+        return None
+    if not info.samplerate or info.frames < 0:
+        return None
+    return info.frames / info.samplerate
+
+
 @dataclass(frozen=True)
 class Study:
-    """The clips a study serves: the root's annotation rows whose audio file exists."""
+    """The clips a study serves: the root's annotation rows whose audio file exists.
+
+    ``durations`` holds each clip's length in seconds as its file's header
+    says (what a vote is checked heard against); a clip missing there is
+    not checked.
+    """
 
     root: Path
     records: dict[str, ClipRecord]
     audio: dict[str, Path]
     settings: StudySettings
+    durations: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def of_root(cls, root: str | Path, settings: StudySettings | None = None) -> Study:
@@ -116,7 +135,8 @@ class Study:
         if not audio:
             raise DniaError(f"{r.audio_dir}: no clip of {r.annotation_path} has audio to listen to")
         kept = {rec.clip_id: rec for rec in records if rec.clip_id in audio}
-        return cls(Path(r.path).resolve(), kept, audio, settings or StudySettings())
+        durations = {c: d for c, p in audio.items() if (d := clip_duration_s(p)) is not None}
+        return cls(Path(r.path).resolve(), kept, audio, settings or StudySettings(), durations)
 
     @property
     def clip_ids(self) -> list[str]:

@@ -26,8 +26,9 @@ _DB_HELP = (
 db_option = click.option("--db", "db", type=DatabaseUrl(), default=None, help=_DB_HELP)
 
 
-def _store(root: str, db: str | None, *, create: bool) -> Any:
-    """The vote store of ``root`` (the root checked first)."""
+def _store(root: str, db: str | None, *, create: bool, read_only: bool = False) -> Any:
+    """The vote store of ``root`` (the root checked first); ``read_only`` never creates,
+    upgrades or writes anything (``annotators`` without ``--revoke``, ``stats``, ``export``)."""
     from dnia.root import open_root  # deferred: keeps --help light
 
     open_root(root)
@@ -38,7 +39,7 @@ def _store(root: str, db: str | None, *, create: bool) -> Any:
             f"dnia annotate needs the annotate extra ({exc.name} is missing): "
             "pip install 'dnia[annotate]'"
         ) from None
-    return VoteStore.for_root(root, db, create=create)
+    return VoteStore.for_root(root, db, create=create, read_only=read_only)
 
 
 @click.group("annotate", context_settings={"help_option_names": ["-h", "--help"]})
@@ -94,7 +95,7 @@ def annotators(root: str, revoke: str | None, db: str | None) -> None:
     """List the listeners with their progress, or revoke one's link."""
     from dnia.annotate.votes_csv import iso_utc  # deferred: keeps --help light
 
-    store = _store(root, db, create=False)
+    store = _store(root, db, create=False, read_only=revoke is None)
     try:
         if revoke is not None:
             store.revoke(revoke)
@@ -106,12 +107,13 @@ def annotators(root: str, revoke: str | None, db: str | None) -> None:
     if not rows:
         raise NothingToDoError("no listener is invited yet (dnia annotate invite ROOT NAME)")
     width = max(len(r["name"]) for r in rows)
-    click.echo(f"{'name':<{width}}  votes  timed out  last vote (UTC)           link")
+    click.echo(f"{'name':<{width}}  votes  unheard  timed out  last vote (UTC)           link")
     for r in rows:
         state = "revoked" if r["revoked_at"] else "active"
         last = iso_utc(r["last_vote_at"]) or "-"
         click.echo(
-            f"{r['name']:<{width}}  {r['votes']:>5}  {r['timeouts']:>9}  {last:<24}  {state}"
+            f"{r['name']:<{width}}  {r['votes']:>5}  {r['unheard']:>7}  {r['timeouts']:>9}  "
+            f"{last:<24}  {state}"
         )
 
 
@@ -203,9 +205,12 @@ def serve_command(
 @db_option
 @handle_errors
 def export_votes(root: str, out: str, force: bool, db: str | None) -> None:
-    """Write every vote as CSV: clip_id,annotator,choice,shown_order,listened_s,seconds_to_vote,voted_at,settings.
+    """Write every vote as CSV: clip_id,annotator,choice,shown_order,listened_s,seconds_to_vote,voted_at,settings,
+    then what it was cast on (choices_sha256, transcript_sha256, instructions_sha256), heard and
+    heard_reason, discarded_at and discarded_reason.
 
-    This is the votes CSV load_dataset(votes_path=...) and --votes read.  It may be
+    Every vote is written, heard or not; cells a spreadsheet would run as formulas get a
+    leading ' (read back as written).  This is the votes CSV load_dataset(votes_path=...) and --votes read.  It may be
     ROOT/votes/votes.csv, which the loader reads where the root has no votes.sqlite.
     """
     from dnia.annotate.evidence import CSV_NAME, VOTES_DIR  # deferred: keeps --help light
@@ -219,7 +224,7 @@ def export_votes(root: str, out: str, force: bool, db: str | None) -> None:
     )
     if path.exists() and not force:
         raise DniaError(f"--out {out}: exists; pass --force to replace it")
-    store = _store(root, db, create=False)
+    store = _store(root, db, create=False, read_only=True)
     try:
         rows = list(store.rows())
     finally:
@@ -258,7 +263,7 @@ def stats(root: str, json_path: str | None, reliability: bool, db: str | None) -
     if json_path:
         check_output(json_path, option="--json", roots=[root])
     records = {r.clip_id: r for r in open_root(root).records()}
-    store = _store(root, db, create=False)
+    store = _store(root, db, create=False, read_only=True)
     try:
         figures = study_stats(records, store, with_reliability=reliability)
     finally:

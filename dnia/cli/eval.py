@@ -154,6 +154,12 @@ def _run_options() -> list[Callable[[Any], Any]]:
         ),
         rho_option,
         click.option(
+            "--keep-unheard",
+            is_flag=True,
+            help="Count the votes cast before the clip could have been heard too (left out by "
+            "default, with a note saying how many).",
+        ),
+        click.option(
             "--cue-wording",
             type=click.Choice(["paper", "directional"]),
             help="The loudness line of every cue mode: paper ('Large loudness decrease' for the "
@@ -237,6 +243,7 @@ def _run_locked(
         cache_dir=kw.get("cache_dir"),
         votes=kw.get("votes"),
         rho=kw.get("rho") or "votes",
+        keep_unheard=bool(kw.get("keep_unheard")),
         progress=kw.get("progress"),
         cue_wording=kw.get("cue_wording"),
         choices_from=kw.get("choices_from") or "release",

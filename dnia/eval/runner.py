@@ -163,16 +163,25 @@ def grid_modes(*, attack: str = "rule", with_sensitivity: bool = True) -> list[M
 
 
 def _label_rows(
-    root: Any, records: Sequence[Any], votes: str | Path | None, rho: str
+    root: Any,
+    records: Sequence[Any],
+    votes: str | Path | None,
+    rho: str,
+    keep_unheard: bool = False,
 ) -> dict[str, dict]:
     """The label row (label, answer, uncertainty, rho* and its source) of every record.
 
     The votes are ``votes`` (a CSV) if given, else the root's own
-    (``ROOT/votes/``, :mod:`dnia.annotate.evidence`).
+    (``ROOT/votes/``, :mod:`dnia.annotate.evidence`); the votes left out
+    (:func:`dnia.labels.tally_votes`) are named on stderr, one line.
     """
     from dnia.clips_table import clip_rows  # deferred: pyarrow, soundfile
 
-    evidence, dists = label_inputs(root.path, votes, rho)
+    evidence, dists = label_inputs(
+        root.path, votes, rho, records=records, keep_unheard=keep_unheard
+    )
+    for note in evidence.notes if evidence else ():
+        print(note, file=sys.stderr)
     counts = evidence.counts() if evidence else None
     origin = evidence.origin if evidence else votes
     rows = clip_rows(records, votes=counts, votes_file=origin, distributions=dists)
@@ -611,7 +620,7 @@ def _select(
     limit: int | None,
     limit_total: int | None,
     chunk_size: int,
-    votes: tuple[str | Path | None, str],
+    votes: tuple[str | Path | None, str, bool],
     cue_wording: str | None,
     choices_from: str = "release",
 ) -> tuple[Any, list[Mode], list[Any], dict[str, dict]]:
@@ -691,6 +700,7 @@ def run_eval(
     cue_wording: str | None = None,
     rho: str = "votes",
     choices_from: str = "release",
+    keep_unheard: bool = False,
 ) -> RunOutcome:
     """Evaluate a model on a DNIA root in some modes; results in ``out/results/``.
 
@@ -741,6 +751,9 @@ def run_eval(
     rho:
         How votes become rho*: ``"votes"`` (normalised counts) or
         ``"dawid-skene"`` (the Dawid-Skene posterior; needs votes).
+    keep_unheard:
+        Count the votes cast before the clip could have been heard too (left
+        out by default, named on stderr: :func:`dnia.labels.tally_votes`).
     choices_from:
         ``"release"``: every prompt offers the annotation's five choices;
         ``"generated"``: those of ``ROOT/derived/options.parquet`` (``dnia
@@ -753,7 +766,15 @@ def run_eval(
         scorer that gives no usable log-probabilities.
     """
     r, parsed, records, labels = _select(
-        root, modes, out, limit, limit_total, chunk_size, (votes, rho), cue_wording, choices_from
+        root,
+        modes,
+        out,
+        limit,
+        limit_total,
+        chunk_size,
+        (votes, rho, keep_unheard),
+        cue_wording,
+        choices_from,
     )
     check_hears_audio(model, parsed)
     inputs = _Inputs(

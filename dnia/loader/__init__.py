@@ -302,6 +302,7 @@ def load_dataset(
             votes_path=request.votes_path,
             prompt_modes=request.prompt_modes,
             rho=request.rho,
+            keep_unheard=request.keep_unheard,
             jobs=kwargs.get("num_proc") or 1,
             cache=rcache,
         )
@@ -343,7 +344,14 @@ def _request(root: Path, name: str, kwargs: Mapping[str, Any]) -> _Request:
         votes_path=Path(votes).resolve() if votes else None,
         prompt_modes=tuple(modes) if modes else None,
         rho=check_rho(str(kwargs.get("rho") or "votes")),
+        keep_unheard=_flag(kwargs.get("keep_unheard", False), "keep_unheard"),
     )
+
+
+def _flag(value: Any, name: str) -> bool:
+    if not isinstance(value, bool):
+        raise DniaError(f"{name} must be True or False, not {value!r}")
+    return value
 
 
 def _read_meta(entry: Path) -> dict[str, Any] | None:

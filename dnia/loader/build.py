@@ -162,13 +162,16 @@ def build_config(
     jobs: int | None = 1,
     cache: Path | None = None,
     rho: str = "votes",
+    keep_unheard: bool = False,
 ) -> BuiltConfig:
     """Build config ``name`` of the DNIA root ``root`` as Arrow tables (no ``datasets`` cache).
 
     This is what :func:`load_dataset` caches and what ``dnia export`` writes.
     The label distributions come from ``votes_path`` (a votes CSV) if given,
     else from the root's own ``votes/``, by the rule ``rho`` (``"votes"`` or
-    ``"dawid-skene"``: :mod:`dnia.annotate.evidence`).
+    ``"dawid-skene"``: :mod:`dnia.annotate.evidence`); votes cast before the
+    clip could have been heard are left out unless ``keep_unheard``
+    (:func:`dnia.labels.tally_votes`), and what was left out is a message.
 
     Raises
     ------
@@ -184,7 +187,11 @@ def build_config(
     src = _Sources.read(open_root(root), jobs=jobs, cache=cache)
     messages: list[tuple[str, str]] = []
     if name in ("clips", "prompts"):
-        labels = label_inputs(src.path, votes_path, rho)
+        labels = label_inputs(
+            src.path, votes_path, rho, records=src.records, keep_unheard=keep_unheard
+        )
+        if labels[0] is not None:
+            messages += [("DniaWarning", note) for note in labels[0].notes]
         table = _clips_based(src, name, embed_audio, labels, prompt_modes, messages)
     else:
         table = _derived_config(src, name, messages)

@@ -126,6 +126,7 @@ class _Request:
     votes_path: Path | None = None
     prompt_modes: tuple[str, ...] | None = None
     rho: str = "votes"
+    keep_unheard: bool = False
 
     def fingerprint(self) -> str:
         r = Root(self.root)
@@ -142,6 +143,7 @@ class _Request:
             "audio": sorted(_audio_stats(r.audio_dir).items()),
             "votes": _votes_key(self.root, self.votes_path) if self.name in _VOTED else None,
             "rho": self.rho,
+            "keep_unheard": self.keep_unheard,
             "derived": {d: _stat_key(r.derived(d)) for d in _DERIVED_OF[self.name]},
         }
         blob = json.dumps(key, sort_keys=True, default=str).encode()

@@ -44,6 +44,8 @@ KWARGS: dict[str, str] = {
     "(default: the root's own votes/, where it has some)",
     "rho": "how votes become label_distribution: 'votes' (normalised counts, the default) "
     "or 'dawid-skene' (the Dawid-Skene posterior)",
+    "keep_unheard": "count the votes cast before the clip could have been heard too "
+    "(left out by default, with a warning saying how many)",
     "prompt_modes": "the prompt modes of the prompts config (default: those that need no model)",
 }
 

@@ -22,6 +22,7 @@ import pytest
 from dnia.annotate.app import create_app
 from dnia.annotate.store import VoteStore
 from dnia.annotate.study import Study, StudySettings
+from dnia.annotate.tables import AUDIO_SERVED
 from tests.annotate.study_roots import sample_root
 
 BASE = "http://127.0.0.1:8080"
@@ -49,8 +50,21 @@ class Site:
         assert r.status_code == 200, r.text
         return clip_data(r.text)["clip_id"], clip_data(r.text), r.text
 
-    def vote(self, token: str, choice: str = "B", **extra: Any) -> Any:
+    def listen(self, token: str, clip: str) -> None:
+        """Fetch the clip's audio, then move its first sending an hour back (as if heard)."""
+        assert self.client.get(f"/a/{token}/audio/{clip}").status_code == 200
+        s = AUDIO_SERVED.c
+        with self.store.engine.begin() as con:
+            con.execute(
+                AUDIO_SERVED.update()
+                .where(s.clip_id == clip)
+                .values(first_served_at=s.first_served_at - 3600.0)
+            )
+
+    def vote(self, token: str, choice: str = "B", *, heard: bool = True, **extra: Any) -> Any:
         clip, data, _ = self.current(token)
+        if heard:
+            self.listen(token, clip)
         body = {"clip_id": clip, "choice": choice, "listened_s": 5.0, "seconds_to_vote": 7.0}
         return self.client.post(
             data["vote_url"], json={**body, **extra}, headers={"X-DNIA-Form": data["form_token"]}

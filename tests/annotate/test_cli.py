@@ -74,6 +74,13 @@ def test_export_writes_the_votes_csv_the_loader_reads(root: Path, tmp_path: Path
         "seconds_to_vote",
         "voted_at",
         "settings",
+        "choices_sha256",
+        "transcript_sha256",
+        "instructions_sha256",
+        "heard",
+        "heard_reason",
+        "discarded_at",
+        "discarded_reason",
     ]
     assert [(r["clip_id"], r["annotator"], r["choice"]) for r in rows] == [
         ("LU_001", "alice", "B"),
