@@ -75,6 +75,13 @@ from dnia.fsutil import atomic_write_text
 )
 @click.option("--force", is_flag=True, help="Generate again even where an answer is cached.")
 @click.option(
+    "--discard-votes",
+    is_flag=True,
+    help="Where listeners voted on a clip whose choices in the annotation would change, set "
+    "those votes aside (they stay in the database, no longer counted) and write; without it "
+    "such a change is refused (exit 2, the annotation untouched).",
+)
+@click.option(
     "--cache-dir",
     type=click.Path(file_okay=False),
     help="Where answers are cached (default the dnia cache folder, DNIA_CACHE_DIR).",
@@ -136,6 +143,7 @@ def options(root: str, generator: str, **kw: Any) -> None:
             pin_fallback=kw["pin_fallback"],
         ),
         force=kw["force"],
+        discard_votes=kw["discard_votes"],
         cache_dir=kw["cache_dir"],
         generator_options=gen_opts,
         progress=kw["progress"],

@@ -52,6 +52,13 @@ from dnia.transcribe.wer import PAPER_PROMPT
     "scored); only on a root 'dnia ingest --recordings' created, a release's annotation "
     "stays read only.  A transcript is not scored against the text it filled in.",
 )
+@click.option(
+    "--discard-votes",
+    is_flag=True,
+    help="With --fill: where listeners voted with the transcription shown and it would "
+    "change, set those votes aside (they stay in the database, no longer counted) and write; "
+    "without it such a fill is refused (exit 2, nothing written).",
+)
 @click.option("--force", is_flag=True, help="Transcribe every clip again, reusing nothing.")
 @click.option(
     "--json",
@@ -71,6 +78,7 @@ def transcribe(
     beam_size: int,
     jobs: int,
     fill: bool,
+    discard_votes: bool,
     force: bool,
     json_path: str | None,
 ) -> None:
@@ -112,6 +120,7 @@ def transcribe(
         jobs=jobs,
         force=force,
         fill=fill,
+        discard_votes=discard_votes,
         on_outcome=_show,
     )
     for note in report.notes:

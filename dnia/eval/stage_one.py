@@ -288,6 +288,7 @@ def generate_options(
     generator_options: Mapping[str, Any] | None = None,
     batch_size: int = 4,
     progress: bool | None = None,
+    discard_votes: bool = False,
 ) -> OptionsOutcome:
     """Stage 1 for every clip of a root; ``ROOT/derived/options.parquet`` (module docstring).
 
@@ -322,6 +323,10 @@ def generate_options(
         Prompts per ``generate_json`` call; each batch is cached before the next.
     progress:
         Progress bars (default: when stderr is a terminal).
+    discard_votes:
+        Where listeners voted on a clip whose choices would change in the
+        annotation: set those votes aside and write (else refused, naming
+        the clips: :mod:`dnia.annotate.voted_clips`).
 
     Raises
     ------
@@ -371,7 +376,7 @@ def generate_options(
         }
         before = write_options(r, records, outcome, identity, params)
         if owns_annotation(r.path):
-            _fill(r, records, outcome, before)
+            _fill(r, records, outcome, before, discard_votes)
     return outcome
 
 
@@ -380,6 +385,7 @@ def _fill(
     records: Sequence[Any],
     outcome: OptionsOutcome,
     before: Mapping[str, Mapping[str, Any]],
+    discard_votes: bool = False,
 ) -> None:
     """The options into the annotation dnia owns, where it has none or still an earlier run's."""
     current = {rec.clip_id: tuple(rec.choices) for rec in records}
@@ -396,7 +402,7 @@ def _fill(
         else:
             outcome.kept_in_annotation.append(c.clip_id)
     if values:
-        fill_annotation(root.path, values)
+        fill_annotation(root.path, values, discard_votes=discard_votes)
     outcome.filled = sorted(values)
 
 

@@ -173,7 +173,12 @@ def _check_values(clip_id: str, values: Mapping[str, Any]) -> dict[str, str]:
     return out
 
 
-def fill_annotation(root: str | os.PathLike, values: Mapping[str, Mapping[str, Any]]) -> int:
+def fill_annotation(
+    root: str | os.PathLike,
+    values: Mapping[str, Mapping[str, Any]],
+    *,
+    discard_votes: bool = False,
+) -> int:
     """Write transcriptions and choices into the annotation dnia owns, atomically.
 
     Parameters
@@ -186,6 +191,10 @@ def fill_annotation(root: str | os.PathLike, values: Mapping[str, Mapping[str, A
         A..E; E should be :data:`~dnia.sources.FALLBACK_OPTION`).  Other
         columns (the organiser's ``type``, labels, extra columns) are kept as
         they are.
+    discard_votes:
+        Where listeners voted on a clip whose choices (or the transcription
+        they were shown) would change: set those votes aside and write;
+        without it the fill is refused (:mod:`dnia.annotate.voted_clips`).
 
     Returns
     -------
@@ -196,9 +205,13 @@ def fill_annotation(root: str | os.PathLike, values: Mapping[str, Mapping[str, A
     ------
     NotOwnedError
         The root's annotation is a release's (or anyone's but dnia's).
+    VotesWouldChange
+        Voted clips would change, without ``discard_votes`` (nothing written).
     DniaError
         A clip id the annotation does not have, or an unreadable annotation.
     """
+    from dnia.annotate.voted_clips import check_voted_clips  # deferred: votes only
+
     r = Root(Path(root))
     path = r.annotation_path
     if not r.owns_annotation:
@@ -211,6 +224,10 @@ def fill_annotation(root: str | os.PathLike, values: Mapping[str, Mapping[str, A
     header = [h.strip().lower() for h in rows[0]]
     col = {name: header.index(name) for name in ("audio_name", *FILLABLE.values())}
     by_id = {Path(row[col["audio_name"]].strip()).stem: row for row in rows[1:] if row}
+    for clip_id in values:
+        if clip_id not in by_id:
+            raise DniaError(f"{path}: no clip {clip_id}; expected one of its rows")
+    check_voted_clips(r.path, r.records(), values, discard_votes=discard_votes)
     changed = 0
     for clip_id, vals in values.items():
         if clip_id not in by_id:

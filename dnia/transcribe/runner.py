@@ -293,7 +293,7 @@ def _check_fill(root: Root) -> None:
         )
 
 
-def _fill(collector: _Collector) -> list[str]:
+def _fill(collector: _Collector, discard_votes: bool = False) -> list[str]:
     """Write the transcripts into the annotation where it is empty or dnia's own earlier text."""
     from dnia.ingest.recordings import fill_annotation  # deferred: only --fill needs it
 
@@ -306,7 +306,7 @@ def _fill(collector: _Collector) -> list[str]:
         if (not rec.transcription.strip() or ours) and rec.transcription != t.text:
             values[rec.clip_id] = {"transcription": t.text}
     if values:
-        fill_annotation(collector.root.path, values)
+        fill_annotation(collector.root.path, values, discard_votes=discard_votes)
         for cid, v in values.items():
             collector.filled[cid] = text_sha256(str(v["transcription"]))
     return sorted(values)
@@ -334,6 +334,7 @@ def transcribe_root(
     jobs: int | None = None,
     force: bool = False,
     fill: bool = False,
+    discard_votes: bool = False,
     progress: bool | None = None,
     checkpoint_s: float = CHECKPOINT_S,
     on_outcome: Callable[[ClipOutcome], None] | None = None,
@@ -410,7 +411,7 @@ def transcribe_root(
             raise _nothing_to_do(root, records)
         tasks, n_jobs = _tasks(collector, todo, model, jobs)
         _run(collector, tasks, {r.clip_id: r for r in records}, n_jobs, progress)
-        filled = _fill(collector) if fill else []
+        filled = _fill(collector, discard_votes) if fill else []
         if filled:
             _refresh(collector, root)
     return TranscribeReport(

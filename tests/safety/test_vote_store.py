@@ -279,3 +279,41 @@ def test_no_clip_is_served_to_more_listeners_than_the_cap(tmp_path: Path) -> Non
         assert max(site.store.counts().values()) <= 2
     finally:
         site.store.close()
+
+
+def test_a_fill_that_changes_voted_choices_is_refused_unless_discard_votes(
+    tmp_path: Path,
+) -> None:
+    import hashlib
+
+    from dnia.annotate.voted_clips import VotesWouldChange
+    from dnia.ingest.recordings import fill_annotation
+    from tests.ingest.test_recordings import CHOICES, recordings_root
+
+    root = recordings_root(tmp_path)
+    fill_annotation(root, {"hallway_01": {"choices": CHOICES}, "hallway_02": {"choices": CHOICES}})
+    shown = Meaning(choices_sha256=choices_sha256(CHOICES), heard=True)
+    store = VoteStore.for_root(root)
+    for name in ("a", "b"):
+        person = store.annotator(store.invite(name))
+        assert person is not None
+        store.cast(
+            person.id, "hallway_01", "A", shown_order="ABCDE", listened_s=1.0,
+            seconds_to_vote=2.0, settings={}, meaning=shown,
+        )  # fmt: skip
+    store.close()
+    new = [f"other {c}" for c in CHOICES[:4]] + [CHOICES[4]]
+    annotation = root / "annotation.csv"
+    before = hashlib.sha256(annotation.read_bytes()).hexdigest()
+    with pytest.raises(VotesWouldChange, match=r"1 clips .* new choices \(hallway_01\)"):
+        fill_annotation(root, {"hallway_01": {"choices": new}, "hallway_02": {"choices": new}})
+    assert hashlib.sha256(annotation.read_bytes()).hexdigest() == before
+    # A clip nobody voted on may change; the voted one only with discard_votes.
+    assert fill_annotation(root, {"hallway_02": {"choices": new}}) == 1
+    assert fill_annotation(root, {"hallway_01": {"choices": new}}, discard_votes=True) == 1
+    store = VoteStore.for_root(root, read_only=True)
+    assert [r.discarded for r in store.records()] == [True, True]
+    store.close()
+    evidence = read_evidence(root)
+    assert evidence is not None and evidence.votes == ()
+    assert "2 set aside with --discard-votes (hallway_01)" in evidence.notes[0]

@@ -1,0 +1,104 @@
+"""Keep what the votes were cast on: no silent change of a voted clip's choices or shown text.
+
+``dnia options`` and ``dnia transcribe --fill`` write a clip's choices and
+transcription into the annotation (:func:`dnia.ingest.recordings.fill_annotation`).
+Where listeners already voted on the clip (the root's own votes:
+``ROOT/votes/votes.sqlite``, else ``ROOT/votes/votes.csv``), a change of its
+choices, or of its transcription where the votes were cast with it shown
+(their ``transcript_sha256``), would change what the votes mean.
+:func:`check_voted_clips` refuses such a change, naming the clips, unless
+the command was given ``--discard-votes``: then those votes are set aside in
+the database (they stay, with the reason, and no longer count; a votes CSV
+cannot be changed, and its votes on the old texts are left out by the
+loader because their hash no longer matches).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from dnia.errors import DniaError, few
+from dnia.labels import VoteRecord, choices_sha256
+
+
+class VotesWouldChange(DniaError):
+    """A fill would change what listeners voted on (exit 2; ``--discard-votes`` allows it)."""
+
+
+def root_vote_records(root: str | Path) -> list[VoteRecord]:
+    """Every vote of the root's own votes file (none where it has none), read-only."""
+    from dnia.annotate.evidence import DB_NAME, read_db_records, root_votes_file
+    from dnia.labels import read_vote_records
+
+    path = root_votes_file(root)
+    if path is None:
+        return []
+    return read_db_records(path) if path.name == DB_NAME else read_vote_records(path)
+
+
+def changed_voted_clips(
+    records: Iterable[Any],
+    values: Mapping[str, Mapping[str, Any]],
+    votes: Iterable[VoteRecord],
+) -> dict[str, str]:
+    """Voted clips whose meaning ``values`` would change: clip id -> ``choices`` or ``transcription``."""
+    current = {rec.clip_id: rec for rec in records}
+    counted = [v for v in votes if not v.discarded]
+    voted = {v.clip_id for v in counted}
+    shown = {v.clip_id for v in counted if v.transcript_sha256 is not None}
+    out: dict[str, str] = {}
+    for clip, vals in values.items():
+        rec = current.get(clip)
+        if rec is None or clip not in voted:
+            continue
+        if "choices" in vals and tuple(vals["choices"]) != tuple(rec.choices):
+            old = tuple(rec.choices)
+            if len(old) != 5 or choices_sha256(list(vals["choices"])) != choices_sha256(old):
+                out[clip] = "choices"
+                continue
+        new_text = " ".join(str(vals.get("transcription", rec.transcription)).split())
+        if clip in shown and new_text != rec.transcription:
+            out[clip] = "transcription"
+    return out
+
+
+def check_voted_clips(
+    root: str | Path,
+    records: Iterable[Any],
+    values: Mapping[str, Mapping[str, Any]],
+    *,
+    discard_votes: bool,
+) -> int:
+    """Refuse (or with ``discard_votes`` set aside the votes of) a change of voted clips.
+
+    Returns the number of votes set aside.
+
+    Raises
+    ------
+    VotesWouldChange
+        Naming the clips and what would change, before anything is written.
+    """
+    changed = changed_voted_clips(records, values, root_vote_records(root))
+    if not changed:
+        return 0
+    clips = sorted(changed)
+    what = sorted(set(changed.values()))
+    if not discard_votes:
+        raise VotesWouldChange(
+            f"{Path(root)}: {len(clips)} clips that listeners voted on would get new "
+            f"{' and '.join(what)} ({few(clips)}); their votes would then mean something else. "
+            "Nothing written; pass --discard-votes to set those votes aside and write them"
+        )
+    from dnia.annotate.evidence import default_db_path
+
+    if not default_db_path(root).is_file():
+        return 0
+    from dnia.annotate.store import VoteStore  # deferred: sqlalchemy
+
+    store = VoteStore.for_root(root)
+    try:
+        return store.discard(clips, f"the clip's {' and '.join(what)} changed (--discard-votes)")
+    finally:
+        store.close()
