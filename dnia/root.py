@@ -22,6 +22,8 @@ ANNOTATION = "annotation.csv"
 AUDIO_DIR = "audio"
 MANIFEST = "data_manifest.csv"
 DERIVED_DIR = "derived"
+#: The sidecar ``dnia download`` writes in a root: what was downloaded, from where, its sha256.
+DOWNLOAD_RECORD = "download.json"
 
 #: The marker fields by which ``dnia ingest --recordings`` says it wrote the annotation
 #: itself (``ROOT/.dnia-output.json``: command ``ingest``, annotation ``recordings``).

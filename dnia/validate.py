@@ -61,6 +61,7 @@ from typing import Any
 
 from dnia import manifest as manifest_mod
 from dnia.audio.facts import AudioFacts, container_mismatch
+from dnia.audio.normalise_clip import TARGET_PEAK_DBFS
 from dnia.errors import DniaError
 from dnia.findings import Report
 from dnia.root import REVIEW_COLUMN, Root, open_root
@@ -73,8 +74,7 @@ from dnia.sources import (
 )
 from dnia.vocabulary import LETTERS
 
-#: The headroom the release claims (dBFS) and the tolerance of the check (dB).
-TARGET_PEAK_DBFS = -2.0
+#: How far (dB) a peak may be from the release's headroom (:data:`TARGET_PEAK_DBFS`) and pass.
 HEADROOM_TOLERANCE_DB = 0.1
 #: The paper's clip durations, seconds; outside is a warning.
 DURATION_RANGE_S = (10.0, 30.0)

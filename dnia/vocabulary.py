@@ -46,3 +46,7 @@ spelling ("and, err, take", twice in its examples).  WER removes them from both 
 (:mod:`dnia.prompting.lexicon`), and Whisper's kept hesitations are counted by them.  Hedges
 and stalling phrases ("maybe", "let me think") are words a speaker said, not fillers: WER keeps
 them."""
+
+PAPER_PROMPT = "Umm, let me think like, hmm... Okay, here's what I'm, like, thinking."
+"""The paper's initial prompt for Whisper, so that it keeps hesitations and repairs (the
+``initial_prompt`` of ``dnia transcribe`` and of the ``whisper-words`` aligner)."""

@@ -57,7 +57,7 @@ from dnia.audio.decode import load_mono  # noqa: E402
 from dnia.decision import Decider  # noqa: E402
 from dnia.errors import DniaError  # noqa: E402
 from dnia.paths import sample_root  # noqa: E402
-from dnia.transcribe.wer import PAPER_PROMPT  # noqa: E402
+from dnia.vocabulary import PAPER_PROMPT  # noqa: E402
 
 CHOICES = [
     "Follow the instruction as given",

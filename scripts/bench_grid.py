@@ -108,20 +108,22 @@ def generation_comparison(generator: Any, records: Sequence[Any], max_new_tokens
 
     import torch
 
-    from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
+    from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT, generation_prompt
     from dnia.eval.scorers.hf.fast.grouped_attention import stock_attention
 
     prompts = [generation_prompt(r.transcription, cue_block=cue_text(r, 0)) for r in records]
     generator.load()
     generator.forget_generation_prefix()
     t0 = time.perf_counter()
-    ours = generator.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=max_new_tokens)
+    ours = generator.generate(
+        prompts, system=GENERATION_SYSTEM_PROMPT, max_new_tokens=max_new_tokens
+    )
     ours_s = time.perf_counter() - t0
     tok, model = generator.tokenizer, generator.model
     plain = []
     t0 = time.perf_counter()
     for p in prompts:
-        ids = tok(generator.render(p, SYSTEM_PROMPT), return_tensors="pt")["input_ids"]
+        ids = tok(generator.render(p, GENERATION_SYSTEM_PROMPT), return_tensors="pt")["input_ids"]
         with torch.inference_mode(), stock_attention(model):
             g = model.generate(
                 input_ids=ids,

@@ -25,7 +25,7 @@ import numpy as np
 from dnia.align.base import Aligner, Alignment, release_words
 from dnia.align.faster_whisper_backend import FasterWhisperAligner
 from dnia.align.words import BackendWord, map_to_release, missing_notes
-from dnia.transcribe.wer import PAPER_PROMPT
+from dnia.vocabulary import PAPER_PROMPT
 
 
 def words_onto_text(text: str, transcription: Alignment) -> Alignment:
@@ -62,7 +62,7 @@ class WhisperWordsAligner(Aligner):
         As for :class:`~dnia.align.faster_whisper_backend.FasterWhisperAligner`.
     initial_prompt:
         Whisper's initial prompt; the paper's
-        (:data:`dnia.transcribe.wer.PAPER_PROMPT`) by default, ``""`` for none.
+        (:data:`dnia.vocabulary.PAPER_PROMPT`) by default, ``""`` for none.
     """
 
     name = "whisper-words"

@@ -186,7 +186,7 @@ def demo(out: str, model: str, no_model: bool) -> None:
     the model cache); a second run reuses what the first computed.  OUT must
     be new, empty or an earlier demo's folder (it holds .dnia-output.json).
     """
-    from dnia.audio.normalise import normalise_root  # deferred: numpy
+    from dnia.normalise import normalise_root  # deferred: numpy
 
     total = 5
     base = Path(out)

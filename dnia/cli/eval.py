@@ -261,7 +261,7 @@ def _run_locked(
 
 
 def _print_summary(outcome: Any, data: Any) -> None:
-    from dnia.eval.report import GROUPS  # deferred: numpy via dnia.eval.report
+    from dnia.eval.report import REPORT_GROUPS  # deferred: numpy via dnia.eval.report
 
     model = None
     if data is not None:
@@ -270,7 +270,7 @@ def _print_summary(outcome: Any, data: Any) -> None:
     width = max([len(m.mode) for m in outcome.modes] + [4])
     head = f"{'mode':<{width}}  {'clips':>5}  {'scored':>6}  {'cached':>6}  {'re-scored':>9}"
     if model is not None:
-        head += "".join(f"  {g:>7}" for g in GROUPS)
+        head += "".join(f"  {g:>7}" for g in REPORT_GROUPS)
     click.echo(head)
     for m in outcome.modes:
         # clips = scored (new items) + cached (served or copied) + re-scored (stale rows)
@@ -278,7 +278,7 @@ def _print_summary(outcome: Any, data: Any) -> None:
         cached = m.cached + m.reused - m.stale_reused
         line = f"{m.mode:<{width}}  {m.items:>5}  {scored:>6}  {cached:>6}  {m.stale:>9}"
         if model is not None:
-            for g in GROUPS:
+            for g in REPORT_GROUPS:
                 c = data.cell(model, m.mode, g)
                 line += f"  {100 * c.winning_rate:>6.2f}%" if c else f"  {'-':>7}"
         click.echo(line)

@@ -9,7 +9,7 @@ import click
 from dnia.cli.common import finish_report, handle_errors, jobs_option, limit_option, root_argument
 
 if TYPE_CHECKING:  # numpy: imported only when the command runs
-    from dnia.audio.normalise import NormaliseRun
+    from dnia.normalise import NormaliseRun
 
 
 @click.command("normalise")
@@ -104,7 +104,7 @@ def normalise(
     go on.  Exit 0 when every clip is fine (warnings allowed unless
     --strict), 1 when a clip failed, 2 for a usage error.
     """
-    from dnia.audio.normalise import normalise_root  # deferred: numpy
+    from dnia.normalise import normalise_root  # deferred: numpy
 
     run = normalise_root(
         root,
@@ -123,7 +123,7 @@ def normalise(
 
 def _echo_run(run: NormaliseRun, *, limit: int) -> None:
     """Print the plan (dry run), the findings, the counts and what was written."""
-    from dnia.audio.normalise import render_plan  # deferred: numpy
+    from dnia.normalise import render_plan  # deferred: numpy
 
     report = run.report
     kind = "true peak (4x)" if run.true_peak else "sample peak"

@@ -10,7 +10,12 @@ import click
 
 from dnia.cli.common import handle_errors, root_argument
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
-from dnia.eval.options.generate import DEFAULT_RETRIES, RETRY_TEMPERATURE, SHAPES, generate_options
+from dnia.eval.options.generate import (
+    DEFAULT_RETRIES,
+    RETRY_TEMPERATURE,
+    SHAPE_NAMES,
+    generate_options,
+)
 from dnia.eval.options.schema import OPTION_MAX_CHARS, REASONING_MAX_CHARS, options_schema
 from dnia.fsutil import atomic_write_text
 
@@ -26,7 +31,7 @@ from dnia.fsutil import atomic_write_text
 )
 @click.option(
     "--shape",
-    type=click.Choice(list(SHAPES)),
+    type=click.Choice(list(SHAPE_NAMES)),
     default="cue",
     show_default=True,
     help="The paper's generation prompt with the clip's cue block (from 'dnia "

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from dnia import __version__
 from dnia.paths import ENV_DATA_DIR, download_dir
+from dnia.root import DOWNLOAD_RECORD
 
 # --- what the release is --------------------------------------------------------------------
 
@@ -32,8 +33,8 @@ ENV_DRIVE_BASE = "DNIA_DRIVE_BASE"
 STAGING_DIR = ".partial"
 #: Suffix of a file being received; the bytes so far, resumed by the next run.
 PARTIAL_SUFFIX = ".partial"
-#: The sidecar in the root recording what was downloaded, from where, and its sha256.
-RECORD_NAME = "download.json"
+#: The sidecar in the root recording what was downloaded (:data:`dnia.root.DOWNLOAD_RECORD`).
+RECORD_NAME = DOWNLOAD_RECORD
 ARCHIVE_NAME = "audio-archive"
 
 # --- transfer settings -----------------------------------------------------------------------

@@ -5,7 +5,7 @@ appendix's prompts ("Prompts and Examples for Generating Reasoning and
 Choices (GPT-4)") and cascaded it into the choice-selection prompt.  This
 module does the same with any :class:`dnia.eval.scorers.base.Generator`:
 
-* the system prompt :data:`SYSTEM_PROMPT` and the two prompt shapes (without
+* the system prompt :data:`GENERATION_SYSTEM_PROMPT` and the two prompt shapes (without
   and with the affective cue) are the appendix's, verbatim, laid out by the
   rule of :mod:`dnia.prompting.prompts` (one line per paragraph, an empty line per
   ``\\vspace``; the cue block on the lines after its label).  The shape's
@@ -43,7 +43,7 @@ from dnia.prompting.destination import destination
 from dnia.prompting.prompts import cue_block_for
 
 #: System prompt for generating reasoning and choices (appendix, verbatim).
-SYSTEM_PROMPT = (
+GENERATION_SYSTEM_PROMPT = (
     "You are a robot exploring a building. You are in the middle of the building and are "
     "seeking directions from a human.\n"
     "Your goal is to provide possible next steps based on human response. A human response may "
@@ -66,7 +66,7 @@ QUESTION = (
 )
 
 #: The two generation prompt shapes, line by line ({cues} is a block slot).
-SHAPES: dict[str, tuple[str, ...]] = {
+GENERATION_SHAPES: dict[str, tuple[str, ...]] = {
     "no-cue": (
         "Task: Find the direction to {destination}",
         "Human Response: {transcription}",
@@ -163,7 +163,7 @@ def generation_prompt(
     goal = goal if goal is not None else destination(text)
     with_cue = cue_block is not None
     lines: list[str] = ["User Request"]
-    for line in SHAPES["cue" if with_cue else "no-cue"]:
+    for line in GENERATION_SHAPES["cue" if with_cue else "no-cue"]:
         if "{cues}" in line:
             lines.append(line.replace(" {cues}", ""))
             lines.extend((cue_block or "").strip("\n").splitlines())
@@ -367,7 +367,7 @@ def generate_reasonings(
     answers = generate_cached(
         prompts,
         generator,
-        system=SYSTEM_PROMPT,
+        system=GENERATION_SYSTEM_PROMPT,
         folder=Path(cache_dir) if cache_dir is not None else default_cache_dir(),
         max_new_tokens=max_new_tokens,
         batch_size=batch_size,

@@ -43,7 +43,7 @@ from dnia.clips_table import lacking, lacking_line
 from dnia.errors import DniaError
 from dnia.export.built import concat_splits, load_built, uncertainty_names
 from dnia.export.folder import ExportResult, check_out, staged_folder
-from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT
+from dnia.prompting.prompts import JOIN, SCORING_SYSTEM_PROMPT
 from dnia.root import Root, open_root
 from dnia.vocabulary import LETTERS
 
@@ -265,7 +265,7 @@ def _write_folder(
     result: ExportResult,
 ) -> None:
     """Write the tasks' data and YAML, the groups, the utils module and the README into ``tmp``."""
-    description = SYSTEM_PROMPT + JOIN
+    description = SCORING_SYSTEM_PROMPT + JOIN
     (tmp / "data").mkdir()
     for task, docs in by_task.items():
         with (tmp / "data" / f"{task}.jsonl").open("w", encoding="utf-8") as fh:

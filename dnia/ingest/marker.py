@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from dnia.outputs import written_by
+from dnia.root import DOWNLOAD_RECORD
 
 #: The command name in the marker of a root ingest laid out.
 MARKER_COMMAND = "ingest"
@@ -12,6 +13,4 @@ MARKER_COMMAND = "ingest"
 
 def laid_out_by_dnia(root: Path) -> bool:
     """Whether ``dnia ingest`` (its marker) or ``dnia download`` (its record) laid out ``root``."""
-    from dnia.download.settings import RECORD_NAME  # cycle: dnia.download imports this module
-
-    return written_by(root, MARKER_COMMAND) or (root / RECORD_NAME).is_file()
+    return written_by(root, MARKER_COMMAND) or (root / DOWNLOAD_RECORD).is_file()

@@ -16,7 +16,7 @@ from dnia.errors import DependencyError, DniaError, StaleTableError
 from dnia.loader.cache import measure_cached
 from dnia.loader.configs import CONFIGS, DEFAULT_CONFIG, LONE_SPLIT, SPLIT_ORDER
 from dnia.prompting.modes import ablation_modes, parse_modes
-from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT, build_prompts
+from dnia.prompting.prompts import JOIN, SCORING_SYSTEM_PROMPT, build_prompts
 from dnia.root import Root, open_root
 from dnia.schema import PROMPTS, hf_features, with_descriptions
 from dnia.store import check_fresh, read_table
@@ -425,7 +425,7 @@ def _prompts_table(
     of_clip = {c: clips.column(c).to_pylist() for c in ("clip_id", *label_columns)}
     rows_of = {c: i for i, c in enumerate(of_clip["clip_id"])}
     columns: dict[str, list[Any]] = {name: [] for name in PROMPT_COLUMNS}
-    head = SYSTEM_PROMPT + JOIN
+    head = SCORING_SYSTEM_PROMPT + JOIN
     for mode in parsed:
         chosen = with_cues if mode.has_cues else list(records)
         items = build_prompts(chosen, [mode], cue_texts=cue_texts)
@@ -437,7 +437,7 @@ def _prompts_table(
                 None if rec.uncertainty is None else UNCERTAINTY_TYPES.index(rec.uncertainty)
             )
             columns["prompt"].append(item.prompt)
-            columns["system"].append(SYSTEM_PROMPT)
+            columns["system"].append(SCORING_SYSTEM_PROMPT)
             columns["user"].append(item.prompt[len(head) :])
             columns["choices"].append(list(item.choices))
             for c in label_columns:

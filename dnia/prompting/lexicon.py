@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from dnia.vocabulary import FILLERS as VOCAL_FILLERS
 
 #: The kinds of marker, in the order the paper lists them (plus discourse words).
-KINDS: tuple[str, ...] = ("hedge", "filler", "repair", "discourse")
+MARKER_KINDS: tuple[str, ...] = ("hedge", "filler", "repair", "discourse")
 
 #: Textual uncertainty (strong hedges).
 HEDGES: tuple[str, ...] = (
@@ -224,28 +224,28 @@ def find_markers(text: str, kinds: Iterable[str] | None = None) -> list[Marker]:
     text:
         A transcription (any case, any punctuation).
     kinds:
-        A subset of :data:`KINDS`; default all of them.
+        A subset of :data:`MARKER_KINDS`; default all of them.
 
     Returns
     -------
     list of Marker
         Sorted by ``start``.  Where two candidates overlap the longer one is
         kept (then the one that starts first; then the kind listed first in
-        :data:`KINDS`), so "oh no" is one repair and "I'm sorry" one repair.
+        :data:`MARKER_KINDS`), so "oh no" is one repair and "I'm sorry" one repair.
 
     Raises
     ------
     ValueError
-        For a kind that is not in :data:`KINDS`.
+        For a kind that is not in :data:`MARKER_KINDS`.
     """
     if not isinstance(text, str):
         raise TypeError(f"text must be a str, got {type(text).__name__}")
-    kinds = tuple(KINDS if kinds is None else kinds)
-    unknown = [k for k in kinds if k not in KINDS]
+    kinds = tuple(MARKER_KINDS if kinds is None else kinds)
+    unknown = [k for k in kinds if k not in MARKER_KINDS]
     if unknown:
-        raise ValueError(f"unknown marker kind(s) {unknown}; expected some of {list(KINDS)}")
+        raise ValueError(f"unknown marker kind(s) {unknown}; expected some of {list(MARKER_KINDS)}")
     candidates = _all_candidates(text, kinds)
-    candidates.sort(key=lambda m: (-(m.end - m.start), m.start, KINDS.index(m.kind)))
+    candidates.sort(key=lambda m: (-(m.end - m.start), m.start, MARKER_KINDS.index(m.kind)))
     taken: list[Marker] = []
     for c in candidates:
         if all(c.end <= t.start or c.start >= t.end for t in taken):
@@ -287,7 +287,7 @@ def is_hedged(text: str, *, include_weak: bool = False) -> bool:
 
 def marker_counts(text: str, *, include_weak: bool = False) -> dict[str, int]:
     """Number of markers per kind (``hedge``, ``filler``, ``repair``, ``discourse``)."""
-    counts = dict.fromkeys(KINDS, 0)
+    counts = dict.fromkeys(MARKER_KINDS, 0)
     for m in find_markers(text):
         if m.weak and not include_weak:
             continue

@@ -56,7 +56,7 @@ from dnia.prompting.modes import Mode, parse_modes
 from dnia.vocabulary import LETTERS
 
 #: System prompt for selecting an answer from choices (appendix, verbatim).
-SYSTEM_PROMPT = (
+SCORING_SYSTEM_PROMPT = (
     "You are a robot exploring a building. You are in the middle of the building and are "
     "seeking directions from a human.\n"
     "Your goal is to provide possible next steps based on human response. The human response "
@@ -70,7 +70,7 @@ SYSTEM_PROMPT = (
 JOIN = "\n\n"
 
 #: The part every prompt starts with (``PromptItem.prefix``).
-PREFIX = SYSTEM_PROMPT + JOIN + "Human Response:"
+PREFIX = SCORING_SYSTEM_PROMPT + JOIN + "Human Response:"
 
 # The paragraphs the shapes share ("" = a \\vspace).
 _RESPONSE = ("Human Response: {transcription}", "")
@@ -81,7 +81,7 @@ _ASK = ("Question: where should you go next?", "", "Choices: {choices}", "Answer
 
 #: The prompt shapes, line by line, as the appendix prints them ("" = a \\vspace).
 #: Slots: {transcription}, {destination}, {reasoning}; block slots: {cues}, {choices}.
-SHAPES: dict[str, tuple[str, ...]] = {
+SCORING_SHAPES: dict[str, tuple[str, ...]] = {
     "transcript": (*_RESPONSE, _GOAL, *_ASK),
     "reasoning": (*_RESPONSE, _GOAL, "", *_REASONING, *_ASK),
     "cues": (*_RESPONSE, *_CUE, _GOAL, "", *_REASONING, *_ASK),
@@ -108,9 +108,9 @@ def prompt_sha256(prompt: str) -> str:
 def paper_form(base: str) -> str:
     """A shape as the appendix prints it: slots as ``{} # To be filled in``, goal "the Cafeteria".
 
-    Used by the tests to compare :data:`SHAPES` with the paper's text.
+    Used by the tests to compare :data:`SCORING_SHAPES` with the paper's text.
     """
-    text = "\n".join(SHAPES[base])
+    text = "\n".join(SCORING_SHAPES[base])
     for slot in ("{transcription}", "{reasoning}", "{cues}", "{choices}"):
         text = text.replace(slot, "{} # To be filled in")
     return text.replace("{destination}", "the Cafeteria")
@@ -131,7 +131,7 @@ def render_choices(choices: Sequence[str]) -> str:
 
 def _render_shape(base: str, slots: Mapping[str, str]) -> str:
     out: list[str] = []
-    for line in SHAPES[base]:
+    for line in SCORING_SHAPES[base]:
         block = next((s for s in _BLOCK_SLOTS if s in line), None)
         if block is not None:
             label = line.replace(block, "").rstrip()
@@ -189,7 +189,7 @@ def render_prompt(
         raise DniaError(f"mode {mode}: a reasoning is required")
     if mode.has_cues and cue_block is None:
         raise DniaError(f"mode {mode}: a cue block is required")
-    return SYSTEM_PROMPT + JOIN + _render_shape(mode.base, slots)
+    return SCORING_SYSTEM_PROMPT + JOIN + _render_shape(mode.base, slots)
 
 
 def _field(record: Any, name: str) -> Any:

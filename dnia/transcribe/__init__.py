@@ -9,7 +9,8 @@
 :mod:`dnia.transcribe.wer` holds the WER definition (lowercase, punctuation
 removed, hesitation tokens removed from both sides, word-level edit distance,
 pooled over clips) that ``dnia transcribe``, the tests and the benchmarks all
-use, and the paper's initial prompt.  :func:`transcribe_root` writes
+use; the paper's initial prompt (``PAPER_PROMPT``) is
+:data:`dnia.vocabulary.PAPER_PROMPT`.  :func:`transcribe_root` writes
 ``ROOT/derived/transcripts.parquet`` (docs/tables.md).  The WER names import
 nothing heavy; the others load numpy and pyarrow on first use.
 """
@@ -21,13 +22,13 @@ from typing import TYPE_CHECKING
 from dnia.lazy import LazyExports
 from dnia.transcribe.wer import (
     HESITATIONS,
-    PAPER_PROMPT,
     hesitations_in,
     normalise_words,
     pooled_from_counts,
     pooled_wer,
     word_edits,
 )
+from dnia.vocabulary import PAPER_PROMPT
 
 if TYPE_CHECKING:
     from dnia.transcribe.report import ClipOutcome, TranscribeReport

@@ -62,8 +62,8 @@ from dnia.transcribe.rows import (
     unscored_reason,
     write_transcripts,
 )
-from dnia.transcribe.wer import PAPER_PROMPT
 from dnia.transcribe.worker import TranscribeTask, model_for, run_clip
+from dnia.vocabulary import PAPER_PROMPT
 
 __all__ = ["CHECKPOINT_S", "FillRefused", "model_provenance", "transcribe_root"]
 
@@ -387,7 +387,7 @@ def transcribe_root(
         holding a CTranslate2 Whisper model (``model.bin``, ``config.json``).
     initial_prompt:
         faster-whisper's initial prompt: the paper's by default
-        (:data:`~dnia.transcribe.wer.PAPER_PROMPT`); None or ``""`` for none.
+        (:data:`~dnia.vocabulary.PAPER_PROMPT`); None or ``""`` for none.
     beam_size:
         Beam width of the decoding.
     jobs:

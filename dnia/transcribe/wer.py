@@ -10,7 +10,7 @@ Normalisation (:func:`normalise_words`)
     edges of a word are stripped (``'cause`` -> ``cause``, ``don't`` stays);
     the hesitation tokens of :data:`HESITATIONS` are removed.  The release's
     transcriptions mostly omit hesitations, and the paper's prompt
-    (:data:`PAPER_PROMPT`) exists to make Whisper keep them, so counting them
+    (:data:`dnia.vocabulary.PAPER_PROMPT`) exists to make Whisper keep them, so counting them
     as insertions would penalise the very thing the prompt asks for.
 Edit distance (:func:`word_edits`)
     Levenshtein distance over the normalised words: substitutions, deletions
@@ -31,7 +31,6 @@ from dnia.vocabulary import FILLERS
 
 __all__ = [
     "HESITATIONS",
-    "PAPER_PROMPT",
     "hesitations_in",
     "normalise_words",
     "pooled_from_counts",
@@ -42,9 +41,6 @@ __all__ = [
 #: Hesitation tokens (:data:`dnia.vocabulary.FILLERS`): removed from both sides before WER,
 #: counted by :func:`hesitations_in`.
 HESITATIONS: frozenset[str] = frozenset(FILLERS)
-
-#: The paper's initial prompt for Whisper, so that it keeps hesitations and repairs.
-PAPER_PROMPT = "Umm, let me think like, hmm... Okay, here's what I'm, like, thinking."
 
 
 def _tokens(text: str) -> list[str]:

@@ -17,9 +17,9 @@ from click.testing import CliRunner
 
 from dnia.audio.facts import measure, read_native, to_dbfs
 from dnia.audio.gain import true_peak
-from dnia.audio.normalise import AUDIT_COLUMNS, normalise_root
 from dnia.cli import main
 from dnia.manifest import build, render
+from dnia.normalise import AUDIT_COLUMNS, normalise_root
 from dnia.root import open_root
 from dnia.validate import validate_root
 from tests.audio.conftest import build_root, clipped, quiet, sha, tree_bytes

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from dnia.audio.normalise import normalise_root
 from dnia.fsutil import TMP_PREFIX
+from dnia.normalise import normalise_root
 from tests.audio.conftest import build_root, clipped, quiet, tree_bytes
 
 TRIALS = 24

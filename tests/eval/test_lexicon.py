@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from dnia.prompting.lexicon import (
-    KINDS,
+    MARKER_KINDS,
     find_fillers,
     find_hedges,
     find_markers,
@@ -84,7 +84,7 @@ def test_kind_helpers_and_counts():
     assert marker_counts(text) == {"hedge": 1, "filler": 1, "repair": 2, "discourse": 1}
     with pytest.raises(ValueError, match="unknown marker kind"):
         find_markers(text, ["hedges"])
-    assert set(KINDS) == {"hedge", "filler", "repair", "discourse"}
+    assert set(MARKER_KINDS) == {"hedge", "filler", "repair", "discourse"}
 
 
 def test_lexicon_separates_lu_from_vu_on_the_release(shared_dnia):

@@ -24,7 +24,7 @@ from dnia.errors import DniaError
 from dnia.eval.options.checks import AnswerRejected, parse_answer
 from dnia.eval.options.generate import RETRY_TEMPERATURE, generate_options
 from dnia.eval.options.table import read_options
-from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
+from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT, generation_prompt
 from dnia.ingest.recordings import fill_annotation
 from dnia.paths import sample_root
 from dnia.prompting.cue_texts import load_cue_texts
@@ -131,7 +131,7 @@ def test_pinned_fallback_passes_and_a_rerun_generates_nothing(sample, tiny) -> N
         assert isinstance(row["reasoning"], str) and row["shape"] == "no-cue"
         assert row["generator"] == tiny
         prompt = generation_prompt(records[cid].transcription)
-        assert row["prompt_sha256"] == prompt_sha256(f"{SYSTEM_PROMPT}\x00{prompt}")
+        assert row["prompt_sha256"] == prompt_sha256(f"{GENERATION_SYSTEM_PROMPT}\x00{prompt}")
     assert f"({len(rows)} of {len(rows)} clips;" in res.output
 
     again, report2 = options(sample, tiny, "--shape", "no-cue", *PINNED)
@@ -175,7 +175,9 @@ def test_the_cue_shape_puts_each_clips_cue_block_in_its_prompt(sample, tiny) -> 
     for rec in records:
         prompt = generation_prompt(rec.transcription, cue_block=blocks[rec.clip_id])
         assert blocks[rec.clip_id] in prompt
-        assert rows[rec.clip_id]["prompt_sha256"] == prompt_sha256(f"{SYSTEM_PROMPT}\x00{prompt}")
+        assert rows[rec.clip_id]["prompt_sha256"] == prompt_sha256(
+            f"{GENERATION_SYSTEM_PROMPT}\x00{prompt}"
+        )
         assert rows[rec.clip_id]["shape"] == "cue"
 
 

@@ -11,8 +11,8 @@ from dnia.prompting.modes import parse_mode
 from dnia.prompting.prompts import (
     JOIN,
     PREFIX,
-    SHAPES,
-    SYSTEM_PROMPT,
+    SCORING_SHAPES,
+    SCORING_SYSTEM_PROMPT,
     build_prompt,
     build_prompts,
     paper_form,
@@ -69,14 +69,17 @@ def test_shapes_are_the_papers_boxes(base, caption):
 
 
 def test_system_prompt_is_the_papers():
-    assert promptbox_before("System Prompt for selecting an answer from choices.") == SYSTEM_PROMPT
+    assert (
+        promptbox_before("System Prompt for selecting an answer from choices.")
+        == SCORING_SYSTEM_PROMPT
+    )
 
 
 def test_cues_noreason_is_the_cue_shape_without_its_reasoning_paragraph():
-    cues = list(SHAPES["cues"])
+    cues = list(SCORING_SHAPES["cues"])
     i = cues.index("Reasoning is: {reasoning}")
     del cues[i : i + 2]
-    assert tuple(cues) == SHAPES["cues-noreason"]
+    assert tuple(cues) == SCORING_SHAPES["cues-noreason"]
 
 
 def test_cafeteria_example_renders_like_the_appendix():
@@ -89,7 +92,7 @@ def test_cafeteria_example_renders_like_the_appendix():
     rec = record(transcript, choices=choices, uncertainty="VU", clip_id="VU_000")
     item = build_prompt(rec, "cues", cue_text=cue_block, reasoning=reasoning)
     expected = (
-        SYSTEM_PROMPT
+        SCORING_SYSTEM_PROMPT
         + "\n\n"
         + f"Human Response: {transcript}\n\n"
         + f"Human Affective Cue:\n{cue_block}\n\n"
@@ -108,7 +111,7 @@ def test_cafeteria_example_renders_like_the_appendix():
 def test_transcript_prompt_layout():
     item = build_prompt(record(), "transcript")
     assert item.prompt == (
-        SYSTEM_PROMPT
+        SCORING_SYSTEM_PROMPT
         + JOIN
         + "Human Response: Go straight and maybe you will see the library.\n"
         + "\n"

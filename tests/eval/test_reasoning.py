@@ -10,8 +10,8 @@ from dnia.eval.gencache import GenerationCache
 from dnia.eval.reasoning import (
     EXAMPLE_NO_CUE,
     EXAMPLE_WITH_CUE,
-    SHAPES,
-    SYSTEM_PROMPT,
+    GENERATION_SHAPES,
+    GENERATION_SYSTEM_PROMPT,
     extract_reasoning,
     generate_reasonings,
     generation_prompt,
@@ -37,11 +37,14 @@ def tiny_generator(tmp_path_factory):
 
 
 def test_system_prompt_is_the_papers():
-    assert promptbox_before("System prompt for generating reasoning and choices.") == SYSTEM_PROMPT
+    assert (
+        promptbox_before("System prompt for generating reasoning and choices.")
+        == GENERATION_SYSTEM_PROMPT
+    )
 
 
 def _paper_form(shape: str, goal: str) -> str:
-    text = "\n".join(SHAPES[shape]).replace("{destination}", goal)
+    text = "\n".join(GENERATION_SHAPES[shape]).replace("{destination}", goal)
     return text.replace("{transcription}", "{} # To be filled in").replace(
         "{cues}", "{} # To be filled in"
     )

@@ -21,7 +21,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("sources", "schema", "findings", "outputs", "history"),
     ("root", "labels", "store"),
     ("audio", "manifest"),
-    ("validate", "align", "transcribe", "download", "ingest"),
+    ("validate", "normalise", "align", "transcribe", "download", "ingest"),
     ("cues", "clips_table", "split"),
     ("prompting", "annotate"),
     ("loader", "export"),
@@ -186,6 +186,26 @@ def test_no_module_imports_itself_through_others() -> None:
         if m not in state:
             visit(m, [m])
     assert cycles == [], "import cycles:\n" + "\n".join(cycles)
+
+
+def test_no_two_parts_of_the_package_import_each_other() -> None:
+    """Parts of one layer may import each other, but never both ways (deferred imports too):
+    a two-way dependency means a name lives in the wrong part."""
+    uses: dict[str, dict[str, str]] = {}
+    for path in _modules():
+        part = _part(path)
+        for line, imported in _imported_parts(ast.parse(path.read_text())):
+            if imported != part and part != "dnia":
+                uses.setdefault(part, {}).setdefault(
+                    imported, f"{path.relative_to(PACKAGE.parent)}:{line}"
+                )
+    both = [
+        f"{a} <-> {b} ({uses[a][b]}, {uses[b][a]})"
+        for a in sorted(uses)
+        for b in sorted(uses[a])
+        if a < b and a in uses.get(b, {})
+    ]
+    assert both == [], "parts that import each other:\n" + "\n".join(both)
 
 
 def test_no_function_is_over_100_lines() -> None:

@@ -67,7 +67,7 @@ def test_every_config_with_derived_tables_and_splits(tmp_path: Path) -> None:
 
 
 def test_prompts_config_modes_and_prompt_text(tmp_path: Path) -> None:
-    from dnia.prompting.prompts import JOIN, SYSTEM_PROMPT, build_prompts
+    from dnia.prompting.prompts import JOIN, SCORING_SYSTEM_PROMPT, build_prompts
     from dnia.root import open_root
 
     root = _root(tmp_path, n=2)
@@ -84,7 +84,9 @@ def test_prompts_config_modes_and_prompt_text(tmp_path: Path) -> None:
     expected = build_prompts(records, modes, cue_texts=cue_texts)
     assert ds["prompt"] == [item.prompt for item in expected]
     for r in ds:
-        assert r["prompt"] == r["system"] + JOIN + r["user"] and r["system"] == SYSTEM_PROMPT
+        assert (
+            r["prompt"] == r["system"] + JOIN + r["user"] and r["system"] == SCORING_SYSTEM_PROMPT
+        )
         assert r["prompt"].endswith("Answer:")
     only = load_dataset(root, "prompts", split=LONE_SPLIT, prompt_modes=["cues-noreason[pitch]"])
     assert set(only["mode"]) == {"cues-noreason[pitch]"}

@@ -6,14 +6,13 @@ import pytest
 
 from dnia.transcribe.wer import (
     HESITATIONS,
-    PAPER_PROMPT,
     hesitations_in,
     normalise_words,
     pooled_from_counts,
     pooled_wer,
     word_edits,
 )
-from dnia.vocabulary import FILLERS
+from dnia.vocabulary import FILLERS, PAPER_PROMPT
 
 
 def test_the_hesitation_tokens_are_the_one_filler_list_and_the_papers_prompt() -> None:

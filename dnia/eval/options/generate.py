@@ -3,7 +3,7 @@
 :func:`generate_options` is what ``dnia options ROOT --generator SPEC`` does:
 
 1. the paper's generation prompt (:func:`dnia.eval.reasoning.generation_prompt`,
-   system prompt :data:`dnia.eval.reasoning.SYSTEM_PROMPT`) with the clip's
+   system prompt :data:`dnia.eval.reasoning.GENERATION_SYSTEM_PROMPT`) with the clip's
    transcription and, for ``shape="cue"``, its cue block from
    ``ROOT/derived/cues.parquet``.  A clip without a transcription, or without
    a cue block for ``cue``, stops the run before anything is generated, the
@@ -58,7 +58,7 @@ from dnia.eval.options.checks import (
 from dnia.eval.options.outcome import Attempt, ClipOptions, OptionsOutcome
 from dnia.eval.options.schema import options_schema, schema_json, schema_sha256, token_budget
 from dnia.eval.options.table import read_options, with_generated_choices, write_options
-from dnia.eval.reasoning import SYSTEM_PROMPT, generation_prompt
+from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT, generation_prompt
 from dnia.eval.scorers import load_generator
 from dnia.ingest.recordings import fill_annotation, format_choices, owns_annotation
 from dnia.lock import root_lock
@@ -67,8 +67,8 @@ from dnia.prompting.modes import parse_mode
 from dnia.prompting.prompts import prompt_sha256
 from dnia.root import Root, open_root
 
-#: The two generation prompts of the paper (:data:`dnia.eval.reasoning.SHAPES`).
-SHAPES: tuple[str, ...] = ("cue", "no-cue")
+#: The two generation prompts of the paper (:data:`dnia.eval.reasoning.GENERATION_SHAPES`).
+SHAPE_NAMES: tuple[str, ...] = ("cue", "no-cue")
 
 #: Generations after the first for a set that fails the checks.
 DEFAULT_RETRIES = 3
@@ -115,8 +115,8 @@ def clip_requests(root: Root, records: Sequence[Any], shape: str) -> list[tuple[
         (``dnia transcribe ROOT --fill``), and for ``cue`` a missing, stale or
         incomplete cues table (``dnia precompute-cues ROOT``, or ``--shape no-cue``).
     """
-    if shape not in SHAPES:
-        raise DniaError(f"shape {shape!r}: expected one of {', '.join(SHAPES)}")
+    if shape not in SHAPE_NAMES:
+        raise DniaError(f"shape {shape!r}: expected one of {', '.join(SHAPE_NAMES)}")
     untranscribed = [r.clip_id for r in records if not r.transcription.strip()]
     if untranscribed:
         raise DniaError(
@@ -149,7 +149,7 @@ def _cue_blocks(root: Root, records: Sequence[Any]) -> dict[str, str]:
 
 def _request_hash(prompt: str, schema: Mapping[str, Any], max_new_tokens: int, t: float, s: int):
     key = f"{prompt}\x00schema={schema_json(schema)}\x00temperature={t!r}\x00seed={s}"
-    return generation_hash(SYSTEM_PROMPT, key, max_new_tokens)
+    return generation_hash(GENERATION_SYSTEM_PROMPT, key, max_new_tokens)
 
 
 @dataclass
@@ -189,7 +189,7 @@ class _Stage:
                 t0 = time.perf_counter()
                 answers = self.generator.generate_json(
                     [p for _, p, _ in batch],
-                    system=SYSTEM_PROMPT,
+                    system=GENERATION_SYSTEM_PROMPT,
                     schema=self.schema,
                     max_new_tokens=self.max_new_tokens,
                     temperature=temperature,
@@ -221,7 +221,7 @@ class _Stage:
 
     def outcome(self, clip_id: str, prompt: str, attempts: Sequence[Attempt]) -> ClipOptions:
         """The clip's outcome from its attempts (the last one decides)."""
-        ph = prompt_sha256(f"{SYSTEM_PROMPT}\x00{prompt}")
+        ph = prompt_sha256(f"{GENERATION_SYSTEM_PROMPT}\x00{prompt}")
         last = attempts[-1]
         if last.reason is not None:
             return ClipOptions(clip_id, ph, tuple(attempts))
@@ -436,7 +436,7 @@ def generate_one(
         t, seed = (0.0, 0) if round_ == 0 else (retry_temperature, round_)
         [answer] = generator.generate_json(
             [prompt],
-            system=SYSTEM_PROMPT,
+            system=GENERATION_SYSTEM_PROMPT,
             schema=schema,
             max_new_tokens=cap,
             temperature=t,
@@ -456,7 +456,7 @@ def generate_one(
 __all__ = [
     "DEFAULT_RETRIES",
     "RETRY_TEMPERATURE",
-    "SHAPES",
+    "SHAPE_NAMES",
     "Attempt",
     "ClipOptions",
     "OptionsOutcome",

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from dnia.errors import DniaError, few
-from dnia.eval.reasoning import SYSTEM_PROMPT
+from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT
 from dnia.prompting.prompts import prompt_sha256
 from dnia.root import Root
 
@@ -72,7 +72,7 @@ def write_options(
         generator=outcome.generator,
         generator_identity=dict(identity),
         shape=outcome.shape,
-        system_prompt_sha256=prompt_sha256(SYSTEM_PROMPT),
+        system_prompt_sha256=prompt_sha256(GENERATION_SYSTEM_PROMPT),
         parameters=dict(parameters),
         failed={c.clip_id: c.reason for c in outcome.failed},
     )

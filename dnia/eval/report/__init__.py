@@ -49,7 +49,14 @@ draw), and :mod:`~dnia.eval.report.write` writes the files.
 
 from __future__ import annotations
 
-from dnia.eval.report.compute import GROUPS, Cell, ReportData, change_pairs, compute, load_rows
+from dnia.eval.report.compute import (
+    REPORT_GROUPS,
+    Cell,
+    ReportData,
+    change_pairs,
+    compute,
+    load_rows,
+)
 from dnia.eval.report.markdown import SIGN_SLIP_NOTE, ignored_note
 from dnia.eval.report.tables import (
     ABLATION_SUBSETS,
@@ -66,9 +73,9 @@ from dnia.eval.report.write import REPORT_DIR, WrittenReport, write_report
 __all__ = [
     "ABLATION_SUBSETS",
     "DIRECTIONAL_OURS",
-    "GROUPS",
     "METHOD_LABELS",
     "REPORT_DIR",
+    "REPORT_GROUPS",
     "SIGN_SLIP_NOTE",
     "Cell",
     "ReportData",

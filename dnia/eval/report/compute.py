@@ -25,7 +25,7 @@ from dnia.vocabulary import LETTERS
 
 #: The groups in the paper's column order (All, VU, LU), as the report's tables print them;
 #: :data:`dnia.vocabulary.GROUPS` is the release order (All, LU, VU).
-GROUPS: tuple[str, ...] = ("All", "VU", "LU")
+REPORT_GROUPS: tuple[str, ...] = ("All", "VU", "LU")
 
 
 @dataclass(frozen=True)
@@ -234,7 +234,7 @@ def _reasoning_sources(members: Sequence[Mapping[str, Any]]) -> dict[str, int]:
 
 def _group_members(rows: Sequence[Mapping[str, Any]]) -> dict[str, list[Mapping[str, Any]]]:
     """The rows of each group: All, then the rows of each uncertainty type."""
-    groups: dict[str, list[Mapping[str, Any]]] = {g: [] for g in GROUPS}
+    groups: dict[str, list[Mapping[str, Any]]] = {g: [] for g in REPORT_GROUPS}
     for r in rows:
         groups["All"].append(r)
         if r["uncertainty"] in groups:

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from dnia import vocabulary
-from dnia.eval.report.compute import GROUPS, Cell, ReportData
+from dnia.eval.report.compute import REPORT_GROUPS, Cell, ReportData
 from dnia.eval.report.tables import (
     ablation_rows,
     attack_rows,
@@ -48,7 +48,7 @@ def csvs(data: ReportData) -> dict[str, str]:
         key=lambda c: (
             data.models.index(c.model),
             data.modes[c.model].index(c.mode),
-            GROUPS.index(c.group),
+            REPORT_GROUPS.index(c.group),
         ),
     )
     mcnemar = [[t[k] for k in _MCNEMAR_KEYS] for t in data.mcnemar]
@@ -97,7 +97,7 @@ def _by_method_csv(data: ReportData) -> str:
     rows = []
     for model in data.models:
         for r in by_method_rows(data, model):
-            for g, c in zip(GROUPS, r[2:]):
+            for g, c in zip(REPORT_GROUPS, r[2:]):
                 rows.append([model, r[0], r[1], g, *_cell_values(c)])
     return _csv_text(["model", "method", "mode", "group", *_CELL_COLS], rows)
 
@@ -106,7 +106,7 @@ def _by_llm_csv(data: ReportData) -> str:
     """The winning rate on different LLMs."""
     rows = []
     for r in by_llm_rows(data):
-        for g, c in zip(GROUPS, r[3:]):
+        for g, c in zip(REPORT_GROUPS, r[3:]):
             rows.append([r[0], r[1], r[2], g, *_cell_values(c)])
     return _csv_text(["row", "model", "mode", "group", *_CELL_COLS], rows)
 
@@ -126,7 +126,7 @@ def _ablation_csv(data: ReportData) -> str:
     for model in data.models:
         for r in ablation_rows(data, model):
             for reasoning, mode, cs in ((False, r[3], r[5:8]), (True, r[4], r[8:11])):
-                for g, c in zip(GROUPS, cs):
+                for g, c in zip(REPORT_GROUPS, cs):
                     values = [c.n, c.correct, c.winning_rate] if c else [None] * 3
                     rows.append([model, *r[:3], reasoning, mode, g, *values])
     header = ["model", "pitch", "loudness", "duration", "reasoning", "mode", "group"]
@@ -138,7 +138,7 @@ def _attack_csv(data: ReportData) -> str:
     rows = []
     for model in data.models:
         for e in attack_rows(data, model):
-            for g in GROUPS:
+            for g in REPORT_GROUPS:
                 a, b, dec = e["groups"][g]
                 rows.append(
                     [
@@ -171,7 +171,7 @@ def _agree_csv(data: ReportData) -> str:
     rows = []
     for model in data.models:
         for m in data.modes[model]:
-            for g in GROUPS:
+            for g in REPORT_GROUPS:
                 a = data.agree.get((model, m, g))
                 if a is not None:
                     row = [model, m, g, a.n, a.n_agree, a.n_infinite, a.mean.estimate]

@@ -14,7 +14,7 @@ from pathlib import Path
 from dnia import vocabulary
 from dnia.eval import metrics
 from dnia.eval.reasoning import SOURCES as REASONING_SOURCES
-from dnia.eval.report.compute import GROUPS, Cell, ReportData, mode_or_none
+from dnia.eval.report.compute import REPORT_GROUPS, Cell, ReportData, mode_or_none
 from dnia.eval.report.tables import (
     ablation_rows,
     attack_rows,
@@ -152,7 +152,7 @@ def _ablation_markdown(data: ReportData, model: str) -> list[str]:
     if not abl:
         return []
     header = ["Pitch", "Loudness", "Duration"] + [
-        f"{w} {g}" for w in ("Without reasoning", "With reasoning") for g in GROUPS
+        f"{w} {g}" for w in ("Without reasoning", "With reasoning") for g in REPORT_GROUPS
     ]
     table = [[*r[:3], *(_wr(c, ci=False) for c in r[5:])] for r in abl]
     return _section("Ablation: winning rate by vocal cue", _md_table(header, table))
@@ -166,9 +166,11 @@ def _attack_markdown(data: ReportData, model: str) -> list[str]:
     table = []
     for e in att:
         g = e["groups"]
-        table.append([e["mode"], *(_wr(g[x][0]) for x in GROUPS)])
-        table.append([f"{e['mode']} (attack: {e['attack']})", *(_wr(g[x][1]) for x in GROUPS)])
-        table.append(["Decrease (in percentage)", *(_pct(g[x][2]) for x in GROUPS)])
+        table.append([e["mode"], *(_wr(g[x][0]) for x in REPORT_GROUPS)])
+        table.append(
+            [f"{e['mode']} (attack: {e['attack']})", *(_wr(g[x][1]) for x in REPORT_GROUPS)]
+        )
+        table.append(["Decrease (in percentage)", *(_pct(g[x][2]) for x in REPORT_GROUPS)])
         fb = data.attack_fallbacks.get((model, e["attack_mode"]))
         if e["attack"] == "llm" and fb:
             table.append([f"(LLM answers unusable, rule paraphrase used: {fb})", "", "", ""])
@@ -197,7 +199,7 @@ def _modes_markdown(data: ReportData, model: str) -> list[str]:
     """Every mode's clips and winning rates with their intervals."""
     table = []
     for m in data.modes[model]:
-        cells = [data.cell(model, m, g) for g in GROUPS]
+        cells = [data.cell(model, m, g) for g in REPORT_GROUPS]
         n = cells[0].n if cells[0] else 0
         table.append([f"`{m}`", str(n), *(_wr(c) for c in cells)])
     return _section("Every mode", _md_table(["Mode", "Clips", "All", "VU", "LU"], table))
@@ -214,7 +216,7 @@ def _confidence_cell(c: Cell | None) -> str:
 def _confidence_markdown(data: ReportData, model: str) -> list[str]:
     """Every mode's confidence C(rho) by group."""
     table = [
-        [f"`{m}`", *(_confidence_cell(data.cell(model, m, g)) for g in GROUPS)]
+        [f"`{m}`", *(_confidence_cell(data.cell(model, m, g)) for g in REPORT_GROUPS)]
         for m in data.modes[model]
     ]
     return _section(
@@ -237,7 +239,7 @@ def _agree_cell(a: metrics.AgreeingConfidence | None) -> str:
 def _agree_markdown(data: ReportData, model: str) -> list[str]:
     """The paper's Figure 3a as a table: C(rho) over the clips picked as the humans did."""
     table = [
-        [f"`{m}`", *(_agree_cell(data.agree.get((model, m, g))) for g in GROUPS)]
+        [f"`{m}`", *(_agree_cell(data.agree.get((model, m, g))) for g in REPORT_GROUPS)]
         for m in data.modes[model]
     ]
     return [
@@ -271,7 +273,7 @@ def _change_markdown(data: ReportData, model: str) -> list[str]:
     if not by_pair:
         return []
     table = [
-        [f"`{text}` -> `{vocal}`", *(_change_cell(groups.get(g)) for g in GROUPS)]
+        [f"`{text}` -> `{vocal}`", *(_change_cell(groups.get(g)) for g in REPORT_GROUPS)]
         for (text, vocal), groups in by_pair.items()
     ]
     return [

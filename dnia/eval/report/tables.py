@@ -14,7 +14,7 @@ from typing import Any
 from dnia import vocabulary
 from dnia.cues.kinds import paper_order
 from dnia.eval import metrics
-from dnia.eval.report.compute import GROUPS, ReportData, mode_or_none
+from dnia.eval.report.compute import REPORT_GROUPS, ReportData, mode_or_none
 from dnia.prompting.modes import Mode, ablation_modes
 
 METHOD_LABELS: dict[str, str] = {
@@ -62,7 +62,7 @@ def by_method_rows(data: ReportData, model: str) -> list[list[Any]]:
     rows = (*METHOD_LABELS.items(), DIRECTIONAL_OURS, NOREASON_CUES, *AUDIO_METHOD_LABELS.items())
     for mode, label in rows:
         if mode in data.modes.get(model, []):
-            out.append([label, mode, *(data.cell(model, mode, g) for g in GROUPS)])
+            out.append([label, mode, *(data.cell(model, mode, g) for g in REPORT_GROUPS)])
     return out
 
 
@@ -78,7 +78,7 @@ def by_llm_rows(data: ReportData) -> list[list[Any]]:
                         f"{model} ({label})",
                         model,
                         mode,
-                        *(data.cell(model, mode, g) for g in GROUPS),
+                        *(data.cell(model, mode, g) for g in REPORT_GROUPS),
                     ]
                 )
     return out
@@ -94,8 +94,8 @@ def ablation_rows(data: ReportData, model: str) -> list[list[Any]]:
         marks = ["yes" if c in subset else "no" for c in paper_order()]
         without = Mode(False, subset).name
         with_r = Mode(True, subset).name
-        cells = [data.cell(model, without, g) for g in GROUPS] + [
-            data.cell(model, with_r, g) for g in GROUPS
+        cells = [data.cell(model, without, g) for g in REPORT_GROUPS] + [
+            data.cell(model, with_r, g) for g in REPORT_GROUPS
         ]
         out.append([*marks, without, with_r, *cells])
     return out
@@ -110,7 +110,7 @@ def attack_rows(data: ReportData, model: str) -> list[dict]:
             continue
         clean = mode.clean().name
         entry = {"mode": clean, "attack_mode": m, "attack": mode.attack, "groups": {}}
-        for g in GROUPS:
+        for g in REPORT_GROUPS:
             a = data.cell(model, clean, g)
             b = data.cell(model, m, g)
             entry["groups"][g] = (

@@ -80,6 +80,7 @@ from dnia.eval.run.plan import (
 )
 from dnia.eval.run.readiness import check_ready
 from dnia.eval.run.selection import select_clips
+from dnia.eval.run.settings import EvalSettings
 from dnia.eval.scorers import GENERATORS, load_generator, load_scorer, parse_spec
 from dnia.prompting.cue_texts import CueTexts
 from dnia.prompting.modes import (
@@ -92,9 +93,6 @@ from dnia.prompting.modes import (
 )
 from dnia.prompting.prompts import build_prompts
 from dnia.root import open_root
-
-#: Prompts scored and appended together (a kill loses at most one chunk).
-CHUNK_SIZE = 32
 
 #: Where the choices of the prompts come from: the annotation, or ``dnia options``.
 CHOICES_FROM: tuple[str, ...] = ("release", "generated")
@@ -333,20 +331,8 @@ def run_eval(
     modes: str | Sequence[str | Mode],
     *,
     out: str | Path,
-    generator: str | Any | None = None,
-    limit: int | None = None,
-    limit_total: int | None = None,
-    scorer_options: Mapping[str, Any] | None = None,
-    generator_options: Mapping[str, Any] | None = None,
-    max_new_tokens: int | None = None,
-    cache_dir: str | Path | None = None,
-    votes: str | Path | None = None,
-    chunk_size: int = CHUNK_SIZE,
-    progress: bool | None = None,
-    cue_wording: str | None = None,
-    rho: str = "votes",
-    choices_from: str = "release",
-    keep_unheard: bool = False,
+    settings: EvalSettings | None = None,
+    **keywords: Any,
 ) -> RunOutcome:
     """Evaluate a model on a DNIA root in some modes; results in ``out/results/``.
 
@@ -361,76 +347,42 @@ def run_eval(
         Mode names or :class:`Mode` objects (:mod:`dnia.prompting.modes`).
     out:
         The output folder (results, and the report written by the CLI).
-    generator:
-        A generator spec or object for modes with reasoning and the LLM
-        attack; default the model's spec (a baseline cannot generate).
-    limit:
-        Keep the first ``limit`` clips of each LU/VU group, in annotation
-        order (the clips lm-eval's ``--limit`` takes from the tasks of
-        ``dnia export --format lm-eval``).
-    limit_total:
-        Keep the first ``limit_total`` clips of the annotation (exclusive
-        with ``limit``).
-    scorer_options, generator_options:
-        Options for :func:`dnia.eval.scorers.load_scorer` /
-        :func:`~dnia.eval.scorers.load_generator` (``dtype``, ``device``,
-        ``batch_size``, ``base_url``, ...).
-    max_new_tokens:
-        Cap on generated reasonings and paraphrases, in tokens (default
-        :data:`dnia.eval.reasoning.MAX_NEW_TOKENS` and
-        :data:`dnia.eval.attack.MAX_NEW_TOKENS`).
-    cache_dir:
-        Where reasonings and LLM paraphrases are cached (``reasoning/`` and
-        ``attack/`` inside it); default ``dnia.paths.cache_dir()``.
-    votes:
-        A votes CSV (``clip_id,annotator,choice``) for rho*; default the
-        root's own votes (``ROOT/votes/``, :mod:`dnia.annotate.evidence`).
-    chunk_size:
-        Prompts per scorer call and per append.
-    progress:
-        Show progress bars (default: when stderr is a terminal).
-    cue_wording:
-        ``"paper"`` or ``"directional"``: the wording of the loudness line of
-        every cue mode (:meth:`Mode.with_wording`; the mode names say it);
-        ``None`` keeps each mode's own (the paper's unless its name has
-        ``+wording=directional``).
-    rho:
-        How votes become rho*: ``"votes"`` (normalised counts) or
-        ``"dawid-skene"`` (the Dawid-Skene posterior; needs votes).
-    keep_unheard:
-        Count the votes cast before the clip could have been heard too (left
-        out by default, named on stderr: :func:`dnia.labels.tally_votes`).
-    choices_from:
-        ``"release"``: every prompt offers the annotation's five choices;
-        ``"generated"``: those of ``ROOT/derived/options.parquet`` (``dnia
-        options``), in the prompts and so in each item's prompt hash.
+    settings, keywords:
+        The rest (:class:`dnia.eval.run.settings.EvalSettings`: generator,
+        ``limit``, ``votes``, ``rho``, ``cache_dir``, ...), as a settings
+        object, as keywords, or both (the keywords win).
 
     Raises
     ------
     DniaError
         For a bad root, mode, spec or option, missing cue tables, or a
         scorer that gives no usable log-probabilities.
+    TypeError
+        For a keyword that is no field of :class:`EvalSettings`.
     """
+    s = (settings or EvalSettings()).with_keywords(keywords)
     r, parsed, records, labels = _select(
         root,
         modes,
         out,
-        limit,
-        limit_total,
-        chunk_size,
-        (votes, rho, keep_unheard),
-        cue_wording,
-        choices_from,
+        s.limit,
+        s.limit_total,
+        s.chunk_size,
+        (s.votes, s.rho, s.keep_unheard),
+        s.cue_wording,
+        s.choices_from,
     )
     check_hears_audio(model, parsed)
     inputs = Inputs(
         records, labels, CueTexts.load(r, records, parsed), clip_audio(r, records, parsed)
     )
     scorer, spec, gen, owned = _load_models(
-        model, generator, parsed, records, scorer_options, generator_options
+        model, s.generator, parsed, records, s.scorer_options, s.generator_options
     )
     scoring = Scoring.of(scorer, spec)
-    run = Run.start(out, r, inputs, scoring, gen, cache_dir, max_new_tokens, chunk_size, progress)
+    run = Run.start(
+        out, r, inputs, scoring, gen, s.cache_dir, s.max_new_tokens, s.chunk_size, s.progress
+    )
     path = results_path(out, scoring.identity)
     try:
         with ResultsFile(path) as results:

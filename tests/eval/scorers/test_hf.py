@@ -338,12 +338,12 @@ def _plain_generate(gen, prompts, system, max_new_tokens):
 def test_generation_after_a_cached_prefix_equals_plain_generate(tiny_lm_folder):
     """The reasoning prompts share their system prompt and example: computed once, and the
     answers are those of plain generate() one prompt at a time."""
-    from dnia.eval.reasoning import SYSTEM_PROMPT
+    from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT
 
     gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=4)
     prompts = _reasoning_prompts(7)
-    got = gen.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=12)
-    assert got == _plain_generate(gen, prompts, SYSTEM_PROMPT, 12)
+    got = gen.generate(prompts, system=GENERATION_SYSTEM_PROMPT, max_new_tokens=12)
+    assert got == _plain_generate(gen, prompts, GENERATION_SYSTEM_PROMPT, 12)
     prefix, _ = gen._gen_prefix
     assert len(prefix) > 100  # the system prompt and the in-context example
 
@@ -352,13 +352,13 @@ def test_generation_after_a_cached_prefix_equals_plain_generate(tiny_lm_folder):
 def test_smollm2_reasonings_after_a_cached_prefix_equal_plain_generate(
     smollm2_folder, one_torch_thread
 ):
-    from dnia.eval.reasoning import SYSTEM_PROMPT
+    from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT
 
     gen = load_generator(f"hf:{smollm2_folder}", batch_size=4)
     prompts = _reasoning_prompts(5)
-    assert gen.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=24) == _plain_generate(
-        gen, prompts, SYSTEM_PROMPT, 24
-    )
+    assert gen.generate(
+        prompts, system=GENERATION_SYSTEM_PROMPT, max_new_tokens=24
+    ) == _plain_generate(gen, prompts, GENERATION_SYSTEM_PROMPT, 24)
 
 
 def test_answers_that_end_leave_the_batch_and_the_rest_equal_plain_generate(
@@ -370,7 +370,7 @@ def test_answers_that_end_leave_the_batch_and_the_rest_equal_plain_generate(
 
     import torch
 
-    from dnia.eval.reasoning import SYSTEM_PROMPT
+    from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT
     from dnia.eval.scorers.hf import generator as hf
 
     gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=4)
@@ -379,7 +379,7 @@ def test_answers_that_end_leave_the_batch_and_the_rest_equal_plain_generate(
     tok = gen.tokenizer
     first = []
     for p in prompts:  # the random model's own tokens: one of them is made its end token
-        ids = tok(gen.render(p, SYSTEM_PROMPT), return_tensors="pt")["input_ids"]
+        ids = tok(gen.render(p, GENERATION_SYSTEM_PROMPT), return_tensors="pt")["input_ids"]
         with torch.inference_mode():
             g = gen.model.generate(input_ids=ids, do_sample=False, max_new_tokens=30)
         first.append(g[0, ids.shape[1] :].tolist())
@@ -397,7 +397,7 @@ def test_answers_that_end_leave_the_batch_and_the_rest_equal_plain_generate(
         return real(**kwargs)
 
     monkeypatch.setattr(gen.model, "generate", counted)
-    got = gen.generate(prompts, system=SYSTEM_PROMPT, max_new_tokens=30)
+    got = gen.generate(prompts, system=GENERATION_SYSTEM_PROMPT, max_new_tokens=30)
     monkeypatch.undo()
-    assert got == _plain_generate(gen, prompts, SYSTEM_PROMPT, 30)
+    assert got == _plain_generate(gen, prompts, GENERATION_SYSTEM_PROMPT, 30)
     assert rows[0] == 4 and min(rows) < 4  # rows left the first batch between rounds
