@@ -287,7 +287,7 @@ def test_extra_audio_files_are_reported_not_copied(mixed_root, tmp_path):
         (["--out", "ROOT/audio"], "is /"),
         (["--out", "ROOT/audio/sub"], "lies inside"),
         (["--out", "OUT", "--target-db", "0"], "dBFS"),
-        (["--out", "OUT", "--target-db", "nan"], "dBFS"),
+        (["--out", "OUT", "--target-db", "nan"], "--target-db nan: expected a finite number"),
         (["--out", "FOREIGN"], "not empty"),
     ],
 )
