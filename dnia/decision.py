@@ -48,8 +48,7 @@ import numpy as np
 
 from dnia.errors import DniaError
 from dnia.sources import FALLBACK_OPTION
-from dnia.transcribe.wer import PAPER_PROMPT
-from dnia.vocabulary import LETTERS
+from dnia.vocabulary import LETTERS, PAPER_PROMPT
 
 #: The keys of :meth:`Decision.as_dict` (``dnia decide --json``), in order.
 DECISION_KEYS: tuple[str, ...] = (

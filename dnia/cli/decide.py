@@ -8,7 +8,7 @@ import click
 
 from dnia.cli.common import handle_errors, max_duration_option
 from dnia.errors import DniaError
-from dnia.transcribe.wer import PAPER_PROMPT
+from dnia.vocabulary import PAPER_PROMPT
 
 
 def _split_choices(text: str | None) -> list[str] | None:

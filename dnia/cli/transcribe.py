@@ -10,7 +10,7 @@ import click
 from dnia.cli.common import fail, handle_errors, jobs_option, max_duration_option, root_argument
 from dnia.fsutil import atomic_write_text
 from dnia.transcribe.report import ClipOutcome, clip_line
-from dnia.transcribe.wer import PAPER_PROMPT
+from dnia.vocabulary import PAPER_PROMPT
 
 
 @click.command("transcribe")
