@@ -24,9 +24,9 @@ from dnia.errors import AnnotationError, few
 from dnia.labels import EPS, distribution_from_votes, majority_source, read_votes, smoothed_one_hot
 from dnia.manifest import measure_root
 from dnia.root import open_root
-from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
 from dnia.store import read_table
+from dnia.tables import table_from_rows
 from dnia.vocabulary import LETTERS
 
 

@@ -46,9 +46,9 @@ from typing import Any
 from dnia.errors import DniaError
 from dnia.fsutil import atomic_write_text
 from dnia.root import open_root
-from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
 from dnia.store import make_provenance, write_table
+from dnia.tables import table_from_rows
 from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
 DEFAULT_RATIOS: tuple[float, ...] = (0.8, 0.1, 0.1)

@@ -28,7 +28,8 @@ import pyarrow.parquet as pq
 from dnia import __version__
 from dnia.errors import DniaError, StaleTableError, few
 from dnia.fsutil import atomic_write_bytes
-from dnia.schema import SCHEMAS, conform
+from dnia.schema import SCHEMAS
+from dnia.tables import conform
 
 PROVENANCE_KEY = b"dnia"
 

@@ -89,7 +89,7 @@ def tables_md() -> str:
     """The text of ``docs/tables.md``."""
     from dnia.export.flat import AUDIO_MODES, flat_schema
     from dnia.schema import CLIPS, EXTRA_FIELDS, MANIFEST_COLUMNS, SCHEMAS
-    from dnia.schema import columns_markdown as _columns
+    from dnia.tables import columns_markdown as _columns
 
     lines = [
         "# Tables",

@@ -17,9 +17,9 @@ from typing import Any
 from dnia.cues.clip import ClipCues, CueSettings, clip_cues, series_from_rows
 from dnia.cues.features import PITCH_TRACKER
 from dnia.root import Root
-from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
 from dnia.store import make_provenance, table_bytes, with_provenance, write_table
+from dnia.tables import table_from_rows
 
 #: The tables this stage writes, in the order they are written.
 TABLES: tuple[str, ...] = ("words", "frames", "segments", "cues")

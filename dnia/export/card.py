@@ -39,7 +39,7 @@ cards carry: ``pretty_name``, ``license``, ``language``, the creators,
 categories and ids, the ``configs:`` block ``datasets`` reads (``data_files``
 per split, default config ``clips``) and a complete ``dataset_info`` per
 config: the features read from the exported tables' schemas (so they follow
-:func:`dnia.schema.hf_features`), the rows and in-memory bytes per split,
+:func:`dnia.tables.hf_features`), the rows and in-memory bytes per split,
 the Parquet bytes (``download_size``) and ``dataset_size``.  ``datasets``
 checks the rows per split against the data when it loads the folder.
 """

@@ -56,7 +56,8 @@ from dnia.errors import DniaError
 from dnia.export.built import concat_splits, derived_available, load_built
 from dnia.export.folder import ExportResult, check_out, staged_folder
 from dnia.root import Root, open_root
-from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY, conform, field_doc
+from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY
+from dnia.tables import conform, field_doc
 from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
 #: How ``--audio`` puts a clip's audio into the ``clips`` table.

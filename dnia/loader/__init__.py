@@ -88,7 +88,7 @@ from dnia.loader.configs import (
 )
 from dnia.loader.where import find_root
 from dnia.paths import cache_dir
-from dnia.schema import columns_text, with_descriptions
+from dnia.tables import columns_text, with_descriptions
 
 if TYPE_CHECKING:  # datasets is imported only when a table is loaded
     from datasets import Dataset, DatasetDict, IterableDataset, IterableDatasetDict

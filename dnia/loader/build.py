@@ -18,8 +18,9 @@ from dnia.loader.configs import CONFIGS, DEFAULT_CONFIG, LONE_SPLIT, SPLIT_ORDER
 from dnia.prompting.modes import ablation_modes, parse_modes
 from dnia.prompting.prompts import JOIN, SCORING_SYSTEM_PROMPT, build_prompts
 from dnia.root import Root, open_root
-from dnia.schema import PROMPTS, hf_features, with_descriptions
+from dnia.schema import PROMPTS
 from dnia.store import check_fresh, read_table
+from dnia.tables import hf_features, with_descriptions
 from dnia.vocabulary import UNCERTAINTY_TYPES
 
 

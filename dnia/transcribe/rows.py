@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
 from dnia.store import make_provenance, write_table
+from dnia.tables import table_from_rows
 from dnia.transcribe.wer import hesitations_in, word_edits
 
 __all__ = [

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from dnia.align import AlignedWord, Aligner, Alignment, words_provenance, words_table_rows
-from dnia.schema import table_from_rows
 from dnia.store import read_table, write_table
+from dnia.tables import table_from_rows
 
 
 class _FixedAligner(Aligner):

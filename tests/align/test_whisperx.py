@@ -18,7 +18,7 @@ import pytest
 from dnia.align import get_aligner, release_words, words_table_rows
 from dnia.align.punkt import INSTALLED, UNTRAINED, ensure_punkt
 from dnia.errors import DependencyError
-from dnia.schema import table_from_rows
+from dnia.tables import table_from_rows
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore")]
 

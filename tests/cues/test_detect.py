@@ -7,7 +7,7 @@ import pytest
 
 from dnia.cues import detect_cues, detect_from_frames, measure
 from dnia.cues.clip import series_rows
-from dnia.schema import table_from_rows
+from dnia.tables import table_from_rows
 from tests.cues.signals import SR, voiced
 
 

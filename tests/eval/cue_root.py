@@ -15,8 +15,8 @@ from pathlib import Path
 from dnia.cues import detect_from_frames, split_sub_instructions
 from dnia.cues.text import render_cue_text
 from dnia.fsutil import sha256_file
-from dnia.schema import table_from_rows
 from dnia.store import make_provenance, write_table
+from dnia.tables import table_from_rows
 from tests.synth import choices_text, make_root, row
 
 TEXTS = {

@@ -18,7 +18,8 @@ from dnia import load_dataset
 from dnia.cli import main
 from dnia.export import export
 from dnia.paths import sample_root
-from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY, describe, field_doc
+from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY
+from dnia.tables import describe, field_doc
 
 REPO = Path(__file__).resolve().parents[2]
 DERIVED = ("words", "segments", "frames", "cues")

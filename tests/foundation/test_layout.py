@@ -18,7 +18,7 @@ PACKAGE = Path(dnia.__file__).resolve().parent
 #: A module may import from its own layer and the layers below it, never above.
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors", "vocabulary", "fsutil", "paths", "lock", "parallel", "lazy"),
-    ("sources", "schema", "findings", "outputs", "history"),
+    ("sources", "schema", "tables", "findings", "outputs", "history"),
     ("root", "labels", "store"),
     ("audio", "manifest"),
     ("validate", "normalise", "align", "transcribe", "download", "ingest"),

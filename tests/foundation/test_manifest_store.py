@@ -13,7 +13,7 @@ from dnia.cli import main
 from dnia.errors import DniaError, StaleTableError
 from dnia.fsutil import TMP_PREFIX, atomic_open, atomic_write_bytes, clean_temporaries, sha256_file
 from dnia.root import open_root
-from dnia.schema import table_from_rows
+from dnia.tables import table_from_rows
 from tests.synth import make_root, row
 
 

@@ -13,8 +13,8 @@ import soundfile as sf
 
 from dnia.fsutil import sha256_file
 from dnia.root import open_root
-from dnia.schema import table_from_rows
 from dnia.store import make_provenance, write_table
+from dnia.tables import table_from_rows
 
 
 def audio_shas(root: Path) -> dict[str, str]:

@@ -15,8 +15,8 @@ from dnia import load_dataset
 from dnia.clips_table import clips_table
 from dnia.export import export
 from dnia.paths import sample_root
-from dnia.schema import hf_features
 from dnia.sources import ClipRecord, read_annotation
+from dnia.tables import hf_features
 from dnia.vocabulary import LETTERS
 
 pytestmark = pytest.mark.filterwarnings("ignore::dnia.loader.DniaWarning")

@@ -45,8 +45,8 @@ def write_options(
     rest by id); a failed clip's earlier row is removed (``outcome.removed``).
     The caller holds the root's lock.
     """
-    from dnia.schema import table_from_rows  # deferred: pyarrow
     from dnia.store import make_provenance, write_table  # deferred: pyarrow
+    from dnia.tables import table_from_rows  # deferred: pyarrow
 
     before = read_options(outcome.path)
     rows = dict(before)
