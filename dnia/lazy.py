@@ -10,13 +10,20 @@ that ``import dnia.cues`` (which the prompts need for the cue kinds) or
     __dir__ = _EXPORTS.dir
 
 Type checkers see the same names through imports under ``TYPE_CHECKING``.
+
+The tables of backends, formats and commands (``ALIGNER_TABLE``,
+``FORMATS``, ``SCORERS``, ``COMMANDS``) name what they run as
+``"module:attr"`` strings, resolved by :func:`load_target` only when used;
+:func:`unknown_name` is their one message for a name no table has, with a
+"did you mean" hint (as lm-eval's registry gives).
 """
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 
@@ -47,3 +54,29 @@ class LazyExports:
     def dir(self) -> list[str]:
         """The package's names, loaded or not."""
         return sorted(set(vars(sys.modules[self.package])) | set(self.module_of))
+
+
+def load_target(target: str) -> Any:
+    """The object ``"module:attr"`` names (``attr`` may be dotted: ``Class.factory``).
+
+    Raises
+    ------
+    ValueError
+        For a string without ``module:attr`` (a table's mistake, not a user's).
+    """
+    module, sep, attr = target.partition(":")
+    if not (sep and module and attr):
+        raise ValueError(f"{target!r}: expected 'module:attr'")
+    obj: Any = importlib.import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def unknown_name(what: str, name: str, known: Iterable[str]) -> str:
+    """One line for a ``name`` no table has: ``unknown aligner 'whisperz'; did you mean
+    'whisperx'? expected one of whisperx, faster-whisper, ...``."""
+    known = list(known)
+    close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]!r}?" if close else ";"
+    return f"unknown {what} {name!r}{hint} expected one of {', '.join(known)}"

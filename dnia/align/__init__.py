@@ -19,9 +19,14 @@ Backends (``name``, its options):
   folder; default English ``WAV2VEC2_ASR_BASE_960H``), ``retranscribe``
   (time the release words through whisperx's own transcription),
   ``model``, ``device``, ``compute_type``, ``threads``, ``batch_size``.
+- ``whisper-words``: no forced alignment: Whisper transcribes the clip (the
+  paper's initial prompt by default) and its own word times are mapped onto
+  the release words (``dnia decide`` uses it).  Options ``model``,
+  ``device``, ``compute_type``, ``threads``, ``beam_size``,
+  ``initial_prompt``.
 - ``pocketsphinx``: forced alignment with the English acoustic model and
-  dictionary the PyPI package ships.  Options ``dictionary``, ``threads``
-  (ignored; pocketsphinx is single-threaded).
+  dictionary the PyPI package ships.  Options ``dictionary``, ``device``,
+  ``threads`` (both ignored; pocketsphinx is single-threaded on the CPU).
 
 Every aligner returns one :class:`AlignedWord` per release word (whitespace
 token, punctuation kept), in order; a word it gave no time has ``start`` and

@@ -8,12 +8,12 @@ choices) costs nothing.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 from dnia.errors import DniaError
+from dnia.lazy import load_target, unknown_name
 
 if TYPE_CHECKING:
     from dnia.align.base import Aligner
@@ -32,8 +32,7 @@ class AlignerEntry:
 
     def load(self) -> type[Aligner]:
         """The class ``target`` names (importing its module)."""
-        module, _, attr = self.target.partition(":")
-        return getattr(importlib.import_module(module), attr)
+        return load_target(self.target)
 
 
 #: Aligner name -> entry, in the order errors list them.
@@ -102,7 +101,7 @@ def get_aligner(name: str, **options: Any) -> Aligner:
     """
     entry = ALIGNER_TABLE.get(name)
     if entry is None:
-        raise DniaError(f"unknown aligner {name!r}; expected one of {', '.join(ALIGNER_TABLE)}")
+        raise DniaError(unknown_name("aligner", name, ALIGNER_TABLE))
     unknown = sorted(set(options) - set(entry.options))
     if unknown:
         raise DniaError(

@@ -9,13 +9,13 @@ the data exits 1 (docs/commands.md).
 
 from __future__ import annotations
 
-import importlib
 import sys
 from typing import Any
 
 import click
 
 from dnia import __version__
+from dnia.lazy import load_target, unknown_name
 
 #: Command name -> (module, function, one-line help shown by ``dnia --help``).
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -59,7 +59,16 @@ class LazyGroup(click.Group):
         if name not in COMMANDS:
             return None
         module, attr, _ = COMMANDS[name]
-        return getattr(importlib.import_module(module), attr)
+        return load_target(f"{module}:{attr}")
+
+    def resolve_command(
+        self, ctx: click.Context, args: list[str]
+    ) -> tuple[str | None, click.Command | None, list[str]]:
+        """As click's, with the closest command named when the first word is none."""
+        name = args[0] if args else ""
+        if name and not name.startswith("-") and name not in COMMANDS:
+            ctx.fail(unknown_name("command", name, COMMANDS))
+        return super().resolve_command(ctx, args)
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
         """Run the command line; a usage error (an unknown option, a bad value) is one line.

@@ -22,12 +22,12 @@ lines).  ``dnia export --format`` and its help follow the table.
 
 from __future__ import annotations
 
-import importlib
 import os
 from dataclasses import dataclass
 from typing import Any
 
 from dnia.errors import DniaError
+from dnia.lazy import load_target, unknown_name
 from dnia.lock import lock_if_inside
 
 
@@ -53,8 +53,7 @@ class ExportFormat:
 
     def function(self) -> Any:
         """The export function (imports its module)."""
-        module, _, func = self.target.partition(":")
-        return getattr(importlib.import_module(module), func)
+        return load_target(self.target)
 
 
 #: Format name -> its :class:`ExportFormat`, in the order ``dnia export -h`` lists them.
@@ -113,7 +112,7 @@ def export(root: str | os.PathLike, fmt: str, out: str | os.PathLike, **options:
     the format's function (``force``, ``jobs``, ``votes_path`` for all).
     """
     if fmt not in FORMATS:
-        raise DniaError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
+        raise DniaError(unknown_name("export format", fmt, FORMATS))
     # An export into a new folder inside the root writes into the root: hold its lock.
     with lock_if_inside(out, [root], f"export --format {fmt}"):
         return FORMATS[fmt].function()(root, out, **options)

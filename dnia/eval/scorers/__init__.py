@@ -45,13 +45,13 @@ the spec errors and ``dnia eval --model``'s help are written from the tables.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from dnia.errors import DniaError
 from dnia.eval.scorers.base import Generator, Scorer
+from dnia.lazy import load_target, unknown_name
 from dnia.prompting.item import PromptItem
 from dnia.vocabulary import LETTERS
 
@@ -104,11 +104,7 @@ class Backend:
 
     def resolve(self) -> Any:
         """The class or factory ``target`` names (its module imported now)."""
-        module, _, attr = self.target.partition(":")
-        obj: Any = importlib.import_module(module)
-        for part in attr.split("."):
-            obj = getattr(obj, part)
-        return obj
+        return load_target(self.target)
 
 
 _HF_OPTIONS = frozenset(
@@ -210,8 +206,8 @@ def parse_spec(spec: str) -> tuple[str, str]:
     known = backends()
     if backend not in known:
         raise DniaError(
-            f"model spec {spec!r}: unknown backend {backend!r}, expected one of "
-            f"{', '.join(known)} ({', '.join(_usages())})"
+            f"model spec {spec!r}: {unknown_name('backend', backend, known)} "
+            f"({', '.join(_usages())})"
         )
     if not name:
         raise DniaError(f"model spec {spec!r} names no model after {backend}:")
