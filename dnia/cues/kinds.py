@@ -10,7 +10,9 @@ To add a cue kind:
 
 Nothing else lists kinds: mode parsing (:mod:`dnia.prompting.modes`), line
 selection (:func:`dnia.cues.text.filter_cue_text`), the ablation subsets
-(:func:`ablation_subsets`) and the prompts read this table when called.
+(:func:`ablation_subsets`), the prompts and the report's ablation tables
+(their columns and headings, :func:`paper_headings`) read this table when
+called.
 """
 
 from __future__ import annotations
@@ -32,11 +34,19 @@ class CueKind:
         The start of every cue-block line of this kind (``"Large pitch"``).
     position:
         Where its lines go in the cue block, 0 first.
+    label:
+        Its column heading in report tables (default: the name, capitalised).
     """
 
     name: str
     prefix: str
     position: int
+    label: str = ""
+
+    @property
+    def heading(self) -> str:
+        """The kind's column heading in tables (``"Pitch"``)."""
+        return self.label or self.name.capitalize()
 
 
 #: The cue kinds in the paper's order (its Table "Ablation Study": pitch, loudness,
@@ -51,6 +61,11 @@ KINDS: tuple[CueKind, ...] = (
 def paper_order() -> tuple[str, ...]:
     """The kinds' names in the paper's order (mode names, ablation tables)."""
     return tuple(k.name for k in KINDS)
+
+
+def paper_headings() -> tuple[str, ...]:
+    """The kinds' table headings in the paper's order (``("Pitch", "Loudness", "Duration")``)."""
+    return tuple(k.heading for k in KINDS)
 
 
 def _in_block_order() -> list[CueKind]:

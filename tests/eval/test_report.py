@@ -380,3 +380,31 @@ def test_audio_rows_sit_beside_the_text_rows(tmp_path):
     md = (written.folder / "report.md").read_text()
     assert "| hf-audio:tiny-audio (Audio + Beyond Text) | 100.00%" in md
     assert "| Audio only (the clip in place of the transcript) | 50.00%" in md
+
+
+def test_a_fourth_cue_kind_gets_its_own_column_in_every_ablation_table(tmp_path, monkeypatch):
+    """A kind registered by one row of ``dnia.cues.kinds.KINDS`` is a column of the ablation
+    rows, CSV and markdown, after the paper's three: nothing shifts."""
+    from dnia.cues import kinds
+
+    monkeypatch.setattr(
+        kinds, "KINDS", (*kinds.KINDS, kinds.CueKind("tempo", "Speaking rate", position=3))
+    )
+    out = tmp_path / "out"
+    picks = {**PICKS_M1, "cues-noreason[tempo]": [1, 2, 0, 0], "cues[pitch,tempo]": [1, 2, 1, 0]}
+    write_rows(out, {"backend": "baseline", "model": "m1"}, picks, "baseline:m1")
+    data = write_report(out, plots=False, resamples=100).data
+    abl = ablation_rows(data, "baseline:m1")
+    assert len(abl) == 16  # every subset of four kinds
+    tempo = next(r for r in abl if r[4] == "cues-noreason[tempo]")
+    assert tempo[:6] == ["no", "no", "no", "yes", "cues-noreason[tempo]", "cues[tempo]"]
+    assert tempo[6].winning_rate == 0.5  # All, without reasoning
+    both = next(r for r in abl if r[5] == "cues[pitch,tempo]")
+    assert both[:4] == ["yes", "no", "no", "yes"] and both[9].winning_rate == 0.75
+    with open(out / "report" / "ablation.csv", encoding="utf-8", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert list(table[0])[:6] == ["model", "pitch", "loudness", "duration", "tempo", "reasoning"]
+    row = next(r for r in table if r["mode"] == "cues-noreason[tempo]" and r["group"] == "All")
+    assert (row["tempo"], row["pitch"], row["winning_rate"]) == ("yes", "no", "0.5")
+    md = (out / "report" / "report.md").read_text(encoding="utf-8")
+    assert "| Pitch | Loudness | Duration | Tempo | Without reasoning All |" in md

@@ -59,10 +59,11 @@ from dnia.eval.report.compute import (
 )
 from dnia.eval.report.markdown import SIGN_SLIP_NOTE, ignored_note
 from dnia.eval.report.tables import (
-    ABLATION_SUBSETS,
     DIRECTIONAL_OURS,
     METHOD_LABELS,
+    ablation_layout,
     ablation_rows,
+    ablation_subsets,
     attack_rows,
     by_llm_rows,
     by_method_rows,
@@ -71,7 +72,6 @@ from dnia.eval.report.tables import (
 from dnia.eval.report.write import REPORT_DIR, WrittenReport, write_report
 
 __all__ = [
-    "ABLATION_SUBSETS",
     "DIRECTIONAL_OURS",
     "METHOD_LABELS",
     "REPORT_DIR",
@@ -80,7 +80,9 @@ __all__ = [
     "Cell",
     "ReportData",
     "WrittenReport",
+    "ablation_layout",
     "ablation_rows",
+    "ablation_subsets",
     "attack_rows",
     "by_llm_rows",
     "by_method_rows",

@@ -13,8 +13,10 @@ from collections.abc import Sequence
 from typing import Any
 
 from dnia import vocabulary
+from dnia.cues.kinds import paper_order
 from dnia.eval.report.compute import REPORT_GROUPS, Cell, ReportData
 from dnia.eval.report.tables import (
+    ablation_layout,
     ablation_rows,
     attack_rows,
     by_llm_rows,
@@ -123,13 +125,17 @@ def _choices_csv(data: ReportData, cells: Sequence[Cell]) -> str:
 def _ablation_csv(data: ReportData) -> str:
     """The ablation grid: one row per subset, reasoning and group."""
     rows = []
+    marks, without, with_r, cells_without, cells_with = ablation_layout()
     for model in data.models:
         for r in ablation_rows(data, model):
-            for reasoning, mode, cs in ((False, r[3], r[5:8]), (True, r[4], r[8:11])):
+            for reasoning, mode, cs in (
+                (False, r[without], r[cells_without]),
+                (True, r[with_r], r[cells_with]),
+            ):
                 for g, c in zip(REPORT_GROUPS, cs):
                     values = [c.n, c.correct, c.winning_rate] if c else [None] * 3
-                    rows.append([model, *r[:3], reasoning, mode, g, *values])
-    header = ["model", "pitch", "loudness", "duration", "reasoning", "mode", "group"]
+                    rows.append([model, *r[marks], reasoning, mode, g, *values])
+    header = ["model", *paper_order(), "reasoning", "mode", "group"]
     return _csv_text([*header, "n", "correct", "winning_rate"], rows)
 
 

@@ -12,10 +12,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dnia import vocabulary
+from dnia.cues.kinds import paper_headings
 from dnia.eval import metrics
 from dnia.eval.reasoning import SOURCES as REASONING_SOURCES
 from dnia.eval.report.compute import REPORT_GROUPS, Cell, ReportData, mode_or_none
 from dnia.eval.report.tables import (
+    ablation_layout,
     ablation_rows,
     attack_rows,
     by_llm_rows,
@@ -151,10 +153,13 @@ def _ablation_markdown(data: ReportData, model: str) -> list[str]:
     abl = ablation_rows(data, model)
     if not abl:
         return []
-    header = ["Pitch", "Loudness", "Duration"] + [
+    header = [*paper_headings()] + [
         f"{w} {g}" for w in ("Without reasoning", "With reasoning") for g in REPORT_GROUPS
     ]
-    table = [[*r[:3], *(_wr(c, ci=False) for c in r[5:])] for r in abl]
+    marks, _, _, cells_without, cells_with = ablation_layout()
+    table = [
+        [*r[marks], *(_wr(c, ci=False) for c in [*r[cells_without], *r[cells_with]])] for r in abl
+    ]
     return _section("Ablation: winning rate by vocal cue", _md_table(header, table))
 
 

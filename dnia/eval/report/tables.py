@@ -49,10 +49,11 @@ LLM_ROWS: tuple[tuple[str, str], ...] = (
     ("audio+cues", "Audio + Beyond Text"),
 )
 
-#: The cue subsets of the ablation grid, in the paper's table order (:func:`ablation_modes`).
-ABLATION_SUBSETS: tuple[tuple[str, ...], ...] = tuple(
-    m.cues for m in ablation_modes() if not m.reasoning
-)
+
+def ablation_subsets() -> list[tuple[str, ...]]:
+    """The cue subsets of the ablation grid, in the paper's table order (:func:`ablation_modes`),
+    from the cue kinds' table as it stands when called."""
+    return [m.cues for m in ablation_modes() if not m.reasoning]
 
 
 def by_method_rows(data: ReportData, model: str) -> list[list[Any]]:
@@ -85,12 +86,14 @@ def by_llm_rows(data: ReportData) -> list[list[Any]]:
 
 
 def ablation_rows(data: ReportData, model: str) -> list[list[Any]]:
-    """The paper's ablation grid for one model: (P, L, D marks, 3 cells without, 3 with)."""
+    """The paper's ablation grid for one model, a row per cue subset: one yes/no mark per cue
+    kind (paper order: P, L, D), the mode without and with reasoning, then a cell per
+    group without reasoning and one per group with (:func:`ablation_layout` slices them)."""
     present = set(data.modes.get(model, []))
     if not any((mode_or_none(m) or Mode(False)).has_cues for m in present):
         return []
     out = []
-    for subset in ABLATION_SUBSETS:
+    for subset in ablation_subsets():
         marks = ["yes" if c in subset else "no" for c in paper_order()]
         without = Mode(False, subset).name
         with_r = Mode(True, subset).name
@@ -99,6 +102,13 @@ def ablation_rows(data: ReportData, model: str) -> list[list[Any]]:
         ]
         out.append([*marks, without, with_r, *cells])
     return out
+
+
+def ablation_layout() -> tuple[slice, int, int, slice, slice]:
+    """Where the parts of an :func:`ablation_rows` row are: the marks, the index of the mode
+    without and of the mode with reasoning, the cells without, the cells with."""
+    k, g = len(paper_order()), len(REPORT_GROUPS)
+    return slice(0, k), k, k + 1, slice(k + 2, k + 2 + g), slice(k + 2 + g, k + 2 + 2 * g)
 
 
 def attack_rows(data: ReportData, model: str) -> list[dict]:
