@@ -18,6 +18,7 @@ from typing import Any
 from dnia import vocabulary
 from dnia.errors import DniaError
 from dnia.eval import metrics
+from dnia.eval.calibration import Calibration, calibrate
 from dnia.eval.results import RESULTS_DIR, read_results
 from dnia.eval.run.current import CurrentRows, current_rows
 from dnia.prompting.modes import Mode, ModeError, parse_mode
@@ -67,6 +68,8 @@ class ReportData:
     agree: dict[tuple[str, str, str], metrics.AgreeingConfidence] = field(default_factory=dict)
     #: dC rows: model, text_mode, vocal_mode, group and a ConfidenceChange ("change")
     changes: list[dict] = field(default_factory=list)
+    #: (model, mode, group) -> NLL, Brier, ECE (and TV, JS where rho* came from votes)
+    calibration: dict[tuple[str, str, str], Calibration] = field(default_factory=dict)
 
     def cell(self, model: str, mode: str, group: str) -> Cell | None:
         """The cell of ``model``, ``mode`` and ``group``, or ``None`` when it has no clips."""
@@ -138,6 +141,12 @@ def compute(
         for group, a in _agreeing(members, seed, resamples).items()
     }
     changes = _changes(grouped, modes, seed, resamples)
+    calibration = {
+        (model, mode, group): calibrate(members_of_group, seed=seed, resamples=resamples)
+        for (model, mode), members in grouped.items()
+        for group, members_of_group in _group_members(members).items()
+        if members_of_group
+    }
     return ReportData(
         rows,
         models,
@@ -150,6 +159,7 @@ def compute(
         ignored,
         agree=agree,
         changes=changes,
+        calibration=calibration,
     )
 
 

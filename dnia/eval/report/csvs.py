@@ -65,6 +65,7 @@ def csvs(data: ReportData) -> dict[str, str]:
         "mcnemar.csv": _csv_text(_MCNEMAR_KEYS, mcnemar),
         "confidence_agree.csv": _agree_csv(data),
         "confidence_change.csv": _change_csv(data),
+        "calibration.csv": _calibration_csv(data),
     }
 
 
@@ -184,6 +185,29 @@ def _agree_csv(data: ReportData) -> str:
                     rows.append([*row, a.mean.low, a.mean.high, a.std])
     header = ["model", "mode", "group", "n", "n_agree", "n_infinite"]
     header += ["confidence_mean", "ci_low", "ci_high", "confidence_std"]
+    return _csv_text(header, [[_csv_num(v) for v in r] for r in rows])
+
+
+#: The figures of ``calibration.csv`` (and ``summary.json``), each with its interval.
+CALIBRATION_FIGURES: tuple[str, ...] = ("nll", "brier", "ece", "tv", "js")
+
+
+def _calibration_csv(data: ReportData) -> str:
+    """NLL, Brier, ECE (and TV, JS where rho* came from votes) per model, mode and group."""
+    rows = []
+    for model in data.models:
+        for m in data.modes[model]:
+            for g in REPORT_GROUPS:
+                cal = data.calibration.get((model, m, g))
+                if cal is None:
+                    continue
+                row: list[Any] = [model, m, g, cal.n, cal.n_votes]
+                for name in CALIBRATION_FIGURES:
+                    iv = getattr(cal, name)
+                    row += [iv.estimate, iv.low, iv.high] if iv is not None else [None] * 3
+                rows.append(row)
+    header = ["model", "mode", "group", "n", "n_votes"]
+    header += [f"{f}{s}" for f in CALIBRATION_FIGURES for s in ("", "_low", "_high")]
     return _csv_text(header, [[_csv_num(v) for v in r] for r in rows])
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from dnia import vocabulary
 from dnia.cues.kinds import paper_headings
 from dnia.eval import metrics
+from dnia.eval.calibration import ECE_BINS
 from dnia.eval.reasoning import SOURCES as REASONING_SOURCES
 from dnia.eval.report.compute import REPORT_GROUPS, Cell, ReportData, mode_or_none
 from dnia.eval.report.tables import (
@@ -132,6 +133,7 @@ def _model_markdown(data: ReportData, model: str) -> list[str]:
     parts += _modes_markdown(data, model)
     parts += _confidence_markdown(data, model)
     parts += _agree_markdown(data, model)
+    parts += _calibration_markdown(data, model)
     parts += _change_markdown(data, model)
     parts += _choices_markdown(data, model)
     parts += _mcnemar_markdown(data, model)
@@ -255,6 +257,40 @@ def _agree_markdown(data: ReportData, model: str) -> list[str]:
         "plots a subset of 100 such clips; this table uses every agreeing clip.",
         "",
         _md_table(["Mode", "All", "VU", "LU"], table),
+        "",
+    ]
+
+
+def _interval_cell(iv: metrics.Interval | None) -> str:
+    """``0.123 [0.100, 0.150]``, or ``-``."""
+    if iv is None or math.isnan(iv.estimate):
+        return "-"
+    return f"{iv.estimate:.3f} [{iv.low:.3f}, {iv.high:.3f}]"
+
+
+def _calibration_markdown(data: ReportData, model: str) -> list[str]:
+    """NLL, Brier, ECE, TV and JS per mode and group (:mod:`dnia.eval.calibration`)."""
+    table = []
+    for m in data.modes[model]:
+        for g in REPORT_GROUPS:
+            cal = data.calibration.get((model, m, g))
+            if cal is None:
+                continue
+            figures = (cal.nll, cal.brier, cal.ece, cal.tv, cal.js)
+            table.append([f"`{m}`", g, str(cal.n), *(_interval_cell(iv) for iv in figures)])
+    if not table:
+        return []
+    return [
+        "### Calibration and agreement with the listeners",
+        "",
+        "NLL: -log rho(human label), nats (rho clipped to [eps, 1 - eps], eps = 2.2e-16); "
+        "Brier: sum over A-E of (rho - one-hot label)^2; ECE: expected calibration error of "
+        f"the top pick over {ECE_BINS} equal-width bins of max rho; TV and JS: total "
+        "variation and Jensen-Shannon distance (base 2) between rho and the listeners' vote "
+        "distribution, over the clips whose rho* came from votes (- where none did). Lower is "
+        "better for all five; [bootstrap 95 % interval].",
+        "",
+        _md_table(["Mode", "Group", "n", "NLL", "Brier", "ECE", "TV", "JS"], table),
         "",
     ]
 

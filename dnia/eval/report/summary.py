@@ -6,7 +6,9 @@ import math
 from dataclasses import asdict
 from typing import Any
 
+from dnia.eval.metrics import Interval
 from dnia.eval.report.compute import ReportData
+from dnia.eval.report.csvs import CALIBRATION_FIGURES
 from dnia.eval.report.markdown import SIGN_SLIP_NOTE
 
 
@@ -19,6 +21,11 @@ def _json_safe(x: Any) -> Any:
     if isinstance(x, (list, tuple)):
         return [_json_safe(v) for v in x]
     return x
+
+
+def _interval(iv: Interval | None) -> dict[str, float] | None:
+    """An interval as ``{"estimate", "low", "high"}`` (None where there is none)."""
+    return None if iv is None else {"estimate": iv.estimate, "low": iv.low, "high": iv.high}
 
 
 def summary(data: ReportData) -> dict[str, Any]:
@@ -44,6 +51,11 @@ def summary(data: ReportData) -> dict[str, Any]:
             "confidence_agree": [
                 {"model": model, "mode": mode, "group": g, **asdict(a)}
                 for (model, mode, g), a in data.agree.items()
+            ],
+            "calibration": [
+                {"model": model, "mode": mode, "group": g, "n": cal.n, "n_votes": cal.n_votes}
+                | {name: _interval(getattr(cal, name)) for name in CALIBRATION_FIGURES}
+                for (model, mode, g), cal in data.calibration.items()
             ],
             "confidence_change": [
                 {k: v for k, v in e.items() if k != "change"} | asdict(e["change"])
