@@ -20,8 +20,10 @@ and the duration of every sub-instruction.  This package computes them:
   wording or the directional one (:data:`CUE_WORDINGS`).
 - :mod:`dnia.cues.clip`: one clip's cue stage; :mod:`dnia.cues.pipeline`:
   ``dnia precompute-cues`` over a root (what to reuse, what to run), with
-  :mod:`dnia.cues.worker` (one clip read, aligned and measured) and
-  :mod:`dnia.cues.writer` (the four tables and their provenance);
+  :mod:`dnia.cues.previous` (what an earlier run left to reuse),
+  :mod:`dnia.cues.worker` (one clip read, aligned and measured),
+  :mod:`dnia.cues.writer` (the four tables and their provenance) and
+  :mod:`dnia.cues.report` (each clip's outcome), run by :mod:`dnia.stages`;
   :mod:`dnia.cues.plot`: ``dnia plot``.
 
 Importing this package imports none of its modules: each name below is

@@ -14,7 +14,7 @@ Incremental
     run (milliseconds), so new thresholds need no audio and no aligner.
     ``force`` recomputes everything.
 Resumable
-    Tables are written atomically every :data:`CHECKPOINT_S` seconds and at
+    Tables are written atomically every :data:`dnia.stages.CHECKPOINT_S` seconds and at
     the end (also when interrupted): a killed run leaves every table complete
     and consistent with its provenance, and the next run computes only what
     is missing.
@@ -37,34 +37,36 @@ Warnings
 Audio
     Multi-channel audio is averaged to mono, and the report says so.
 
-The module is over 500 lines because it holds the run's bookkeeping (what to
-reuse from earlier tables, the outcome of each clip, the warnings); the work on
-one clip is in :mod:`dnia.cues.worker` and the writing in :mod:`dnia.cues.writer`.
+The module holds the run's plan (what to reuse, what a worker computes) and
+its collector; what an earlier run left is read by :mod:`dnia.cues.previous`,
+the work on one clip is :mod:`dnia.cues.worker`, the writing
+:mod:`dnia.cues.writer`, the outcomes :mod:`dnia.cues.report`, and the
+skeleton of the run (workers, checkpoints, a dead worker) :mod:`dnia.stages`.
 """
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field, replace
-from functools import cached_property
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from dnia.align.registry import ALIGNER_TABLE, DEFAULT_ALIGNER, forget_aligners
 from dnia.cues.clip import CueSettings
+from dnia.cues.previous import Previous, nothing_to_compute, previous_run
+from dnia.cues.report import ClipOutcome, ClipStatus, Outcomes, PrecomputeReport
 from dnia.cues.segments import has_aligned_word
-from dnia.cues.worker import ClipTask, aligner_for, one_line, run_clip
+from dnia.cues.worker import ClipTask, aligner_for, run_clip
 from dnia.cues.writer import TABLES, ClipInputs, assemble, text_sha256, write_tables
-from dnia.errors import DniaError, NothingToDoError
+from dnia.errors import NothingToDoError
 from dnia.fsutil import clean_temporaries, sha256_file
-from dnia.parallel import WorkerDied, map_ordered, resolve_jobs
+from dnia.parallel import resolve_jobs
 from dnia.root import Root, open_root
 from dnia.sources import ClipRecord
-from dnia.store import read_table
+from dnia.stages import CHECKPOINT_S, one_line, run_stage
 
 __all__ = [
-    "CHECKPOINT_S",
     "TABLES",
     "ClipOutcome",
     "ClipStatus",
@@ -76,14 +78,8 @@ __all__ = [
     "unaligned_note",
 ]
 
-#: Seconds between checkpoints of a long run.
-CHECKPOINT_S = 20.0
-
 #: Aligner options that do not change an alignment's result (not part of the cache key).
 _NON_KEY_OPTIONS = frozenset({"device", "threads"})
-
-#: What happened to a clip in a run.
-ClipStatus = Literal["computed", "up-to-date", "failed", "no-audio", "kept"]
 
 
 def _backend_rules(aligner: str) -> dict[str, Any]:
@@ -113,167 +109,6 @@ def align_request(aligner: str, options: Mapping[str, Any] | None = None) -> dic
     }
 
 
-# --------------------------------------------------------------------------- report
-
-
-@dataclass
-class ClipOutcome:
-    """What happened to one clip in a run."""
-
-    clip_id: str
-    status: ClipStatus
-    detail: str = ""
-
-
-@dataclass
-class PrecomputeReport:
-    """The result of :func:`precompute`."""
-
-    root: Path
-    outcomes: list[ClipOutcome]
-    notes: list[str]
-    written: list[Path]
-    #: Clips in the tables none of whose words the aligner timed (each has a warning in notes).
-    unaligned: list[str] = field(default_factory=list)
-
-    def by_status(self, status: ClipStatus) -> list[ClipOutcome]:
-        return [o for o in self.outcomes if o.status == status]
-
-    @property
-    def failed(self) -> list[ClipOutcome]:
-        return self.by_status("failed")
-
-    @property
-    def exit_code(self) -> int:
-        return 1 if self.failed else 0
-
-    def summary(self) -> str:
-        counts = {s: len(self.by_status(s)) for s in ("computed", "up-to-date", "kept")}
-        n = sum(counts.values())
-        return (
-            f"{self.root / 'derived'}: {n} clips in the cue tables "
-            f"({counts['computed']} computed, {counts['up-to-date']} up to date"
-            + (f", {counts['kept']} kept without audio" if counts["kept"] else "")
-            + f"); {len(self.by_status('no-audio'))} without audio; {len(self.failed)} failed"
-            + (
-                f"; {len(self.unaligned)} with no aligned word (see the warnings)"
-                if self.unaligned
-                else ""
-            )
-        )
-
-
-class _Outcomes(dict[str, ClipOutcome]):
-    """The outcomes known so far, by clip id, each passed on as it is known."""
-
-    def __init__(self, on_outcome: Callable[[ClipOutcome], None] | None) -> None:
-        super().__init__()
-        self.on_outcome = on_outcome
-
-    def report(self, clip_id: str, status: ClipStatus, detail: str = "") -> None:
-        outcome = ClipOutcome(clip_id, status, detail)
-        self[clip_id] = outcome
-        if self.on_outcome is not None:
-            self.on_outcome(outcome)
-
-
-# --------------------------------------------------------------------------- previous run
-
-
-@dataclass
-class _Stage:
-    """Rows and provenance of one table from a previous run."""
-
-    rows: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
-    provenance: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def shas(self) -> dict[str, str]:
-        return self.provenance.get("audio_sha256") or {}
-
-    def key(self, name: str) -> Any:
-        return (self.provenance.get("cue_stage") or {}).get(name)
-
-
-def _load(root: Root, name: str, notes: list[str]) -> _Stage:
-    path = root.derived(name)
-    if not path.is_file():
-        return _Stage()
-    try:
-        table, prov = read_table(path, name)
-    except DniaError as exc:
-        notes.append(f"{path}: unreadable, recomputing it ({exc})")
-        return _Stage()
-    rows: dict[str, list[dict[str, Any]]] = {}
-    for r in table.to_pylist():
-        rows.setdefault(r["clip_id"], []).append(r)
-    return _Stage(rows, prov)
-
-
-@dataclass
-class _Previous:
-    """What a previous run left that this one may reuse: its words and frames."""
-
-    words: _Stage
-    frames: _Stage
-    #: Whether the words were aligned with this run's request, the frames measured so.
-    words_ok: bool
-    frames_ok: bool
-
-    @cached_property
-    def texts(self) -> dict[str, str]:
-        return self.words.provenance.get("text_sha256") or {}
-
-    @cached_property
-    def durations(self) -> dict[str, float]:
-        return {
-            **(self.frames.provenance.get("durations_s") or {}),
-            **(self.words.provenance.get("durations_s") or {}),
-        }
-
-    @cached_property
-    def rates(self) -> dict[str, int]:
-        return self.frames.provenance.get("sample_rates") or {}
-
-    @cached_property
-    def warnings(self) -> dict[str, list[str]]:
-        return self.frames.provenance.get("audio_warnings") or {}
-
-    def has_words(self, rec: ClipRecord) -> bool:
-        """Words of ``rec``'s transcription aligned with this run's request."""
-        cid = rec.clip_id
-        return (
-            self.words_ok
-            and cid in self.words.rows
-            and self.texts.get(cid) == text_sha256(rec.transcription)
-        )
-
-    def has_frames(self, clip_id: str) -> bool:
-        """Frames of ``clip_id`` measured with this run's settings."""
-        return self.frames_ok and clip_id in self.frames.rows and clip_id in self.durations
-
-    def inputs(
-        self,
-        rec: ClipRecord,
-        sha256: str | None,
-        *,
-        words: bool = True,
-        frames: bool = True,
-        warnings: bool = False,
-    ) -> ClipInputs:
-        """``rec``'s inputs from the previous run (the words, frames, warnings as asked)."""
-        cid = rec.clip_id
-        return ClipInputs(
-            rec,
-            sha256,
-            self.durations.get(cid, 0.0),
-            self.rates.get(cid),
-            self.words.rows[cid] if words else [],
-            self.frames.rows[cid] if frames else [],
-            list(self.warnings.get(cid) or []) if warnings else [],
-        )
-
-
 # --------------------------------------------------------------------------- plan
 
 
@@ -296,9 +131,9 @@ class _Plan:
 def _plan(
     root: Root,
     records: Sequence[ClipRecord],
-    prev: _Previous,
+    prev: Previous,
     template: ClipTask,
-    outcomes: _Outcomes,
+    outcomes: Outcomes,
 ) -> _Plan:
     """Decide, clip by clip, what is reused and what a worker computes.
 
@@ -364,7 +199,7 @@ def _run_options(options: Mapping[str, Any], n_jobs: int) -> dict[str, Any]:
 
 @dataclass
 class _Collector:
-    """Takes the workers' results as they come, and writes the tables now and then."""
+    """The clips ready so far (the stage's rows) and the writing of their tables."""
 
     root: Root
     order: list[str]
@@ -375,10 +210,8 @@ class _Collector:
     #: The aligner's own provenance: from this run's first aligned clip, else the old table's.
     aligner_prov: dict[str, Any]
     plan: _Plan
-    outcomes: _Outcomes
-    checkpoint_s: float
+    outcomes: Outcomes
     written: list[Path] = field(default_factory=list)
-    last: float = field(default_factory=time.monotonic)
 
     def checkpoint(self) -> None:
         """Write the tables of the clips ready so far."""
@@ -392,7 +225,6 @@ class _Collector:
             self.features_key,
             self.aligner_prov,
         )
-        self.last = time.monotonic()
 
     def add(self, res: dict[str, Any]) -> None:
         """Take one worker's result (:func:`dnia.cues.worker.run_clip`)."""
@@ -423,8 +255,6 @@ class _Collector:
             return
         self.plan.ready[cid] = d
         self.outcomes.report(cid, "computed", _computed_detail(res))
-        if time.monotonic() - self.last >= self.checkpoint_s:
-            self.checkpoint()
 
 
 def _computed_detail(res: Mapping[str, Any]) -> str:
@@ -434,28 +264,6 @@ def _computed_detail(res: Mapping[str, Any]) -> str:
     if res.get("notes"):
         detail += "; " + "; ".join(res["notes"])
     return detail
-
-
-def _run_tasks(
-    collector: _Collector, tasks: list[ClipTask], n_jobs: int, progress: bool | None
-) -> None:
-    """Run the workers, handing their results to ``collector``; write the tables at the end."""
-    try:
-        for res in map_ordered(
-            run_clip,
-            tasks,
-            jobs=n_jobs,
-            desc="precompute-cues",
-            show_progress=progress,
-            label=lambda t: t.clip_id,
-        ):
-            collector.add(res)
-    except WorkerDied as exc:
-        raise WorkerDied(
-            f"{exc}; the clips finished so far are saved and a new run resumes from them"
-        ) from None
-    finally:
-        collector.checkpoint()
 
 
 def _warnings(root: Root, collector: _Collector, aligner: str, notes: list[str]) -> list[str]:
@@ -484,6 +292,7 @@ def precompute(
     aligner_options: Mapping[str, Any] | None = None,
     settings: CueSettings | None = None,
     jobs: int | None = 1,
+    executor: Executor | None = None,
     force: bool = False,
     show_progress: bool | None = None,
     checkpoint_s: float = CHECKPOINT_S,
@@ -503,6 +312,9 @@ def precompute(
         Thresholds and feature settings (the paper's defaults).
     jobs:
         Worker processes (0: one per core); each loads the aligner once.
+    executor:
+        A :class:`concurrent.futures.Executor` to run the clips on instead
+        (``jobs`` then only shares the cores out between the aligners' threads).
     force:
         Recompute every clip.
     show_progress:
@@ -531,19 +343,11 @@ def precompute(
     features_key = settings.features.as_dict()
     notes: list[str] = []
     clean_temporaries(root.derived_dir)
-    prev = _previous(root, records, request, features_key, force, notes)
-    outcomes = _Outcomes(on_outcome)
+    prev = previous_run(root, records, request, features_key, force, notes)
+    outcomes = Outcomes(on_outcome)
     template = ClipTask("", "", "", False, False, aligner, run_options, settings)
     plan = _plan(root, records, prev, template, outcomes)
-    if plan.empty and all(o.status == "no-audio" for o in outcomes.values()):
-        # Every clip is without audio and has no rows to keep.
-        raise _nothing_to_compute(root, records)
-    if plan.empty and not any(r.transcription for r in records):
-        # New recordings none of which is transcribed yet: empty tables would say nothing.
-        raise NothingToDoError(
-            f"{root.annotation_path}: nothing to compute: no clip has a transcription yet; "
-            f"no table was written; run 'dnia transcribe {root.path} --fill' first"
-        )
+    _check_something_to_do(root, records, plan, outcomes)
     _probe_aligner(plan.tasks, aligner, run_options, n_jobs, options.get("device"))
     collector = _Collector(
         root,
@@ -555,9 +359,18 @@ def precompute(
         aligner_prov_fields(prev.words.provenance) if prev.words_ok else {},
         plan,
         outcomes,
-        checkpoint_s,
     )
-    _run_tasks(collector, plan.tasks, n_jobs, show_progress)
+    run_stage(
+        run_clip,
+        plan.tasks,
+        rows=collector.add,
+        write=collector.checkpoint,
+        desc="precompute-cues",
+        jobs=n_jobs,
+        executor=executor,
+        checkpoint_s=checkpoint_s,
+        show_progress=show_progress,
+    )
     unaligned = _warnings(root, collector, aligner, notes)
     return PrecomputeReport(
         root.path,
@@ -568,36 +381,25 @@ def precompute(
     )
 
 
-def _previous(
-    root: Root,
-    records: Sequence[ClipRecord],
-    request: Mapping[str, Any],
-    features_key: Mapping[str, Any],
-    force: bool,
-    notes: list[str],
-) -> _Previous:
-    """The previous run's tables (none with ``force``); an unreadable one is noted.
+def _check_something_to_do(
+    root: Root, records: Sequence[ClipRecord], plan: _Plan, outcomes: Outcomes
+) -> None:
+    """Refuse a run that would write empty tables (before any table is written).
 
     Raises
     ------
     NothingToDoError
-        No clip has audio and there are no words nor frames to keep.
+        Every clip is without audio and has no rows to keep, or no clip has a
+        transcription yet (new recordings).
     """
-    # All four are read, so an unreadable one is noted; words and frames are reused.
-    previous = {name: (_Stage() if force else _load(root, name, notes)) for name in TABLES}
-    words, frames = previous["words"], previous["frames"]
-    if (
-        not words.rows
-        and not frames.rows
-        and not any(root.audio_path(r).is_file() for r in records)
-    ):
-        raise _nothing_to_compute(root, records)
-    return _Previous(
-        words,
-        frames,
-        words_ok=words.key("align") == request,
-        frames_ok=frames.key("features") == features_key,
-    )
+    if plan.empty and all(o.status == "no-audio" for o in outcomes.values()):
+        raise nothing_to_compute(root, records)
+    if plan.empty and not any(r.transcription for r in records):
+        # New recordings none of which is transcribed yet: empty tables would say nothing.
+        raise NothingToDoError(
+            f"{root.annotation_path}: nothing to compute: no clip has a transcription yet; "
+            f"no table was written; run 'dnia transcribe {root.path} --fill' first"
+        )
 
 
 def _probe_aligner(
@@ -631,14 +433,6 @@ def unaligned_note(aligner: str, n_words: int, settings: CueSettings) -> str:
     return (
         f"the {aligner} aligner timed none of its {n_words} words; {what}; "
         "segments.timing is 'spread'"
-    )
-
-
-def _nothing_to_compute(root: Root, records: Sequence[ClipRecord]) -> NothingToDoError:
-    return NothingToDoError(
-        f"{root.audio_dir}: nothing to compute: no clip has audio (none of the {len(records)} "
-        f"clips of {root.annotation_path} has its file there); no table was written; copy the "
-        "release's WAV files there or run 'dnia download'"
     )
 
 

@@ -1,7 +1,7 @@
 """What a ``dnia precompute-cues`` worker does with one clip: read, align, measure.
 
-:func:`run_clip` runs in the worker processes of
-:func:`dnia.parallel.map_ordered`; it never raises (a clip's failure is its
+:func:`run_clip` is the worker function of the stage
+(:func:`dnia.stages.run_stage`); it never raises (a clip's failure is its
 result, the other clips go on).
 """
 
@@ -15,7 +15,8 @@ from dnia.align.base import Aligner
 from dnia.audio.decode import load_mono
 from dnia.cues.clip import CueSettings, series_rows
 from dnia.cues.features import measure
-from dnia.errors import DependencyError, DniaError
+from dnia.errors import DependencyError
+from dnia.stages import failure
 
 
 @dataclass(frozen=True)
@@ -49,14 +50,6 @@ def aligner_for(name: str, options: tuple[tuple[str, Any], ...]) -> Aligner:
         ) from None
 
 
-def one_line(exc: BaseException) -> str:
-    """An error as one line: a DniaError's message, else its type and message."""
-    msg = " ".join(str(exc).split())
-    if isinstance(exc, DniaError):
-        return msg
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
-
-
 def run_clip(task: ClipTask) -> dict[str, Any]:
     """Read ``task``'s clip and align and measure it as asked.
 
@@ -88,5 +81,5 @@ def run_clip(task: ClipTask) -> dict[str, Any]:
         if task.measure:
             out["frames"] = series_rows(task.clip_id, measure(x, sr, task.settings.features))
     except Exception as exc:  # one clip's failure must not stop the others
-        return {"clip_id": task.clip_id, "error": one_line(exc)}
+        return failure(task.clip_id, exc)
     return out

@@ -31,10 +31,9 @@ from dnia.transcribe.wer import (
 
 if TYPE_CHECKING:
     from dnia.transcribe.report import ClipOutcome, TranscribeReport
-    from dnia.transcribe.runner import CHECKPOINT_S, FillRefused, transcribe_root
+    from dnia.transcribe.runner import FillRefused, transcribe_root
 
 __all__ = [
-    "CHECKPOINT_S",
     "HESITATIONS",
     "PAPER_PROMPT",
     "ClipOutcome",
@@ -52,7 +51,7 @@ _EXPORTS = LazyExports(
     __name__,
     {
         "dnia.transcribe.report": ("ClipOutcome", "TranscribeReport"),
-        "dnia.transcribe.runner": ("CHECKPOINT_S", "FillRefused", "transcribe_root"),
+        "dnia.transcribe.runner": ("FillRefused", "transcribe_root"),
     },
 )
 __getattr__ = _EXPORTS.getattr

@@ -15,7 +15,7 @@ Incremental
     WER columns and ``hesitations`` are derived again on every run, so a
     corrected annotation needs no model.
 Resumable
-    The table is written atomically every :data:`CHECKPOINT_S` seconds and at
+    The table is written atomically every :data:`dnia.stages.CHECKPOINT_S` seconds and at
     the end (also when interrupted): a killed run leaves a complete table of
     the clips done so far, and the next run transcribes only the rest.
 Failures
@@ -35,8 +35,8 @@ Filling
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,9 +48,10 @@ from dnia.audio.clip_file import DEFAULT_MAX_DURATION_S, ClipRefused, check_clip
 from dnia.errors import DependencyError, DniaError, NothingToDoError
 from dnia.fsutil import clean_temporaries, sha256_file
 from dnia.lock import root_lock
-from dnia.parallel import WorkerDied, map_ordered, resolve_jobs
+from dnia.parallel import resolve_jobs
 from dnia.root import Root, open_root
 from dnia.sources import ClipRecord
+from dnia.stages import CHECKPOINT_S, run_stage
 from dnia.store import read_table
 from dnia.transcribe.report import ClipOutcome, ClipStatus, Outcomes, TranscribeReport
 from dnia.transcribe.rows import (
@@ -65,10 +66,7 @@ from dnia.transcribe.rows import (
 from dnia.transcribe.wer import PAPER_PROMPT
 from dnia.transcribe.worker import TranscribeTask, model_for, run_clip
 
-__all__ = ["CHECKPOINT_S", "FillRefused", "model_provenance", "transcribe_root"]
-
-#: Seconds between checkpoints of a long run.
-CHECKPOINT_S = 20.0
+__all__ = ["FillRefused", "model_provenance", "transcribe_root"]
 
 
 class FillRefused(DniaError):
@@ -118,7 +116,7 @@ def _previous(root: Root, request: dict[str, Any], force: bool, notes: list[str]
 
 @dataclass
 class _Collector:
-    """The transcripts ready so far; writes the table now and then."""
+    """The transcripts ready so far (the stage's rows) and the writing of their table."""
 
     root: Root
     records: list[ClipRecord]
@@ -126,9 +124,7 @@ class _Collector:
     model: dict[str, Any]
     filled: dict[str, str]
     outcomes: Outcomes
-    checkpoint_s: float
     ready: dict[str, Transcript] = field(default_factory=dict)
-    last: float = field(default_factory=time.monotonic)
 
     def row(self, rec: ClipRecord) -> dict[str, Any]:
         return assemble_row(rec, self.ready[rec.clip_id], self.request, self.filled)
@@ -149,7 +145,6 @@ class _Collector:
             [self.row(r) for r in recs],
             transcripts_provenance(self.request, self.model, shas, filled),
         )
-        self.last = time.monotonic()
 
     def add(self, res: dict[str, Any], rec: ClipRecord) -> None:
         """Take one worker's result (:func:`dnia.transcribe.worker.run_clip`)."""
@@ -159,8 +154,6 @@ class _Collector:
             return
         self.ready[cid] = Transcript(cid, res["text"], res["words"], res["sha256"])
         self.report_row(rec, "computed", "; ".join(res["notes"]))
-        if time.monotonic() - self.last >= self.checkpoint_s:
-            self.checkpoint()
 
 
 def model_provenance(aligner: Any) -> dict[str, Any]:
@@ -247,27 +240,25 @@ def _plan(
 def _run(
     collector: _Collector,
     tasks: list[TranscribeTask],
-    by_id: dict[str, ClipRecord],
     n_jobs: int,
+    executor: Executor | None,
+    checkpoint_s: float,
     progress: bool | None,
 ) -> None:
-    """Transcribe ``tasks``, handing each result to ``collector``; write the table at the end."""
-    try:
-        for res in map_ordered(
-            run_clip,
-            tasks,
-            jobs=n_jobs,
-            desc="transcribe",
-            show_progress=progress,
-            label=lambda t: t.clip_id,
-        ):
-            collector.add(res, by_id[res["clip_id"]])
-    except WorkerDied as exc:
-        raise WorkerDied(
-            f"{exc}; the transcripts finished so far are saved and a new run resumes from them"
-        ) from None
-    finally:
-        collector.checkpoint()
+    """Transcribe ``tasks`` as a stage (:func:`dnia.stages.run_stage`) into ``collector``."""
+    by_id = {r.clip_id: r for r in collector.records}
+    run_stage(
+        run_clip,
+        tasks,
+        rows=lambda res: collector.add(res, by_id[res["clip_id"]]),
+        write=collector.checkpoint,
+        desc="transcribe",
+        saved="the transcripts finished so far",
+        jobs=n_jobs,
+        executor=executor,
+        checkpoint_s=checkpoint_s,
+        show_progress=progress,
+    )
 
 
 def _resolve_model(model: str | None) -> tuple[str | None, WhisperSource]:
@@ -283,6 +274,16 @@ def _resolve_model(model: str | None) -> tuple[str | None, WhisperSource]:
             if model is None:
                 raise
     return model, resolve_whisper_model(model)
+
+
+def _request(source: WhisperSource, initial_prompt: str | None, beam_size: int) -> dict[str, Any]:
+    """The cache key of a transcripts table: model and revision, initial prompt, beam."""
+    return {
+        "model": source.name,
+        "model_revision": source.revision,
+        "initial_prompt": initial_prompt or None,
+        "beam_size": int(beam_size),
+    }
 
 
 def _tasks(
@@ -366,6 +367,7 @@ def transcribe_root(
     initial_prompt: str | None = PAPER_PROMPT,
     beam_size: int = 5,
     jobs: int | None = None,
+    executor: Executor | None = None,
     force: bool = False,
     fill: bool = False,
     discard_votes: bool = False,
@@ -392,6 +394,9 @@ def transcribe_root(
         Beam width of the decoding.
     jobs:
         Worker processes, each loading the model once (None or 0: one per core).
+    executor:
+        A :class:`concurrent.futures.Executor` to run the clips on instead
+        (``jobs`` then only shares the cores out between the models' threads).
     force:
         Transcribe every clip again, reusing nothing.
     fill:
@@ -426,20 +431,13 @@ def transcribe_root(
     if fill:
         _check_fill(root)
     model, source = _resolve_model(model)
-    request = {
-        "model": source.name,
-        "model_revision": source.revision,
-        "initial_prompt": initial_prompt or None,
-        "beam_size": int(beam_size),
-    }
+    request = _request(source, initial_prompt, beam_size)
     with root_lock(root.path, "transcribe"):
         notes: list[str] = []
         clean_temporaries(root.derived_dir)
         prev = _previous(root, request, force, notes)
         outcomes = Outcomes(on_outcome)
-        collector = _Collector(
-            root, records, request, prev.model, prev.filled, outcomes, checkpoint_s
-        )
+        collector = _Collector(root, records, request, prev.model, prev.filled, outcomes)
         todo = _plan(root, records, prev, collector, max_duration_s)
         if (
             not todo
@@ -448,7 +446,7 @@ def transcribe_root(
         ):
             raise _nothing_to_do(root, records)
         tasks, n_jobs = _tasks(collector, todo, model, jobs, max_duration_s)
-        _run(collector, tasks, {r.clip_id: r for r in records}, n_jobs, progress)
+        _run(collector, tasks, n_jobs, executor, checkpoint_s, progress)
         filled = _fill(collector, discard_votes) if fill else []
         if filled:
             _refresh(collector, root)

@@ -1,7 +1,7 @@
 """What a ``dnia transcribe`` worker does with one clip: read it and transcribe it.
 
-:func:`run_clip` runs in the worker processes of
-:func:`dnia.parallel.map_ordered`; it never raises (a clip's failure is its
+:func:`run_clip` is the worker function of the stage
+(:func:`dnia.stages.run_stage`); it never raises (a clip's failure is its
 result, the other clips go on).  Each process loads the model once
 (:func:`dnia.align.cached_aligner`).
 """
@@ -14,9 +14,10 @@ from typing import Any
 from dnia.align import cached_aligner
 from dnia.align.faster_whisper_backend import FasterWhisperAligner
 from dnia.audio.decode import load_mono
-from dnia.errors import DependencyError, DniaError
+from dnia.errors import DependencyError
+from dnia.stages import failure
 
-__all__ = ["TranscribeTask", "model_for", "one_line", "run_clip", "word_rows"]
+__all__ = ["TranscribeTask", "model_for", "run_clip", "word_rows"]
 
 
 @dataclass(frozen=True)
@@ -57,14 +58,6 @@ def model_for(model: str | None, beam_size: int, threads: int) -> FasterWhisperA
     return aligner
 
 
-def one_line(exc: BaseException) -> str:
-    """An error as one line: a DniaError's message, else its type and message."""
-    msg = " ".join(str(exc).split())
-    if isinstance(exc, DniaError):
-        return msg
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
-
-
 def word_rows(alignment: Any) -> list[dict[str, Any]]:
     """The ``words`` column of a transcript: Whisper's words with times (s) and probability."""
     return [
@@ -95,7 +88,7 @@ def run_clip(task: TranscribeTask) -> dict[str, Any]:
         model = model_for(task.model, task.beam_size, task.threads)
         alignment = model.transcribe(audio.samples, audio.sample_rate, task.initial_prompt)
     except Exception as exc:  # one clip's failure must not stop the others
-        return {"clip_id": task.clip_id, "error": one_line(exc)}
+        return failure(task.clip_id, exc)
     return {
         "clip_id": task.clip_id,
         "sha256": audio.sha256,

@@ -1,0 +1,203 @@
+"""One skeleton for the clip-by-clip stages (``precompute-cues``, ``transcribe``).
+
+A stage is a **worker function** and a **rows function** plus one call::
+
+    run_stage(
+        run_clip,            # worker: task -> result dict, module level, never raises
+        tasks,               # one task per clip to compute (a frozen dataclass with clip_id)
+        rows=collector.add,  # driver: take one result into the rows held so far
+        write=collector.checkpoint,  # driver: write the tables of those rows atomically
+        desc="precompute-cues",
+        jobs=n_jobs,         # or executor=... (any concurrent.futures.Executor)
+    )
+
+The worker runs wherever the executor puts it (the default is
+:func:`dnia.parallel.map_ordered`'s process pool of ``jobs`` processes;
+``jobs=1`` runs in this process) and returns a plain, picklable value; a
+clip's failure is its result (:func:`failure`), never an exception, so the
+other clips go on.  The driver alone writes: :func:`run_stage` hands each
+result to ``rows`` in the tasks' order as soon as it and those before it are
+back, calls ``write`` whenever :data:`CHECKPOINT_S` seconds have passed since
+the last write and once at the end (also when interrupted or when a worker
+died), so a killed run leaves complete tables and the next run computes only
+what is missing.  Reading the earlier tables and planning what to recompute
+stay with each stage (what is reusable is the stage's own knowledge).
+
+Executors
+    ``executor=`` takes any :class:`concurrent.futures.Executor` (a
+    :class:`~concurrent.futures.ThreadPoolExecutor`, a process pool of one's
+    own, a cluster's, e.g. ``distributed.Client.get_executor()``): the tasks
+    are submitted to it, their results taken in order, and ``jobs`` is then
+    not used here.  A broken executor (a worker process gone) ends the run
+    with :class:`~dnia.parallel.WorkerDied` naming the first clip not done.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import BrokenExecutor, Executor, Future
+from typing import Any, TypeVar
+
+from dnia.errors import DniaError
+from dnia.parallel import WorkerDied, map_ordered, progress
+
+__all__ = ["CHECKPOINT_S", "clip_label", "failure", "one_line", "run_stage"]
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+#: Seconds between checkpoints (intermediate writes of a stage's tables) of a long run.
+CHECKPOINT_S = 20.0
+
+
+def one_line(exc: BaseException) -> str:
+    """An error as one line: a DniaError's message, else its type and message."""
+    msg = " ".join(str(exc).split())
+    if isinstance(exc, DniaError):
+        return msg
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+
+
+def failure(clip_id: str, exc: BaseException) -> dict[str, Any]:
+    """A worker's result for a clip that failed: its ``clip_id`` and the ``error`` in one line."""
+    return {"clip_id": clip_id, "error": one_line(exc)}
+
+
+def clip_label(task: Any) -> str:
+    """How the dead-worker message names a task: its ``clip_id``, else ``str(task)``."""
+    clip_id = getattr(task, "clip_id", None)
+    return str(clip_id) if clip_id is not None else str(task)
+
+
+def _broken(
+    exc: BaseException, tasks: Sequence[Any], done: int, label: Callable[[Any], str]
+) -> WorkerDied:
+    """The message of an executor broken before ``tasks[done]`` came back."""
+    why = one_line(exc)
+    return WorkerDied(
+        f"a worker died before {label(tasks[done])} was done ({why}; out of memory? try "
+        f"fewer workers); the {done} items before it are done, and running the same "
+        "command again finishes the rest"
+    )
+
+
+def _on_executor(
+    executor: Executor, worker: Callable[[T], R], tasks: Sequence[T], label: Callable[[T], str]
+) -> Iterator[R]:
+    """Yield ``worker(task)`` for each task in order, run on ``executor``.
+
+    Every task is submitted at once; the ones not yet started are cancelled
+    when the caller stops early (an error in ``rows``, Ctrl-C).
+
+    Raises
+    ------
+    WorkerDied
+        The executor broke (:class:`concurrent.futures.BrokenExecutor`).
+    """
+    futures: list[Future[R]] = [executor.submit(worker, t) for t in tasks]
+    done = 0
+    try:
+        for future in futures:
+            try:
+                result = future.result()
+            except BrokenExecutor as exc:
+                raise _broken(exc, tasks, done, label) from None
+            done += 1
+            yield result
+    finally:
+        for future in futures[done:]:
+            future.cancel()
+
+
+def _results(
+    worker: Callable[[T], R],
+    tasks: Sequence[T],
+    *,
+    jobs: int | None,
+    executor: Executor | None,
+    desc: str,
+    label: Callable[[T], str],
+    show_progress: bool | None,
+) -> Iterator[R]:
+    """The workers' results in the tasks' order, with a progress bar."""
+    if executor is None:
+        return map_ordered(
+            worker, tasks, jobs=jobs, desc=desc, show_progress=show_progress, label=label
+        )
+    results = _on_executor(executor, worker, tasks, label)
+    return progress(results, total=len(tasks), desc=desc, enabled=show_progress)
+
+
+def run_stage(
+    worker: Callable[[T], R],
+    tasks: Sequence[T],
+    *,
+    rows: Callable[[R], None],
+    write: Callable[[], None],
+    desc: str,
+    saved: str = "the clips finished so far",
+    jobs: int | None = 1,
+    executor: Executor | None = None,
+    checkpoint_s: float = CHECKPOINT_S,
+    show_progress: bool | None = None,
+    label: Callable[[T], str] = clip_label,
+) -> None:
+    """Run ``worker`` over ``tasks``, hand each result to ``rows``, ``write`` now and then.
+
+    Parameters
+    ----------
+    worker:
+        What a worker does with one task: a module-level function (it is
+        pickled to process and cluster workers) that returns its result,
+        a clip's failure included (:func:`failure`).
+    tasks:
+        One per clip to compute, picklable.
+    rows:
+        Called in this process with each result, in the tasks' order.
+    write:
+        Writes the tables of the rows taken so far (atomically): after a
+        result when ``checkpoint_s`` seconds have passed since the last
+        write, and once at the end whatever happened.
+    desc:
+        The progress bar's label (the command's name).
+    saved:
+        What the dead-worker message says is saved ("the transcripts
+        finished so far").
+    jobs:
+        Worker processes of the default pool (0 or None: one per core; 1:
+        this process); not used with ``executor``.
+    executor:
+        Any :class:`concurrent.futures.Executor` to run the workers on
+        instead of the default pool.
+    checkpoint_s:
+        Seconds between intermediate writes.
+    show_progress:
+        Progress bar (default: when stderr is a terminal).
+    label:
+        How a task is named in the dead-worker message (default: its ``clip_id``).
+
+    Raises
+    ------
+    WorkerDied
+        A worker died; the message names its clip, and ``write`` has run.
+    """
+    last = time.monotonic()
+    try:
+        for result in _results(
+            worker,
+            tasks,
+            jobs=jobs,
+            executor=executor,
+            desc=desc,
+            label=label,
+            show_progress=show_progress,
+        ):
+            rows(result)
+            if time.monotonic() - last >= checkpoint_s:
+                write()
+                last = time.monotonic()
+    except WorkerDied as exc:
+        raise WorkerDied(f"{exc}; {saved} are saved and a new run resumes from them") from None
+    finally:
+        write()
