@@ -120,13 +120,20 @@ def _results(
     label: Callable[[T], str],
     show_progress: bool | None,
 ) -> Iterator[R]:
-    """The workers' results in the tasks' order, with a progress bar."""
+    """The workers' results in the tasks' order, with a progress bar.
+
+    Closing it (the caller stopped early) cancels what has not started.
+    """
     if executor is None:
-        return map_ordered(
+        yield from map_ordered(
             worker, tasks, jobs=jobs, desc=desc, show_progress=show_progress, label=label
         )
+        return
     results = _on_executor(executor, worker, tasks, label)
-    return progress(results, total=len(tasks), desc=desc, enabled=show_progress)
+    try:
+        yield from progress(results, total=len(tasks), desc=desc, enabled=show_progress)
+    finally:
+        results.close()  # the progress bar keeps it alive: close it here
 
 
 def run_stage(
@@ -183,16 +190,17 @@ def run_stage(
         A worker died; the message names its clip, and ``write`` has run.
     """
     last = time.monotonic()
+    results = _results(
+        worker,
+        tasks,
+        jobs=jobs,
+        executor=executor,
+        desc=desc,
+        label=label,
+        show_progress=show_progress,
+    )
     try:
-        for result in _results(
-            worker,
-            tasks,
-            jobs=jobs,
-            executor=executor,
-            desc=desc,
-            label=label,
-            show_progress=show_progress,
-        ):
+        for result in results:
             rows(result)
             if time.monotonic() - last >= checkpoint_s:
                 write()
@@ -200,4 +208,5 @@ def run_stage(
     except WorkerDied as exc:
         raise WorkerDied(f"{exc}; {saved} are saved and a new run resumes from them") from None
     finally:
+        results.close()
         write()
