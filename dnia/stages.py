@@ -35,7 +35,7 @@ Executors
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import BrokenExecutor, Executor, Future
 from typing import Any, TypeVar
 
@@ -84,7 +84,7 @@ def _broken(
 
 def _on_executor(
     executor: Executor, worker: Callable[[T], R], tasks: Sequence[T], label: Callable[[T], str]
-) -> Iterator[R]:
+) -> Generator[R, None, None]:
     """Yield ``worker(task)`` for each task in order, run on ``executor``.
 
     Every task is submitted at once; the ones not yet started are cancelled
@@ -119,7 +119,7 @@ def _results(
     desc: str,
     label: Callable[[T], str],
     show_progress: bool | None,
-) -> Iterator[R]:
+) -> Generator[R, None, None]:
     """The workers' results in the tasks' order, with a progress bar.
 
     Closing it (the caller stopped early) cancels what has not started.
