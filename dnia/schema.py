@@ -262,8 +262,11 @@ FRAMES = pa.schema(
         _field(
             "pitch_hz",
             pa.float64(),
-            "Mean voiced F0 (Praat) over the second; null where the second has less than 50 ms "
-            "(min_voiced_s) of voiced frames.",
+            "Mean F0 over the second by the frames' pitch tracker (provenance pitch_tracker): "
+            "for Praat, the default, the mean of its voiced frames; for a tracker without a "
+            "voicing decision (piptrack, yin, pyin-filled) the mean of every frame's estimate, "
+            "pauses included.  Null where the second has less than 50 ms (min_voiced_s) of "
+            "frames with an estimate.",
             unit="Hz",
         ),
     ]

@@ -171,3 +171,21 @@ class TableHelpCommand(click.Command):
     def format_help_text(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         self.help = self._help_from()
         super().format_help_text(ctx, formatter)
+
+
+def pitch_tracker_option() -> Callable[[F], F]:
+    """The ``--pitch-tracker`` option: a name of :data:`dnia.cues.trackers.PITCH_TRACKERS`."""
+    from dnia.cues.trackers import (  # no numpy: the table only
+        DEFAULT_PITCH_TRACKER,
+        pitch_tracker_choices,
+        pitch_tracker_help,
+    )
+
+    return click.option(
+        "--pitch-tracker",
+        cls=TableHelpOption,
+        type=TableChoice(pitch_tracker_choices),
+        default=DEFAULT_PITCH_TRACKER,
+        show_default=True,
+        help_from=pitch_tracker_help,
+    )

@@ -13,6 +13,7 @@ from dnia.cli.common import (
     TableHelpOption,
     handle_errors,
     jobs_option,
+    pitch_tracker_option,
     root_argument,
 )
 from dnia.lock import root_lock
@@ -60,9 +61,10 @@ def _threshold_option(flag: str, default: float, help_: str) -> Any:
 @_threshold_option(
     "--pitch-threshold",
     300.0,
-    "theta_p in Hz: a change of mean voiced F0 between consecutive seconds above this "
-    "is a pitch candidate.",
+    "theta_p in Hz: a change of the per-second pitch (--pitch-tracker's; Praat's mean "
+    "voiced F0 by default) between consecutive seconds above this is a pitch candidate.",
 )
+@pitch_tracker_option()
 @click.option(
     "--cue-wording",
     type=click.Choice(["paper", "directional"]),
@@ -91,6 +93,7 @@ def precompute_cues(
     jobs: int,
     loudness_threshold: float,
     pitch_threshold: float,
+    pitch_tracker: str,
     cue_wording: str,
     allow_estimated_durations: bool,
     force: bool,
@@ -99,7 +102,7 @@ def precompute_cues(
 
     Reads ROOT/annotation.csv and ROOT/audio/.  Writes, atomically,
     ROOT/derived/words.parquet (one row per release word with its times),
-    frames.parquet (per-second loudness and Praat pitch), segments.parquet
+    frames.parquet (per-second loudness and pitch, by --pitch-tracker), segments.parquet
     (sub-instructions with their spans, is_long and timing) and cues.parquet (the
     largest loudness and pitch change of Algorithm 1, first and last 3 s
     ignored, and cue_text, the block the prompts embed, in --cue-wording), each
@@ -107,7 +110,8 @@ def precompute_cues(
 
     Incremental: a clip whose audio, transcription and aligner settings are
     unchanged is not aligned again, nor measured again; new thresholds only
-    recompute the cues.  --force recomputes all.  An interrupted run resumes.
+    recompute the cues, a new --pitch-tracker the frames and cues (not the
+    words).  --force recomputes all.  An interrupted run resumes.
     A clip that fails is reported with its reason and the others go on;
     clips without audio are reported and skipped; a truncated or all-silent
     clip gets its cues and a warning.  A clip none of whose words the aligner
@@ -125,7 +129,7 @@ def precompute_cues(
     from dnia.cues.pipeline import precompute  # deferred: numpy, pyarrow via dnia.cues
 
     settings = _settings(
-        loudness_threshold, pitch_threshold, cue_wording, allow_estimated_durations
+        loudness_threshold, pitch_threshold, cue_wording, allow_estimated_durations, pitch_tracker
     )
     with root_lock(open_root(root).path, "precompute-cues"):
         report = precompute(
@@ -149,15 +153,21 @@ def precompute_cues(
 
 
 def _settings(
-    loudness_threshold: float, pitch_threshold: float, cue_wording: str, allow_estimated: bool
+    loudness_threshold: float,
+    pitch_threshold: float,
+    cue_wording: str,
+    allow_estimated: bool,
+    pitch_tracker: str = "praat",
 ) -> CueSettings:
     """The cue settings of the flags; a bad value is a usage error naming it."""
     from dnia.cues.clip import CueSettings  # deferred: numpy via dnia.cues
+    from dnia.cues.features import FeatureSettings  # deferred: numpy
 
     try:
         return CueSettings(
             loudness_threshold=loudness_threshold,
             pitch_threshold_hz=pitch_threshold,
+            features=FeatureSettings(pitch_tracker=pitch_tracker),
             cue_wording=cue_wording,
             allow_estimated_durations=allow_estimated,
         )

@@ -6,7 +6,7 @@ import json
 
 import click
 
-from dnia.cli.common import handle_errors, max_duration_option
+from dnia.cli.common import handle_errors, max_duration_option, pitch_tracker_option
 from dnia.errors import DniaError
 from dnia.transcribe.wer import PAPER_PROMPT
 
@@ -47,6 +47,7 @@ def _split_choices(text: str | None) -> list[str] | None:
     is_flag=True,
     help="Transcribe without the paper's initial prompt.",
 )
+@pitch_tracker_option()
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (keys below).")
 @max_duration_option()
 @handle_errors
@@ -57,6 +58,7 @@ def decide(
     choices: str | None,
     whisper_model: str | None,
     no_initial_prompt: bool,
+    pitch_tracker: str,
     as_json: bool,
     max_duration_s: float,
 ) -> None:
@@ -64,6 +66,7 @@ def decide(
     the paper's disfluency prompt, word times), cue block (Algorithm 1 and the
     sub-instruction durations), reasoning and choices (only with --generator),
     the pick and the distribution over A-E, and each stage's wall time.
+    --pitch-tracker picks how Algorithm 1's per-second pitch is measured.
 
     The score prompt is the paper's: with a generator, transcript + reasoning +
     cues (mode cues); without, transcript + cues (mode cues-noreason).
@@ -79,6 +82,8 @@ def decide(
     longer than --max-duration-s, checked before any model loads).
     """
     from dnia.audio.decode import load_mono  # deferred: numpy, soundfile
+    from dnia.cues.clip import CueSettings  # deferred: numpy
+    from dnia.cues.features import FeatureSettings  # deferred: numpy
     from dnia.decision import Decider, check_choices  # deferred: numpy and the models
 
     given = _split_choices(choices)
@@ -92,6 +97,7 @@ def decide(
         generator=generator,
         whisper_model=whisper_model,
         initial_prompt="" if no_initial_prompt else PAPER_PROMPT,
+        cue_settings=CueSettings(features=FeatureSettings(pitch_tracker=pitch_tracker)),
     )
     try:
         d = decider(clip.samples, clip.sample_rate, choices=given)

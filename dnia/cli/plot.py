@@ -27,7 +27,8 @@ def plot(root: str, clip_id: str, output: str, dpi: int) -> None:
     (written by 'dnia precompute-cues ROOT') and the clip's audio in
     ROOT/audio/ where present.  Draws the waveform with the sub-instruction
     spans (long ones marked), the per-second loudness and pitch (with the
-    Praat F0 contour), their consecutive-second changes against the
+    F0 contour of the frames' pitch tracker, Praat's by default), their
+    consecutive-second changes against the
     thresholds, the detected cues, and the first and last seconds that
     Algorithm 1 ignores.  Writes only the PNG.
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -50,7 +50,7 @@ class CueSettings:
     long_ratio:
         ``is_long`` rule (:func:`dnia.cues.segments.mark_long`).
     features:
-        How the per-second series are measured.
+        How the per-second series are measured (the pitch tracker among them).
     cue_wording:
         How ``cue_text`` names the loudness change: ``"paper"`` (always
         "decrease", as the paper prints it) or ``"directional"``
@@ -236,6 +236,8 @@ def audio_clip_cues(
     text: str,
     words: Sequence[Any],
     settings: CueSettings | None = None,
+    *,
+    pitch_tracker: str | None = None,
 ) -> ClipCues:
     """The cue stage of one clip from its audio and its word alignment.
 
@@ -245,8 +247,13 @@ def audio_clip_cues(
         Mono samples in [-1, 1), shape (frames,).
     sample_rate:
         Hz.
+    pitch_tracker:
+        A tracker name replacing the settings' (:data:`dnia.cues.trackers.PITCH_TRACKERS`);
+        ``None`` keeps it (Praat's by default).
     (others as :func:`clip_cues`)
     """
     settings = settings or CueSettings()
+    if pitch_tracker is not None:
+        settings = replace(settings, features=settings.features.with_tracker(pitch_tracker))
     series = measure(samples, sample_rate, settings.features)
     return clip_cues(clip_id, text, words, series, settings)

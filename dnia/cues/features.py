@@ -12,15 +12,21 @@ Loudness
     threshold theta_l = 0.03 fits: speech peaking near full scale has frame
     RMS around 0.05-0.2, pauses below 0.01.
 Pitch
-    Praat's autocorrelation pitch tracker (praat-parselmouth,
-    ``Sound.to_pitch_ac``, floor 75 Hz, ceiling 600 Hz, 10 ms step), which
-    decides per frame whether it is voiced.  The second's pitch is the mean
-    F0 of its voiced frames, in Hz.  A second with less than
-    :attr:`FeatureSettings.min_voiced_s` (50 ms) of voiced frames has no
-    pitch (``None``/NaN): a pause, or too little voicing to trust (Praat's
-    few isolated voiced frames are often octave errors).  The audio is
-    resampled to 16 kHz for the tracker (polyphase, deterministic), which
-    doubles its speed and does not move F0 measurably.
+    The frame-wise F0 of the tracker :attr:`FeatureSettings.pitch_tracker`
+    names (:data:`dnia.cues.trackers.PITCH_TRACKERS`, 10 ms hop), averaged
+    over the frames of each second that have an estimate, in Hz.  The
+    default, ``praat``, is Praat's autocorrelation pitch tracker
+    (praat-parselmouth, ``Sound.to_pitch_ac``, floor 75 Hz, ceiling 600 Hz),
+    which decides per frame whether it is voiced, so the second's pitch is
+    the mean F0 of its voiced frames.  ``piptrack``, ``yin`` and
+    ``pyin-filled`` have no voicing decision: pauses get estimates too, and
+    a second's pitch can jump by octaves (README.md says how often each fires
+    at the paper's thresholds).  A second with less than
+    :attr:`FeatureSettings.min_voiced_s` (50 ms) of frames with an estimate
+    has no pitch (``None``/NaN): a pause, or too little voicing to trust
+    (Praat's few isolated voiced frames are often octave errors).  The audio
+    is resampled to 16 kHz for the tracker (polyphase, deterministic), which
+    doubles Praat's speed and does not move F0 measurably.
 
 Only whole seconds are measured: a clip of 19.7 s has 19 seconds, whose
 ``t`` (the end of the second, the time Algorithm 1 reports a change at) is
@@ -31,14 +37,22 @@ which Algorithm 1 ignores anyway.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
-from dnia.errors import DependencyError, DniaError
+from dnia.cues.trackers import (
+    DEFAULT_PITCH_TRACKER,
+    PITCH_TRACKERS,
+    check_audio,
+    get_pitch_tracker,
+    tracker_named,
+)
 
-#: The name of the pitch tracker, as the provenance records it.
-PITCH_TRACKER = "praat-parselmouth to_pitch_ac"
+#: The name of the default pitch tracker, as the provenance records it.
+PITCH_TRACKER = PITCH_TRACKERS[DEFAULT_PITCH_TRACKER].label
 
 
 @dataclass(frozen=True)
@@ -50,12 +64,17 @@ class FeatureSettings:
     frame_s, hop_s:
         RMS frame length and hop.
     pitch_floor_hz, pitch_ceiling_hz, pitch_time_step_s:
-        Praat's pitch floor, ceiling and time step.
+        The pitch range (Praat's, yin's and pyin-filled's; piptrack keeps
+        librosa's 150-4000 Hz) and the trackers' frame step.
     pitch_rate_hz:
         Sample rate the tracker runs at (audio at a lower rate is not
         upsampled).
     min_voiced_s:
-        Voiced time a second needs to have a pitch.
+        Time of frames with an estimate (voiced frames, for Praat) a second
+        needs to have a pitch.
+    pitch_tracker:
+        A name of :data:`dnia.cues.trackers.PITCH_TRACKERS` (``praat``, the
+        default; ``piptrack``, ``yin``, ``pyin-filled``).
     """
 
     frame_s: float = 0.025
@@ -65,8 +84,10 @@ class FeatureSettings:
     pitch_time_step_s: float = 0.010
     pitch_rate_hz: int = 16000
     min_voiced_s: float = 0.05
+    pitch_tracker: str = DEFAULT_PITCH_TRACKER
 
     def __post_init__(self) -> None:
+        get_pitch_tracker(self.pitch_tracker)  # ValueError naming the known ones
         for name in ("frame_s", "hop_s", "pitch_floor_hz", "pitch_time_step_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, not {getattr(self, name)!r}")
@@ -77,9 +98,39 @@ class FeatureSettings:
         if self.min_voiced_s < 0:
             raise ValueError("min_voiced_s must be >= 0")
 
-    def as_dict(self) -> dict:
-        """The settings with the tracker's name, for provenance."""
-        return {"pitch_tracker": PITCH_TRACKER, **asdict(self)}
+    def as_dict(self) -> dict[str, Any]:
+        """The settings for provenance (and the frames' cache key).
+
+        ``pitch_tracker`` is the tracker's label (Praat's: ``"praat-parselmouth
+        to_pitch_ac"``, as before the other trackers existed, so frames
+        measured then are still reused); a tracker with fixed parameters of its
+        own adds them as ``tracker_parameters``.
+        """
+        entry = get_pitch_tracker(self.pitch_tracker)
+        own = {k: v for k, v in asdict(self).items() if k != "pitch_tracker"}
+        extra = {"tracker_parameters": dict(entry.parameters)} if entry.parameters else {}
+        return {"pitch_tracker": entry.label, **own, **extra}
+
+    @classmethod
+    def from_dict(cls, params: Mapping[str, Any]) -> FeatureSettings:
+        """The settings a provenance's :meth:`as_dict` recorded (unknown keys ignored).
+
+        Raises
+        ------
+        ValueError
+            A tracker or a value these settings do not accept.
+        """
+        known = {f.name for f in fields(cls)} - {"pitch_tracker"}
+        kwargs = {k: v for k, v in params.items() if k in known}
+        label = params.get("pitch_tracker", PITCH_TRACKER)
+        name = tracker_named(str(label))
+        if name is None:
+            raise ValueError(f"unknown pitch tracker {label!r}")
+        return cls(**kwargs, pitch_tracker=name)
+
+    def with_tracker(self, pitch_tracker: str | None) -> FeatureSettings:
+        """These settings with another pitch tracker (``None``: these)."""
+        return self if pitch_tracker is None else replace(self, pitch_tracker=pitch_tracker)
 
 
 @dataclass
@@ -93,8 +144,8 @@ class SecondSeries:
     loudness:
         Mean frame RMS per second (linear, 0..1), shape (n,).
     pitch_hz:
-        Mean voiced F0 per second in Hz, NaN where the second has no pitch,
-        shape (n,).
+        Mean F0 per second in Hz (of the voiced frames, for Praat), NaN where
+        the second has no pitch, shape (n,).
     duration_s:
         The clip's duration in seconds.
     """
@@ -103,17 +154,6 @@ class SecondSeries:
     loudness: np.ndarray
     pitch_hz: np.ndarray
     duration_s: float
-
-
-def _check_audio(samples: np.ndarray, sample_rate: int) -> np.ndarray:
-    x = np.asarray(samples)
-    if x.ndim != 1:
-        raise ValueError(f"samples must be mono, shape (frames,), not {x.shape}")
-    if not isinstance(sample_rate, (int, np.integer)) or sample_rate <= 0:
-        raise ValueError(f"sample_rate must be a positive int (Hz), not {sample_rate!r}")
-    if x.size and not np.isfinite(x).all():
-        raise DniaError("the audio holds NaN or infinite samples")
-    return x
 
 
 def whole_seconds(n_samples: int, sample_rate: int) -> int:
@@ -141,7 +181,7 @@ def per_second_loudness(
         float64, shape (whole seconds,).  A second without a complete frame
         (audio shorter than a frame) is 0.
     """
-    x = _check_audio(samples, sample_rate)
+    x = check_audio(samples, sample_rate)
     n_sec = whole_seconds(x.size, sample_rate)
     flen = max(1, round(frame_s * sample_rate))
     hop = max(1, round(hop_s * sample_rate))
@@ -165,48 +205,23 @@ def per_second_loudness(
     return out
 
 
-def _resample(x: np.ndarray, sample_rate: int, target: int) -> tuple[np.ndarray, int]:
-    if sample_rate <= target:
-        return np.asarray(x, dtype=np.float64), sample_rate
-    from scipy.signal import resample_poly  # deferred: scipy
-
-    g = math.gcd(int(sample_rate), int(target))
-    y = resample_poly(np.asarray(x, dtype=np.float64), target // g, sample_rate // g)
-    return y, target
-
-
 def pitch_track(
-    samples: np.ndarray, sample_rate: int, settings: FeatureSettings | None = None
+    samples: np.ndarray,
+    sample_rate: int,
+    settings: FeatureSettings | None = None,
+    *,
+    pitch_tracker: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Praat's frame-wise F0 of a clip.
+    """The frame-wise F0 of a clip, by the settings' tracker (or ``pitch_tracker``).
 
     Returns
     -------
     times, f0:
-        Frame centres in seconds and F0 in Hz (NaN where unvoiced), float64,
-        shape (frames,) each.
+        Frame centres in seconds and F0 in Hz (NaN where the frame has no
+        estimate: unvoiced, for Praat), float64, shape (frames,) each.
     """
-    settings = settings or FeatureSettings()
-    x = _check_audio(samples, sample_rate)
-    try:
-        import parselmouth  # deferred: Praat
-    except ImportError:  # pragma: no cover - a core dependency
-        raise DependencyError(
-            "the pitch tracker needs praat-parselmouth: pip install praat-parselmouth"
-        ) from None
-    y, rate = _resample(x, sample_rate, settings.pitch_rate_hz)
-    # Praat needs at least a few periods of the floor to analyse anything.
-    if y.size < int(3.0 / settings.pitch_floor_hz * rate) + 1:
-        return np.zeros(0), np.zeros(0)
-    snd = parselmouth.Sound(y, sampling_frequency=float(rate))
-    pitch = snd.to_pitch_ac(
-        time_step=settings.pitch_time_step_s,
-        pitch_floor=settings.pitch_floor_hz,
-        pitch_ceiling=settings.pitch_ceiling_hz,
-    )
-    f0 = np.array(pitch.selected_array["frequency"], dtype=np.float64)
-    f0[f0 <= 0] = np.nan
-    return np.asarray(pitch.xs(), dtype=np.float64), f0
+    settings = (settings or FeatureSettings()).with_tracker(pitch_tracker)
+    return get_pitch_tracker(settings.pitch_tracker).function(samples, sample_rate, settings)
 
 
 def per_second_pitch(
@@ -217,19 +232,20 @@ def per_second_pitch(
     time_step_s: float = 0.010,
     min_voiced_s: float = 0.05,
 ) -> np.ndarray:
-    """Mean voiced F0 of each whole second, NaN where it has too little voicing.
+    """Mean F0 of each whole second's frames with an estimate, NaN where they are too few.
 
     Parameters
     ----------
     times, f0:
-        Frame times (s) and F0 (Hz, NaN unvoiced), shape (frames,).
+        Frame times (s) and F0 (Hz, NaN where a frame has no estimate:
+        unvoiced, for Praat), shape (frames,).
     n_seconds:
         Whole seconds of the clip.
     time_step_s:
         The tracker's frame step (s): ``min_voiced_s / time_step_s`` frames
-        (at least one) make a second voiced.
+        (at least one) give a second a pitch.
     min_voiced_s:
-        Voiced time a second needs.
+        Time of frames with an estimate a second needs.
 
     Returns
     -------
@@ -255,7 +271,11 @@ def per_second_pitch(
 
 
 def measure(
-    samples: np.ndarray, sample_rate: int, settings: FeatureSettings | None = None
+    samples: np.ndarray,
+    sample_rate: int,
+    settings: FeatureSettings | None = None,
+    *,
+    pitch_tracker: str | None = None,
 ) -> SecondSeries:
     """The per-second loudness and pitch of a mono clip (Algorithm 1's inputs).
 
@@ -267,9 +287,12 @@ def measure(
         Hz.
     settings:
         How to measure (defaults: :class:`FeatureSettings`).
+    pitch_tracker:
+        A tracker name replacing the settings' (``"praat"``, ``"piptrack"``,
+        ``"yin"``, ``"pyin-filled"``); ``None`` keeps it.
     """
-    settings = settings or FeatureSettings()
-    x = _check_audio(samples, sample_rate)
+    settings = (settings or FeatureSettings()).with_tracker(pitch_tracker)
+    x = check_audio(samples, sample_rate)
     n_sec = whole_seconds(x.size, sample_rate)
     loud = per_second_loudness(x, sample_rate, frame_s=settings.frame_s, hop_s=settings.hop_s)
     times, f0 = pitch_track(x, sample_rate, settings)

@@ -8,7 +8,8 @@ one time axis, seconds from the clip's start:
 2. the per-second loudness (mean frame RMS, one step per second);
 3. its consecutive-second changes ``|delta|`` at the time Algorithm 1
    reports them, with the threshold theta_l, the candidates and the cue;
-4. Praat's F0 contour (dots) and the per-second pitch (steps);
+4. the pitch tracker's F0 contour (dots; Praat's by default) and the
+   per-second pitch (steps);
 5. the pitch changes with theta_p, candidates and cue.
 
 The first and last ``edge_exclusion_s`` seconds, where changes are ignored,
@@ -29,6 +30,7 @@ from dnia.audio.decode import read_mono
 from dnia.cues.clip import series_from_rows
 from dnia.cues.detect import Change, candidates
 from dnia.cues.features import FeatureSettings, SecondSeries, pitch_track
+from dnia.cues.trackers import get_pitch_tracker
 from dnia.errors import DniaError, StaleTableError
 from dnia.fsutil import atomic_open
 from dnia.root import Root, open_root
@@ -322,15 +324,20 @@ def _draw_pitch(
     ``detection`` is the threshold (Hz), the edge (s) and the cue.
     """
     threshold, edge, cue = detection
+    features = features or FeatureSettings()
+    voicing = get_pitch_tracker(features.pitch_tracker).voicing
     if audio is not None:
         times, f0 = pitch_track(np.asarray(audio[0]), audio[1], features)
-        ax.plot(
-            times, f0, ".", ms=1.8, color="#9467bd", alpha=0.6, label="Praat F0 (voiced frames)"
+        what = (
+            "Praat F0 (voiced frames)" if voicing else f"{features.pitch_tracker} F0 (all frames)"
         )
-    _steps(ax, series, series.pitch_hz, color="#4b0082", lw=2, label="mean voiced F0 per second")
+        ax.plot(times, f0, ".", ms=1.8, color="#9467bd", alpha=0.6, label=what)
+    label = "mean voiced F0 per second" if voicing else "mean F0 estimate per second"
+    _steps(ax, series, series.pitch_hz, color="#4b0082", lw=2, label=label)
     _mark_cue(ax, series, series.pitch_hz, cue, "pitch")
     ax.set_ylabel("pitch (Hz)")
-    ax.set_ylim(0, (features or FeatureSettings()).pitch_ceiling_hz * 1.05)
+    top = float(np.nanmax(series.pitch_hz, initial=0.0))  # piptrack's reach 4 kHz
+    ax.set_ylim(0, max(features.pitch_ceiling_hz, top) * 1.05)
     ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
     _changes(ax_delta, series, series.pitch_hz, threshold, edge, cue, "Hz")
     ax_delta.set_ylabel("|Δ pitch| (Hz)")
@@ -408,9 +415,8 @@ def plot_root_clip(root: Any, clip_id: str, out_path: str | Path, *, dpi: int = 
 
 
 def _feature_settings(frames_prov: Mapping[str, Any]) -> FeatureSettings:
-    params = dict(frames_prov.get("parameters") or {})
-    params.pop("pitch_tracker", None)
+    """The settings the frames were measured with (their tracker too), else the defaults."""
     try:
-        return FeatureSettings(**params)
+        return FeatureSettings.from_dict(frames_prov.get("parameters") or {})
     except (TypeError, ValueError):
         return FeatureSettings()

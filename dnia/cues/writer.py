@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from dnia.cues.clip import ClipCues, CueSettings, clip_cues, series_from_rows
-from dnia.cues.features import PITCH_TRACKER
+from dnia.cues.features import FeatureSettings
+from dnia.cues.trackers import get_pitch_tracker
 from dnia.root import Root
 from dnia.schema import table_from_rows
 from dnia.sources import ClipRecord
@@ -33,10 +34,17 @@ _DEPENDS: dict[str, tuple[str, ...]] = {
     "cues": ("align", "features", "detection", "text"),
 }
 
-#: What the frames' columns hold (in their provenance).
+#: What the frames' columns hold (in their provenance), by whether the tracker decides voicing.
 _FRAMES_COLUMNS = {
-    "loudness": "mean frame RMS per second (linear amplitude, samples in [-1, 1))",
-    "pitch": "mean voiced F0 per second, Hz; null with less than min_voiced_s voiced",
+    True: {
+        "loudness": "mean frame RMS per second (linear amplitude, samples in [-1, 1))",
+        "pitch": "mean voiced F0 per second, Hz; null with less than min_voiced_s voiced",
+    },
+    False: {
+        "loudness": "mean frame RMS per second (linear amplitude, samples in [-1, 1))",
+        "pitch": "mean F0 estimate per second, Hz, from every frame (no voicing decision: "
+        "pauses have estimates too); null with less than min_voiced_s of frames with one",
+    },
 }
 
 #: How segments are cut and timed (in their provenance).
@@ -112,15 +120,10 @@ def _table_rows(
     return rows, facts
 
 
-def _tracker() -> dict[str, Any]:
-    """The pitch tracker and its versions."""
-    import parselmouth  # deferred: Praat
-
-    return {
-        "pitch_tracker": PITCH_TRACKER,
-        "parselmouth_version": parselmouth.__version__,
-        "praat_version": parselmouth.PRAAT_VERSION,
-    }
+def _tracker(features: FeatureSettings) -> dict[str, Any]:
+    """The pitch tracker (its provenance label) and the versions of what it runs."""
+    entry = get_pitch_tracker(features.pitch_tracker)
+    return {"pitch_tracker": entry.label, **entry.versions()}
 
 
 def _provenances(
@@ -143,7 +146,8 @@ def _provenances(
         for name, keys in _DEPENDS.items()
     }
     aligner_summary = {"aligner": dict(aligner_prov)}
-    tracker = _tracker()
+    tracker = _tracker(settings.features)
+    columns = _FRAMES_COLUMNS[get_pitch_tracker(settings.features.pitch_tracker).voicing]
     return {
         "words": make_provenance(
             "words", **aligner_prov, **staged["words"], text_sha256=facts.texts
@@ -153,7 +157,7 @@ def _provenances(
             **tracker,
             parameters=dict(features_key),
             sample_rates=facts.rates,
-            **_FRAMES_COLUMNS,
+            **columns,
             # What is wrong with a clip's audio (truncated, all-silent), kept so
             # that a later run that reuses its rows warns again; absent when none.
             **({"audio_warnings": facts.warnings} if facts.warnings else {}),
