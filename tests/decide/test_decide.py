@@ -180,3 +180,21 @@ def test_a_generator_writes_the_reasoning_and_choices(tmp_path: Path) -> None:
     assert out["choices"][-1] == "Ask another person near you for direction"
     assert len(set(out["choices"])) == 5 and all(c.strip() for c in out["choices"])
     assert isinstance(out["timings_s"]["generate"], float) and out["timings_s"]["generate"] > 0
+
+
+@pytest.mark.skipif(not REAL_CLIP.is_file(), reason=f"{REAL_CLIP} is absent")
+def test_pitch_tracker_changes_only_the_pitch_cue_of_a_real_clip() -> None:
+    # VU_003's largest per-second change: about 56 Hz with Praat (no cue at 300 Hz),
+    # over 700 Hz with piptrack's strongest bin (scripts/pitch_trackers.py --per-clip).
+    clip = REAL_CLIP.with_name("VU_003.wav")
+    blocks = {}
+    for tracker in ("praat", "piptrack"):
+        args = ["--choices", "|".join(CHOICES), "--model", "baseline:always-A", "--json"]
+        done = _run(str(clip), *args, "--pitch-tracker", tracker)
+        assert done.returncode == 0, done.stderr
+        blocks[tracker] = json.loads(done.stdout)["cues"].splitlines()
+    assert blocks["praat"][1] == "Large pitch change: No Change"
+    assert blocks["piptrack"][1].startswith("Large pitch change: at time = ")
+    assert blocks["praat"][0] == blocks["piptrack"][0]  # the loudness line
+    bad = _run(str(clip), "--choices", "|".join(CHOICES), "--pitch-tracker", "crepe")
+    assert bad.returncode == 2 and "praat" in bad.stderr
