@@ -30,8 +30,8 @@ TABLE_INTROS: dict[str, str] = {
     "(`derived/words.parquet`); seconds from the clip's start, null where the aligner gave none.",
     "segments": "One row per sub-instruction with its span and whether it is long "
     "(`derived/segments.parquet`); seconds.",
-    "frames": "One row per second of a clip: mean frame RMS loudness and Praat pitch in Hz "
-    "(`derived/frames.parquet`); `t` is the end of the second `[t-1, t]`.",
+    "frames": "One row per second of a clip: mean frame RMS loudness and pitch in Hz (by the "
+    "provenance's `pitch_tracker`, Praat's by default) (`derived/frames.parquet`); `t` is the end of the second `[t-1, t]`.",
     "cues": "One row per clip: the largest loudness and pitch change (Algorithm 1), the "
     "thresholds used and `cue_text`, the block the prompts embed (`derived/cues.parquet`).",
     "splits": "One row per clip: its split, the seed and the strategy (`derived/splits.parquet`).",

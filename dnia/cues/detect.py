@@ -168,7 +168,8 @@ def detect_cues(
     ----------
     t, loudness, pitch_hz:
         Shape (n,) each: end of each whole second (1, 2, ..., n), mean frame
-        RMS, mean voiced F0 in Hz (NaN/None where the second has none).
+        RMS, the per-second pitch in Hz (mean voiced F0 with Praat, the default;
+        NaN/None where the second has none).
     duration_s:
         The clip's duration in seconds; ``None`` takes the last ``t``, which
         gives the same result whenever ``edge_s`` is a whole number of
