@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import click
 
 from dnia.cli.guard import check_command
+from dnia.cues.trackers import DEFAULT_PITCH_TRACKER, pitch_tracker_choices, pitch_tracker_help
 from dnia.errors import EXIT_USAGE, DniaError
 
 if TYPE_CHECKING:
@@ -175,12 +176,6 @@ class TableHelpCommand(click.Command):
 
 def pitch_tracker_option() -> Callable[[F], F]:
     """The ``--pitch-tracker`` option: a name of :data:`dnia.cues.trackers.PITCH_TRACKERS`."""
-    from dnia.cues.trackers import (  # no numpy: the table only
-        DEFAULT_PITCH_TRACKER,
-        pitch_tracker_choices,
-        pitch_tracker_help,
-    )
-
     return click.option(
         "--pitch-tracker",
         cls=TableHelpOption,
