@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import click
 
 from dnia.cli.guard import check_command
+from dnia.cues.trackers import DEFAULT_PITCH_TRACKER, pitch_tracker_choices, pitch_tracker_help
 from dnia.errors import EXIT_USAGE, DniaError
 
 if TYPE_CHECKING:
@@ -171,3 +172,15 @@ class TableHelpCommand(click.Command):
     def format_help_text(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         self.help = self._help_from()
         super().format_help_text(ctx, formatter)
+
+
+def pitch_tracker_option() -> Callable[[F], F]:
+    """The ``--pitch-tracker`` option: a name of :data:`dnia.cues.trackers.PITCH_TRACKERS`."""
+    return click.option(
+        "--pitch-tracker",
+        cls=TableHelpOption,
+        type=TableChoice(pitch_tracker_choices),
+        default=DEFAULT_PITCH_TRACKER,
+        show_default=True,
+        help_from=pitch_tracker_help,
+    )
