@@ -269,7 +269,10 @@ def stats(root: str, json_path: str | None, reliability: bool, db: str | None) -
     finally:
         store.close()
     if figures.n_votes == 0:
-        raise NothingToDoError(f"{store.shown}: no votes yet")
+        if not figures.notes:
+            raise NothingToDoError(f"{store.shown}: no votes yet")
+        why = figures.notes[0].split(": ", 1)[1]
+        raise NothingToDoError(f"{store.shown}: no votes that count yet ({why})")
     for line in figures.lines():
         click.echo(line)
     if json_path:

@@ -21,6 +21,7 @@ import subprocess
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -250,9 +251,131 @@ def test_a_study_served_from_postgres_is_exported_and_counted(tmp_path: Path, pg
         (data["clip_id"], "alice", "D", "4.000")
     ]
 
+    assert [(r["heard"], r["heard_reason"][:40]) for r in rows] == [
+        ("false", "no audio of this clip was sent to this l")
+    ]
+    # Voted without the audio: stats leaves the vote out, saying so in one line.
     figures = tmp_path / "stats.json"
+    alone = dnia(
+        "annotate", "stats", str(root), "--db", pg_url, "--json", str(figures), check=False
+    )
+    assert alone.returncode == 1, alone.stderr
+    assert "no votes that count yet (1 of 1 votes left out: 1 " in alone.stderr
+    assert "unheard" in alone.stderr and len(alone.stderr.strip().splitlines()) == 1
+    assert not figures.exists()
+    # A vote whose hearing was not checked (heard null) counts.
+    store = VoteStore(database_url(root, pg_url))
+    try:
+        bob = store.annotator(store.invite("bob"))
+        assert bob is not None
+        _cast(store, bob.id, data["clip_id"], "D")
+    finally:
+        store.close()
     shown = dnia("annotate", "stats", str(root), "--db", pg_url, "--json", str(figures))
     assert shown.stdout.strip()
     stats = json.loads(figures.read_text(encoding="utf-8"))
     assert (stats["n_votes"], stats["n_clips"], stats["n_annotators"]) == (1, 1, 1)
+    assert "1 of 2 votes left out" in shown.stdout + shown.stderr
     assert stats["votes_per_clip"] == {data["clip_id"]: 1}
+
+
+#: The tables as dnia wrote them on PostgreSQL before the store had a schema version (v1).
+V1_SCHEMA = """
+CREATE TABLE annotators (
+    id SERIAL NOT NULL PRIMARY KEY, name VARCHAR(200) NOT NULL UNIQUE,
+    token_hash VARCHAR(64) NOT NULL UNIQUE, seed VARCHAR(64) NOT NULL,
+    created_at FLOAT NOT NULL, revoked_at FLOAT, current_clip VARCHAR(200));
+CREATE TABLE votes (
+    id SERIAL NOT NULL PRIMARY KEY, annotator_id INTEGER NOT NULL REFERENCES annotators (id),
+    clip_id VARCHAR(200) NOT NULL, choice VARCHAR(1), timed_out BOOLEAN NOT NULL,
+    shown_order VARCHAR(5) NOT NULL, listened_s FLOAT, seconds_to_vote FLOAT,
+    first_voted_at FLOAT NOT NULL, voted_at FLOAT NOT NULL, settings TEXT NOT NULL,
+    CONSTRAINT one_vote_per_annotator_and_clip UNIQUE (annotator_id, clip_id));
+CREATE TABLE study (key VARCHAR(100) NOT NULL PRIMARY KEY, value TEXT NOT NULL);
+"""
+
+
+V1_VOTE_COLUMNS = (
+    "id, annotator_id, clip_id, choice, timed_out, shown_order, listened_s, seconds_to_vote, "
+    "first_voted_at, voted_at, settings"
+)
+
+
+def _v1_postgres(url: str, people: int, clips: tuple[str, ...]) -> None:
+    """A v1 vote store in the empty database ``url``: ``people`` listeners, a vote (one of
+    them a timeout) of each on each of ``clips``."""
+    import psycopg
+
+    with psycopg.connect(url) as con:
+        con.execute(V1_SCHEMA)
+        for i in range(people):
+            con.execute(
+                "INSERT INTO annotators (name, token_hash, seed, created_at, revoked_at, "
+                "current_clip) VALUES (%s, %s, %s, %s, %s, %s)",
+                (f"p{i}", f"{i:064d}", "s" * 64, 1.0 + i, 5.0 if i == 0 else None, clips[i % 2]),
+            )
+            for j, clip in enumerate(clips):
+                letter = None if (i, j) == (1, 0) else "ABCDE"[(i + j) % 5]
+                con.execute(
+                    "INSERT INTO votes (annotator_id, clip_id, choice, timed_out, shown_order, "
+                    "listened_s, seconds_to_vote, first_voted_at, voted_at, settings) "
+                    "VALUES (%s, %s, %s, %s, 'CADBE', %s, 4.25, %s, 20.0, %s)",
+                    (i + 1, clip, letter, letter is None, 3.5 + j, 10.0 + j, '{"cap": 3}'),
+                )
+        con.execute("INSERT INTO study VALUES ('form_secret', 'kept')")
+
+
+def _table(url: str, query: str) -> list[tuple[Any, ...]]:
+    import psycopg
+
+    with psycopg.connect(url) as con:
+        return con.execute(query).fetchall()
+
+
+def test_a_v1_postgres_database_is_upgraded_in_place_keeping_every_row(
+    tmp_path: Path, pg_url: str
+) -> None:
+    from dnia.annotate.tables import SCHEMA_VERSION
+
+    _v1_postgres(pg_url, 4, ("LU_001", "LU_002", "VU_001"))
+    votes_v1 = _table(pg_url, f"SELECT {V1_VOTE_COLUMNS} FROM votes ORDER BY id")
+    people_v1 = _table(pg_url, "SELECT * FROM annotators ORDER BY id")
+    assert len(votes_v1) == 12 and len(people_v1) == 4
+    # A read-only reader (stats, export, the loader) reads v1 as it is and upgrades nothing.
+    reader = VoteStore(database_url(tmp_path / "root", pg_url), read_only=True)
+    try:
+        assert reader.version == 1
+        assert len(list(reader.rows())) == 11  # the timeout is not a vote
+    finally:
+        reader.close()
+    assert _table(pg_url, "SELECT count(*) FROM study WHERE key = 'schema_version'") == [(0,)]
+
+    store = VoteStore(database_url(tmp_path / "root", pg_url))
+    try:
+        assert (store.upgraded_from, store.version) == (1, SCHEMA_VERSION)
+        assert store.get("form_secret") == "kept"
+        assert [a["name"] for a in store.annotators()] == ["p0", "p1", "p2", "p3"]
+        # The upgraded store takes new votes beside the old ones, with what they were cast on.
+        alice = store.annotator(store.invite("alice"))
+        assert alice is not None
+        _cast(store, alice.id, "LU_001", "E")
+    finally:
+        store.close()
+    after = _table(pg_url, f"SELECT {V1_VOTE_COLUMNS} FROM votes ORDER BY id")
+    assert after[:-1] == votes_v1 and after[-1][2:4] == ("LU_001", "E")
+    assert [row[:7] for row in _table(pg_url, "SELECT * FROM annotators ORDER BY id")][:4] == [
+        row[:7] for row in people_v1
+    ]
+    version = _table(pg_url, "SELECT value FROM study WHERE key = 'schema_version'")
+    assert version == [(str(SCHEMA_VERSION),)]
+    # The v1 votes were cast before their options were hashed: null, read "cannot be checked".
+    unhashed = _table(
+        pg_url, "SELECT count(*) FROM votes WHERE choices_sha256 IS NULL AND id <= 12"
+    )
+    assert unhashed == [(len(votes_v1),)]
+    # Their open assignments count against the cap from the upgrade on.
+    served = "SELECT count(*) FROM annotators WHERE current_served_at IS NOT NULL"
+    assert _table(pg_url, served) == [(4,)]
+    again = VoteStore(database_url(tmp_path / "root", pg_url))
+    assert (again.upgraded_from, again.version) == (SCHEMA_VERSION, SCHEMA_VERSION)
+    again.close()
