@@ -11,6 +11,19 @@ the command was given ``--discard-votes``: then those votes are set aside in
 the database (they stay, with the reason, and no longer count; a votes CSV
 cannot be changed, and its votes on the old texts are left out by the
 loader because their hash no longer matches).
+
+Where the new texts are not known before a model runs (``dnia options
+--force`` generates every clip's options again; ``dnia transcribe --fill``
+transcribes the clips it has no current transcript of),
+:func:`check_regenerated` refuses before any model loads and before any
+file is written: the voted clips whose annotation text the run would
+re-write are named, unless ``--discard-votes``.
+
+Only the root's own votes are seen: ``options`` and ``transcribe`` take no
+``--db``, so votes a study keeps in another database (``annotate serve
+--db postgresql://...``) are not checked here; export them to
+``ROOT/votes/votes.csv`` (``dnia annotate export --db URL --out
+ROOT/votes/votes.csv``) to have them checked.
 """
 
 from __future__ import annotations
@@ -102,3 +115,44 @@ def check_voted_clips(
         return store.discard(clips, f"the clip's {' and '.join(what)} changed (--discard-votes)")
     finally:
         store.close()
+
+
+def check_regenerated(
+    root: str | Path,
+    clips: Iterable[str],
+    what: str,
+    *,
+    discard_votes: bool,
+    shown_only: bool = False,
+) -> None:
+    """Refuse, before a model runs, a run that would write new ``what`` into voted clips.
+
+    Parameters
+    ----------
+    root:
+        The root whose own votes are read (module docstring).
+    clips:
+        The clips whose ``what`` (``choices`` or ``transcription``) the run
+        would write anew in the annotation, its texts not known yet.
+    shown_only:
+        Count only votes cast with the transcription shown (their
+        ``transcript_sha256``): what a new transcription changes.
+
+    Raises
+    ------
+    VotesWouldChange
+        Naming the voted clips, unless ``discard_votes`` (nothing has run).
+    """
+    wanted = set(clips)
+    if discard_votes or not wanted:
+        return
+    counted = [v for v in root_vote_records(root) if not v.discarded and v.clip_id in wanted]
+    voted = sorted(
+        {v.clip_id for v in counted if not shown_only or v.transcript_sha256 is not None}
+    )
+    if voted:
+        raise VotesWouldChange(
+            f"{Path(root)}: this run would write new {what} into {len(voted)} clips that "
+            f"listeners voted on ({few(voted)}); their votes would then mean something else. "
+            "Nothing run or written; pass --discard-votes to set those votes aside"
+        )

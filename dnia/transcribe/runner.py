@@ -327,6 +327,23 @@ def _check_fill(root: Root) -> None:
         )
 
 
+def _check_refill(collector: _Collector, todo: Sequence[ClipRecord], discard_votes: bool) -> None:
+    """Before any model loads: refuse to re-write (``--fill``: empty or an earlier fill's
+    text) the shown transcription of voted clips to transcribe, unless ``discard_votes``
+    (:func:`dnia.annotate.voted_clips.check_regenerated`)."""
+    from dnia.annotate.voted_clips import check_regenerated  # deferred: votes only
+
+    filled = collector.filled
+    clips = [
+        r.clip_id
+        for r in todo
+        if not r.transcription.strip() or filled.get(r.clip_id) == text_sha256(r.transcription)
+    ]
+    check_regenerated(
+        collector.root.path, clips, "transcriptions", discard_votes=discard_votes, shown_only=True
+    )
+
+
 def _fill(collector: _Collector, discard_votes: bool = False) -> list[str]:
     """Write the transcripts into the annotation where it is empty or dnia's own earlier text."""
     from dnia.ingest.recordings import fill_annotation  # deferred: only --fill needs it
@@ -441,6 +458,8 @@ def transcribe_root(
             root, records, request, prev.model, prev.filled, outcomes, checkpoint_s
         )
         todo = _plan(root, records, prev, collector, max_duration_s)
+        if fill:
+            _check_refill(collector, todo, discard_votes)
         if (
             not todo
             and not collector.ready

@@ -44,6 +44,7 @@ from typing import Any
 from tqdm import tqdm
 
 from dnia import paths
+from dnia.annotate.voted_clips import check_regenerated, check_voted_clips
 from dnia.errors import DniaError, few
 from dnia.eval.append_log import iter_batches
 from dnia.eval.gencache import GenerationCache, generation_hash
@@ -339,6 +340,14 @@ def generate_options(
     with root_lock(r.path, "options"):
         records = r.records()
         requests = clip_requests(r, records, shape)
+        owned = owns_annotation(r.path)
+        earlier = read_options(r.derived("options"))
+        if force and owned:
+            # --force generates anew: refuse before any model loads where voted clips'
+            # choices would be re-written with texts no one knows yet.
+            check_regenerated(
+                r.path, _refillable(records, earlier), "choices", discard_votes=discard_votes
+            )
         gen = (
             load_generator(generator, **dict(generator_options or {}))
             if isinstance(generator, str)
@@ -374,20 +383,33 @@ def generate_options(
             "schema": schema,
             "schema_sha256": schema_sha256(schema),
         }
-        before = write_options(r, records, outcome, identity, params)
-        if owns_annotation(r.path):
-            _fill(r, records, outcome, before, discard_votes)
+        values = _fill_values(records, outcome, earlier) if owned else {}
+        if values and not discard_votes:
+            check_voted_clips(r.path, records, values, discard_votes=False)  # before any write
+        write_options(r, records, outcome, identity, params)
+        if values:
+            fill_annotation(r.path, values, discard_votes=discard_votes)
+        outcome.filled = sorted(values)
     return outcome
 
 
-def _fill(
-    root: Root,
+def _refillable(records: Sequence[Any], earlier: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The clips whose annotation choices a run would replace: none yet, or an earlier run's."""
+    out = []
+    for rec in records:
+        mine = tuple(rec.choices)
+        if not mine or mine == tuple(earlier.get(rec.clip_id, {}).get("choices") or ()):
+            out.append(rec.clip_id)
+    return out
+
+
+def _fill_values(
     records: Sequence[Any],
     outcome: OptionsOutcome,
     before: Mapping[str, Mapping[str, Any]],
-    discard_votes: bool = False,
-) -> None:
-    """The options into the annotation dnia owns, where it has none or still an earlier run's."""
+) -> dict[str, dict[str, object]]:
+    """What goes into the annotation dnia owns: the options where it has none or still an
+    earlier run's (``before``: the table's rows before this run); hand-edited ones are kept."""
     current = {rec.clip_id: tuple(rec.choices) for rec in records}
     values: dict[str, dict[str, object]] = {}
     for c in outcome.clips:
@@ -401,9 +423,7 @@ def _fill(
             values[c.clip_id] = {"choices": c.options.choices}
         else:
             outcome.kept_in_annotation.append(c.clip_id)
-    if values:
-        fill_annotation(root.path, values, discard_votes=discard_votes)
-    outcome.filled = sorted(values)
+    return values
 
 
 def generate_one(
