@@ -31,7 +31,8 @@ from dnia.annotate.web import HERE, SecurityHeaders, message, refusals
 def create_app(study: Study, store: VoteStore) -> Starlette:
     """The web app of ``study`` with its votes in ``store``.
 
-    The admin token is the store's current one (:meth:`VoteStore.rotate_admin_token`).
+    The admin page takes any of the study's servers' admin tokens
+    (:meth:`VoteStore.rotate_admin_token`, one per server).
     """
     files = AudioFolder(study.audio_dir)
     listener = Listener(study, store, store.secret(), files)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import logging
 import socket
@@ -47,9 +48,11 @@ def serve(
 ) -> None:
     """Serve ``study`` until interrupted; print the admin link first.
 
-    A new admin token is made at each start (the old link stops working), so a
-    second server on the same root or SQLite database is refused while this one
-    runs (:mod:`dnia.annotate.serve_lock`), before anything is changed.
+    Each server has its own admin token, made at its start (its previous
+    link stops working) and removed when it stops with Ctrl-C, so several servers
+    sharing one PostgreSQL database each have a working admin link.  A
+    second server on the same root or SQLite database is refused while this
+    one runs (:mod:`dnia.annotate.serve_lock`), before anything is changed.
     """
     with serve_lock(study.root, store.url, host=host, port=port):
         _serve(study, store, host=host, port=port, say=say)
@@ -58,11 +61,38 @@ def serve(
 def _serve(
     study: Study, store: VoteStore, *, host: str, port: int, say: Callable[[str], None]
 ) -> None:
-    """:func:`serve`, the locks held."""
+    """:func:`serve`, the locks held: this server's admin token made, and removed at the end."""
+    check_port_free(host, port)
+    server = server_key(host, port)
+    token = store.rotate_admin_token(server)
+    try:
+        _run(study, store, host=host, port=port, say=say, token=token)
+    finally:
+        with contextlib.suppress(DniaError):  # a database gone at the end keeps the row
+            store.forget_admin_token(server)
+
+
+def server_key(host: str, port: int) -> str:
+    """What tells this server from the others on one database: ``MACHINE HOST:PORT``.
+
+    A restart on the same machine and address replaces its admin token; a
+    server elsewhere (another machine, another port) keeps its own.
+    """
+    return f"{socket.gethostname()} {host}:{port}"
+
+
+def _run(
+    study: Study,
+    store: VoteStore,
+    *,
+    host: str,
+    port: int,
+    say: Callable[[str], None],
+    token: str,
+) -> None:
+    """Print the links and run uvicorn until interrupted."""
     import uvicorn  # deferred: only the server needs it
 
-    check_port_free(host, port)
-    token = store.rotate_admin_token()
     shown = f"[{host}]" if ":" in host else host
     base = f"http://{shown}:{port}"
     say(f"serving {len(study.records)} clips of {study.root} at {base}/ (votes: {store.shown})")

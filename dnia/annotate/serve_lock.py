@@ -1,9 +1,9 @@
 """One ``dnia annotate serve`` per study: a lock held while a server runs.
 
 A second server on the same root, or on the same SQLite vote database,
-would make a new admin token and so silently stop the first server's admin
-link working (and two servers would each cap votes per clip on their own
-count).  So :func:`serve_lock` holds an exclusive ``flock`` on
+would confuse two studies' state on one machine (two servers of one
+address would share an admin token, and each would cap votes per clip on
+its own count), so it is refused.  So :func:`serve_lock` holds an exclusive ``flock`` on
 
 * ``ROOT/votes/.serve.lock``, for the root, whatever ``--db`` says; and
 * ``.NAME.serve.lock`` beside an SQLite database ``NAME`` outside

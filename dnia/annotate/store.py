@@ -59,6 +59,9 @@ __all__ = [
 #: The longest annotator name, in characters.
 MAX_NAME = 200
 
+#: The ``study`` key of the admin token hashes: ``admin_token_hash:SERVER``, one per server.
+ADMIN_KEY = "admin_token_hash"
+
 
 @dataclass(frozen=True)
 class Annotator:
@@ -337,16 +340,37 @@ class VoteStore(VoteRows):
         row = {"key": f"{kind}:{sha256}", "value": text}
         self._write(self._upsert_nothing(STUDY, row, ["key"]))
 
-    def rotate_admin_token(self) -> str:
-        """A new admin token (the old one stops working); returned once, stored hashed."""
+    def rotate_admin_token(self, server: str = "") -> str:
+        """A new admin token of ``server``; returned once, stored hashed.
+
+        Each server keeps its own token (``study`` key
+        ``admin_token_hash:SERVER``; ``SERVER`` names the machine and the
+        address it listens on: :func:`dnia.annotate.serve.server_key`), so
+        several servers sharing one PostgreSQL database each have a working
+        admin link.  A new token of the same server replaces its old one (a
+        restart's old link stops working), as does the one key of the dnia
+        before per-server tokens.
+        """
         token = new_token()
-        self.put("admin_token_hash", hash_token(token))
+        self.put(f"{ADMIN_KEY}:{server}", hash_token(token))
+        self._write(STUDY.delete().where(STUDY.c.key == ADMIN_KEY))
         return token
 
+    def forget_admin_token(self, server: str = "") -> None:
+        """Remove ``server``'s admin token (its link stops working): a server that stops."""
+        self._write(STUDY.delete().where(STUDY.c.key == f"{ADMIN_KEY}:{server}"))
+
     def is_admin(self, token: str) -> bool:
-        """Whether ``token`` is the current admin token."""
-        stored = self.get("admin_token_hash")
-        return bool(stored) and well_formed(token) and stored == hash_token(token)
+        """Whether ``token`` is the admin token of one of the study's servers."""
+        if not well_formed(token):
+            return False
+        wanted = hash_token(token)
+        rows = self._read(
+            sa.select(STUDY.c.key).where(
+                STUDY.c.value == wanted, STUDY.c.key.startswith(f"{ADMIN_KEY}:", autoescape=True)
+            )
+        )
+        return bool(rows)
 
     def secret(self) -> str:
         """The study's anti-forgery secret, made on first use."""

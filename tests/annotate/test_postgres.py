@@ -379,3 +379,29 @@ def test_a_v1_postgres_database_is_upgraded_in_place_keeping_every_row(
     again = VoteStore(database_url(tmp_path / "root", pg_url))
     assert (again.upgraded_from, again.version) == (SCHEMA_VERSION, SCHEMA_VERSION)
     again.close()
+
+
+def test_two_servers_on_one_postgres_database_each_keep_a_working_admin_link(
+    tmp_path: Path, pg_url: str
+) -> None:
+    """Issue 26 item 9: a second server no longer silently kills the first one's admin link."""
+    roots = [sample_root(tmp_path / f"machine-{i}") for i in range(2)]  # a copy per machine
+    first, second = (Server(r, "--db", pg_url, "--time-limit-s", "0") for r in roots)
+    with first, second, httpx.Client(timeout=10.0) as client:
+        for server in (first, second):
+            assert server.admin.startswith(server.base + "/admin/")
+        assert first.admin.rsplit("/", 1)[1] != second.admin.rsplit("/", 1)[1]
+        tokens = [s.admin.rsplit("/admin/", 1)[1] for s in (first, second)]
+        for server in (first, second):
+            for token in tokens:  # either server's link works on either server
+                page = client.get(f"{server.base}/admin/{token}")
+                assert page.status_code == 200, (server.base, token, page.text[:200])
+        assert client.get(f"{first.base}/admin/{tokens[0][:-4]}abcd").status_code in (403, 404)
+        # A restart of the first server replaces its own link only.
+        old = first.admin
+        first.stop()
+        first.start()
+        assert first.admin != old
+        assert client.get(first.admin).status_code == 200
+        assert client.get(second.admin).status_code == 200
+        assert client.get(old).status_code in (403, 404)
