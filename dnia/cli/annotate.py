@@ -209,7 +209,9 @@ def export_votes(root: str, out: str, force: bool, db: str | None) -> None:
     then what it was cast on (choices_sha256, transcript_sha256, instructions_sha256), heard and
     heard_reason, discarded_at and discarded_reason.
 
-    Every vote is written, heard or not; cells a spreadsheet would run as formulas get a
+    Every vote is written, heard or not; a note then says how many of them load_dataset,
+    dnia export and dnia eval leave out (unheard, cast on other options, set aside).  Cells a
+    spreadsheet would run as formulas get a
     leading ' (read back as written).  This is the votes CSV load_dataset(votes_path=...) and --votes read.  It may be
     ROOT/votes/votes.csv, which the loader reads where the root has no votes.sqlite.
     """
@@ -224,9 +226,15 @@ def export_votes(root: str, out: str, force: bool, db: str | None) -> None:
     )
     if path.exists() and not force:
         raise DniaError(f"--out {out}: exists; pass --force to replace it")
+    from dnia.annotate.admin import counted_votes  # deferred: numpy
+    from dnia.labels import LEFT_OUT  # deferred: keeps --help light
+    from dnia.root import open_root  # deferred: keeps --help light
+
+    records = {r.clip_id: r for r in open_root(root).records()}
     store = _store(root, db, create=False, read_only=True)
     try:
         rows = list(store.rows())
+        tally = counted_votes(records, store)
     finally:
         store.close()
     if not rows:
@@ -236,6 +244,13 @@ def export_votes(root: str, out: str, force: bool, db: str | None) -> None:
     clips = len({r["clip_id"] for r in rows})
     people = len({r["annotator"] for r in rows})
     click.echo(f"wrote {path}: {len(rows)} votes on {clips} clips by {people} listeners")
+    n_out = sum(len(clips) for clips in tally.left_out.values())
+    if n_out:  # written all the same (with heard and the hashes); the readers leave them out
+        parts = "; ".join(f"{len(c)} {LEFT_OUT[w]}" for w, c in tally.left_out.items() if c)
+        click.echo(
+            f"note: load_dataset, dnia export and dnia eval leave {n_out} of these {len(rows)} "
+            f"votes out: {parts}"
+        )
 
 
 @annotate_group.command("stats", short_help="How far the listeners agree so far.")

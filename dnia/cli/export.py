@@ -128,6 +128,12 @@ def _options(fmt: str, given: dict[str, Any]) -> dict[str, Any]:
     help="A votes CSV (clip_id,annotator,choice) for the label distributions "
     "(default: ROOT/votes/, the dnia annotate database, where it holds votes).",
 )
+@click.option(
+    "--keep-unheard",
+    is_flag=True,
+    help="Count the votes cast before the clip could have been heard too (left out by "
+    "default; a note says how many votes were left out, and why).",
+)
 @rho_option
 @jobs_option
 @handle_errors
@@ -140,11 +146,17 @@ def export(
     modes: str | None,
     split: str | None,
     votes_path: str | None,
+    keep_unheard: bool,
     rho: str,
     jobs: int,
 ) -> None:
     """Export the DNIA root ROOT for other tools into the folder --out (help: ``_HELP``)."""
-    options: dict[str, Any] = {"force": force, "votes_path": votes_path, "jobs": jobs}
+    options: dict[str, Any] = {
+        "force": force,
+        "votes_path": votes_path,
+        "keep_unheard": keep_unheard,
+        "jobs": jobs,
+    }
     options.update(_options(fmt, {"audio": audio, "modes": modes, "split": split, "rho": rho}))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -12,7 +12,7 @@ Every format reads the tables :func:`dnia.loader.build_config` builds (the
 ones ``load_dataset`` returns) and writes its folder atomically
 (:mod:`dnia.export.folder`), never over anything the root holds.
 
-To add a format: write ``export_<name>(root, out, *, force, votes_path, jobs,
+To add a format: write ``export_<name>(root, out, *, force, votes_path, keep_unheard, jobs,
 ...)`` in a new module of this package, returning an
 :class:`~dnia.export.folder.ExportResult` and writing through
 :func:`~dnia.export.folder.staged_folder`; then add one :class:`ExportFormat`
@@ -41,7 +41,7 @@ class ExportFormat:
         ``"module:function"``, imported only when the format is written.
     options:
         The ``dnia export`` options the function takes as keywords besides
-        ``force``, ``votes_path`` and ``jobs`` (every format takes those):
+        ``force``, ``votes_path``, ``keep_unheard`` and ``jobs`` (every format takes those):
         ``audio``, ``modes``, ``split``, ``rho``.
     help:
         Its lines in the help of ``dnia export`` (plain text).
@@ -110,7 +110,7 @@ def export(root: str | os.PathLike, fmt: str, out: str | os.PathLike, **options:
     """Export the DNIA root ``root`` as ``fmt`` into the folder ``out``.
 
     Returns the :class:`~dnia.export.folder.ExportResult`; ``options`` go to
-    the format's function (``force``, ``jobs``, ``votes_path`` for all).
+    the format's function (``force``, ``jobs``, ``votes_path``, ``keep_unheard`` for all).
     """
     if fmt not in FORMATS:
         raise DniaError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")

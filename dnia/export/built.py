@@ -38,11 +38,17 @@ def load_built(
     *,
     embed_audio: bool = False,
     votes_path: str | os.PathLike | None = None,
+    keep_unheard: bool = False,
     rho: str = "votes",
     prompt_modes: Sequence[str] | None = None,
     jobs: int | None = 1,
 ) -> dict[str, Any]:
-    """Build each config of ``names`` (see :func:`dnia.loader.build_config`), by name."""
+    """Build each config of ``names`` (see :func:`dnia.loader.build_config`), by name.
+
+    Votes cast before the clip could have been heard are left out unless
+    ``keep_unheard``; each built config's messages say how many votes were
+    left out, and why (unheard, cast on other options, set aside).
+    """
     cache = cache_for(root)
     out = {}
     for name in names:
@@ -51,6 +57,7 @@ def load_built(
             name,
             embed_audio=embed_audio and name == "clips",
             votes_path=votes_path,
+            keep_unheard=keep_unheard,
             rho=rho,
             prompt_modes=prompt_modes,
             jobs=jobs,

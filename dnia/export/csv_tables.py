@@ -64,6 +64,7 @@ def export_csv(
     audio: str = "path",
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    keep_unheard: bool = False,
     rho: str = "votes",
     jobs: int | None = 1,
     **_: Any,
@@ -77,6 +78,7 @@ def export_csv(
         audio=audio,
         force=force,
         votes_path=votes_path,
+        keep_unheard=keep_unheard,
         rho=rho,
         jobs=jobs,
     )

@@ -283,6 +283,7 @@ def export_flat(
     audio: str = "path",
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    keep_unheard: bool = False,
     rho: str = "votes",
     jobs: int | None = 1,
 ) -> ExportResult:
@@ -303,7 +304,9 @@ def export_flat(
     rootp = Path(open_root(root).path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
     names = ["clips", *derived_available(rootp)]
-    built = load_built(rootp, names, votes_path=votes_path, rho=rho, jobs=jobs)
+    built = load_built(
+        rootp, names, votes_path=votes_path, keep_unheard=keep_unheard, rho=rho, jobs=jobs
+    )
     tables = flat_tables(rootp, built, audio)
     result = ExportResult(out=outp, format=fmt)
     for b in built.values():

@@ -125,5 +125,5 @@ class ExportResult:
         """A few lines for the terminal."""
         lines = [f"wrote {self.format} export to {self.out} ({len(self.files)} files)"]
         lines += [f"  {k}: {v}" for k, v in self.counts.items()]
-        lines += [f"note: {n}" for n in self.notes]
+        lines += [f"note: {n}" for n in dict.fromkeys(self.notes)]  # once, where configs share it
         return "\n".join(lines)

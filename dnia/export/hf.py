@@ -92,6 +92,7 @@ def export_hf(
     *,
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    keep_unheard: bool = False,
     rho: str = "votes",
     modes: list[str] | None = None,
     jobs: int | None = 1,
@@ -108,7 +109,7 @@ def export_hf(
     modes:
         Prompt modes of the ``prompts`` config; default those that need no
         model output (``dnia export --modes``).
-    votes_path, rho:
+    votes_path, keep_unheard, rho:
         The votes (a CSV; default the root's own ``votes/``) and the rule
         that makes rho* of them (:mod:`dnia.annotate.evidence`).
 
@@ -129,6 +130,7 @@ def export_hf(
         names,
         embed_audio=True,
         votes_path=votes_path,
+        keep_unheard=keep_unheard,
         rho=rho,
         prompt_modes=modes,
         jobs=jobs,

@@ -53,6 +53,7 @@ def export_jsonl(
     audio: str = "path",
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    keep_unheard: bool = False,
     rho: str = "votes",
     jobs: int | None = 1,
     **_: Any,
@@ -66,6 +67,7 @@ def export_jsonl(
         audio=audio,
         force=force,
         votes_path=votes_path,
+        keep_unheard=keep_unheard,
         rho=rho,
         jobs=jobs,
     )

@@ -78,6 +78,7 @@ def export_lhotse(
     *,
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    keep_unheard: bool = False,
     rho: str = "votes",
     jobs: int | None = 1,
     **_: Any,
@@ -86,7 +87,9 @@ def export_lhotse(
     rootp = Path(open_root(root).path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
     names = ["clips"] + (["words"] if "words" in derived_available(rootp) else [])
-    built = load_built(rootp, names, votes_path=votes_path, rho=rho, jobs=jobs)
+    built = load_built(
+        rootp, names, votes_path=votes_path, keep_unheard=keep_unheard, rho=rho, jobs=jobs
+    )
     result = ExportResult(out=outp, format="lhotse", notes=[t for _, t in built["clips"].messages])
     words_by_clip: dict[str, list[dict]] | None = None
     if "words" in built:

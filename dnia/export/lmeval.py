@@ -154,6 +154,7 @@ def export_lmeval(
     split: str | None = None,
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    keep_unheard: bool = False,
     rho: str = "votes",
     jobs: int | None = 1,
     **_: Any,
@@ -171,7 +172,13 @@ def export_lmeval(
     rootp = Path(opened.path).resolve()
     outp = check_out(out, rootp, force=force, reads=[votes_path])
     both = load_built(
-        rootp, ["clips", "prompts"], votes_path=votes_path, rho=rho, prompt_modes=modes, jobs=jobs
+        rootp,
+        ["clips", "prompts"],
+        votes_path=votes_path,
+        keep_unheard=keep_unheard,
+        rho=rho,
+        prompt_modes=modes,
+        jobs=jobs,
     )
     check_ready(opened, both["clips"], split)
     built = both["prompts"]
