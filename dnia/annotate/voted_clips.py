@@ -42,8 +42,12 @@ class VotesWouldChange(DniaError):
 
 def root_vote_records(root: str | Path) -> list[VoteRecord]:
     """Every vote of the root's own votes file (none where it has none), read-only."""
-    from dnia.annotate.evidence import DB_NAME, read_db_records, root_votes_file
-    from dnia.labels import read_vote_records
+    from dnia.annotate.evidence import (
+        DB_NAME,
+        read_db_records,
+        root_votes_file,
+    )  # cycle: evidence reads labels, which names this module
+    from dnia.labels import read_vote_records  # deferred: only with votes
 
     path = root_votes_file(root)
     if path is None:
@@ -104,7 +108,7 @@ def check_voted_clips(
             f"{' and '.join(what)} ({few(clips)}); their votes would then mean something else. "
             "Nothing written; pass --discard-votes to set those votes aside and write them"
         )
-    from dnia.annotate.evidence import default_db_path
+    from dnia.annotate.evidence import default_db_path  # deferred: only with --discard-votes
 
     if not default_db_path(root).is_file():
         return 0
