@@ -34,9 +34,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from dnia.annotate.db_url import sqlite_file
-from dnia.annotate.evidence import VOTES_DIR
 from dnia.errors import DniaError
 from dnia.fsutil import kind_of
+from dnia.vote_files import VOTES_DIR
 
 #: The root's lock file, relative to the root.
 ROOT_LOCK = f"{VOTES_DIR}/.serve.lock"

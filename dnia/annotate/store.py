@@ -39,11 +39,11 @@ from dnia.annotate.engine import (
     server_engine,
     sqlite_engine,
 )
-from dnia.annotate.evidence import default_db_path
 from dnia.annotate.migrations import SchemaError, prepare, stored_version
 from dnia.annotate.tables import ANNOTATORS, AUDIO_SERVED, STUDY, VOTES
 from dnia.annotate.tokens import hash_token, new_token, well_formed
 from dnia.annotate.vote_rows import ClipFull, Judged, Meaning, StoreError, VoteRows, reason
+from dnia.vote_files import default_db_path
 
 __all__ = [
     "Annotator",

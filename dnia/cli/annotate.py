@@ -215,11 +215,11 @@ def export_votes(root: str, out: str, force: bool, db: str | None) -> None:
     leading ' (read back as written).  This is the votes CSV load_dataset(votes_path=...) and --votes read.  It may be
     ROOT/votes/votes.csv, which the loader reads where the root has no votes.sqlite.
     """
-    from dnia.annotate.evidence import CSV_NAME, VOTES_DIR  # deferred: keeps --help light
     from dnia.annotate.votes_csv import votes_csv_text  # deferred: keeps --help light
     from dnia.fsutil import atomic_write_text  # deferred: keeps --help light
     from dnia.lock import lock_if_inside  # deferred: keeps --help light
     from dnia.outputs import check_output  # deferred: keeps --help light
+    from dnia.vote_files import CSV_NAME, VOTES_DIR  # deferred: keeps --help light
 
     path = check_output(
         out, option="--out", roots=[root], allowed=[Path(root) / VOTES_DIR / CSV_NAME]

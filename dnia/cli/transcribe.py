@@ -110,6 +110,7 @@ def transcribe(
     clip has audio (nothing to do; no table is written), 2 for a usage error (a
     model that cannot be found, --fill on a release's root).
     """
+    from dnia.annotate.set_aside import set_aside_votes  # deferred: sqlalchemy, with the votes
     from dnia.transcribe.runner import transcribe_root  # deferred: numpy, pyarrow, whisper
 
     source = ctx.get_parameter_source("initial_prompt")
@@ -123,7 +124,7 @@ def transcribe(
         jobs=jobs,
         force=force,
         fill=fill,
-        discard_votes=discard_votes,
+        discard_votes=set_aside_votes if discard_votes else None,
         on_outcome=_show,
         max_duration_s=max_duration_s,
     )

@@ -49,6 +49,7 @@ from dnia.root import (
 )
 from dnia.sources import FALLBACK_OPTION, REQUIRED_COLUMNS, parse_choices
 from dnia.vocabulary import LETTERS
+from dnia.voted_clips import SetAside, check_voted_clips
 
 #: The fields :func:`fill_annotation` writes, and the annotation column each goes to.
 FILLABLE: dict[str, str] = {"transcription": "transcription", "choices": "choices"}
@@ -263,7 +264,7 @@ def fill_annotation(
     root: str | os.PathLike,
     values: Mapping[str, Mapping[str, Any]],
     *,
-    discard_votes: bool = False,
+    discard_votes: SetAside | None = None,
 ) -> int:
     """Write transcriptions and choices into the annotation dnia owns, atomically.
 
@@ -279,8 +280,10 @@ def fill_annotation(
         they are.
     discard_votes:
         Where listeners voted on a clip whose choices (or the transcription
-        they were shown) would change: set those votes aside and write;
-        without it the fill is refused (:mod:`dnia.annotate.voted_clips`).
+        they were shown) would change: what sets those votes aside before the
+        write (:data:`dnia.voted_clips.SetAside`, the store's is
+        :func:`dnia.annotate.set_aside.set_aside_votes`); None refuses the
+        fill (:mod:`dnia.voted_clips`).
 
     Returns
     -------
@@ -296,8 +299,6 @@ def fill_annotation(
     DniaError
         A clip id the annotation does not have, or an unreadable annotation.
     """
-    from dnia.annotate.voted_clips import check_voted_clips  # deferred: votes only
-
     r = Root(Path(root))
     path = r.annotation_path
     if not r.owns_annotation:

@@ -65,6 +65,7 @@ from dnia.transcribe.rows import (
 )
 from dnia.transcribe.worker import TranscribeTask, model_for, run_clip
 from dnia.vocabulary import PAPER_PROMPT
+from dnia.voted_clips import SetAside, check_regenerated
 
 __all__ = ["FillRefused", "model_provenance", "transcribe_root"]
 
@@ -328,12 +329,12 @@ def _check_fill(root: Root) -> None:
         )
 
 
-def _check_refill(collector: _Collector, todo: Sequence[ClipRecord], discard_votes: bool) -> None:
+def _check_refill(
+    collector: _Collector, todo: Sequence[ClipRecord], discard_votes: SetAside | None
+) -> None:
     """Before any model loads: refuse to re-write (``--fill``: empty or an earlier fill's
     text) the shown transcription of voted clips to transcribe, unless ``discard_votes``
-    (:func:`dnia.annotate.voted_clips.check_regenerated`)."""
-    from dnia.annotate.voted_clips import check_regenerated  # deferred: votes only
-
+    (:func:`dnia.voted_clips.check_regenerated`)."""
     filled = collector.filled
     clips = [
         r.clip_id
@@ -341,11 +342,15 @@ def _check_refill(collector: _Collector, todo: Sequence[ClipRecord], discard_vot
         if not r.transcription.strip() or filled.get(r.clip_id) == text_sha256(r.transcription)
     ]
     check_regenerated(
-        collector.root.path, clips, "transcriptions", discard_votes=discard_votes, shown_only=True
+        collector.root.path,
+        clips,
+        "transcriptions",
+        discard_votes=discard_votes is not None,
+        shown_only=True,
     )
 
 
-def _fill(collector: _Collector, discard_votes: bool = False) -> list[str]:
+def _fill(collector: _Collector, discard_votes: SetAside | None = None) -> list[str]:
     """Write the transcripts into the annotation where it is empty or dnia's own earlier text."""
     from dnia.ingest.recordings import fill_annotation  # deferred: only --fill needs it
 
@@ -387,7 +392,7 @@ def transcribe_root(
     executor: Executor | None = None,
     force: bool = False,
     fill: bool = False,
-    discard_votes: bool = False,
+    discard_votes: SetAside | None = None,
     progress: bool | None = None,
     checkpoint_s: float = CHECKPOINT_S,
     on_outcome: Callable[[ClipOutcome], None] | None = None,
@@ -419,6 +424,10 @@ def transcribe_root(
     fill:
         Write the transcripts into the annotation (a root of ``dnia ingest
         --recordings`` only).
+    discard_votes:
+        With ``fill``, what sets aside the votes cast with a re-written transcription
+        shown (:func:`dnia.annotate.set_aside.set_aside_votes`); None refuses such a
+        run before any model loads (:func:`dnia.voted_clips.check_regenerated`).
     progress:
         Progress bar (default: when stderr is a terminal).
     checkpoint_s:
@@ -458,11 +467,7 @@ def transcribe_root(
         todo = _plan(root, records, prev, collector, max_duration_s)
         if fill:
             _check_refill(collector, todo, discard_votes)
-        if (
-            not todo
-            and not collector.ready
-            and all(o.status == "no-audio" for o in outcomes.values())
-        ):
+        if not todo and not collector.ready and _all_without_audio(outcomes):
             raise _nothing_to_do(root, records)
         tasks, n_jobs = _tasks(collector, todo, model, jobs, max_duration_s)
         _run(collector, tasks, n_jobs, executor, checkpoint_s, progress)
@@ -477,6 +482,11 @@ def transcribe_root(
         notes,
         filled,
     )
+
+
+def _all_without_audio(outcomes: Outcomes) -> bool:
+    """Whether every clip reported so far is one without audio."""
+    return all(o.status == "no-audio" for o in outcomes.values())
 
 
 def _nothing_to_do(root: Root, records: Sequence[ClipRecord]) -> NothingToDoError:

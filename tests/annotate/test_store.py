@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from dnia.annotate.evidence import default_db_path, read_db_votes
 from dnia.annotate.store import StoreError, VoteStore
 from dnia.annotate.tokens import hash_token
+from dnia.vote_files import default_db_path, read_db_votes
 
 SETTINGS = {"votes_per_clip": 20, "time_limit_s": 60.0, "transcript": False}
 

@@ -19,7 +19,7 @@ PACKAGE = Path(dnia.__file__).resolve().parent
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("errors", "vocabulary", "fsutil", "paths", "lock", "parallel", "lazy", "stages"),
     ("sources", "schema", "tables", "findings", "outputs", "history"),
-    ("root", "labels", "store"),
+    ("root", "labels", "store", "vote_files", "voted_clips"),
     ("audio", "manifest"),
     ("validate", "normalise", "align", "transcribe", "download", "ingest"),
     ("cues", "clips_table", "split"),

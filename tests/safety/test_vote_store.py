@@ -286,8 +286,8 @@ def test_a_fill_that_changes_voted_choices_is_refused_unless_discard_votes(
 ) -> None:
     import hashlib
 
-    from dnia.annotate.voted_clips import VotesWouldChange
     from dnia.ingest.recordings import fill_annotation
+    from dnia.voted_clips import VotesWouldChange
     from tests.ingest.test_recordings import CHOICES, recordings_root
 
     root = recordings_root(tmp_path)

@@ -9,7 +9,7 @@ root unchanged (``derived/`` included), no model loaded (a generator that
 cannot load gives the same refusal).  ``--discard-votes`` lets it run and sets
 the votes aside.  Votes in ``ROOT/votes/votes.csv`` count as those in the
 database; ``options`` and ``transcribe`` take no ``--db`` (said in
-:mod:`dnia.annotate.voted_clips`).
+:mod:`dnia.voted_clips`).
 """
 
 from __future__ import annotations

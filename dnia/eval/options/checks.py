@@ -34,6 +34,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from dnia.eval.reasoning import EXAMPLE_NO_CUE
+from dnia.ingest.recordings import format_choices
 from dnia.sources import FALLBACK_OPTION, is_fallback_option
 from dnia.vocabulary import LETTERS
 
@@ -202,3 +203,23 @@ def option_warnings(
             if len(c) >= o_max:
                 out.append(f"{letter} reached the schema's {o_max} characters: probably cut")
     return out
+
+
+def check_answer(output: str, extra_checks: Sequence[ExtraCheck] = ()) -> OptionSet:
+    """A generator's answer parsed and put through the mechanical checks.
+
+    Beside :func:`dnia.eval.options.checks.check_options`, each option must
+    read back from an annotation's ``choices`` field unchanged
+    (:func:`dnia.ingest.recordings.format_choices`).
+
+    Raises
+    ------
+    AnswerRejected
+        Saying why the answer is refused.
+    """
+    checked = check_options(parse_answer(output), extra_checks)
+    try:
+        format_choices(checked.choices)
+    except ValueError as exc:
+        raise AnswerRejected(f"an option would not read back from a choices field: {exc}") from None
+    return checked

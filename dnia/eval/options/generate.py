@@ -34,39 +34,31 @@
 
 from __future__ import annotations
 
-import sys
-import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from dnia import paths
-from dnia.annotate.voted_clips import check_regenerated, check_voted_clips
+from dnia.annotate.set_aside import set_aside_votes
 from dnia.errors import DniaError, few
-from dnia.eval.append_log import iter_batches
-from dnia.eval.gencache import GenerationCache, generation_hash
+from dnia.eval.options.attempts import generate_attempts
 from dnia.eval.options.checks import (
     AnswerRejected,
     ExtraCheck,
     OptionSet,
-    check_options,
-    option_warnings,
-    parse_answer,
+    check_answer,
 )
 from dnia.eval.options.outcome import Attempt, ClipOptions, OptionsOutcome
-from dnia.eval.options.schema import options_schema, schema_json, schema_sha256, token_budget
+from dnia.eval.options.schema import options_schema, schema_sha256, token_budget
 from dnia.eval.options.table import read_options, with_generated_choices, write_options
 from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT, generation_prompt
 from dnia.eval.scorers import load_generator
-from dnia.ingest.recordings import fill_annotation, format_choices, owns_annotation
+from dnia.ingest.recordings import fill_annotation, owns_annotation
 from dnia.lock import root_lock
 from dnia.prompting.cue_texts import load_cue_texts
 from dnia.prompting.modes import parse_mode
-from dnia.prompting.prompts import prompt_sha256
 from dnia.root import Root, open_root
+from dnia.voted_clips import check_regenerated, check_voted_clips
 
 #: The two generation prompts of the paper (:data:`dnia.eval.reasoning.GENERATION_SHAPES`).
 SHAPE_NAMES: tuple[str, ...] = ("cue", "no-cue")
@@ -84,26 +76,6 @@ CACHE_SUBDIR = "options"
 def default_cache_dir() -> Path:
     """``dnia.paths.cache_dir() / "options"``."""
     return paths.cache_dir() / CACHE_SUBDIR
-
-
-def check_answer(output: str, extra_checks: Sequence[ExtraCheck] = ()) -> OptionSet:
-    """A generator's answer parsed and put through the mechanical checks.
-
-    Beside :func:`dnia.eval.options.checks.check_options`, each option must
-    read back from an annotation's ``choices`` field unchanged
-    (:func:`dnia.ingest.recordings.format_choices`).
-
-    Raises
-    ------
-    AnswerRejected
-        Saying why the answer is refused.
-    """
-    checked = check_options(parse_answer(output), extra_checks)
-    try:
-        format_choices(checked.choices)
-    except ValueError as exc:
-        raise AnswerRejected(f"an option would not read back from a choices field: {exc}") from None
-    return checked
 
 
 def clip_requests(root: Root, records: Sequence[Any], shape: str) -> list[tuple[str, str]]:
@@ -146,110 +118,6 @@ def _cue_blocks(root: Root, records: Sequence[Any]) -> dict[str, str]:
     if missing:
         raise DniaError(f"{path} has no cue block for {few(missing)}; {hint}")
     return load_cue_texts(root, records, [parse_mode("cues")])
-
-
-def _request_hash(prompt: str, schema: Mapping[str, Any], max_new_tokens: int, t: float, s: int):
-    key = f"{prompt}\x00schema={schema_json(schema)}\x00temperature={t!r}\x00seed={s}"
-    return generation_hash(GENERATION_SYSTEM_PROMPT, key, max_new_tokens)
-
-
-@dataclass
-class _Stage:
-    """What the attempts of one run share."""
-
-    generator: Any
-    schema: dict[str, Any]
-    max_new_tokens: int
-    extra_checks: Sequence[ExtraCheck]
-    transcriptions: Mapping[str, str]
-    cache: GenerationCache
-    force: bool
-    batch_size: int
-    progress: bool | None
-    generated: int = 0
-    cached: int = 0
-
-    def attempt(
-        self, requests: Sequence[tuple[str, str]], temperature: float, seed: int
-    ) -> dict[str, Attempt]:
-        """One attempt for each ``(clip_id, prompt)``: from the cache, or generated and cached."""
-        out: dict[str, Attempt] = {}
-        todo = []
-        for clip_id, prompt in requests:
-            h = _request_hash(prompt, self.schema, self.max_new_tokens, temperature, seed)
-            hit = None if self.force else self.cache.get(clip_id, h)
-            if hit is not None:
-                self.cached += 1
-                out[clip_id] = self._judge(temperature, seed, h, hit, None)
-            else:
-                todo.append((clip_id, prompt, h))
-        show = sys.stderr.isatty() if self.progress is None else self.progress
-        desc = "options" if temperature == 0 else f"options retry {seed}"
-        with tqdm(total=len(todo), desc=desc, unit="clip", disable=not (show and todo)) as bar:
-            for batch in iter_batches(todo, self.batch_size):
-                t0 = time.perf_counter()
-                answers = self.generator.generate_json(
-                    [p for _, p, _ in batch],
-                    system=GENERATION_SYSTEM_PROMPT,
-                    schema=self.schema,
-                    max_new_tokens=self.max_new_tokens,
-                    temperature=temperature,
-                    seed=seed,
-                )
-                share = (time.perf_counter() - t0) / len(batch)
-                if len(answers) != len(batch):
-                    raise DniaError(
-                        f"{getattr(self.generator, 'spec', 'generator')}: returned "
-                        f"{len(answers)} answers for {len(batch)} prompts"
-                    )
-                self.cache.put([(c, h, str(a)) for (c, _, h), a in zip(batch, answers)])
-                self.generated += len(batch)
-                for (c, _, h), a in zip(batch, answers):
-                    out[c] = self._judge(temperature, seed, h, str(a), share)
-                bar.update(len(batch))
-        return out
-
-    def _judge(self, t: float, s: int, h: str, output: str, seconds: float | None) -> Attempt:
-        try:
-            self._check(output)
-            reason = None
-        except AnswerRejected as exc:
-            reason = str(exc)
-        return Attempt(t, s, h, output, reason, seconds)
-
-    def _check(self, output: str) -> OptionSet:
-        return check_answer(output, self.extra_checks)
-
-    def outcome(self, clip_id: str, prompt: str, attempts: Sequence[Attempt]) -> ClipOptions:
-        """The clip's outcome from its attempts (the last one decides)."""
-        ph = prompt_sha256(f"{GENERATION_SYSTEM_PROMPT}\x00{prompt}")
-        last = attempts[-1]
-        if last.reason is not None:
-            return ClipOptions(clip_id, ph, tuple(attempts))
-        checked = self._check(last.output)
-        props = self.schema.get("properties", {})
-        limits = (
-            props.get("Reasoning", {}).get("maxLength", 10**9),
-            props.get("Answer", {}).get("properties", {}).get("A", {}).get("maxLength", 10**9),
-        )
-        warnings = option_warnings(checked, self.transcriptions[clip_id], max_chars=limits)
-        return ClipOptions(clip_id, ph, tuple(attempts), checked, tuple(warnings))
-
-
-def _run_attempts(
-    stage: _Stage, requests: Sequence[tuple[str, str]], retries: int, temperature: float
-) -> list[ClipOptions]:
-    """Greedy for every clip, then up to ``retries`` sampled attempts for the clips still failing."""
-    attempts: dict[str, list[Attempt]] = {c: [] for c, _ in requests}
-    pending = list(requests)
-    for round_ in range(retries + 1):
-        if not pending:
-            break
-        t, seed = (0.0, 0) if round_ == 0 else (temperature, round_)
-        for clip_id, a in stage.attempt(pending, t, seed).items():
-            attempts[clip_id].append(a)
-        pending = [(c, p) for c, p in pending if attempts[c][-1].reason is not None]
-    return [stage.outcome(c, p, attempts[c]) for c, p in requests]
 
 
 def _checked(
@@ -327,7 +195,7 @@ def generate_options(
     discard_votes:
         Where listeners voted on a clip whose choices would change in the
         annotation: set those votes aside and write (else refused, naming
-        the clips: :mod:`dnia.annotate.voted_clips`).
+        the clips: :mod:`dnia.voted_clips`).
 
     Raises
     ------
@@ -354,22 +222,12 @@ def generate_options(
             else generator
         )
         spec = getattr(gen, "spec", "") or type(gen).__name__
+        settings = (schema, cap, tuple(extra_checks), force, batch_size, progress)
+        folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         try:
-            identity = {**gen.identity(), **gen.json_decoder()}
-            folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-            with GenerationCache(folder, identity, "options stage") as cache:
-                stage = _Stage(
-                    gen,
-                    schema,
-                    cap,
-                    tuple(extra_checks),
-                    {rec.clip_id: rec.transcription for rec in records},
-                    cache,
-                    force,
-                    batch_size,
-                    progress,
-                )
-                clips = _run_attempts(stage, requests, retries, retry_temperature)
+            identity, clips, stage = generate_attempts(
+                gen, records, requests, settings, folder, retries, retry_temperature
+            )
         finally:
             if gen is not generator:
                 getattr(gen, "close", lambda: None)()
@@ -383,14 +241,28 @@ def generate_options(
             "schema": schema,
             "schema_sha256": schema_sha256(schema),
         }
-        values = _fill_values(records, outcome, earlier) if owned else {}
-        if values and not discard_votes:
-            check_voted_clips(r.path, records, values, discard_votes=False)  # before any write
-        write_options(r, records, outcome, identity, params)
-        if values:
-            fill_annotation(r.path, values, discard_votes=discard_votes)
-        outcome.filled = sorted(values)
+        _write(r, records, outcome, (identity, params), earlier if owned else None, discard_votes)
     return outcome
+
+
+def _write(
+    r: Root,
+    records: Sequence[Any],
+    outcome: OptionsOutcome,
+    provenance: tuple[Mapping[str, Any], Mapping[str, Any]],
+    earlier: Mapping[str, Mapping[str, Any]] | None,
+    discard_votes: bool,
+) -> None:
+    """``derived/options.parquet``, then the choices into the annotation dnia owns
+    (``earlier``: the table before, None for a release's annotation); a change of voted
+    clips is refused before either is written, unless ``discard_votes``."""
+    values = _fill_values(records, outcome, earlier) if earlier is not None else {}
+    if values and not discard_votes:
+        check_voted_clips(r.path, records, values, discard_votes=None)  # before any write
+    write_options(r, records, outcome, *provenance)
+    if values:
+        fill_annotation(r.path, values, discard_votes=set_aside_votes if discard_votes else None)
+    outcome.filled = sorted(values)
 
 
 def _refillable(records: Sequence[Any], earlier: Mapping[str, Mapping[str, Any]]) -> list[str]:

@@ -28,27 +28,28 @@ ROOT/votes/votes.csv``) to have them checked.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from dnia.errors import DniaError, few
-from dnia.labels import VoteRecord, choices_sha256
+from dnia.labels import VoteRecord, choices_sha256, read_vote_records
+from dnia.vote_files import DB_NAME, read_db_records, root_votes_file
 
 
 class VotesWouldChange(DniaError):
     """A fill would change what listeners voted on (exit 2; ``--discard-votes`` allows it)."""
 
 
+#: Sets aside the votes cast on some clips of a root: ``(root, clips, reason)`` -> the
+#: number of votes set aside.  The vote store's is
+#: :func:`dnia.annotate.set_aside.set_aside_votes`; a command given ``--discard-votes``
+#: passes it down, so nothing below the study imports the store.
+SetAside = Callable[[Path, Sequence[str], str], int]
+
+
 def root_vote_records(root: str | Path) -> list[VoteRecord]:
     """Every vote of the root's own votes file (none where it has none), read-only."""
-    from dnia.annotate.evidence import (
-        DB_NAME,
-        read_db_records,
-        root_votes_file,
-    )  # cycle: evidence reads labels, which names this module
-    from dnia.labels import read_vote_records  # deferred: only with votes
-
     path = root_votes_file(root)
     if path is None:
         return []
@@ -86,11 +87,12 @@ def check_voted_clips(
     records: Iterable[Any],
     values: Mapping[str, Mapping[str, Any]],
     *,
-    discard_votes: bool,
+    discard_votes: SetAside | None,
 ) -> int:
     """Refuse (or with ``discard_votes`` set aside the votes of) a change of voted clips.
 
-    Returns the number of votes set aside.
+    ``discard_votes`` is what sets the votes aside (:data:`SetAside`); ``None``
+    refuses.  Returns the number of votes set aside.
 
     Raises
     ------
@@ -102,23 +104,15 @@ def check_voted_clips(
         return 0
     clips = sorted(changed)
     what = sorted(set(changed.values()))
-    if not discard_votes:
+    if discard_votes is None:
         raise VotesWouldChange(
             f"{Path(root)}: {len(clips)} clips that listeners voted on would get new "
             f"{' and '.join(what)} ({few(clips)}); their votes would then mean something else. "
             "Nothing written; pass --discard-votes to set those votes aside and write them"
         )
-    from dnia.annotate.evidence import default_db_path  # deferred: only with --discard-votes
-
-    if not default_db_path(root).is_file():
-        return 0
-    from dnia.annotate.store import VoteStore  # deferred: sqlalchemy
-
-    store = VoteStore.for_root(root)
-    try:
-        return store.discard(clips, f"the clip's {' and '.join(what)} changed (--discard-votes)")
-    finally:
-        store.close()
+    return discard_votes(
+        Path(root), clips, f"the clip's {' and '.join(what)} changed (--discard-votes)"
+    )
 
 
 def check_regenerated(
