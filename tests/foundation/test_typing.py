@@ -39,7 +39,7 @@ def test_python_dash_m_dnia_is_the_cli(tmp_path: Path) -> None:
         text=True,
     )
     assert bad.returncode == 2
-    assert "No such command 'no-such-command'" in bad.stderr
+    assert "unknown command 'no-such-command'" in bad.stderr
 
 
 def test_the_package_carries_a_py_typed_marker_the_wheel_ships() -> None:

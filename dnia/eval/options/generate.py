@@ -216,11 +216,7 @@ def generate_options(
             check_regenerated(
                 r.path, _refillable(records, earlier), "choices", discard_votes=discard_votes
             )
-        gen = (
-            load_generator(generator, **dict(generator_options or {}))
-            if isinstance(generator, str)
-            else generator
-        )
+        gen = _loaded(generator, generator_options)
         spec = getattr(gen, "spec", "") or type(gen).__name__
         settings = (schema, cap, tuple(extra_checks), force, batch_size, progress)
         folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
@@ -243,6 +239,15 @@ def generate_options(
         }
         _write(r, records, outcome, (identity, params), earlier if owned else None, discard_votes)
     return outcome
+
+
+def _loaded(generator: str | Any, options: Mapping[str, Any] | None) -> Any:
+    """The generator a spec names (loaded with ``options``), or the object given."""
+    return (
+        load_generator(generator, **dict(options or {}))
+        if isinstance(generator, str)
+        else generator
+    )
 
 
 def _write(
