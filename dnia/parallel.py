@@ -18,9 +18,8 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
-from tqdm import tqdm
-
 from dnia.errors import DniaError
+from dnia.progress import progress_bar
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -138,12 +137,9 @@ def resolve_jobs(jobs: int | None) -> int:
 def progress(
     iterable: Iterable[T], *, total: int | None, desc: str, enabled: bool | None = None
 ) -> Iterator[T]:
-    """A tqdm bar on stderr, shown only when stderr is a terminal unless ``enabled``."""
-    if enabled is None:
-        enabled = sys.stderr.isatty()
-    return iter(
-        tqdm(iterable, total=total, desc=desc, unit="clip", disable=not enabled, leave=False)
-    )
+    """Progress on stderr (:func:`dnia.progress.progress_bar`: a bar on a terminal, lines
+    elsewhere; ``enabled`` False shows nothing)."""
+    return iter(progress_bar(iterable, total=total, desc=desc, unit="clip", enabled=enabled))
 
 
 def map_ordered(

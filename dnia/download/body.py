@@ -74,21 +74,22 @@ def receive_body(
     have: int,
     total: int | None,
     what: str,
-    show_progress: bool,
+    show_progress: bool | None,
     retryable: tuple[type[BaseException], ...],
 ) -> int | str:
     """Write the body to ``partial``; the final size, or the reason the connection dropped."""
-    from tqdm import tqdm  # deferred: tqdm, which 'dnia download --help' does not load
+    from dnia.progress import (
+        progress_bar,  # deferred: tqdm, which 'dnia download --help' does not load
+    )
 
-    bar = tqdm(
+    bar = progress_bar(
         total=total,
-        initial=have,
         unit="B",
+        desc=what,
+        enabled=show_progress,
+        initial=have,
         unit_scale=True,
         unit_divisor=1024,
-        desc=what,
-        disable=not show_progress,
-        leave=False,
     )
     try:
         with partial.open(mode) as fh:

@@ -7,7 +7,6 @@ import hashlib
 import json
 import os
 import re
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -158,8 +157,6 @@ def fetch(
     ensure_writable(dest.parent)
     own_session = session is None
     session = session or make_session()
-    if show_progress is None:
-        show_progress = sys.stderr.isatty()
     transfer = _Transfer(
         url,
         dest,
@@ -198,7 +195,7 @@ class _Transfer:
         timeout: float | tuple[float, float],
         retries: int,
         backoff: float,
-        show_progress: bool,
+        show_progress: bool | None,
     ) -> None:
         import requests  # deferred: requests, which 'dnia download --help' does not load
         import urllib3  # deferred: with requests

@@ -19,15 +19,13 @@ repeating an answer.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from dnia.errors import DniaError
 from dnia.eval.append_log import AppendLog, identity_key, identity_slug, iter_batches
+from dnia.progress import progress_bar
 from dnia.prompting.prompts import prompt_sha256
 
 _FIELDS = ("clip_id", "prompt_sha256", "generator_key", "output")
@@ -135,10 +133,7 @@ def generate_cached(
                 out[clip_id] = (hit, h)
             else:
                 todo.append((clip_id, prompt, h))
-        show = sys.stderr.isatty() if progress is None else progress
-        bar = tqdm(
-            total=len(todo), desc=desc, unit="clip", disable=not (show and todo), leave=False
-        )
+        bar = progress_bar(total=len(todo), desc=desc, unit="clip", enabled=progress)
         try:
             for batch in iter_batches(todo, batch_size):
                 entries = _generate_batch(batch, generator, system, max_new_tokens)

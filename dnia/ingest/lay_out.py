@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import shutil
 import stat
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +37,7 @@ from dnia.ingest.stage import (
 )
 from dnia.lock import lock_new_root, writing_root
 from dnia.outputs import MARKER, check_output, write_marker
+from dnia.progress import progress_bar
 from dnia.root import ANNOTATION, AUDIO_DIR
 
 
@@ -323,7 +323,6 @@ def _fill_stage(
     src: Source, plan: Plan, stage: Path, ann_path: Path | None, show_progress: bool | None
 ) -> str:
     """Copy the planned annotation and audio into ``stage``; where the annotation came from."""
-    from tqdm import tqdm  # deferred: tqdm, which 'dnia ingest --help' does not load
 
     needed = sum(e.size for e in plan.audio)
     needed += plan.annotation.size if isinstance(plan.annotation, Entry) else 0
@@ -335,9 +334,9 @@ def _fill_stage(
         )
     (stage / AUDIO_DIR).mkdir()
     annotation_from = _stage_annotation(src, plan, stage, ann_path)
-    if show_progress is None:
-        show_progress = sys.stderr.isatty()
-    bar = tqdm(plan.audio, desc="ingesting", unit="file", disable=not show_progress, leave=False)
+    bar = progress_bar(
+        plan.audio, total=len(plan.audio), desc="ingesting", unit="file", enabled=show_progress
+    )
     for e in bar:
         extract(src, e, stage / AUDIO_DIR / e.basename)
     fsync_dir(stage / AUDIO_DIR)

@@ -9,14 +9,11 @@ or the retries are spent (:func:`dnia.eval.options.generate.generate_options`).
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-from tqdm import tqdm
 
 from dnia.errors import DniaError
 from dnia.eval.append_log import iter_batches
@@ -31,6 +28,7 @@ from dnia.eval.options.checks import (
 from dnia.eval.options.outcome import Attempt, ClipOptions
 from dnia.eval.options.schema import schema_json
 from dnia.eval.reasoning import GENERATION_SYSTEM_PROMPT
+from dnia.progress import progress_bar
 from dnia.prompting.prompts import prompt_sha256
 
 
@@ -69,9 +67,8 @@ class Stage:
                 out[clip_id] = self._judge(temperature, seed, h, hit, None)
             else:
                 todo.append((clip_id, prompt, h))
-        show = sys.stderr.isatty() if self.progress is None else self.progress
         desc = "options" if temperature == 0 else f"options retry {seed}"
-        with tqdm(total=len(todo), desc=desc, unit="clip", disable=not (show and todo)) as bar:
+        with progress_bar(total=len(todo), desc=desc, unit="clip", enabled=self.progress) as bar:
             for batch in iter_batches(todo, self.batch_size):
                 t0 = time.perf_counter()
                 answers = self.generator.generate_json(

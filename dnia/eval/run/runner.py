@@ -55,8 +55,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from dnia.annotate.evidence import check_rho, label_inputs
 from dnia.errors import DniaError
 from dnia.eval.options.table import with_generated_choices
@@ -82,6 +80,7 @@ from dnia.eval.run.readiness import check_ready
 from dnia.eval.run.selection import select_clips
 from dnia.eval.run.settings import EvalSettings
 from dnia.eval.scorers import GENERATORS, load_generator, load_scorer, parse_spec
+from dnia.progress import progress_bar
 from dnia.prompting.cue_texts import CueTexts
 from dnia.prompting.modes import (
     PAPER_METHODS,
@@ -149,8 +148,7 @@ def _label_rows(
 
 
 def _progress(total: int, desc: str, enabled: bool | None):
-    show = sys.stderr.isatty() if enabled is None else enabled
-    return tqdm(total=total, desc=desc, unit="prompt", disable=not (show and total), leave=True)
+    return progress_bar(total=total, desc=desc, unit="prompt", enabled=enabled, leave=True)
 
 
 def _score(run: Run, todo: Sequence[Todo], results: ResultsFile, earlier: Earlier) -> None:
