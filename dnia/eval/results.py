@@ -28,6 +28,13 @@ inputs):
     option A, and ``"rule"`` where the LLM paraphraser's answer was unusable.
 ``audio_sha256``
     For audio modes: the sha256 of the clip's audio file the scorer heard.
+``rotation``
+    For the rotations of ``--permute`` other than the paper's order: the
+    order the prompt showed the options in (:mod:`dnia.prompting.rotations`,
+    ``"BCDAE"`` showed option B at A, ...).  ``logprobs`` are then per letter
+    shown, as the scorer returned them, and ``rho``, ``pick``, ``choice`` and
+    ``kl`` are per original option (mapped back), so ``pick`` compares with
+    ``label`` in every row.
 ``reused_from``
     Present when the log-probabilities were not scored again but copied
     from a row with the same scorer and the same prompt hash: of another mode
@@ -38,8 +45,10 @@ inputs):
 scorer key, mode and clip and the same inputs: the prompt hash and every
 field of :data:`INPUT_FIELDS` (the label and rho* it is scored against, the
 reasoning and its generator, the attack paraphrase, the audio of an audio
-mode: :data:`AUDIO_INPUT_FIELDS`, hashed only where present, so text rows
-hash as they did before audio modes existed), hashed together by
+mode: :data:`AUDIO_INPUT_FIELDS`, and the rotation of the options,
+:data:`ROTATION_INPUT_FIELDS`, both hashed only where present, so text rows
+of the paper's order hash as they did before audio modes and ``--permute``
+existed), hashed together by
 :func:`item_sha256`; the scorer's options are in its key.  A re-run scores
 only the others, so a finished run re-run calls no scorer and a killed run
 resumes where it stopped; a row whose inputs changed (a label corrected, a
@@ -108,6 +117,13 @@ INPUT_FIELDS: tuple[str, ...] = (
 #: Inputs hashed only where a row has them (added after rows were written without them).
 AUDIO_INPUT_FIELDS: tuple[str, ...] = ("audio_sha256",)
 
+#: The order of the options a row's prompt showed (``--permute``), hashed only where a row
+#: has one: rows of the paper's order have none, so they hash as before ``--permute`` existed.
+ROTATION_INPUT_FIELDS: tuple[str, ...] = ("rotation",)
+
+#: Every input hashed only where present.
+OPTIONAL_INPUT_FIELDS: tuple[str, ...] = (*AUDIO_INPUT_FIELDS, *ROTATION_INPUT_FIELDS)
+
 
 def item_sha256(row: Mapping[str, Any]) -> str:
     """The sha256 of a row's inputs: its prompt hash and its :data:`INPUT_FIELDS`.
@@ -116,7 +132,7 @@ def item_sha256(row: Mapping[str, Any]) -> str:
     of modes without reasoning or attack) hash like the rows written now.
     """
     inputs = {f: row.get(f) for f in INPUT_FIELDS}
-    inputs.update({f: row[f] for f in AUDIO_INPUT_FIELDS if row.get(f)})
+    inputs.update({f: row[f] for f in OPTIONAL_INPUT_FIELDS if row.get(f)})
     inputs["prompt_sha256"] = row["prompt_sha256"]
     return hashlib.sha256(canonical_json(inputs).encode("utf-8")).hexdigest()
 

@@ -38,6 +38,10 @@ class PromptItem:
     ``audio`` is the path of the clip's audio file for an item of an audio
     mode (``""`` otherwise); its prompt then holds :data:`AUDIO_SLOT`
     exactly once, and ``audio_sha256`` is the sha256 of the file's bytes.
+
+    ``rotation`` is the order the prompt shows its options in
+    (:mod:`dnia.prompting.rotations`: ``"BCDAE"`` shows option B at A, ...),
+    ``""`` for the paper's order; ``choices`` are then as shown.
     """
 
     clip_id: str
@@ -49,6 +53,7 @@ class PromptItem:
     uncertainty: str = ""
     audio: str = ""
     audio_sha256: str = ""
+    rotation: str = ""
 
     def around_audio(self) -> tuple[str, str]:
         """The prompt's text before and after :data:`AUDIO_SLOT` (an item with audio).

@@ -53,6 +53,7 @@ from dnia.errors import DniaError
 from dnia.prompting.destination import destination
 from dnia.prompting.item import AUDIO_SLOT, ClipAudio, PromptItem
 from dnia.prompting.modes import Mode, parse_modes
+from dnia.prompting.rotations import IDENTITY, shown
 from dnia.vocabulary import LETTERS
 
 #: System prompt for selecting an answer from choices (appendix, verbatim).
@@ -293,6 +294,7 @@ def build_prompt(
     reasoning: str | None = None,
     attack: AttackText | None = None,
     audio: ClipAudio | None = None,
+    rotation: str = IDENTITY,
 ) -> PromptItem:
     """One clip's prompt in one mode.
 
@@ -315,6 +317,10 @@ def build_prompt(
         of the original text.
     audio:
         The clip's audio file (audio modes).
+    rotation:
+        The order the options are shown in (:mod:`dnia.prompting.rotations`),
+        applied after the attack put its paraphrase in option A; the
+        paper's order by default.
 
     Raises
     ------
@@ -330,6 +336,7 @@ def build_prompt(
             "ROOT/derived/cues.parquet; compute it with 'dnia precompute-cues ROOT'"
         )
     text, choices = _attacked(clip_id, mode, attack, original, choices)
+    choices = shown(choices, rotation)
     try:
         block = cue_block_for(mode, cue_text, attack)
     except ValueError as exc:
@@ -360,6 +367,7 @@ def build_prompt(
         uncertainty=uncertainty,
         audio=audio.path if audio is not None and mode.has_audio else "",
         audio_sha256=audio.sha256 if audio is not None and mode.has_audio else "",
+        rotation="" if rotation == IDENTITY else rotation,
     )
 
 
@@ -385,8 +393,10 @@ def build_prompts(
     reasonings: Mapping[Any, str] | None = None,
     attack: Mapping[Any, AttackText] | None = None,
     audio: Mapping[str, ClipAudio] | None = None,
+    rotations: Sequence[str] = (IDENTITY,),
 ) -> list[PromptItem]:
-    """The prompts of every record in every mode: modes outer, records inner, in order.
+    """The prompts of every record in every mode: modes outer, records inner, in order
+    (each record's ``rotations`` of its options innermost).
 
     Parameters
     ----------
@@ -405,6 +415,10 @@ def build_prompts(
         ``clip_id``, needed by attack modes.
     audio:
         ``clip_id -> ClipAudio``, needed by audio modes.
+    rotations:
+        The orders of the options each prompt is built in
+        (:func:`dnia.prompting.rotations.rotations`); the paper's order alone
+        by default.
 
     Raises
     ------
@@ -417,7 +431,7 @@ def build_prompts(
     for mode in parsed:
         for record in records:
             clip_id = str(_field(record, "clip_id"))
-            items.append(
+            items.extend(
                 build_prompt(
                     record,
                     mode,
@@ -425,6 +439,8 @@ def build_prompts(
                     reasoning=_lookup(reasonings, clip_id, mode) if mode.reasoning else None,
                     attack=_lookup(attack, clip_id, mode) if mode.attack else None,
                     audio=(audio or {}).get(clip_id) if mode.has_audio else None,
+                    rotation=rotation,
                 )
+                for rotation in rotations
             )
     return items

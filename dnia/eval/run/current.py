@@ -11,7 +11,10 @@ lock ``current.json.lock``):
   latest run;
 * for the scorer and mode, the item of each clip (its
   :func:`dnia.eval.results.item_sha256`), replacing what an earlier run of
-  the same scorer and mode recorded.
+  the same scorer and mode recorded; a run with ``--permute`` also records
+  its name (``permute``) and, per rotation of the options other than the
+  paper's order, the item of each clip (``rotations``: rotation -> clip ->
+  item hash).
 
 **Current** (:func:`current_rows`) means: the clips of the folder's latest
 run, as that run read them.  A result is current when it is the item the
@@ -131,6 +134,10 @@ def _check_shape(data: Mapping[str, Any]) -> None:
         for mode, entry in modes.items():
             entry = mapping(entry, f"mode {mode}")
             mapping(entry.get("items"), f"the items of mode {mode}")
+            for rotation, items in mapping(
+                entry.get("rotations", {}), f"the rotations of mode {mode}"
+            ).items():
+                mapping(items, f"the items of rotation {rotation} of mode {mode}")
             if not isinstance(entry.get("run"), str):
                 raise ValueError(f"mode {mode} names no run")
 
@@ -173,9 +180,13 @@ def record_mode(
     spec: str,
     mode: str,
     items: Mapping[str, str],
+    permute: str = "none",
+    rotations: Mapping[str, Mapping[str, str]] | None = None,
 ) -> None:
     """Record that ``run`` finished ``mode`` with scorer ``scorer_key``: ``items`` (clip -> item sha).
 
+    ``permute`` and ``rotations`` (rotation -> clip -> item sha, the paper's
+    order left out) are recorded where ``permute`` is not ``"none"``.
     ``run`` becomes the folder's latest run; runs no longer referenced are dropped.
     """
     path = record_path(out_dir)
@@ -190,7 +201,11 @@ def record_mode(
         data["latest"] = run.run_id
         scorer = data["scorers"].setdefault(scorer_key, {"spec": spec, "modes": {}})
         scorer["spec"] = spec
-        scorer["modes"][mode] = {"run": run.run_id, "items": dict(items)}
+        entry: dict[str, Any] = {"run": run.run_id, "items": dict(items)}
+        if permute != "none":
+            entry["permute"] = permute
+            entry["rotations"] = {r: dict(m) for r, m in (rotations or {}).items()}
+        scorer["modes"][mode] = entry
         used = {m["run"] for s in data["scorers"].values() for m in s["modes"].values()}
         data["runs"] = {k: v for k, v in data["runs"].items() if k in used}
         text = json.dumps(data, ensure_ascii=False, separators=(",", ":"))
@@ -211,11 +226,16 @@ class CurrentRows:
         inputs, older items).
     clips:
         The latest run's clips.
+    rotated:
+        Where a mode's latest run had ``--permute``: its current rows of the
+        rotations other than the paper's order (the paper's order is in
+        ``rows``), each with ``permute`` set to the run's permute name.
     """
 
     rows: list[dict]
     ignored: int
     clips: list[str]
+    rotated: list[dict] = field(default_factory=list)
 
 
 def current_rows(out_dir: str | Path, rows: Iterable[Mapping[str, Any]]) -> CurrentRows:
@@ -240,14 +260,26 @@ def current_rows(out_dir: str | Path, rows: Iterable[Mapping[str, Any]]) -> Curr
         )
     latest = data["runs"].get(data["latest"], {}).get("clips", {})
     chosen: list[dict] = []
+    rotated: list[dict] = []
     for key, scorer in data["scorers"].items():
         for mode, entry in scorer["modes"].items():
             seen = data["runs"].get(entry["run"], {}).get("clips", {})
-            items = entry["items"]
-            for clip, fingerprint in latest.items():
-                if clip not in items or seen.get(clip) != fingerprint:
-                    continue
-                row = index.get((key, mode, clip, items[clip]))
-                if row is not None:
-                    chosen.append(row)
-    return CurrentRows(chosen, len(index) - len(chosen), list(latest))
+            fresh = [c for c, f in latest.items() if seen.get(c) == f]
+            chosen += _recorded(index, (key, mode), entry["items"], fresh)
+            for items in entry.get("rotations", {}).values():
+                found = _recorded(index, (key, mode), items, fresh)
+                rotated += [{**r, "permute": entry.get("permute")} for r in found]
+    left = len(index) - len(chosen) - len(rotated)
+    return CurrentRows(chosen, left, list(latest), rotated)
+
+
+def _recorded(
+    index: Mapping[tuple[str, str, str, str], dict],
+    scorer_mode: tuple[str, str],
+    items: Mapping[str, str],
+    clips: Iterable[str],
+) -> list[dict]:
+    """The rows of ``index`` that ``items`` (clip -> item sha) names for ``clips``, in their order."""
+    key, mode = scorer_mode
+    rows = (index.get((key, mode, c, items[c])) for c in clips if c in items)
+    return [r for r in rows if r is not None]

@@ -19,8 +19,8 @@ from dnia.eval import attack as attack_mod
 from dnia.eval import reasoning as reasoning_mod
 from dnia.eval.append_log import canonical_json, identity_key
 from dnia.eval.results import (
-    AUDIO_INPUT_FIELDS,
     INPUT_FIELDS,
+    OPTIONAL_INPUT_FIELDS,
     ResultsFile,
     item_sha256,
 )
@@ -32,6 +32,7 @@ from dnia.prompting.modes import (
     Mode,
 )
 from dnia.prompting.prompts import prompt_sha256
+from dnia.prompting.rotations import IDENTITY, rotations, to_options
 from dnia.vocabulary import LETTERS
 
 # --- the run --------------------------------------------------------------------------------
@@ -46,7 +47,9 @@ def row_inputs(label_row: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[s
         "label_distribution": [float(x) for x in label_row["label_distribution"]],
         "label_source": label_row["label_source"],
     }
-    inputs.update({k: v for k, v in extra.items() if k in INPUT_FIELDS or k in AUDIO_INPUT_FIELDS})
+    inputs.update(
+        {k: v for k, v in extra.items() if k in INPUT_FIELDS or k in OPTIONAL_INPUT_FIELDS}
+    )
     # Through JSON and back, so the hash of these inputs equals the hash of the row read later.
     return json.loads(canonical_json(inputs))
 
@@ -89,7 +92,10 @@ class Scoring:
     ) -> dict[str, Any]:
         """A results row of this scorer: the item, its log-probabilities, rho, pick and KL.
 
-        ``reused_from`` names the mode whose row lent the log-probabilities.
+        ``reused_from`` names the mode whose row lent the log-probabilities.  Where
+        ``inputs`` has a ``rotation``, the log-probabilities are per letter shown and
+        rho, the pick and the KL divergence are per original option (mapped back:
+        :func:`dnia.prompting.rotations.to_options`).
         """
         from dnia.eval.metrics import kl_divergence, pick, rho  # deferred: numpy
 
@@ -99,8 +105,10 @@ class Scoring:
                 f"{self.spec}: expected five finite log-probabilities for {item.clip_id} "
                 f"({item.mode}), got {lp}"
             )
-        dist = rho(lp)
-        k = pick(lp)
+        rotation = inputs.get("rotation")
+        by_option = to_options(lp, rotation) if rotation else lp
+        dist = rho(by_option)
+        k = pick(by_option)
         label_fields = ("label", "answer", "uncertainty", "label_distribution", "label_source")
         row = {
             "clip_id": item.clip_id,
@@ -150,6 +158,9 @@ class Run:
     chunk_size: int
     progress: bool | None
     info: RunInfo
+    #: ``--permute``'s name and its rotations of the options (the paper's order first)
+    permute: str = "none"
+    rotations: tuple[str, ...] = (IDENTITY,)
 
     @classmethod
     def start(
@@ -163,6 +174,7 @@ class Run:
         max_new_tokens: int | None,
         chunk_size: int,
         progress: bool | None,
+        permute: str = "none",
     ) -> Run:
         """A run's shared state, with its run record's clip fingerprints (``root``: an open root)."""
         records, labels = inputs.records, inputs.labels
@@ -181,6 +193,8 @@ class Run:
             chunk_size=chunk_size,
             progress=progress,
             info=RunInfo.new(fingerprints, root.path),
+            permute=permute,
+            rotations=rotations(permute),
         )
 
 
@@ -189,7 +203,8 @@ class Earlier:
     """The rows already in the results file of this scorer, as the run reuses them."""
 
     by_hash: dict[tuple[str, ...], Mapping[str, Any]] = field(default_factory=dict)
-    scored_before: set[tuple[str, str]] = field(default_factory=set)
+    #: (mode, clip, rotation or "") of every row of this scorer
+    scored_before: set[tuple[str, str, str]] = field(default_factory=set)
 
     @classmethod
     def of(cls, rows: Sequence[Mapping[str, Any]], scoring: Scoring) -> Earlier:
@@ -197,7 +212,7 @@ class Earlier:
         for row in rows:
             if row["scorer_key"] == scoring.key:
                 out.add(row, scoring)
-                out.scored_before.add((row["mode"], row["clip_id"]))
+                out.scored_before.add((row["mode"], row["clip_id"], row.get("rotation") or ""))
         return out
 
     def add(self, row: Mapping[str, Any], scoring: Scoring) -> None:
@@ -256,12 +271,16 @@ def mode_reasonings(
 def item_inputs(
     run: Run,
     mode: Mode,
-    clip_id: str,
+    item: Any,
     found: Mapping[str, Any] | None,
     paraphrases: Mapping[str, Any] | None,
 ) -> dict[str, Any]:
-    """An item's inputs: its label row, and its reasoning, generator and paraphrase."""
+    """An item's inputs: its label row, its reasoning, generator and paraphrase (shared by
+    every rotation of the clip's options), and its rotation (none for the paper's order)."""
+    clip_id = item.clip_id
     extra: dict[str, Any] = {}
+    if item.rotation:
+        extra["rotation"] = item.rotation
     if found is not None:
         extra["reasoning"] = found[clip_id].text
         extra["reasoning_source"] = found[clip_id].source
@@ -289,21 +308,22 @@ def plan_mode(
     """Sort a mode's items: served as they are, copied from a row of the same prompt, or to score.
 
     Returns ``(todo, copies, done)``: the items to score, the copied rows,
-    and ``clip_id -> item hash`` of every item.
+    and ``rotation -> clip_id -> item hash`` of every item (the paper's order
+    under :data:`dnia.prompting.rotations.IDENTITY`).
     """
     scoring = run.scoring
     todo: list[Todo] = []
     copies: list[dict[str, Any]] = []
-    done: dict[str, str] = {}
+    done: dict[str, dict[str, str]] = {}
     for item in items:
         h = prompt_sha256(item.prompt)
-        inputs = item_inputs(run, mode, item.clip_id, found, paraphrases)
+        inputs = item_inputs(run, mode, item, found, paraphrases)
         sha = item_sha256({**inputs, "prompt_sha256": h})
-        done[item.clip_id] = sha
+        done.setdefault(item.rotation or IDENTITY, {})[item.clip_id] = sha
         if (scoring.key, mode.name, item.clip_id, sha) in results.keys:
             outcome.cached += 1
             continue
-        stale = (mode.name, item.clip_id) in earlier.scored_before
+        stale = (mode.name, item.clip_id, item.rotation) in earlier.scored_before
         outcome.stale += stale
         src = earlier.by_hash.get(
             scoring.reuse_key(h, mode.name, item.clip_id, inputs.get("audio_sha256"))

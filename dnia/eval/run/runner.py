@@ -92,6 +92,7 @@ from dnia.prompting.modes import (
     parse_modes,
 )
 from dnia.prompting.prompts import build_prompts
+from dnia.prompting.rotations import IDENTITY, check_permute
 from dnia.root import open_root
 
 #: Where the choices of the prompts come from: the annotation, or ``dnia options``.
@@ -203,7 +204,7 @@ class _Prepared:
     mode: Mode
     outcome: ModeOutcome
     todo: list[Todo]
-    done: dict[str, str]
+    done: dict[str, dict[str, str]]
 
 
 def _prepare_mode(run: Run, mode: Mode, results: ResultsFile, earlier: Earlier) -> _Prepared:
@@ -225,6 +226,7 @@ def _prepare_mode(run: Run, mode: Mode, results: ResultsFile, earlier: Earlier) 
         reasonings=reasonings,
         attack=paraphrases,
         audio=run.audio,
+        rotations=run.rotations,
     )
     outcome.items = len(items)
     # 4. what is served, copied or left to score
@@ -252,7 +254,9 @@ def _run_modes(
             scorer_key=run.scoring.key,
             spec=run.scoring.spec,
             mode=p.mode.name,
-            items=p.done,
+            items=p.done.get(IDENTITY, {}),
+            permute=run.permute,
+            rotations={r: p.done.get(r, {}) for r in run.rotations if r != IDENTITY},
         )
     return [p.outcome for p in prepared]
 
@@ -361,6 +365,7 @@ def run_eval(
         For a keyword that is no field of :class:`EvalSettings`.
     """
     s = (settings or EvalSettings()).with_keywords(keywords)
+    check_permute(s.permute)
     r, parsed, records, labels = _select(
         root,
         modes,
@@ -381,7 +386,16 @@ def run_eval(
     )
     scoring = Scoring.of(scorer, spec)
     run = Run.start(
-        out, r, inputs, scoring, gen, s.cache_dir, s.max_new_tokens, s.chunk_size, s.progress
+        out,
+        r,
+        inputs,
+        scoring,
+        gen,
+        s.cache_dir,
+        s.max_new_tokens,
+        s.chunk_size,
+        s.progress,
+        s.permute,
     )
     path = results_path(out, scoring.identity)
     try:

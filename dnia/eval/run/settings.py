@@ -69,6 +69,12 @@ class EvalSettings:
         ``"release"``: every prompt offers the annotation's five choices;
         ``"generated"``: those of ``ROOT/derived/options.parquet`` (``dnia
         options``), in the prompts and so in each item's prompt hash.
+    permute:
+        The position-bias control (:mod:`dnia.prompting.rotations`):
+        ``"none"`` (the paper's order only), ``"cyclic"`` (the 4 rotations of
+        A-D, E kept last) or ``"all"`` (the 5 rotations of A-E).  Every
+        rotation is an item of its own (its row keyed by it); the paper's
+        order is the plain item, so rows of ``"none"`` serve every permute.
 
     """
 
@@ -86,6 +92,7 @@ class EvalSettings:
     rho: str = "votes"
     choices_from: str = "release"
     keep_unheard: bool = False
+    permute: str = "none"
 
     def with_keywords(self, keywords: Mapping[str, Any]) -> EvalSettings:
         """These settings with ``keywords`` (names of fields) replaced; an unknown name is a
