@@ -11,6 +11,13 @@ from dnia.eval.report.compute import ReportData, compute, load_rows
 from dnia.eval.report.csvs import csvs
 from dnia.eval.report.markdown import markdown
 from dnia.eval.report.plots import plots as draw_plots
+from dnia.eval.report.position import (
+    CSV_NAME,
+    position_bias,
+    position_csv,
+    position_markdown,
+    position_summary,
+)
 from dnia.eval.report.summary import summary
 from dnia.fsutil import atomic_write_bytes, atomic_write_text
 
@@ -42,14 +49,20 @@ def write_report(
     folder = Path(dest) if dest is not None else out_dir / REPORT_DIR
     folder.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
-    atomic_write_text(folder / "report.md", markdown(data, out_dir))
+    models = {r["scorer_key"]: r["_model"] for r in data.rows}
+    biases = position_bias(found, models)
+    text = markdown(data, out_dir)
+    if biases:
+        text = text.rstrip("\n") + "\n\n" + "\n".join(position_markdown(biases))
+    atomic_write_text(folder / "report.md", text)
     files.append(folder / "report.md")
-    for name, text in csvs(data).items():
+    for name, text in {**csvs(data), CSV_NAME: position_csv(biases)}.items():
         atomic_write_text(folder / name, text)
         files.append(folder / name)
-    atomic_write_text(
-        folder / "summary.json", json.dumps(summary(data), indent=1, sort_keys=True) + "\n"
-    )
+    numbers = summary(data)
+    if biases:
+        numbers["position_bias"] = position_summary(biases)
+    atomic_write_text(folder / "summary.json", json.dumps(numbers, indent=1, sort_keys=True) + "\n")
     files.append(folder / "summary.json")
     if plots:
         for name, png in draw_plots(data).items():
