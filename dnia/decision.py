@@ -30,7 +30,12 @@ The stages, each timed (seconds of wall time, ``timings_s``):
 ``score``
     The paper's scoring prompt, A-E from the next-token log-probabilities
     (:mod:`dnia.eval.scorers`): mode ``cues`` (transcript, reasoning and cue
-    block) with a generator, ``cues-noreason`` with given choices.
+    block) with a generator, ``cues-noreason`` with given choices.  With
+    ``permute="cyclic"`` or ``"all"`` the prompt is scored under every
+    rotation of its options in one scorer call (:mod:`dnia.prompting.rotations`),
+    and the distribution is their mean mapped back to the options
+    (:mod:`dnia.eval.permutation`): an argmax without the model's preference
+    for a letter.
 
 Nothing here is new logic: it composes the aligners, the cue stage, the
 prompts and the scorers that the dataset commands use.
@@ -137,6 +142,10 @@ class Decider:
         Thresholds and rules of the cue stage (the paper's by default).
     scorer_options, generator_options:
         Passed to :func:`dnia.eval.scorers.load_scorer` / ``load_generator``.
+    permute:
+        ``"none"`` (the paper's order), ``"cyclic"`` (the 4 rotations of A-D,
+        E kept last) or ``"all"`` (the 5 rotations of A-E): the position-bias
+        control of the score stage.
     """
 
     def __init__(
@@ -150,7 +159,11 @@ class Decider:
         cue_settings: Any = None,
         scorer_options: dict[str, Any] | None = None,
         generator_options: dict[str, Any] | None = None,
+        permute: str = "none",
     ) -> None:
+        from dnia.prompting.rotations import check_permute  # deferred: kept beside its use
+
+        self.permute = check_permute(permute)
         self.model = model
         self.generator_spec = generator
         self.whisper_model = whisper_model
@@ -243,11 +256,8 @@ class Decider:
         reasoning, generated = self._generate(transcript, cue_text, timings)
         final = given if given is not None else generated
         assert final is not None  # a generator ran when no choices were given
-        logprobs = self._score(transcript, cue_text, reasoning, final, timings)
+        dist = self._score(transcript, cue_text, reasoning, final, timings)
         timings["total"] = time.perf_counter() - start
-        from dnia.eval.metrics import rho  # deferred: numpy-only, kept beside its use
-
-        dist = rho(logprobs)
         return Decision(
             transcript=transcript,
             cues=cue_text,
@@ -311,8 +321,11 @@ class Decider:
         reasoning: str | None,
         choices: tuple[str, ...],
         timings: dict[str, float | None],
-    ) -> list[float]:
+    ) -> np.ndarray:
+        """rho over the options: of the paper's order, or debiased over the rotations."""
+        from dnia.eval.permutation import debiased  # deferred: the scorers' metrics
         from dnia.prompting.prompts import build_prompt  # deferred: the prompt shapes
+        from dnia.prompting.rotations import rotations  # deferred: kept beside its use
 
         record = {
             "clip_id": CLIP_ID,
@@ -321,11 +334,15 @@ class Decider:
             "uncertainty": "",
         }
         mode = "cues" if reasoning is not None else "cues-noreason"
-        item = build_prompt(record, mode, cue_text=cue_text, reasoning=reasoning)
+        orders = rotations(self.permute)
+        items = [
+            build_prompt(record, mode, cue_text=cue_text, reasoning=reasoning, rotation=r)
+            for r in orders
+        ]
         t0 = time.perf_counter()
-        logprobs = self.scorer.score([item])[0]
+        scores = self.scorer.score(items)  # one call: the rotations share their prefix
         timings["score"] = time.perf_counter() - t0
-        return list(logprobs)
+        return debiased(dict(zip(orders, scores)))
 
 
 def _mono(samples: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ import click
 
 from dnia.cli.common import handle_errors, max_duration_option
 from dnia.errors import DniaError
+from dnia.prompting.rotations import PERMUTE_CHOICES, PERMUTE_HELP
 from dnia.vocabulary import PAPER_PROMPT
 
 
@@ -47,6 +48,13 @@ def _split_choices(text: str | None) -> list[str] | None:
     is_flag=True,
     help="Transcribe without the paper's initial prompt.",
 )
+@click.option(
+    "--permute",
+    type=click.Choice(list(PERMUTE_CHOICES)),
+    default="none",
+    show_default=True,
+    help=PERMUTE_HELP + "  The distribution printed is then the average over the orders.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (keys below).")
 @max_duration_option()
 @handle_errors
@@ -57,6 +65,7 @@ def decide(
     choices: str | None,
     whisper_model: str | None,
     no_initial_prompt: bool,
+    permute: str,
     as_json: bool,
     max_duration_s: float,
 ) -> None:
@@ -92,6 +101,7 @@ def decide(
         generator=generator,
         whisper_model=whisper_model,
         initial_prompt="" if no_initial_prompt else PAPER_PROMPT,
+        permute=permute,
     )
     try:
         d = decider(clip.samples, clip.sample_rate, choices=given)

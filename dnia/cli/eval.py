@@ -16,6 +16,7 @@ from dnia.eval.run.runner import CHOICES_FROM, grid_modes, run_eval
 from dnia.eval.scorers import GENERATORS, SCORERS, join_words
 from dnia.lock import lock_if_inside
 from dnia.prompting.modes import parse_modes
+from dnia.prompting.rotations import PERMUTE_CHOICES, PERMUTE_HELP
 from dnia.root import open_root
 
 _MODES_HELP = (
@@ -178,6 +179,15 @@ def _run_options() -> list[Callable[[Any], Any]]:
             "options' wrote to ROOT/derived/options.parquet (generated; every evaluated clip "
             "needs a row).",
         ),
+        click.option(
+            "--permute",
+            type=click.Choice(list(PERMUTE_CHOICES)),
+            default="none",
+            show_default=True,
+            help=PERMUTE_HELP + "  Each rotation is cached as an item of its own; the "
+            "reasonings are generated once and shared; the report adds a position-bias section "
+            "(position_bias.csv).",
+        ),
         click.option("--no-report", is_flag=True, help="Do not write DIR/report/."),
         click.option(
             "--progress/--no-progress",
@@ -247,6 +257,7 @@ def _run_locked(
         progress=kw.get("progress"),
         cue_wording=kw.get("cue_wording"),
         choices_from=kw.get("choices_from") or "release",
+        permute=kw.get("permute") or "none",
     )
     click.echo(f"results: {outcome.results_path} ({outcome.clips} clips)")
     data = None
