@@ -21,6 +21,7 @@ import dnia
 from dnia.audio.decode import load_mono
 from dnia.cues.pipeline import precompute
 from dnia.decision import DECISION_KEYS, STAGES, Decider
+from dnia.errors import DniaError
 from dnia.ingest.recordings import fill_annotation, ingest_recordings
 from dnia.paths import sample_root
 from dnia.store import read_table
@@ -129,6 +130,30 @@ def test_the_python_call_keeps_its_models_loaded(decider: Decider) -> None:
     again = dnia.decide(clip.samples, clip.sample_rate, choices=CHOICES, decider=decider)
     assert decider.aligner is aligner and decider.scorer is scorer
     assert math.isclose(sum(again.distribution), 1.0, abs_tol=1e-9)
+
+
+def test_permute_averages_the_rotations_of_the_options() -> None:
+    """always-A answers the letter A in every order: cyclic spreads it over options A-D,
+    all over A-E; the CLI prints the same as the Python call."""
+    from dnia.eval.scorers.baseline import FLOOR
+
+    clip = load_mono(SAMPLE_CLIP)
+    plain = Decider("baseline:always-A")(clip.samples, clip.sample_rate, choices=CHOICES)
+    assert plain.distribution == pytest.approx([1 - 4 * FLOOR] + [FLOOR] * 4, abs=1e-12)
+    cyc = Decider("baseline:always-A", permute="cyclic")
+    d = cyc(clip.samples, clip.sample_rate, choices=CHOICES)
+    assert d.distribution == pytest.approx([(1 - FLOOR) / 4] * 4 + [FLOOR], abs=1e-12)
+    assert d.pick == "A" and d.choices == tuple(CHOICES)
+    every = Decider("baseline:always-E", permute="all")(
+        clip.samples, clip.sample_rate, choices=CHOICES
+    )
+    assert every.distribution == pytest.approx([0.2] * 5, abs=1e-12)
+    done = _run(str(SAMPLE_CLIP), "--model", "baseline:always-A", "--permute", "cyclic",
+                "--choices", "|".join(CHOICES), "--json")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["distribution"] == pytest.approx(list(d.distribution))
+    with pytest.raises(DniaError, match="permute 'sorted'"):
+        Decider("baseline:always-A", permute="sorted")
 
 
 @pytest.mark.parametrize(
