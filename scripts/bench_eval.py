@@ -40,6 +40,15 @@ when it loads weights there), so the allocator is no part of the ratio.
 ``dnia eval --limit N`` and lm-eval's ``--limit N`` on the tasks of ``dnia
 export --format lm-eval`` evaluate), ``--limit-total N`` the first N clips.
 
+``--permute cyclic`` (or ``all``) times the position-bias control instead
+of comparing with lm-eval: dnia's float32 scorer on the transcript-only
+prompts, then on the same prompts under every rotation of their options in
+one call (as ``dnia eval --permute`` hands them to the scorer: the
+rotations share the system prompt and the transcription, which the prefix
+tree computes once), then the plain prompts again; printed: both walls, the
+tokens the tree computes for each, and the permuted wall against k times
+the plain one (k = 4 rotations for cyclic, 5 for all).
+
 ``--grid`` scores the paper's whole grid instead (22 modes per clip,
 :mod:`bench_grid`): the same prompts for both tools, the reasonings generated
 once beforehand with ``--generator`` and shared, lm-eval at each of
@@ -53,6 +62,7 @@ Usage::
     python scripts/bench_eval.py --grid --limit 10   # the grid of 20 clips
     python scripts/bench_eval.py --limit 20 --threads 2   # 20 LU + 20 VU prompts
     python scripts/bench_eval.py --device cuda    # on a GPU (both backends)
+    python scripts/bench_eval.py --permute cyclic --limit 2   # the cost of --permute cyclic
 """
 
 from __future__ import annotations
@@ -281,6 +291,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--no-scoring", action="store_true", help="--grid: the generation comparison only"
     )
+    parser.add_argument(
+        "--permute",
+        choices=("none", "cyclic", "all"),
+        default="none",
+        help="time dnia --permute (cyclic or all) against k times the plain run, no lm-eval",
+    )
     args = parser.parse_args(argv)
     args.lmeval_batch_sizes = [
         int(b) for b in (args.lmeval_batch_size or ("1,4,8" if args.grid else "1")).split(",")
@@ -335,6 +351,8 @@ def main(argv: list[str] | None = None) -> int:
 
     folder = models.resolve("smollm2").location
     print(f"SmolLM2-135M-Instruct ({folder})", flush=True)
+    if args.permute != "none":
+        return permute_cost(args, records, folder, HfScorer)
     items, what = bench_items(args, records, torch)
     print(
         f"{len(items)} {what}, torch threads {torch.get_num_threads()}, "
@@ -401,6 +419,50 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  dnia {dtype} done: {wall:.1f} s", flush=True)
     report(args, rows, len(items), (lm_wall, lm_cpu, best), (lm_flop, our_flop, computed, lengths))
     return 0
+
+
+def permute_cost(args, records, folder, scorer_cls) -> int:
+    """Time the plain transcript prompts and their ``--permute`` rotations, and print the ratio."""
+    import bench_grid
+    from transformers import AutoTokenizer
+
+    from dnia.prompting.prompts import build_prompts
+    from dnia.prompting.rotations import rotations
+
+    orders = rotations(args.permute)
+    plain = build_prompts(records, "transcript")
+    permuted = build_prompts(records, "transcript", rotations=orders)
+    tokenizer = AutoTokenizer.from_pretrained(folder)
+    cfg = decoder_costs_for(folder)
+    for name, items in (("plain", plain), (args.permute, permuted)):
+        encoded = [tokenizer(i.prompt.rstrip())["input_ids"] for i in items]
+        _, _, computed = bench_grid.tree_arithmetic(cfg, encoded)
+        print(f"{name}: {len(items)} prompts, {sum(map(len, encoded))} prompt tokens, "
+              f"the prefix tree computes {computed}", flush=True)  # fmt: skip
+    scorer = scorer_cls.from_pretrained(
+        folder, dtype="float32", batch_size=args.batch_size, device=args.device
+    )
+    scorer.load()
+    scorer.score(plain[:1])  # warm-up
+    _, plain_wall, plain_cpu = timed(lambda: scorer.score(plain))
+    _, perm_wall, perm_cpu = timed(lambda: scorer.score(permuted))
+    _, again_wall, again_cpu = timed(lambda: scorer.score(plain))
+    base_wall, base_cpu = min(plain_wall, again_wall), min(plain_cpu, again_cpu)
+    k = len(orders)
+    print(f"plain: wall {plain_wall:.2f} s and {again_wall:.2f} s (cpu {plain_cpu:.2f}, "
+          f"{again_cpu:.2f}); --permute {args.permute}: wall {perm_wall:.2f} s (cpu "
+          f"{perm_cpu:.2f}) for {k} rotations")  # fmt: skip
+    print(f"cost of --permute {args.permute}: {perm_wall / base_wall:.2f}x the plain wall "
+          f"({perm_cpu / base_cpu:.2f}x cpu), against {k}x for {k} separate plain runs: "
+          f"{perm_wall / (k * base_wall):.2f} of {k}x plain")  # fmt: skip
+    return 0
+
+
+def decoder_costs_for(folder):
+    """:func:`decoder_costs` of the model in ``folder``."""
+    from transformers import AutoConfig
+
+    return decoder_costs(AutoConfig.from_pretrained(folder))
 
 
 def report(args, rows, n, peer, work) -> None:
