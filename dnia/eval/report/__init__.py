@@ -18,7 +18,9 @@ report says how many.  It writes into ``DIR/report/``:
     C(vocal) - C(text) of each clip between a mode with the vocal cues and
     the same mode without them (both with bootstrap 95 % intervals), the
     choice distribution, McNemar tests between modes, and how the
-    reasonings were read.  Winning rates are percentages with two decimals
+    reasonings were read; where ``--permute`` ran, a last section on
+    position bias (pick rate by position shown against by option, the plain
+    and debiased winning rate and C, McNemar between them).  Winning rates are percentages with two decimals
     and ``[low, high]`` intervals, as the paper prints them (the sensitivity
     table, like the paper's, gives fractions).
 ``*.csv``
@@ -26,7 +28,9 @@ report says how many.  It writes into ``DIR/report/``:
     ``winning_rates.csv`` (every mode, with the confidence), ``by_method.csv``,
     ``by_llm.csv``, ``choice_distribution.csv``, ``ablation.csv``,
     ``attack.csv``, ``sensitivity.csv``, ``mcnemar.csv``,
-    ``confidence_agree.csv`` (Figure 3a), ``confidence_change.csv`` (dC).
+    ``confidence_agree.csv`` (Figure 3a), ``confidence_change.csv`` (dC),
+    ``position_bias.csv`` (where ``--permute`` ran: :mod:`~dnia.eval.report.position`;
+    a header only otherwise).
 ``summary.json``
     Everything above, machine-readable.
 ``choice_distribution.png``, ``confidence.png``, ``confidence_agree.png``, ``winning_rate.png``
