@@ -8,6 +8,7 @@ import click
 
 from dnia.cli.common import handle_errors, max_duration_option, pitch_tracker_option
 from dnia.errors import DniaError
+from dnia.prompting.rotations import PERMUTE_CHOICES, PERMUTE_HELP
 from dnia.vocabulary import PAPER_PROMPT
 
 
@@ -48,6 +49,13 @@ def _split_choices(text: str | None) -> list[str] | None:
     help="Transcribe without the paper's initial prompt.",
 )
 @pitch_tracker_option()
+@click.option(
+    "--permute",
+    type=click.Choice(list(PERMUTE_CHOICES)),
+    default="none",
+    show_default=True,
+    help=PERMUTE_HELP + "  The distribution printed is then the average over the orders.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (keys below).")
 @max_duration_option()
 @handle_errors
@@ -59,6 +67,7 @@ def decide(
     whisper_model: str | None,
     no_initial_prompt: bool,
     pitch_tracker: str,
+    permute: str,
     as_json: bool,
     max_duration_s: float,
 ) -> None:
@@ -98,6 +107,7 @@ def decide(
         whisper_model=whisper_model,
         initial_prompt="" if no_initial_prompt else PAPER_PROMPT,
         cue_settings=CueSettings(features=FeatureSettings(pitch_tracker=pitch_tracker)),
+        permute=permute,
     )
     try:
         d = decider(clip.samples, clip.sample_rate, choices=given)
