@@ -35,6 +35,17 @@ EVERY_S = 30.0
 #: The environment variable that sets :data:`QUIET_FIRST_S`.
 QUIET_ENV = "DNIA_PROGRESS_QUIET_S"
 
+#: What ``enabled=None`` means in this process: None (the default: a bar on a terminal,
+#: lines elsewhere), or what a command's ``--progress/--no-progress`` set (:func:`set_default`).
+_default: bool | None = None
+
+
+def set_default(enabled: bool | None) -> None:
+    """What progress reports that are not told otherwise do in this process: show (True),
+    hide (False) or decide by the terminal (None); the CLI's ``--progress/--no-progress``."""
+    global _default
+    _default = enabled
+
 
 def _clock(seconds: float) -> str:
     s = round(seconds)
@@ -164,6 +175,8 @@ def progress_bar(
     nothing.  ``initial``: the amount done before (a resumed download).
     ``tqdm_options`` go to the bar only (``unit_scale``, ...).
     """
+    if enabled is None:
+        enabled = _default
     if enabled is False or total == 0:
         return tqdm(iterable, total=total, desc=desc, unit=unit, disable=True)
     if sys.stderr.isatty():

@@ -97,6 +97,31 @@ def max_duration_option(help: str = MAX_DURATION_HELP) -> Callable[[F], F]:
     )
 
 
+#: ``--progress/--no-progress`` of every command that works clip by clip or prompt by prompt.
+PROGRESS_HELP = (
+    "Progress on stderr: a bar on a terminal; elsewhere (a pipe, a notebook, nohup, CI) a "
+    "line every 5 % or 30 s with the time elapsed and an estimate, from 10 s in.  "
+    "--no-progress: none; --progress: from the start."
+)
+
+
+def _set_progress(ctx: click.Context, param: click.Parameter, value: bool | None) -> None:
+    from dnia.progress import set_default  # deferred: tqdm, which --help does not load
+
+    set_default(value)
+
+
+#: The option on commands whose progress is reported below the library's calls: it sets
+#: the process's default (:func:`dnia.progress.set_default`) instead of a parameter.
+progress_option = click.option(
+    "--progress/--no-progress",
+    default=None,
+    expose_value=False,
+    callback=_set_progress,
+    help=PROGRESS_HELP,
+)
+
+
 #: ``--rho``: how votes become the label distributions (``dnia export``, ``dnia eval``).
 rho_option = click.option(
     "--rho",

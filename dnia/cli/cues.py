@@ -14,6 +14,7 @@ from dnia.cli.common import (
     handle_errors,
     jobs_option,
     pitch_tracker_option,
+    progress_option,
     root_argument,
 )
 from dnia.lock import root_lock
@@ -52,6 +53,7 @@ def _threshold_option(flag: str, default: float, help_: str) -> Any:
 )
 @click.option("--compute-type", default=None, help="CTranslate2 compute type (int8, float32, ...).")
 @jobs_option
+@progress_option
 @_threshold_option(
     "--loudness-threshold",
     0.03,

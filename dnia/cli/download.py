@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from dnia.cli.common import handle_errors, jobs_option
+from dnia.cli.common import handle_errors, jobs_option, progress_option
 from dnia.cli.ingest import WHERE, WhereCommand, print_outcome
 from dnia.download import (
     DEFAULT_RETRIES,
@@ -86,6 +86,7 @@ from dnia.ingest import finish_root
     "audio misses its -2 dBFS headroom claim).",
 )
 @jobs_option
+@progress_option
 @handle_errors
 def download(
     to: str | None,

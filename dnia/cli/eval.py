@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from dnia.cli.common import TableHelpOption, handle_errors, rho_option, root_argument
+from dnia.cli.common import PROGRESS_HELP, TableHelpOption, handle_errors, rho_option, root_argument
 from dnia.cues.kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.append_log import identity_key
@@ -192,7 +192,7 @@ def _run_options() -> list[Callable[[Any], Any]]:
         click.option(
             "--progress/--no-progress",
             default=None,
-            help="Progress bars (default: when stderr is a terminal).",
+            help=PROGRESS_HELP,
         ),
     ]
 

@@ -18,6 +18,7 @@ from dnia.cli.common import (
     TableHelpCommand,
     handle_errors,
     jobs_option,
+    progress_option,
     rho_option,
     root_argument,
 )
@@ -136,6 +137,7 @@ def _options(fmt: str, given: dict[str, Any]) -> dict[str, Any]:
 )
 @rho_option
 @jobs_option
+@progress_option
 @handle_errors
 def export(
     root: str,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from dnia.cli.common import fail, handle_errors, jobs_option, max_duration_option
+from dnia.cli.common import fail, handle_errors, jobs_option, max_duration_option, progress_option
 from dnia.download import default_target
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
 from dnia.ingest import DEFAULT_MAX_BYTES, DEFAULT_MAX_RATIO, finish_root
@@ -121,6 +121,7 @@ def print_outcome(
 )
 @click.option("--strict", is_flag=True, help="Exit 1 when the validation finds errors.")
 @jobs_option
+@progress_option
 @handle_errors
 def ingest(
     source: str,

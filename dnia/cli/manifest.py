@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from dnia.cli.common import handle_errors, jobs_option, root_argument
+from dnia.cli.common import handle_errors, jobs_option, progress_option, root_argument
 from dnia.lock import lock_if_inside
 from dnia.root import open_root
 
@@ -17,6 +17,7 @@ from dnia.root import open_root
     help="Write here instead of ROOT/data_manifest.csv (never over another file ROOT holds).",
 )
 @jobs_option
+@progress_option
 @handle_errors
 def manifest(root: str, out: str | None, jobs: int) -> None:
     """Write ROOT/data_manifest.csv: one row per clip of the annotation.

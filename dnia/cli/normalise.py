@@ -6,7 +6,14 @@ from typing import TYPE_CHECKING
 
 import click
 
-from dnia.cli.common import finish_report, handle_errors, jobs_option, limit_option, root_argument
+from dnia.cli.common import (
+    finish_report,
+    handle_errors,
+    jobs_option,
+    limit_option,
+    progress_option,
+    root_argument,
+)
 
 if TYPE_CHECKING:  # numpy: imported only when the command runs
     from dnia.normalise import NormaliseRun
@@ -48,6 +55,7 @@ if TYPE_CHECKING:  # numpy: imported only when the command runs
 @click.option("--strict", is_flag=True, help="Warnings (clipped sources, missing audio) fail too.")
 @limit_option
 @jobs_option
+@progress_option
 @handle_errors
 def normalise(
     root: str,

@@ -8,7 +8,7 @@ from typing import Any
 
 import click
 
-from dnia.cli.common import handle_errors, root_argument
+from dnia.cli.common import PROGRESS_HELP, handle_errors, root_argument
 from dnia.errors import EXIT_FINDINGS, EXIT_OK
 from dnia.eval.options.generate import (
     DEFAULT_RETRIES,
@@ -102,7 +102,7 @@ from dnia.fsutil import atomic_write_text
 @click.option(
     "--progress/--no-progress",
     default=None,
-    help="Progress bars (default: when stderr is a terminal).",
+    help=PROGRESS_HELP,
 )
 @handle_errors
 def options(root: str, generator: str, **kw: Any) -> None:

@@ -7,7 +7,14 @@ import sys
 
 import click
 
-from dnia.cli.common import fail, handle_errors, jobs_option, max_duration_option, root_argument
+from dnia.cli.common import (
+    fail,
+    handle_errors,
+    jobs_option,
+    max_duration_option,
+    progress_option,
+    root_argument,
+)
 from dnia.fsutil import atomic_write_text
 from dnia.transcribe.report import ClipOutcome, clip_line
 from dnia.vocabulary import PAPER_PROMPT
@@ -44,6 +51,7 @@ from dnia.vocabulary import PAPER_PROMPT
     help="Beam width of the decoding.",
 )
 @jobs_option
+@progress_option
 @click.option(
     "--fill",
     is_flag=True,

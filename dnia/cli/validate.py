@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import click
 
-from dnia.cli.common import finish_report, handle_errors, jobs_option, limit_option, root_argument
+from dnia.cli.common import (
+    finish_report,
+    handle_errors,
+    jobs_option,
+    limit_option,
+    progress_option,
+    root_argument,
+)
 
 
 @click.command("validate")
@@ -28,6 +35,7 @@ from dnia.cli.common import finish_report, handle_errors, jobs_option, limit_opt
 @click.option("--strict", is_flag=True, help="Warnings fail too (exit 1).")
 @limit_option
 @jobs_option
+@progress_option
 @handle_errors
 def validate(
     root: str, json_path: str | None, manifest_path: str | None, strict: bool, limit: int, jobs: int
