@@ -17,15 +17,13 @@ for booleans, floats written exactly (Python's shortest round-trip form).
 from __future__ import annotations
 
 import csv
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 
-from dnia.export.flat import export_flat
-from dnia.export.folder import ExportResult
+from dnia.export.flat import flat_exporter
 
 
 def _cell(value: Any) -> str:
@@ -57,28 +55,5 @@ def _write_table(path: Path, table: pa.Table) -> None:
     _write(path, header, rows)
 
 
-def export_csv(
-    root: str | os.PathLike,
-    out: str | os.PathLike,
-    *,
-    audio: str = "path",
-    force: bool = False,
-    votes_path: str | os.PathLike | None = None,
-    keep_unheard: bool = False,
-    rho: str = "votes",
-    jobs: int | None = 1,
-    **_: Any,
-) -> ExportResult:
-    """Write the flat tables of the DNIA root ``root`` as CSV into ``out`` (module docstring)."""
-    return export_flat(
-        root,
-        out,
-        fmt="csv",
-        write=_write_table,
-        audio=audio,
-        force=force,
-        votes_path=votes_path,
-        keep_unheard=keep_unheard,
-        rho=rho,
-        jobs=jobs,
-    )
+#: The ``csv`` export (:data:`dnia.export.FORMATS`).
+export_csv = flat_exporter("csv", _write_table)

@@ -287,6 +287,7 @@ def export_flat(
     keep_unheard: bool = False,
     rho: str = "votes",
     jobs: int | None = 1,
+    **_: Any,
 ) -> ExportResult:
     """Write the flat tables of the DNIA root ``root`` into ``out``, one file per table.
 
@@ -322,3 +323,18 @@ def export_flat(
         (tmp / SCHEMA_FILE).write_text(text, encoding="utf-8")
         result.files.append(SCHEMA_FILE)
     return result
+
+
+def flat_exporter(fmt: str, write: Callable[[Path, pa.Table], None]) -> Callable[..., ExportResult]:
+    """The export function of a flat format (:data:`dnia.export.FORMATS`): :func:`export_flat`
+    with its format name and table writer, taking the options every format takes."""
+
+    def export(root: str | os.PathLike, out: str | os.PathLike, **options: Any) -> ExportResult:
+        return export_flat(root, out, fmt=fmt, write=write, **options)
+
+    export.__name__ = export.__qualname__ = f"export_{fmt}"
+    export.__doc__ = (
+        f"Write the flat tables of the DNIA root ``root`` as {fmt} into ``out`` "
+        "(:func:`dnia.export.flat.export_flat`)."
+    )
+    return export

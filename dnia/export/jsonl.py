@@ -23,14 +23,12 @@ round-trip form).
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 
-from dnia.export.flat import AUDIO_MODES, export_flat
-from dnia.export.folder import ExportResult
+from dnia.export.flat import AUDIO_MODES, flat_exporter
 
 __all__ = ["AUDIO_MODES", "export_jsonl", "records"]
 
@@ -46,28 +44,5 @@ def _write_table(path: Path, table: pa.Table) -> None:
             fh.write(json.dumps(rec, ensure_ascii=False) + "\n")
 
 
-def export_jsonl(
-    root: str | os.PathLike,
-    out: str | os.PathLike,
-    *,
-    audio: str = "path",
-    force: bool = False,
-    votes_path: str | os.PathLike | None = None,
-    keep_unheard: bool = False,
-    rho: str = "votes",
-    jobs: int | None = 1,
-    **_: Any,
-) -> ExportResult:
-    """Write the flat tables of the DNIA root ``root`` as JSON Lines (see the module docstring)."""
-    return export_flat(
-        root,
-        out,
-        fmt="jsonl",
-        write=_write_table,
-        audio=audio,
-        force=force,
-        votes_path=votes_path,
-        keep_unheard=keep_unheard,
-        rho=rho,
-        jobs=jobs,
-    )
+#: The ``jsonl`` export (:data:`dnia.export.FORMATS`).
+export_jsonl = flat_exporter("jsonl", _write_table)

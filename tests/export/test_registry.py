@@ -32,6 +32,7 @@ def export_ids(
     *,
     force: bool = False,
     votes_path: str | os.PathLike | None = None,
+    keep_unheard: bool = False,
     jobs: int | None = 1,
     split: str | None = None,
 ) -> ExportResult:
