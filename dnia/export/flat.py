@@ -44,6 +44,7 @@ and the jsonl files.
 from __future__ import annotations
 
 import base64
+import inspect
 import json
 import os
 from collections.abc import Callable, Mapping
@@ -332,6 +333,10 @@ def flat_exporter(fmt: str, write: Callable[[Path, pa.Table], None]) -> Callable
     def export(root: str | os.PathLike, out: str | os.PathLike, **options: Any) -> ExportResult:
         return export_flat(root, out, fmt=fmt, write=write, **options)
 
+    signature = inspect.signature(export_flat)
+    export.__signature__ = signature.replace(  # type: ignore[attr-defined]
+        parameters=[p for n, p in signature.parameters.items() if n not in ("fmt", "write")]
+    )
     export.__name__ = export.__qualname__ = f"export_{fmt}"
     export.__doc__ = (
         f"Write the flat tables of the DNIA root ``root`` as {fmt} into ``out`` "
