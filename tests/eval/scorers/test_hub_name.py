@@ -131,3 +131,25 @@ def test_offline_the_hub_is_not_asked(tmp_path):
         f"Face Hub model {NAME} is not in the local cache (HF_HUB_OFFLINE=1: the Hub is not "
         "asked)"
     ]
+
+
+@pytest.mark.parametrize("backend", ["hf", "hf-audio"])
+def test_a_mistyped_name_fails_before_torch_and_transformers_load(backend):
+    """The name is resolved first: its refusal comes without importing torch (about 20 s of
+    a mistyped name's cost before)."""
+    code = (
+        "import sys\n"
+        "from dnia.errors import DniaError\n"
+        "from dnia.eval.scorers import load_scorer\n"
+        "try:\n"
+        f"    load_scorer('{backend}:{NAME}')\n"
+        "except DniaError as exc:\n"
+        "    print(exc)\n"
+        "print('torch' in sys.modules, 'transformers' in sys.modules)\n"
+    )
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=REPO, check=True
+    ).stdout.splitlines()
+    assert NAME in out[0] and "not in the local cache" in out[0]
+    assert out[-1] == "False False"

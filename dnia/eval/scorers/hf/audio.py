@@ -137,12 +137,13 @@ def open_audio_model(
         model without an audio processor.
     """
     check_dtype(dtype)
-    torch_device(device)
-    transformers = import_transformers()
+    # The name first: a mistyped one fails in seconds, before torch and transformers load.
     try:
         resolved = resolve(name, cache=cache)
     except DniaError as exc:
         raise _renamed(exc, name) from None
+    torch_device(device)
+    transformers = import_transformers()
     try:
         processor = transformers.AutoProcessor.from_pretrained(resolved.location)
         config = transformers.AutoConfig.from_pretrained(resolved.location)

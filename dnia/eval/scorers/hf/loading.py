@@ -111,9 +111,10 @@ def open_model(
         that is not a causal language model.
     """
     check_dtype(dtype)
+    # The name first: a mistyped one fails in seconds, before torch and transformers load.
+    resolved = resolve(name, cache=cache)
     torch_device(device)
     transformers = import_transformers()
-    resolved = resolve(name, cache=cache)
     try:
         tokenizer = transformers.AutoTokenizer.from_pretrained(resolved.location)
         config = transformers.AutoConfig.from_pretrained(resolved.location)
