@@ -27,6 +27,7 @@ pytest.importorskip("sqlalchemy", reason="the annotate extra is not installed")
 from click.testing import CliRunner
 
 from dnia.annotate.evidence import read_evidence
+from dnia.annotate.set_aside import set_aside_votes
 from dnia.annotate.slots import open_for_s
 from dnia.annotate.store import VoteStore
 from dnia.annotate.tables import SCHEMA_VERSION
@@ -310,7 +311,9 @@ def test_a_fill_that_changes_voted_choices_is_refused_unless_discard_votes(
     assert hashlib.sha256(annotation.read_bytes()).hexdigest() == before
     # A clip nobody voted on may change; the voted one only with discard_votes.
     assert fill_annotation(root, {"hallway_02": {"choices": new}}) == 1
-    assert fill_annotation(root, {"hallway_01": {"choices": new}}, discard_votes=True) == 1
+    assert (
+        fill_annotation(root, {"hallway_01": {"choices": new}}, discard_votes=set_aside_votes) == 1
+    )
     store = VoteStore.for_root(root, read_only=True)
     assert [r.discarded for r in store.records()] == [True, True]
     store.close()
