@@ -205,6 +205,7 @@ class Listener:
             "form_token": form_token(self.secret, person.token_hash),
             "heard": heard,
             "time_limit_s": settings.time_limit_s,
+            "confirm": settings.confirm,
         }
         return page(
             "clip.html",
@@ -215,6 +216,7 @@ class Listener:
             transcript=record.transcription if settings.transcript else None,
             options=[{"letter": x, "text": record.choices[LETTERS.index(x)]} for x in order],
             heard=heard,
+            confirm=settings.confirm,
             current=mine.choice if mine else None,
             back_url=back,
             data=data,

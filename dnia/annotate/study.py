@@ -10,9 +10,14 @@ from dnia.errors import DniaError, few
 from dnia.root import open_root
 from dnia.sources import ClipRecord
 
-#: The instructions of the first page, close to the paper's study ("careful listening and
-#: unbiased selection, with a constraint of a maximum of one minute per clip").  Paragraphs are
-#: separated by blank lines; ``{time_limit}`` is replaced by the limit in words.
+#: The instructions of the first page, neutral as the paper's were ("careful listening and
+#: unbiased selection, with a constraint of a maximum of one minute per clip"; the listener
+#: chooses "the most accurate and efficient answer").  Nothing in it points at one option or at
+#: one kind of evidence (the words, or how they are said): that is what the study measures.
+#: Paragraphs are separated by blank lines; ``{time_limit}`` is replaced by the limit in words
+#: and ``{keys}`` by how an answer is given (:meth:`StudySettings.keys_line`).  The earlier,
+#: cue-aware text is kept as an example of a custom ``--instructions`` file:
+#: ``docs/instructions-cue-aware.txt``.
 DEFAULT_INSTRUCTIONS = """\
 Thank you for taking part. You will hear short spoken navigation instructions, the kind a \
 person gives a robot that asks for the way. After each one, choose what the robot should do next.
@@ -20,15 +25,13 @@ person gives a robot that asks for the way. After each one, choose what the robo
 Listen carefully, with headphones if you can, to the whole instruction before you choose. \
 The options unlock when the clip has played to the end once; you may replay it as often as you like.
 
-Choose the option you believe is the most accurate and efficient next step, judging by what \
-you hear: the words and also how they are said. There are no right or wrong answers, and the \
-order of the options means nothing. If the speaker does not sound sure enough to follow, \
-"ask another person" is a fine answer.
+Choose the option you believe is the most accurate and efficient next step for the robot. \
+Choose without bias: there are no right or wrong answers, and the order of the options means \
+nothing.
 
 {time_limit}
 
-Keys: space plays and pauses, 1 to 5 choose an option, backspace goes back to the previous clip \
-to change your answer. You can close the page at any time; your link brings you back where you stopped.
+{keys} You can close the page at any time; your link brings you back where you stopped.
 """
 
 
@@ -48,12 +51,21 @@ class StudySettings:
         listeners judged what they heard: hidden by default).
     shuffle_options:
         Show A-D in an order shuffled per listener and clip (E always last).
+    confirm:
+        A choice only selects an option; a Confirm button (or Enter) casts the
+        vote, as on the paper's page.  False: a choice casts the vote at once.
+        Stored with every vote (:meth:`stored`); a vote whose stored settings
+        lack it was cast before dnia had the step, with no Confirm.
+    instructions:
+        The first page's text (:data:`DEFAULT_INSTRUCTIONS`); not stored with
+        the vote, its sha256 is (``instructions_sha256``).
     """
 
     votes_per_clip: int | None = 20
     time_limit_s: float | None = 60.0
     transcript: bool = False
     shuffle_options: bool = True
+    confirm: bool = True
     instructions: str = field(default=DEFAULT_INSTRUCTIONS, compare=False)
 
     def __post_init__(self) -> None:
@@ -63,10 +75,25 @@ class StudySettings:
             raise DniaError(f"the time limit must be positive, got {self.time_limit_s} s")
 
     def stored(self) -> dict[str, Any]:
-        """What is stored with each vote: every setting but the instructions' text."""
+        """What is stored with each vote: every setting (``confirm`` too) but the
+        instructions' text, whose hash each vote keeps instead."""
         out = asdict(self)
         out.pop("instructions")
         return out
+
+    def keys_line(self) -> str:
+        """How an answer is given, mouse and keys, as the instructions' ``{keys}`` says it."""
+        if self.confirm:
+            return (
+                "Click an option to select it, then Confirm to give your answer. Keys: space "
+                "plays and pauses, 1 to 5 select an option, Enter confirms it, backspace goes "
+                "back to the previous clip to change your answer."
+            )
+        return (
+            "Click an option to give your answer; it is saved at once. Keys: space plays and "
+            "pauses, 1 to 5 choose an option, backspace goes back to the previous clip to "
+            "change your answer."
+        )
 
     def instruction_paragraphs(self) -> list[str]:
         """The instructions as paragraphs, the time limit spelled out."""
@@ -77,7 +104,7 @@ class StudySettings:
                 f"You have at most {self.time_limit_s:g} seconds per clip; when the time is "
                 "up the next clip loads."
             )
-        text = self.instructions.replace("{time_limit}", limit)
+        text = self.instructions.replace("{time_limit}", limit).replace("{keys}", self.keys_line())
         return [" ".join(p.split()) for p in text.split("\n\n") if p.strip()]
 
 

@@ -150,11 +150,20 @@ def annotators(root: str, revoke: str | None, db: str | None) -> None:
     help="Show A-D in an order shuffled per listener and clip (E, 'ask another person', last).",
 )
 @click.option(
+    "--confirm/--no-confirm",
+    default=True,
+    show_default=True,
+    help="A click or key 1-5 selects an option and Confirm (or Enter) casts the vote, as on "
+    "the paper's page; --no-confirm: a choice casts the vote at once.  Stored with every vote.",
+)
+@click.option(
     "--instructions",
     "instructions",
     type=click.Path(dir_okay=False, exists=True),
     help="A text file with the first page's instructions (paragraphs split by blank lines; "
-    "{time_limit} is replaced by the limit).  [default: close to the paper's]",
+    "{time_limit} is replaced by the limit, {keys} by how to answer, keys included).  "
+    "docs/instructions-cue-aware.txt is an example that points listeners at how things are "
+    "said.  [default: neutral, as the paper's: careful listening, unbiased choice]",
 )
 @db_option
 @handle_errors
@@ -166,6 +175,7 @@ def serve_command(
     time_limit_s: float,
     transcript: bool,
     shuffle_options: bool,
+    confirm: bool,
     instructions: str | None,
     db: str | None,
 ) -> None:
@@ -186,6 +196,7 @@ def serve_command(
         time_limit_s=time_limit_s or None,
         transcript=transcript,
         shuffle_options=shuffle_options,
+        confirm=confirm,
         instructions=text,
     )
     study = Study.of_root(root, settings)

@@ -81,6 +81,13 @@ def letters_shown(html: str) -> str:
     return "".join(re.findall(r'data-choice="(.)"', html))
 
 
+def option_locked(html: str) -> list[bool]:
+    """Whether each option button of a clip page is rendered disabled, in page order."""
+    return [
+        " disabled" in b for b in re.findall(r'<button type="button" class="option[^>]*>', html)
+    ]
+
+
 @pytest.fixture
 def site(tmp_path: Path) -> Iterator[Site]:
     s = Site(sample_root(tmp_path / "root"), StudySettings(votes_per_clip=2))
@@ -95,7 +102,7 @@ def test_a_listener_reads_the_instructions_votes_and_resumes(site: Site) -> None
     assert "60 seconds per clip" in first.text
     clip, data, html = site.current(token)
     assert data["heard"] is False and data["time_limit_s"] == 60.0
-    assert html.count('class="option') == 5 and html.count(" disabled>") == 5
+    assert option_locked(html) == [True] * 5
     shown = letters_shown(html)
     assert sorted(shown) == list("ABCDE") and shown[-1] == "E"
     assert site.client.get(f"/a/{token}/next").url.path == f"/a/{token}/c/{clip}"  # stable
@@ -113,11 +120,36 @@ def test_a_listener_reads_the_instructions_votes_and_resumes(site: Site) -> None
     assert again.url.path == f"/a/{token}/c/{second}"
     # The judged clip can be revisited: heard, its choice marked, buttons enabled.
     back = site.client.get(f"/a/{token}/c/{clip}")
-    assert clip_data(back.text)["heard"] is True and " disabled>" not in back.text
+    assert clip_data(back.text)["heard"] is True and option_locked(back.text) == [False] * 5
     assert 'class="option chosen" data-choice="C"' in back.text
     row = next(site.store.rows())
     assert row["shown_order"] == shown and row["listened_s"] == 9.5
     assert json.loads(row["settings"])["votes_per_clip"] == 2
+    assert json.loads(row["settings"])["confirm"] is True  # the default: the paper's Confirm
+
+
+@pytest.mark.parametrize("confirm", [True, False])
+def test_the_clip_page_and_the_vote_say_whether_a_confirm_step_is_taken(
+    tmp_path: Path, confirm: bool
+) -> None:
+    s = Site(sample_root(tmp_path / "root"), StudySettings(confirm=confirm))
+    try:
+        token = s.invite("l1")
+        first = s.client.get(f"/a/{token}")
+        assert ("Enter confirms it" in first.text) is confirm
+        assert ("it is saved at once" in first.text) is not confirm
+        clip, data, html = s.current(token)
+        assert data["confirm"] is confirm
+        assert ('id="confirm"' in html) is confirm  # the Confirm button, locked until a choice
+        if confirm:
+            assert re.search(r'<button type="button" id="confirm"[^>]* disabled>Confirm<', html)
+        assert s.vote(token).status_code == 200
+        (row,) = list(s.store.rows())
+        assert json.loads(row["settings"])["confirm"] is confirm
+        revisit = s.client.get(f"/a/{token}/c/{clip}").text
+        assert ("choose again and confirm" in revisit) is confirm
+    finally:
+        s.store.close()
 
 
 def test_least_voted_clips_come_first_and_a_full_clip_is_served_no_more(site: Site) -> None:

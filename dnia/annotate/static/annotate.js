@@ -1,5 +1,7 @@
 // The clip page of the DNIA listening study: unlock the options when the clip has played to
-// its end, cast a vote on a click or a key (1-5) at once, go back with backspace, time out.
+// its end; with data.confirm (the default, as on the paper's page) a click or a key (1-5)
+// selects an option and the Confirm button or Enter casts the vote; without it a click or a
+// key casts the vote at once.  Backspace goes back, the timer times the clip out.
 (function () {
   "use strict";
   var data = JSON.parse(document.getElementById("clip-data").textContent);
@@ -8,6 +10,8 @@
   var status = document.getElementById("status");
   var hint = document.getElementById("hint");
   var timer = document.getElementById("timer");
+  var confirmButton = data.confirm ? document.getElementById("confirm") : null;
+  var selected = null;
   var started = performance.now();
   var sending = false;
   var finished = false;
@@ -23,7 +27,37 @@
 
   function unlock() {
     buttons.forEach(function (b) { b.disabled = false; });
-    hint.textContent = "Choose the next step (keys 1-5).";
+    if (confirmButton) {
+      confirmButton.disabled = selected === null;
+      hint.textContent = "Select the next step (keys 1-5), then Confirm (Enter).";
+    } else {
+      hint.textContent = "Choose the next step (keys 1-5).";
+    }
+  }
+
+  function lock() {
+    buttons.forEach(function (b) { b.disabled = true; });
+    if (confirmButton) { confirmButton.disabled = true; }
+  }
+
+  function select(button) {
+    // Highlight one option (the only one); the vote waits for Confirm.
+    if (sending || finished || button.disabled) { return; }
+    selected = button;
+    buttons.forEach(function (b) {
+      b.classList.toggle("selected", b === button);
+      b.setAttribute("aria-pressed", b === button ? "true" : "false");
+    });
+    confirmButton.disabled = false;
+    status.textContent = "";
+  }
+
+  function choose(button) {
+    if (confirmButton) { select(button); } else { vote(button); }
+  }
+
+  function confirmChoice() {
+    if (confirmButton && selected !== null && !confirmButton.disabled) { vote(selected); }
   }
 
   function post(url, body) {
@@ -48,7 +82,7 @@
   function vote(button) {
     if (sending || finished || button.disabled) { return; }
     sending = true;
-    buttons.forEach(function (b) { b.disabled = true; });
+    lock();
     status.textContent = "";
     post(data.vote_url, {
       clip_id: data.clip_id,
@@ -64,7 +98,8 @@
     });
   }
 
-  buttons.forEach(function (b) { b.addEventListener("click", function () { vote(b); }); });
+  buttons.forEach(function (b) { b.addEventListener("click", function () { choose(b); }); });
+  if (confirmButton) { confirmButton.addEventListener("click", confirmChoice); }
   player.addEventListener("ended", unlock);
 
   document.addEventListener("keydown", function (event) {
@@ -74,7 +109,11 @@
       if (player.paused) { player.play(); } else { player.pause(); }
     } else if (event.key >= "1" && event.key <= "5") {
       var b = buttons[Number(event.key) - 1];
-      if (b) { event.preventDefault(); vote(b); }
+      if (b) { event.preventDefault(); choose(b); }
+    } else if (event.key === "Enter" && confirmButton) {
+      // Enter confirms whatever has focus (a focused option would otherwise be clicked).
+      event.preventDefault();
+      confirmChoice();
     } else if (event.key === "Backspace" && data.back_url) {
       event.preventDefault();
       leave(data.back_url);
@@ -89,7 +128,7 @@
       if (left > 0 || sending || finished) { return; }
       clearInterval(tick);
       sending = true;
-      buttons.forEach(function (b) { b.disabled = true; });
+      lock();
       post(data.timeout_url, { clip_id: data.clip_id, listened_s: listened() })
         .then(function (json) { leave(json.next); })
         .catch(function (error) { status.textContent = "Time is up (" + error.message + ")."; });
