@@ -1,11 +1,13 @@
 """The listening study in a real browser: headless Chromium against ``dnia annotate serve``.
 
-One listener goes through the instructions, hears two clips to their end
-(muted, seeking near the end while playing), votes with a click and with a
-key, goes back with Backspace to change a vote, comes back in a fresh browser
-context and resumes at a clip without a vote; ``dnia annotate export`` then
-holds exactly the votes cast.  A second test shows a transcript holding
-markup with ``--transcript`` and checks it is shown escaped.
+With ``--no-confirm``, one listener goes through the instructions, hears two
+clips to their end (muted, seeking near the end while playing), votes with a
+click and with a key, goes back with Backspace to change a vote, comes back in
+a fresh browser context and resumes at a clip without a vote; ``dnia annotate
+export`` then holds exactly the votes cast.  With the default ``--confirm``
+(the paper's page), a click or a key only selects an option, and no vote is
+stored until the Confirm button or Enter casts it.  Another test shows a
+transcript holding markup with ``--transcript`` and checks it is shown escaped.
 
 Skipped where Chromium (``/usr/bin/chromium``, Debian's package) or
 Playwright for Python (the dev extra) is missing; ``playwright install`` is
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import re
 import shutil
 from collections.abc import Iterator
@@ -134,7 +137,7 @@ def exported(root: Path, out: Path) -> dict[str, dict[str, str]]:
 def test_listener_votes_goes_back_and_resumes(browser: Any, tmp_path: Path) -> None:
     root = sample_root(tmp_path / "root")
     token = invite(root, "listener-1")
-    with Server(root, "--time-limit-s", "0") as server:
+    with Server(root, "--time-limit-s", "0", "--no-confirm") as server:
         link = f"{server.base}/a/{token}"
         context = browser.new_context()
         problems = Problems(context)
@@ -146,8 +149,9 @@ def test_listener_votes_goes_back_and_resumes(browser: Any, tmp_path: Path) -> N
         page.click("#start")
         first = next_clip_page(page, leaving="")
 
-        # 2. Five locked options; no transcript by default.
+        # 2. Five locked options, no Confirm button; no transcript by default.
         shown_first = check_fresh_clip(page)
+        assert page.locator("#confirm").count() == 0
         assert page.locator("#transcript").count() == 0
         assert transcription(root, first) not in page.inner_text("body")
         assert page.inner_text("#progress") == "0 of 10"
@@ -202,15 +206,112 @@ def test_listener_votes_goes_back_and_resumes(browser: Any, tmp_path: Path) -> N
     for clip, shown in ((first, shown_first), (second, shown_second)):
         row = votes[clip]
         assert row["annotator"] == "listener-1"
+        assert json.loads(row["settings"])["confirm"] is False, row
         assert row["shown_order"] == "".join(shown), row
         assert float(row["seconds_to_vote"]) > 0, row
         assert float(row["listened_s"]) > 0, row  # the changed vote keeps the first visit's
 
 
+def stored_choices(root: Path) -> dict[str, str | None]:
+    """The votes in ``root``'s store now (the server running): each clip's choice."""
+    store = VoteStore.for_root(root, create=False)
+    try:
+        return {r["clip_id"]: r["choice"] for r in store.rows()}
+    finally:
+        store.close()
+
+
+def selected(page: Any) -> list[str]:
+    """The letters of the option buttons highlighted as selected (not yet a vote)."""
+    return [
+        o["letter"]
+        for o in page.eval_on_selector_all(
+            "button.option",
+            "bs => bs.map(b => ({letter: b.dataset.choice,"
+            " on: b.classList.contains('selected') && b.getAttribute('aria-pressed') === 'true'}))",
+        )
+        if o["on"]
+    ]
+
+
+def confirm_locked(page: Any) -> bool:
+    return bool(page.eval_on_selector("#confirm", "b => b.disabled"))
+
+
+def stays(page: Any, clip: str, ms: int = 600) -> None:
+    """Wait ``ms``; the page is still the clip page of ``clip`` (no vote moved it on)."""
+    page.wait_for_timeout(ms)
+    assert clip_of(page.url) == clip
+
+
+def test_a_choice_waits_for_confirm_by_click_or_enter(browser: Any, tmp_path: Path) -> None:
+    root = sample_root(tmp_path / "root")
+    token = invite(root, "listener-1")
+    with Server(root, "--time-limit-s", "0") as server:  # --confirm is the default
+        context = browser.new_context()
+        problems = Problems(context)
+        page = context.new_page()
+        page.goto(f"{server.base}/a/{token}")
+        assert "1 to 5 select an option, Enter confirms it" in page.inner_text("main")
+        page.click("#start")
+        first = next_clip_page(page, leaving="")
+        shown_first = check_fresh_clip(page)
+        assert confirm_locked(page)  # nothing to confirm before a choice
+        listen_to_end(page)
+        assert confirm_locked(page) and selected(page) == []
+        page.keyboard.press("Enter")  # Enter with nothing selected casts nothing
+        stays(page, first)
+
+        # A click selects (highlighted, Confirm unlocked), a key moves the selection: no vote.
+        page.click(f"button.option[data-choice='{shown_first[0]}']")
+        assert selected(page) == [shown_first[0]] and not confirm_locked(page)
+        stays(page, first)
+        page.keyboard.press("2")
+        assert selected(page) == [shown_first[1]]
+        stays(page, first)
+        assert stored_choices(root) == {}
+        page.click("#confirm")
+        second = next_clip_page(page, leaving=first)
+        assert stored_choices(root) == {first: shown_first[1]}
+
+        # The second clip: a key selects, Enter confirms (focus on an option does not matter).
+        shown_second = check_fresh_clip(page)
+        listen_to_end(page)
+        page.click(f"button.option[data-choice='{shown_second[3]}']")
+        page.keyboard.press("3")
+        assert selected(page) == [shown_second[2]]
+        stays(page, second)
+        assert stored_choices(root) == {first: shown_first[1]}
+        page.keyboard.press("Enter")
+        third = next_clip_page(page, leaving=second)
+        assert third not in (first, second)
+        assert stored_choices(root) == {first: shown_first[1], second: shown_second[2]}
+
+        # Back to the first clip: its vote marked, changed only on Confirm.
+        page.keyboard.press("Backspace")
+        assert next_clip_page(page, leaving=third) == second
+        page.keyboard.press("Backspace")
+        assert next_clip_page(page, leaving=second) == first
+        assert [o["letter"] for o in options(page) if o["chosen"]] == [shown_first[1]]
+        assert confirm_locked(page)
+        page.keyboard.press("1")
+        stays(page, first)
+        assert stored_choices(root)[first] == shown_first[1]
+        page.keyboard.press("Enter")
+        next_clip_page(page, leaving=first)
+        assert problems.seen == []
+        context.close()
+        votes = exported(root, tmp_path / "votes.csv")
+    assert sorted(votes) == sorted([first, second])
+    assert votes[first]["choice"] == shown_first[0] and votes[second]["choice"] == shown_second[2]
+    for row in votes.values():
+        assert json.loads(row["settings"])["confirm"] is True, row
+
+
 def test_changed_vote_keeps_the_listening(browser: Any, tmp_path: Path) -> None:
     root = sample_root(tmp_path / "root")
     token = invite(root, "listener-1")
-    with Server(root, "--time-limit-s", "0") as server:
+    with Server(root, "--time-limit-s", "0", "--no-confirm") as server:
         context = browser.new_context()
         page = context.new_page()
         page.goto(f"{server.base}/a/{token}")
