@@ -3,7 +3,9 @@
 Makes a temporary copy of the embedded sample (10 clips), invites
 ``listener-1``, starts ``dnia annotate serve`` on a free port of 127.0.0.1,
 opens the first clip page in headless Chromium at 1000x760 CSS pixels, plays
-the clip to its end (muted) so the options are unlocked, and saves a PNG.
+the clip to its end (muted) so the options are unlocked, selects the second
+option with key 2 (highlighted, the Confirm button unlocked; nothing voted), and
+saves a PNG.
 
 Run it from the repository root::
 
@@ -69,6 +71,7 @@ def screenshot(out: Path) -> Path:
                 " p.muted = false; p.addEventListener('seeked', done, {once: true});"
                 " p.currentTime = 0; })"
             )
+            page.keyboard.press("2")  # selected, not yet confirmed: no vote is cast
             page.mouse.move(0, 0)
             page.screenshot(path=str(out))
             browser.close()

@@ -214,7 +214,7 @@ def test_listener_votes_goes_back_and_resumes(browser: Any, tmp_path: Path) -> N
 
 def stored_choices(root: Path) -> dict[str, str | None]:
     """The votes in ``root``'s store now (the server running): each clip's choice."""
-    store = VoteStore.for_root(root, create=False)
+    store = VoteStore.for_root(root, read_only=True)  # the server keeps writing
     try:
         return {r["clip_id"]: r["choice"] for r in store.rows()}
     finally:
