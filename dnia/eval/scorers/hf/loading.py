@@ -28,7 +28,7 @@ from collections.abc import Callable
 from typing import Any, Self
 
 from dnia.errors import DependencyError, DniaError
-from dnia.eval.scorers.hf.deps import import_torch, import_transformers
+from dnia.eval.scorers.hf.deps import import_torch, import_transformers, quiet_transformers
 from dnia.eval.scorers.hf.fast.cpu_memory import keep_freed_memory
 from dnia.eval.scorers.hf.fast.grouped_attention import use_grouped_attention
 from dnia.eval.scorers.hf.models import resolve
@@ -116,8 +116,9 @@ def open_model(
     torch_device(device)
     transformers = import_transformers()
     try:
-        tokenizer = transformers.AutoTokenizer.from_pretrained(resolved.location)
-        config = transformers.AutoConfig.from_pretrained(resolved.location)
+        with quiet_transformers():
+            tokenizer = transformers.AutoTokenizer.from_pretrained(resolved.location)
+            config = transformers.AutoConfig.from_pretrained(resolved.location)
     except OSError as exc:
         raise _load_error(name, exc) from exc
     except (ValueError, KeyError) as exc:

@@ -46,6 +46,7 @@ from typing import Any
 import requests
 
 from dnia.errors import DependencyError, DniaError
+from dnia.eval.scorers.hf.deps import quiet_transformers
 from dnia.fsutil import TMP_PREFIX, atomic_write_text, fsync_dir, sha256_file
 from dnia.paths import cache_dir
 
@@ -388,10 +389,11 @@ def _convert_into(src: Path, out: Path) -> dict[str, Any]:
         ) from exc
     meta = gguf_token_metadata(src)
     try:
-        tok = AutoTokenizer.from_pretrained(str(src.parent), gguf_file=src.name)
-        model = AutoModelForCausalLM.from_pretrained(
-            str(src.parent), gguf_file=src.name, dtype=torch.float32
-        )
+        with quiet_transformers(f"converting {src.name} (once)"):
+            tok = AutoTokenizer.from_pretrained(str(src.parent), gguf_file=src.name)
+            model = AutoModelForCausalLM.from_pretrained(
+                str(src.parent), gguf_file=src.name, dtype=torch.float32
+            )
     except (OSError, ValueError, KeyError, RuntimeError) as exc:
         raise DniaError(f"cannot convert {src} with transformers: {exc}") from exc
     fixes: dict[str, Any] = {}
