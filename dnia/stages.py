@@ -29,7 +29,9 @@ Executors
     own, a cluster's, e.g. ``distributed.Client.get_executor()``): the tasks
     are submitted to it, their results taken in order, and ``jobs`` is then
     not used here.  A broken executor (a worker process gone) ends the run
-    with :class:`~dnia.parallel.WorkerDied` naming the first clip not done.
+    with :class:`~dnia.parallel.WorkerDied` naming the first clip not done;
+    so does Dask's ``KilledWorker`` (a clip whose workers died more often
+    than the cluster retries it, :mod:`dnia.cluster`), naming the clips not done.
 """
 
 from __future__ import annotations
@@ -70,15 +72,46 @@ def clip_label(task: Any) -> str:
     return str(clip_id) if clip_id is not None else str(task)
 
 
+#: How many of the clips not done the dead-worker message names (then "and N more").
+NAMED_NOT_DONE = 10
+
+
+def _lost_worker(exc: BaseException) -> bool:
+    """Whether ``exc`` from a future says its worker is gone, not that the task failed.
+
+    A broken pool (:class:`concurrent.futures.BrokenExecutor`) or Dask's
+    ``distributed.KilledWorker`` (told by its class, so that this module
+    does not import ``distributed``).
+    """
+    if isinstance(exc, BrokenExecutor):
+        return True
+    kind = type(exc)
+    return kind.__name__ == "KilledWorker" and kind.__module__.startswith("distributed")
+
+
+def _not_done(tasks: Sequence[Any], done: int, label: Callable[[Any], str]) -> str:
+    """The clips from ``tasks[done]`` on, named up to :data:`NAMED_NOT_DONE`."""
+    rest = [label(t) for t in tasks[done:]]
+    named = ", ".join(rest[:NAMED_NOT_DONE])
+    more = len(rest) - NAMED_NOT_DONE
+    return f"{named} and {more} more" if more > 0 else named
+
+
 def _broken(
     exc: BaseException, tasks: Sequence[Any], done: int, label: Callable[[Any], str]
 ) -> WorkerDied:
     """The message of an executor broken before ``tasks[done]`` came back."""
     why = one_line(exc)
+    if isinstance(exc, BrokenExecutor):
+        return WorkerDied(
+            f"a worker died before {label(tasks[done])} was done ({why}; out of memory? try "
+            f"fewer workers); the {done} items before it are done, and running the same "
+            "command again finishes the rest"
+        )
     return WorkerDied(
-        f"a worker died before {label(tasks[done])} was done ({why}; out of memory? try "
-        f"fewer workers); the {done} items before it are done, and running the same "
-        "command again finishes the rest"
+        f"a worker died before {label(tasks[done])} was done ({why}); not done: "
+        f"{_not_done(tasks, done, label)}; the {done} items before it are done, and "
+        "running the same command again finishes the rest"
     )
 
 
@@ -93,7 +126,8 @@ def _on_executor(
     Raises
     ------
     WorkerDied
-        The executor broke (:class:`concurrent.futures.BrokenExecutor`).
+        The executor broke (:class:`concurrent.futures.BrokenExecutor`) or
+        a cluster lost the workers of a task (Dask's ``KilledWorker``).
     """
     futures: list[Future[R]] = [executor.submit(worker, t) for t in tasks]
     done = 0
@@ -101,7 +135,9 @@ def _on_executor(
         for future in futures:
             try:
                 result = future.result()
-            except BrokenExecutor as exc:
+            except Exception as exc:
+                if not _lost_worker(exc):
+                    raise
                 raise _broken(exc, tasks, done, label) from None
             done += 1
             yield result

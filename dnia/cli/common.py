@@ -2,19 +2,29 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import functools
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
 from dnia.cli.guard import check_command
+from dnia.cluster import (
+    DEFAULT_CONNECT_TIMEOUT_S,
+    SCHEDULER_ENV,
+    cluster_executor,
+    parse_scheduler,
+)
 from dnia.cues.trackers import DEFAULT_PITCH_TRACKER, pitch_tracker_choices, pitch_tracker_help
 from dnia.errors import EXIT_USAGE, DniaError
 
 if TYPE_CHECKING:
+    from concurrent.futures import Executor
+
     from dnia.findings import Report
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -77,6 +87,65 @@ jobs_option = click.option(
     show_default=True,
     help="Worker processes; 0 means one per CPU core.",
 )
+
+SCHEDULER_HELP = (
+    "Run the clips on a Dask cluster instead of -j's process pool (pip install "
+    "dnia[cluster]): tcp://HOST:PORT connects to a running scheduler, local:N starts N "
+    f"worker processes (one thread each) on 127.0.0.1.  Also read from {SCHEDULER_ENV}.  "
+    "Workers read the clips by path (the root must be on storage every worker can read) "
+    "and need this machine's dnia, faster-whisper and ctranslate2 versions; this process "
+    "alone writes the root.  Not together with -j; the models' threads are shared out as "
+    "for -j 0 (local:N: as for -j N)."
+)
+
+
+def scheduler_options(fn: F) -> F:
+    """The ``--scheduler`` (or ``DNIA_SCHEDULER``) and ``--connect-timeout`` options."""
+    fn = click.option(
+        "--connect-timeout",
+        "connect_timeout_s",
+        type=click.FloatRange(min=0, min_open=True),
+        default=DEFAULT_CONNECT_TIMEOUT_S,
+        show_default=True,
+        help="With --scheduler tcp://: seconds to wait for the scheduler, then for a worker.",
+    )(fn)
+    return click.option(
+        "--scheduler",
+        envvar=SCHEDULER_ENV,
+        default=None,
+        metavar="tcp://HOST:PORT|local:N",
+        help=SCHEDULER_HELP,
+    )(fn)
+
+
+@contextlib.contextmanager
+def stage_executor(
+    scheduler: str | None, connect_timeout_s: float, jobs: int, annotation: Path
+) -> Iterator[tuple[Executor | None, int]]:
+    """The executor and ``jobs`` a stage runs with: the process pool's, or a cluster's.
+
+    Without a scheduler: ``(None, jobs)``.  With one: ``-j`` given too is
+    refused (one line, exit 2); the cluster is checked against ``annotation``
+    (every worker must read it, :func:`dnia.cluster.cluster_executor`) and
+    closed at the end; ``jobs`` is N for ``local:N`` (the cores are shared
+    between N workers) and 0 otherwise (one thread per worker).
+    """
+    if not scheduler:
+        yield None, jobs
+        return
+    ctx = click.get_current_context()
+    if ctx.get_parameter_source("jobs") is not click.core.ParameterSource.DEFAULT:
+        source = ctx.get_parameter_source("scheduler")
+        where = (
+            f" ({SCHEDULER_ENV} is set)" if source is click.core.ParameterSource.ENVIRONMENT else ""
+        )
+        fail(
+            f"give -j N or --scheduler{where}, not both: the cluster's workers replace -j's processes"
+        )
+    parsed = parse_scheduler(scheduler)
+    with cluster_executor(parsed, annotation, connect_timeout_s=connect_timeout_s) as executor:
+        yield executor, parsed.local_workers or 0
+
 
 #: ``--max-duration-s``: the longest clip ``transcribe``, ``decide`` and ``ingest --recordings``
 #: take, checked from the file's header before decoding (:mod:`dnia.audio.clip_file`).

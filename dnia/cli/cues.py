@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
@@ -15,6 +16,8 @@ from dnia.cli.common import (
     jobs_option,
     pitch_tracker_option,
     root_argument,
+    scheduler_options,
+    stage_executor,
 )
 from dnia.lock import root_lock
 from dnia.root import open_root
@@ -52,6 +55,7 @@ def _threshold_option(flag: str, default: float, help_: str) -> Any:
 )
 @click.option("--compute-type", default=None, help="CTranslate2 compute type (int8, float32, ...).")
 @jobs_option
+@scheduler_options
 @_threshold_option(
     "--loudness-threshold",
     0.03,
@@ -91,6 +95,8 @@ def precompute_cues(
     device: str | None,
     compute_type: str | None,
     jobs: int,
+    scheduler: str | None,
+    connect_timeout_s: float,
     loudness_threshold: float,
     pitch_threshold: float,
     pitch_tracker: str,
@@ -131,9 +137,16 @@ def precompute_cues(
     settings = _settings(
         loudness_threshold, pitch_threshold, cue_wording, allow_estimated_durations, pitch_tracker
     )
-    with root_lock(open_root(root).path, "precompute-cues"):
+    opened = open_root(Path(root).resolve() if scheduler else root)
+    with (
+        root_lock(opened.path, "precompute-cues"),
+        stage_executor(scheduler, connect_timeout_s, jobs, opened.annotation_path) as (
+            executor,
+            jobs,
+        ),
+    ):
         report = precompute(
-            root,
+            opened,
             aligner=aligner,
             aligner_options={
                 "model": model,
@@ -143,6 +156,7 @@ def precompute_cues(
             },
             settings=settings,
             jobs=jobs,
+            executor=executor,
             force=force,
             on_outcome=_show,
         )

@@ -4,11 +4,21 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import click
 
-from dnia.cli.common import fail, handle_errors, jobs_option, max_duration_option, root_argument
+from dnia.cli.common import (
+    fail,
+    handle_errors,
+    jobs_option,
+    max_duration_option,
+    root_argument,
+    scheduler_options,
+    stage_executor,
+)
 from dnia.fsutil import atomic_write_text
+from dnia.root import open_root
 from dnia.transcribe.report import ClipOutcome, clip_line
 from dnia.vocabulary import PAPER_PROMPT
 
@@ -44,6 +54,7 @@ from dnia.vocabulary import PAPER_PROMPT
     help="Beam width of the decoding.",
 )
 @jobs_option
+@scheduler_options
 @click.option(
     "--fill",
     is_flag=True,
@@ -78,6 +89,8 @@ def transcribe(
     no_initial_prompt: bool,
     beam_size: int,
     jobs: int,
+    scheduler: str | None,
+    connect_timeout_s: float,
     fill: bool,
     discard_votes: bool,
     force: bool,
@@ -116,18 +129,24 @@ def transcribe(
     source = ctx.get_parameter_source("initial_prompt")
     if no_initial_prompt and source is not click.core.ParameterSource.DEFAULT:
         fail("give --initial-prompt TEXT or --no-initial-prompt, not both")
-    report = transcribe_root(
-        root,
-        model=model,
-        initial_prompt=None if no_initial_prompt else initial_prompt,
-        beam_size=beam_size,
-        jobs=jobs,
-        force=force,
-        fill=fill,
-        discard_votes=set_aside_votes if discard_votes else None,
-        on_outcome=_show,
-        max_duration_s=max_duration_s,
-    )
+    opened = open_root(Path(root).resolve() if scheduler else root)
+    with stage_executor(scheduler, connect_timeout_s, jobs, opened.annotation_path) as (
+        executor,
+        jobs,
+    ):
+        report = transcribe_root(
+            opened,
+            model=model,
+            initial_prompt=None if no_initial_prompt else initial_prompt,
+            beam_size=beam_size,
+            jobs=jobs,
+            executor=executor,
+            force=force,
+            fill=fill,
+            discard_votes=set_aside_votes if discard_votes else None,
+            on_outcome=_show,
+            max_duration_s=max_duration_s,
+        )
     for note in report.notes:
         click.echo(f"dnia: {note}", err=True)
     click.echo(report.summary())

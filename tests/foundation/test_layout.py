@@ -17,7 +17,7 @@ PACKAGE = Path(dnia.__file__).resolve().parent
 #: Each top-level module or subpackage of dnia, by layer (docs/architecture.md, "Layers").
 #: A module may import from its own layer and the layers below it, never above.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "vocabulary", "fsutil", "paths", "lock", "parallel", "lazy", "stages"),
+    ("errors", "vocabulary", "fsutil", "paths", "lock", "parallel", "lazy", "stages", "cluster"),
     ("sources", "schema", "tables", "findings", "outputs", "history"),
     ("root", "labels", "store", "vote_files", "voted_clips"),
     ("audio", "manifest"),

@@ -1,0 +1,240 @@
+"""The clip-by-clip stages on a Dask cluster: ``--scheduler ADDRESS`` (or ``DNIA_SCHEDULER``).
+
+A stage (:func:`dnia.stages.run_stage`) takes any
+:class:`concurrent.futures.Executor`; this module makes one from a Dask
+``distributed`` scheduler, checked before any work:
+
+``tcp://host:port`` (or ``tls://``)
+    connects to a running scheduler, waiting at most the connect timeout
+    (:data:`DEFAULT_CONNECT_TIMEOUT_S`, 10 s; Dask's own is 30 s) for it and
+    then for a first worker;
+``local:N``
+    starts a ``LocalCluster`` of N worker processes, one thread each, bound
+    to 127.0.0.1, and closes it at the end.
+
+Before any clip is sent, every worker must have the driver's versions of
+dnia, faster-whisper and ctranslate2 (:data:`CHECKED_PACKAGES`: the
+provenance records the driver's) and must be able to read the root's
+annotation (the workers read the clips by path: the root must be on storage
+every worker can read, a cluster's NFS or Lustre).  A refusal is one line
+(:class:`ClusterError`, exit 2).  Workers only compute and return rows; the
+driver alone writes the root.  ``distributed`` is imported only here and
+only when a scheduler is given, so ``import dnia`` loads no Dask.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import re
+from collections.abc import Iterator, Mapping
+from concurrent.futures import Executor
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from dnia.errors import DependencyError, DniaError
+
+__all__ = [
+    "CHECKED_PACKAGES",
+    "DEFAULT_CONNECT_TIMEOUT_S",
+    "SCHEDULER_ENV",
+    "ClusterError",
+    "Scheduler",
+    "check_workers",
+    "cluster_executor",
+    "package_versions",
+    "parse_scheduler",
+    "worker_facts",
+]
+
+#: The environment variable read when ``--scheduler`` is not given.
+SCHEDULER_ENV = "DNIA_SCHEDULER"
+#: Seconds to wait for a scheduler to answer, and then for its first worker.
+DEFAULT_CONNECT_TIMEOUT_S = 10.0
+#: Packages whose version every worker must share with the driver.
+CHECKED_PACKAGES = ("dnia", "faster-whisper", "ctranslate2")
+#: What the refusal of a worker that cannot read the root says.
+SHARED_STORAGE = "the root must be on storage every worker can read"
+
+_ADDRESS = re.compile(r"^(tcp|tls)://[^\s/:]+:\d{1,5}$")
+_LOCAL = re.compile(r"^local:(\d+)$")
+
+
+class ClusterError(DniaError):
+    """A scheduler that cannot be used: unreachable, without workers, or a worker refused."""
+
+
+@dataclass(frozen=True)
+class Scheduler:
+    """Where the workers are: a running scheduler's ``address``, or ``local_workers`` to start."""
+
+    address: str | None = None
+    local_workers: int | None = None
+
+    def __str__(self) -> str:
+        return self.address or f"local:{self.local_workers}"
+
+
+def parse_scheduler(text: str) -> Scheduler:
+    """``tcp://host:port`` / ``tls://host:port`` or ``local:N`` (N >= 1) as a :class:`Scheduler`.
+
+    Raises
+    ------
+    ClusterError
+        Any other text (the message says what was expected).
+    """
+    value = text.strip()
+    local = _LOCAL.match(value)
+    if local:
+        n = int(local.group(1))
+        if n < 1:
+            raise ClusterError(f"--scheduler {text!r}: local:N needs at least one worker (N >= 1)")
+        return Scheduler(local_workers=n)
+    if _ADDRESS.match(value):
+        return Scheduler(address=value)
+    raise ClusterError(
+        f"--scheduler {text!r}: expected tcp://HOST:PORT (a running Dask scheduler) "
+        "or local:N (N worker processes on this machine)"
+    )
+
+
+def package_versions() -> dict[str, str | None]:
+    """The installed version of each of :data:`CHECKED_PACKAGES` here (None: not installed)."""
+    out: dict[str, str | None] = {}
+    for name in CHECKED_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def worker_facts(path: str) -> dict[str, Any]:
+    """What a worker reports before any work: its package versions and whether it reads ``path``.
+
+    Runs on each worker (``client.run``); ``readable`` is None when ``path``
+    can be opened and read, else the reason in one line.
+    """
+    readable: str | None = None
+    try:
+        os.stat(path)
+        with open(path, "rb") as fh:
+            fh.read(1)
+    except OSError as exc:
+        readable = exc.strerror or type(exc).__name__
+    return {"versions": package_versions(), "readable": readable}
+
+
+def check_workers(
+    driver: Mapping[str, str | None], facts: Mapping[str, Mapping[str, Any]], path: str
+) -> None:
+    """Refuse the first worker (by address) with other versions or that cannot read ``path``.
+
+    Parameters
+    ----------
+    driver:
+        :func:`package_versions` of the driver.
+    facts:
+        Worker address -> :func:`worker_facts` of that worker.
+    path:
+        The path the workers were asked to read (named in the refusal).
+
+    Raises
+    ------
+    ClusterError
+        No worker, a version that differs, or a worker that cannot read ``path``.
+    """
+    if not facts:
+        raise ClusterError("the scheduler has no workers")
+    for address in sorted(facts):
+        got = facts[address]
+        for name in CHECKED_PACKAGES:
+            theirs, ours = got["versions"].get(name), driver.get(name)
+            if theirs != ours:
+                raise ClusterError(
+                    f"worker {address} has {name} {theirs or 'not installed'}, this machine "
+                    f"{ours or 'not installed'}: every worker needs the driver's versions of "
+                    f"{', '.join(CHECKED_PACKAGES)} (the provenance records the driver's)"
+                )
+        if got["readable"] is not None:
+            raise ClusterError(
+                f"worker {address} cannot read {path} ({got['readable']}): {SHARED_STORAGE}"
+            )
+
+
+def _connect(scheduler: Scheduler, timeout_s: float, stack: contextlib.ExitStack) -> Any:
+    """A client of ``scheduler`` (a cluster started for ``local:N``), closed by ``stack``."""
+    try:
+        from distributed import Client, LocalCluster  # deferred: distributed (the cluster extra)
+    except ImportError:
+        raise DependencyError(
+            "--scheduler needs Dask's distributed, which is not installed: "
+            "pip install dnia[cluster]"
+        ) from None
+
+    if scheduler.local_workers is not None:
+        cluster = LocalCluster(
+            n_workers=scheduler.local_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR,
+        )
+        stack.callback(cluster.close)
+        client = Client(cluster, set_as_default=False)
+    else:
+        try:
+            client = Client(scheduler.address, timeout=timeout_s, set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise ClusterError(
+                f"cannot reach the Dask scheduler at {scheduler} within {timeout_s:g} s "
+                f"({type(exc).__name__}); is it running? (--connect-timeout S waits longer)"
+            ) from None
+    stack.callback(client.close)
+    try:
+        client.wait_for_workers(1, timeout=timeout_s)
+    except (OSError, TimeoutError):
+        raise ClusterError(
+            f"the Dask scheduler at {scheduler} has no worker after {timeout_s:g} s"
+        ) from None
+    return client
+
+
+@contextlib.contextmanager
+def cluster_executor(
+    scheduler: Scheduler,
+    root_path: str | Path,
+    *,
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+) -> Iterator[Executor]:
+    """An executor on ``scheduler``'s workers, checked; closes what it started.
+
+    Parameters
+    ----------
+    scheduler:
+        From :func:`parse_scheduler`.
+    root_path:
+        A file of the root every worker must read (its ``annotation.csv``),
+        made absolute here.
+    connect_timeout_s:
+        Seconds to wait for the scheduler, and then for a first worker.
+
+    Raises
+    ------
+    ClusterError
+        The scheduler cannot be reached or has no worker; a worker's versions
+        differ from this machine's, or it cannot read ``root_path``.
+    """
+    path = str(Path(root_path).resolve())
+    with contextlib.ExitStack() as stack:
+        for name in ("distributed", "tornado", "asyncio"):
+            logger = logging.getLogger(name)
+            stack.callback(logger.setLevel, logger.level)
+            logger.setLevel(logging.CRITICAL)
+        client = _connect(scheduler, connect_timeout_s, stack)
+        check_workers(package_versions(), client.run(worker_facts, path), path)
+        yield client.get_executor()
