@@ -47,6 +47,7 @@ __all__ = [
     "cluster_executor",
     "package_versions",
     "parse_scheduler",
+    "start_local_cluster",
     "worker_facts",
 ]
 
@@ -165,10 +166,46 @@ def check_workers(
             )
 
 
+#: The environment Dask's nannies set in a worker before it starts, here without their
+#: OMP_NUM_THREADS=1 (and MKL's, OpenBLAS's): CTranslate2's word times move by a frame
+#: with it, and the workers of ``local:N`` must give the numbers of ``-j N``.
+LOCAL_PRE_SPAWN_ENV = {"MALLOC_TRIM_THRESHOLD_": 65536}
+
+
+def start_local_cluster(n_workers: int) -> Any:
+    """A ``distributed.LocalCluster`` of ``n_workers`` processes, one thread each, on 127.0.0.1.
+
+    The workers inherit this process's environment (its thread settings:
+    see :data:`LOCAL_PRE_SPAWN_ENV`), with no dashboard on a fixed port.
+
+    Raises
+    ------
+    DependencyError
+        ``distributed`` is not installed.
+    """
+    try:
+        import dask
+        from distributed import LocalCluster  # deferred: distributed (the cluster extra)
+    except ImportError:
+        raise DependencyError(
+            "--scheduler needs Dask's distributed, which is not installed: "
+            "pip install dnia[cluster]"
+        ) from None
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": LOCAL_PRE_SPAWN_ENV}):
+        return LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR,
+        )
+
+
 def _connect(scheduler: Scheduler, timeout_s: float, stack: contextlib.ExitStack) -> Any:
     """A client of ``scheduler`` (a cluster started for ``local:N``), closed by ``stack``."""
     try:
-        from distributed import Client, LocalCluster  # deferred: distributed (the cluster extra)
+        from distributed import Client  # deferred: distributed (the cluster extra)
     except ImportError:
         raise DependencyError(
             "--scheduler needs Dask's distributed, which is not installed: "
@@ -176,14 +213,7 @@ def _connect(scheduler: Scheduler, timeout_s: float, stack: contextlib.ExitStack
         ) from None
 
     if scheduler.local_workers is not None:
-        cluster = LocalCluster(
-            n_workers=scheduler.local_workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            silence_logs=logging.ERROR,
-        )
+        cluster = start_local_cluster(scheduler.local_workers)
         stack.callback(cluster.close)
         client = Client(cluster, set_as_default=False)
     else:
