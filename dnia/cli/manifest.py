@@ -25,7 +25,9 @@ def manifest(root: str, out: str | None, jobs: int) -> None:
     its audio as present in ROOT/audio/ (sha256, bytes, duration, sample rate,
     channels, subtype, frames, peak dBFS); audio columns stay empty for a clip
     whose file is absent.  The file is written atomically.  Reads the
-    annotation and the audio; changes nothing else.
+    annotation and the audio; changes nothing else.  Runs on -j's process
+    pool only (no --scheduler: hashing a clip is cheaper than sending it to
+    a cluster; precompute-cues and transcribe take one).
     """
     from dnia import manifest as m  # deferred: soundfile
 

@@ -44,6 +44,10 @@ def validate(
     NaN/Inf), the manifest (missing and extra
     clips, checksums) and, for a 500-clip root, the paper's counts.
 
+    Runs on -j's process pool only (no --scheduler: reading and checking a
+    clip is cheaper than sending it to a cluster; precompute-cues and
+    transcribe take one).
+
     Exit 0 when clean (warnings allowed unless --strict), 1 when the data
     fails a check, 2 for a usage error or an unreadable root.
     """
