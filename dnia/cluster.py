@@ -184,7 +184,7 @@ def start_local_cluster(n_workers: int) -> Any:
         ``distributed`` is not installed.
     """
     try:
-        import dask
+        import dask  # deferred: dask (the cluster extra)
         from distributed import LocalCluster  # deferred: distributed (the cluster extra)
     except ImportError:
         raise DependencyError(
