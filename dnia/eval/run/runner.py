@@ -128,24 +128,22 @@ def _label_rows(
     votes: str | Path | None,
     rho: str,
     keep_unheard: bool = False,
-) -> dict[str, dict]:
-    """The label row (label, answer, uncertainty, rho* and its source) of every record.
+) -> tuple[dict[str, dict], tuple[str, ...]]:
+    """The label row (label, answer, uncertainty, rho* and its source) of every record, and
+    the notes on the votes left out or not checkable (:func:`dnia.labels.tally_votes`).
 
     The votes are ``votes`` (a CSV) if given, else the root's own
-    (``ROOT/votes/``, :mod:`dnia.annotate.evidence`); the votes left out
-    (:func:`dnia.labels.tally_votes`) are named on stderr, one line.
+    (``ROOT/votes/``, :mod:`dnia.annotate.evidence`).
     """
     from dnia.clips_table import clip_rows  # deferred: pyarrow, soundfile
 
     evidence, dists = label_inputs(
         root.path, votes, rho, records=records, keep_unheard=keep_unheard
     )
-    for note in evidence.notes if evidence else ():
-        print(note, file=sys.stderr)
     counts = evidence.counts() if evidence else None
     origin = evidence.origin if evidence else votes
     rows = clip_rows(records, votes=counts, votes_file=origin, distributions=dists)
-    return {row["clip_id"]: row for row in rows}
+    return {row["clip_id"]: row for row in rows}, (evidence.notes if evidence else ())
 
 
 def _progress(total: int, desc: str, enabled: bool | None):
@@ -288,9 +286,11 @@ def _select(
     records = r.records()
     if not records:
         raise DniaError(f"{r.annotation_path}: no clips to evaluate")
-    labels = _label_rows(r, records, *votes)  # all rows: votes may name clips past --limit
+    labels, notes = _label_rows(r, records, *votes)  # all rows: votes may name clips past --limit
     records = select_clips(records, limit=limit, limit_total=limit_total)
     check_ready(r.annotation_path, records, labels, need_choices=choices_from == "release")
+    for note in notes:  # after the refusals: a refused run's error stays one line
+        print(note, file=sys.stderr)
     if choices_from == "generated":
         records = with_generated_choices(r, records)
     read_record(out)  # a damaged run record stops the run before anything is loaded or scored
