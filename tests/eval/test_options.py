@@ -318,7 +318,12 @@ def test_bad_options_are_one_line_usage_errors(sample, tiny) -> None:
 
 @pytest.fixture(scope="module")
 def smollm2_run(smollm2_folder: Path, tmp_path_factory: pytest.TempPathFactory):
-    """``dnia options`` with hf:smollm2 over the sample's ten clips (the cue prompt, one retry)."""
+    """``dnia options`` with hf:smollm2 over the sample's ten clips (the cue prompt, one retry).
+
+    About 4-5 minutes on a 2-core CPU, once for the module's five tests: it is the one
+    test of the real pretrained generator writing schema-constrained JSON end to end
+    through the CLI (17 answers of up to 2 x 420 tokens each); the tiny random models of
+    the other tests cannot show that a real model's answers parse and pass the checks."""
     import os
     import subprocess
     import sys

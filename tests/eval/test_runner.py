@@ -254,7 +254,11 @@ def test_grid_on_a_small_root(tmp_path, tiny_folder):
 @pytest.mark.slow
 def test_smollm2_on_the_500_real_rows(shared_dnia, smollm2_folder, tmp_path):
     """The real pretrained model, transcript only: 500 finite results; the report's
-    winning rates equal the ones recomputed here from the JSONL."""
+    winning rates equal the ones recomputed here from the JSONL.
+
+    About 4 minutes on a 2-core CPU: every row of the real release through the real
+    model is what shows no release row (its longest transcription, its odd characters)
+    breaks the prompt, the tree or the report; fewer rows would not cover them."""
     outcome = run_eval(
         shared_dnia,
         f"hf:{smollm2_folder}",

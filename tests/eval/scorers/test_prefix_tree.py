@@ -131,7 +131,11 @@ def test_the_grid_on_the_tree_equals_each_prompt_alone_tiny(
 def test_the_grid_on_the_tree_equals_each_prompt_alone_smollm2(
     smollm2_folder: Path, one_torch_thread
 ) -> None:
-    """SmolLM2-135M in float32 on every grid prompt of two clips (44 prompts)."""
+    """SmolLM2-135M in float32 on every grid prompt of two clips (44 prompts).
+
+    About 2 minutes on a 2-core CPU, most of it the 44 prompts scored one at a time as
+    the reference: the exactness of the tree on a real model's grid (within 1e-4) is
+    what the speed of ``hf:`` rests on, and it needs the full grid of a clip with cues."""
     from dnia.eval.scorers import load_scorer
 
     root = open_root(sample_root())
