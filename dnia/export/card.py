@@ -329,12 +329,22 @@ def feature_text(feature: Any) -> str:
     return type(feature).__name__
 
 
-def columns_text(built: Mapping[str, Any]) -> str:
+#: What the embedded sample's card adds to its label columns: its labels are the
+#: synthetic ground truth, not a person's choice (``dnia/sample/ground_truth.csv``).
+SAMPLE_COLUMNS: dict[str, str] = {
+    name: "On this sample: the ground truth its synthetic speech was made to match "
+    "(ground_truth.csv), not a person's choice."
+    for name in ("answer", "label", "label_distribution")
+}
+
+
+def columns_text(built: Mapping[str, Any], notes: Mapping[str, str] | None = None) -> str:
     """Every config's columns: feature and description (with unit) from the tables' schemas.
 
     The descriptions are the Arrow field metadata (``description``, ``unit``)
-    the toolkit's tables carry (:mod:`dnia.schema`); a column without one is
-    listed with its feature only.
+    the toolkit's tables carry (:mod:`dnia.schema`), followed by the column's
+    note in ``notes`` where it has one (:data:`SAMPLE_COLUMNS` on the sample's
+    card); a column without a description is listed with its feature only.
     """
     blocks = []
     for name, b in built.items():
@@ -347,6 +357,8 @@ def columns_text(built: Mapping[str, Any]) -> str:
             unit = meta.get(b"unit", b"").decode("utf-8")
             if unit:
                 desc = f"{desc} Unit: {unit}." if desc else f"Unit: {unit}."
+            if (notes or {}).get(f.name):
+                desc = f"{desc} {notes[f.name]}" if desc else notes[f.name]
             desc = desc.replace("|", "\\|")
             lines.append(f"| `{f.name}` | {feature_text(features[f.name])} | {desc} |")
         blocks.append("\n".join(lines))
@@ -432,7 +444,7 @@ def render(
         "n_audio": sum(1 for s in clips.column("audio_sha256").to_pylist() if s is not None),
         "load_path": load_path,
         "configs_table": configs_table(built),
-        "columns_text": columns_text(built),
+        "columns_text": columns_text(built, SAMPLE_COLUMNS if origin.kind == SAMPLE else None),
         "splits_text": splits_text(built["clips"]),
         "label_table": label_table(clips),
         "agreement_text": agreement_text(clips),

@@ -93,6 +93,12 @@ def test_the_sample_card_says_synthetic_espeak_ng_and_claims_no_humans(
             assert span in body, span
     # What it lacks: no listening study, fewer clips than the release.
     assert "`votes` is null on all 10 rows" in body
+    # Its label columns say what the labels are: the synthetic ground truth.
+    label = next(ln for ln in text.splitlines() if ln.startswith("| `label` | class label"))
+    assert label.endswith(
+        "On this sample: the ground truth its synthetic speech was made to match "
+        "(ground_truth.csv), not a person's choice. |"
+    )
     assert "size: 10 clips, where the release has 500." in body
     assert "All 10 clips with audio are byte-identical to the synthetic clips" in body
     meta = _meta(sample_export)
@@ -191,6 +197,7 @@ def test_a_root_with_the_release_annotation_gets_the_dnia_card(
     text = _text(tmp_path / "out")
     assert "# DNIA: Disfluent Navigational Instruction Audio" in text
     assert "Twenty volunteers" in text and "synthetic" not in text
+    assert "The human-chosen option as an index" in text and "On this sample" not in text
     assert "holds 500 of its 500 clips" in text
     meta = _meta(tmp_path / "out")
     assert meta["license"] == "apache-2.0"
