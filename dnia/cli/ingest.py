@@ -203,8 +203,10 @@ def ingest(
     code = print_outcome(root, report, written, strict=strict)
     if recordings:
         click.echo(
-            f"next        dnia transcribe {root} --fill; dnia precompute-cues {root}; "
-            f"dnia options {root} --generator hf:smollm2; fill the type column (LU/VU); "
-            f"dnia annotate invite/serve {root} for the labels"
+            f"next        dnia transcribe {root} --fill; "
+            f"dnia precompute-cues {root} --aligner whisper-words; "
+            f"dnia options {root} --generator hf:smollm2 --pin-fallback; "
+            "fill the type column (LU/VU); "
+            f"dnia annotate serve {root} (the listeners' votes give the labels)"
         )
     sys.exit(code)

@@ -29,6 +29,7 @@ from dnia.paths import sample_root
 from dnia.root import Root
 from dnia.sources import FALLBACK_OPTION, read_annotation
 from dnia.store import read_table
+from tests.synth import REPO
 
 #: The recordings' clip ids, and the sample clip each one is.
 SOURCES = {"hallway_01": "LU_001", "hallway_02": "VU_002", "stairs": "LU_003"}
@@ -562,3 +563,25 @@ def test_an_hf_export_of_recordings_not_ready_loads_every_config_it_lists(tmp_pa
     clips = datasets.load_dataset(str(out), "clips", split="train")
     assert sorted(clips["clip_id"]) == CLIPS
     assert clips["label"] == [None] * 3
+
+
+def test_the_next_step_printed_is_the_readmes(tmp_path: Path) -> None:
+    """What ``ingest --recordings`` prints as the next step is the README's front half,
+    command for command (the aligner and the generator's options included)."""
+    root = tmp_path / "root"
+    src = make_recordings(tmp_path / "recordings")
+    res = dnia("ingest", src, "--recordings", "--to", root, "-j", "1")
+    assert res.exit_code == 0, res.output
+    (line,) = [ln for ln in res.output.splitlines() if ln.startswith("next ")]
+    steps = [s.strip() for s in line.removeprefix("next").split(";")]
+    commands = [
+        s.replace(str(root), "ROOT").split(" (", 1)[0] for s in steps if s.startswith("dnia ")
+    ]
+    assert len(commands) == 4
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    block = readme.split("## New recordings and the paper's front half", 1)[1]
+    listed = [
+        ln.split("#", 1)[0].strip() for ln in block.splitlines() if ln.startswith("    dnia ")
+    ]
+    for command in commands:
+        assert command in listed, command
