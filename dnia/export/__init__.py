@@ -94,7 +94,8 @@ FORMATS: dict[str, ExportFormat] = {
         ("rho",),
         (
             "dnia_recordings_<split>.jsonl.gz and dnia_supervisions_<split>.jsonl.gz",
-            "with the word alignments, for lhotse.load_manifest",
+            "with the word alignments, and audio/ (the clips, copied; recordings point",
+            "there relatively: lhotse.load_manifest(...).with_path_prefix(OUT))",
         ),
     ),
     "csv": ExportFormat(

@@ -7,8 +7,12 @@ Per split (``train`` without a splits table)::
 
 written in lhotse's own JSON form (what ``Recording.to_dict`` and
 ``SupervisionSegment.to_dict`` give), so ``lhotse.load_manifest`` reads them;
-lhotse itself is not needed to write them.  A recording points at the clip's
-file in the root (absolute path, every channel).  A supervision covers the
+lhotse itself is not needed to write them.  The clips' files are copied into
+``OUT/audio/`` and a recording points at its copy by a path relative to OUT
+(``audio/LU_001.wav``, every channel), so the export travels: lhotse resolves
+a relative path against the current directory, so load it with
+``lhotse.load_manifest(OUT / "dnia_recordings_train.jsonl.gz").with_path_prefix(OUT)``
+from anywhere, after moving or sharing OUT too.  A supervision covers the
 whole clip: ``text`` is the release transcription, ``language`` English, no
 speaker (DNIA's speakers must not be identified), ``custom`` holds
 ``uncertainty``, ``choices``, ``answer``, ``label``, ``label_distribution``,
@@ -26,6 +30,7 @@ from __future__ import annotations
 import gzip
 import json
 import os
+import shutil
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -40,14 +45,18 @@ from dnia.root import Root, open_root
 
 LANGUAGE = "English"
 
+#: The folder of the export that holds the clips' copies (recordings point there, relatively).
+AUDIO_SUBDIR = "audio"
+
 
 def recording(clip_id: str, path: Path, sample_rate: int, channels: int, duration_s: float) -> dict:
-    """A lhotse Recording dict for one clip's file (times in seconds)."""
+    """A lhotse Recording dict for one clip's file (``path`` as lhotse will open it; times in
+    seconds)."""
     num_samples = round(duration_s * sample_rate)
     chans = list(range(channels))
     return {
         "id": clip_id,
-        "sources": [{"type": "file", "channels": chans, "source": str(path)}],
+        "sources": [{"type": "file", "channels": chans, "source": path.as_posix()}],
         "sampling_rate": int(sample_rate),
         "num_samples": int(num_samples),
         "duration": num_samples / sample_rate,
@@ -107,7 +116,7 @@ def export_lhotse(
     untimed_total = 0
     with staged_folder(outp) as tmp:
         for split, table in built["clips"].splits.items():
-            recs, sups, untimed = _manifests(table, audio_dir, words_by_clip)
+            recs, sups, untimed = _manifests(table, audio_dir, words_by_clip, tmp)
             skipped += table.num_rows - len(recs)
             untimed_total += untimed
             for kind, rows in (("recordings", recs), ("supervisions", sups)):
@@ -137,11 +146,16 @@ def _require_audio(rootp: Path, clips: Iterable[pa.Table]) -> None:
 
 
 def _manifests(
-    table: pa.Table, audio_dir: Path, words_by_clip: Mapping[str, list[dict]] | None
+    table: pa.Table,
+    audio_dir: Path,
+    words_by_clip: Mapping[str, list[dict]] | None,
+    copy_to: Path,
 ) -> tuple[list[dict], list[dict], int]:
     """The recordings and supervisions of one split's clips with audio, and the untimed words.
 
-    ``words_by_clip`` is None without a ``words`` table (no alignments then).
+    Each clip's file is copied to ``copy_to / AUDIO_SUBDIR`` and its recording points
+    there by a path relative to the export.  ``words_by_clip`` is None without a
+    ``words`` table (no alignments then).
     """
     cols = table.to_pydict()
     kinds = uncertainty_names(cols["uncertainty"])
@@ -150,7 +164,10 @@ def _manifests(
         sr, ch, dur = cols["sample_rate"][i], cols["channels"][i], cols["duration_s"][i]
         if cols["audio"][i] is None or not sr or not ch or dur is None:
             continue
-        rec = recording(cid, (audio_dir / cols["audio_name"][i]).resolve(), sr, ch, dur)
+        name = cols["audio_name"][i]
+        (copy_to / AUDIO_SUBDIR).mkdir(exist_ok=True)
+        shutil.copyfile(audio_dir / name, copy_to / AUDIO_SUBDIR / name)
+        rec = recording(cid, Path(AUDIO_SUBDIR) / name, sr, ch, dur)
         sup = _supervision(cols, i, kinds[i], rec)
         if words_by_clip is not None:
             items, untimed = word_alignment(words_by_clip.get(cid, []))

@@ -57,10 +57,10 @@ def test_lhotse_export_without_audio_leaves_an_earlier_export_alone(
     with_audio = tmp_path / "with-audio"
     shutil.copytree(sample_root(), with_audio)
     assert export(with_audio, "lhotse", out).counts["recordings/train"] == 10
-    before = {p: p.read_bytes() for p in out.rglob("*")}
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     with pytest.raises(NothingToDoError):
         export(no_audio_root, "lhotse", out, force=True)
-    assert {p: p.read_bytes() for p in out.rglob("*")} == before
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
 
 
 def test_lhotse_export_with_some_audio_still_writes(no_audio_root: Path, tmp_path: Path) -> None:

@@ -6,6 +6,7 @@ import base64
 import csv
 import gzip
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ def test_lhotse_manifests_load_and_alignments_match_words(early_copy: Path, tmp_
     written = write_derived(early_copy)
     out = tmp_path / "lhotse"
     result = export(early_copy, "lhotse", out)
-    recs = lhotse.load_manifest(out / "dnia_recordings_train.jsonl.gz")
+    recs = lhotse.load_manifest(out / "dnia_recordings_train.jsonl.gz").with_path_prefix(out)
     sups = lhotse.load_manifest(out / "dnia_supervisions_train.jsonl.gz")
     assert isinstance(recs, lhotse.RecordingSet) and isinstance(sups, lhotse.SupervisionSet)
     lhotse.validate_recordings_and_supervisions(recs, sups)
@@ -59,6 +60,30 @@ def test_lhotse_manifests_load_and_alignments_match_words(early_copy: Path, tmp_
         assert (out / name).read_bytes() == (again / name).read_bytes()
     with gzip.open(out / "dnia_recordings_train.jsonl.gz", "rt") as fh:
         assert all(json.loads(line)["sources"][0]["type"] == "file" for line in fh)
+
+
+def test_a_lhotse_export_travels(early_copy: Path, tmp_path: Path, monkeypatch) -> None:
+    """The recordings point at the export's own copies by relative paths: moved to another
+    folder and loaded from a third one with ``with_path_prefix``, every clip decodes to
+    the root's samples, and no path names the root."""
+    lhotse = pytest.importorskip("lhotse")
+    out = tmp_path / "made-here"
+    export(early_copy, "lhotse", out)
+    moved = tmp_path / "elsewhere" / "shared"
+    moved.parent.mkdir()
+    shutil.move(str(out), moved)
+    cwd = tmp_path / "a-third-folder"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    raw = lhotse.load_manifest(moved / "dnia_recordings_train.jsonl.gz")
+    assert all(r.sources[0].source == f"audio/{r.id}.wav" for r in raw)
+    recs = raw.with_path_prefix(moved)
+    assert sorted(recs.ids) == ["LU_001", "LU_003", "VU_003"]
+    for rec in recs:
+        ref, _ = sf.read(early_copy / "audio" / f"{rec.id}.wav", dtype="float32")
+        np.testing.assert_allclose(rec.load_audio()[0], ref, atol=1e-6)
+    with gzip.open(moved / "dnia_recordings_train.jsonl.gz", "rt") as fh:
+        assert str(early_copy) not in fh.read()
 
 
 @pytest.mark.parametrize("audio", ["path", "base64", "none"])
