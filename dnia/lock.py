@@ -396,14 +396,20 @@ def writing_root(
             held.depth -= 1
         return
     path = new_root_lock_path(root)
-    created = _missing_parents(path.parent)
+    missing = _missing_parents(path.parent)
+    created: list[Path] = []  # the folders this run made, deepest first (removed where empty)
     busy = lambda who: (  # noqa: E731
         f"{root}: another command is writing into this root (laying it out): {who}; wait "
         f"for it to finish (its lock is {path})"
     )
     try:
-        for p in reversed(created):
-            os.mkdir(p)
+        for p in reversed(missing):
+            try:
+                os.mkdir(p)
+                created.insert(0, p)
+            except FileExistsError:  # made meanwhile by another run for this root: shared
+                if not p.is_dir():
+                    raise
         stack, fd = _acquire(path, command, busy)
     except OSError as exc:
         _remove_empty(created)
