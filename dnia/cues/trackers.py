@@ -103,6 +103,23 @@ def _librosa() -> Any:
     return librosa
 
 
+def _prepared(
+    samples: np.ndarray, sample_rate: int, settings: FeatureSettings, min_samples: int
+) -> tuple[Any, np.ndarray, int, int] | None:
+    """What every librosa tracker starts from: librosa, the checked samples resampled to
+    :attr:`~FeatureSettings.pitch_rate_hz` as float32, that rate (Hz) and the hop
+    (samples); None where fewer than ``min_samples`` are left (one frame)."""
+    import numpy as np  # deferred: numpy (the table is read by --help)
+
+    librosa = _librosa()
+    x = check_audio(samples, sample_rate)
+    y, rate = resample_for_tracker(x, sample_rate, settings.pitch_rate_hz)
+    if y.size < min_samples:
+        return None
+    hop = max(1, round(settings.pitch_time_step_s * rate))
+    return librosa, y.astype(np.float32), rate, hop
+
+
 def _frame_times(n: int, rate: int, hop: int) -> np.ndarray:
     """Centres of ``n`` librosa frames (``center=True``: frame i is centred at i * hop)."""
     import numpy as np  # deferred: numpy (the table is read by --help)
@@ -160,14 +177,12 @@ def piptrack_f0(
     """
     import numpy as np  # deferred: numpy (the table is read by --help)
 
-    librosa = _librosa()
-    x = check_audio(samples, sample_rate)
-    y, rate = resample_for_tracker(x, sample_rate, settings.pitch_rate_hz)
-    if y.size < PIPTRACK_N_FFT:
+    prepared = _prepared(samples, sample_rate, settings, PIPTRACK_N_FFT)
+    if prepared is None:
         return _empty()
-    hop = max(1, round(settings.pitch_time_step_s * rate))
+    librosa, y, rate, hop = prepared
     pitches, magnitudes = librosa.piptrack(
-        y=y.astype(np.float32),
+        y=y,
         sr=rate,
         n_fft=PIPTRACK_N_FFT,
         hop_length=hop,
@@ -193,14 +208,12 @@ def yin_f0(
     """
     import numpy as np  # deferred: numpy (the table is read by --help)
 
-    librosa = _librosa()
-    x = check_audio(samples, sample_rate)
-    y, rate = resample_for_tracker(x, sample_rate, settings.pitch_rate_hz)
-    if y.size < YIN_FRAME:
+    prepared = _prepared(samples, sample_rate, settings, YIN_FRAME)
+    if prepared is None:
         return _empty()
-    hop = max(1, round(settings.pitch_time_step_s * rate))
+    librosa, y, rate, hop = prepared
     f0 = librosa.yin(
-        y.astype(np.float32),
+        y,
         fmin=settings.pitch_floor_hz,
         fmax=settings.pitch_ceiling_hz,
         sr=rate,
@@ -226,14 +239,12 @@ def pyin_filled_f0(
     """
     import numpy as np  # deferred: numpy (the table is read by --help)
 
-    librosa = _librosa()
-    x = check_audio(samples, sample_rate)
-    y, rate = resample_for_tracker(x, sample_rate, settings.pitch_rate_hz)
-    if y.size < YIN_FRAME:
+    prepared = _prepared(samples, sample_rate, settings, YIN_FRAME)
+    if prepared is None:
         return _empty()
-    hop = max(1, round(settings.pitch_time_step_s * rate))
+    librosa, y, rate, hop = prepared
     f0, _, _ = librosa.pyin(
-        y.astype(np.float32),
+        y,
         fmin=settings.pitch_floor_hz,
         fmax=settings.pitch_ceiling_hz,
         sr=rate,
