@@ -39,10 +39,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import BrokenExecutor, Executor, Future
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 from dnia.errors import DniaError
 from dnia.parallel import WorkerDied, map_ordered, progress
+
+#: What happened to a clip in a stage's run (the outcomes of precompute-cues and transcribe).
+ClipStatus = Literal["computed", "up-to-date", "failed", "no-audio", "kept"]
 
 __all__ = ["CHECKPOINT_S", "clip_label", "failure", "one_line", "run_stage"]
 

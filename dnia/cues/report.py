@@ -5,12 +5,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+
+from dnia.stages import ClipStatus
 
 __all__ = ["ClipOutcome", "ClipStatus", "Outcomes", "PrecomputeReport"]
-
-#: What happened to a clip in a run.
-ClipStatus = Literal["computed", "up-to-date", "failed", "no-audio", "kept"]
 
 
 @dataclass

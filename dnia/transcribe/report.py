@@ -5,14 +5,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
+from dnia.stages import ClipStatus
 from dnia.transcribe.wer import pooled_from_counts
 
 __all__ = ["ClipOutcome", "ClipStatus", "TranscribeReport", "clip_line"]
-
-#: What happened to a clip in a run.
-ClipStatus = Literal["computed", "up-to-date", "failed", "no-audio", "kept"]
 
 
 @dataclass
