@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import pyarrow as pa
 
+from dnia.cue_kinds import Column, cue_columns, frame_columns
+
 #: Field metadata keys of every schema field.
 DESCRIPTION_KEY = b"description"
 UNIT_KEY = b"unit"
@@ -239,102 +241,70 @@ SEGMENTS = pa.schema(
     ]
 )
 
-FRAMES = pa.schema(
-    [
-        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
-        _field(
-            "t",
-            pa.float64(),
-            "End of the one-second segment [t-1, t] the row describes, from the clip's start "
-            "(1, 2, 3, ..).",
-            unit="s",
-            nullable=False,
-        ),
-        _field(
-            "loudness",
-            pa.float64(),
-            "Mean frame RMS over the second, linear amplitude of samples in [-1, 1) "
-            "(Algorithm 1's loudness; theta_l = 0.03 is on this scale).",
-            unit="linear RMS amplitude",
-        ),
-        _field(
-            "pitch_hz",
-            pa.float64(),
-            "Mean F0 over the second by the frames' pitch tracker (provenance pitch_tracker): "
-            "for Praat, the default, the mean of its voiced frames; for a tracker without a "
-            "voicing decision (piptrack, yin, pyin-filled) the mean of every frame's estimate, "
-            "pauses included.  Null where the second has less than 50 ms (min_voiced_s) of "
-            "frames with an estimate.",
-            unit="Hz",
-        ),
-    ]
-)
 
-CUES = pa.schema(
-    [
-        _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
-        _field(
-            "loudness_time",
-            pa.float64(),
-            "Time t of the largest loudness change (between seconds [t-2, t-1] and [t-1, t]); "
-            "null: no change above loudness_threshold.",
-            unit="s",
-        ),
-        _field(
-            "loudness_delta",
-            pa.float64(),
-            "Absolute loudness difference of that change; null with loudness_time.",
-            unit="linear RMS amplitude",
-        ),
-        _field(
-            "loudness_direction",
-            pa.string(),
-            "'decrease' or 'increase'; null with loudness_time.",
-        ),
-        _field(
-            "pitch_time",
-            pa.float64(),
-            "Time t of the largest pitch change (between seconds [t-2, t-1] and [t-1, t]); "
-            "null: no change above pitch_threshold_hz.",
-            unit="s",
-        ),
-        _field(
-            "pitch_delta",
-            pa.float64(),
-            "Absolute pitch difference of that change; null with pitch_time.",
-            unit="Hz",
-        ),
-        _field("pitch_direction", pa.string(), "'rise' or 'fall'; null with pitch_time."),
-        _field(
-            "loudness_threshold",
-            pa.float64(),
-            "theta_l: a loudness change counts when its delta is above it (paper: 0.03).",
-            unit="linear RMS amplitude",
-            nullable=False,
-        ),
-        _field(
-            "pitch_threshold_hz",
-            pa.float64(),
-            "theta_p: a pitch change counts when its delta is above it (paper: 300).",
-            unit="Hz",
-            nullable=False,
-        ),
-        _field(
-            "edge_exclusion_s",
-            pa.float64(),
-            "Changes in the first and last this many seconds are ignored (paper: 3).",
-            unit="s",
-            nullable=False,
-        ),
-        _field(
-            "cue_text",
-            pa.string(),
-            "The clip's cue block in the paper's format (loudness, pitch and duration lines, "
-            "newline-separated), the text the prompts embed.",
-            nullable=False,
-        ),
-    ]
-)
+def _kind_field(column: Column) -> pa.Field:
+    """The schema field of a column a cue kind declares (:class:`dnia.cue_kinds.Column`)."""
+    return _field(
+        column.name,
+        getattr(pa, column.type)(),
+        column.description,
+        unit=column.unit,
+        nullable=column.nullable,
+    )
+
+
+def frames_schema() -> pa.Schema:
+    """The ``frames`` table: ``clip_id``, ``t``, then every cue kind's frame columns.
+
+    Built from the kinds' table (:func:`dnia.cue_kinds.frame_columns`) when
+    called; :data:`FRAMES` is it as the table stands at import.
+    """
+    return pa.schema(
+        [
+            _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+            _field(
+                "t",
+                pa.float64(),
+                "End of the one-second segment [t-1, t] the row describes, from the clip's "
+                "start (1, 2, 3, ..).",
+                unit="s",
+                nullable=False,
+            ),
+            *(_kind_field(c) for c in frame_columns()),
+        ]
+    )
+
+
+def cues_schema() -> pa.Schema:
+    """The ``cues`` table: ``clip_id``, every cue kind's columns and parameters, the edge, the block.
+
+    Built from the kinds' table (:func:`dnia.cue_kinds.cue_columns`) when
+    called; :data:`CUES` is it as the table stands at import.
+    """
+    return pa.schema(
+        [
+            _field("clip_id", pa.string(), _CLIP_ID, nullable=False),
+            *(_kind_field(c) for c in cue_columns()),
+            _field(
+                "edge_exclusion_s",
+                pa.float64(),
+                "Changes in the first and last this many seconds are ignored (paper: 3).",
+                unit="s",
+                nullable=False,
+            ),
+            _field(
+                "cue_text",
+                pa.string(),
+                "The clip's cue block in the paper's format (loudness, pitch and duration "
+                "lines, newline-separated), the text the prompts embed.",
+                nullable=False,
+            ),
+        ]
+    )
+
+
+FRAMES = frames_schema()
+CUES = cues_schema()
 
 SPLITS = pa.schema(
     [
@@ -551,3 +521,21 @@ SCHEMAS: dict[str, pa.Schema] = {
     "transcripts": TRANSCRIPTS,
     "options": OPTIONS,
 }
+
+#: The tables whose columns the cue kinds declare, and how to build them.
+_KIND_TABLES = {"frames": frames_schema, "cues": cues_schema}
+
+
+def schema_of(name: str) -> pa.Schema:
+    """The schema of table ``name``; ``frames`` and ``cues`` built from the kinds' table now.
+
+    :data:`SCHEMAS` holds every table as it stood at import; a kind registered
+    since (a row added to :data:`dnia.cue_kinds.KINDS`) is in what this gives.
+
+    Raises
+    ------
+    KeyError
+        For a name no table has.
+    """
+    build = _KIND_TABLES.get(name)
+    return build() if build is not None else SCHEMAS[name]

@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 
 import pyarrow as pa
 
-from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY
+from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY, schema_of
 from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
 
@@ -42,7 +42,7 @@ def field_doc(f: pa.Field) -> ColumnDoc:
 
 def describe(name: str) -> list[ColumnDoc]:
     """The columns of table ``name``, in order, with their units and descriptions."""
-    return [field_doc(f) for f in SCHEMAS[name]]
+    return [field_doc(f) for f in schema_of(name)]
 
 
 def description_of(column: str, table: str | None = None) -> pa.Field | None:
@@ -50,7 +50,7 @@ def description_of(column: str, table: str | None = None) -> pa.Field | None:
 
     Looks in :data:`EXTRA_FIELDS` too; ``None`` when no schema declares it.
     """
-    tables = [SCHEMAS[table]] if table is not None else list(SCHEMAS.values())
+    tables = [schema_of(table)] if table is not None else [schema_of(n) for n in SCHEMAS]
     for schema in tables:
         if column in schema.names:
             return schema.field(column)
@@ -103,7 +103,7 @@ def table_from_rows(name: str, rows: Iterable[Mapping[str, Any]]) -> pa.Table:
     Missing keys become nulls (an error for a non-nullable column); keys the
     schema does not know are an error, so a typo cannot slip through.
     """
-    schema = SCHEMAS[name]
+    schema = schema_of(name)
     rows = list(rows)
     known = set(schema.names)
     for i, row in enumerate(rows):
@@ -122,7 +122,7 @@ def conform(name: str, table: pa.Table) -> pa.Table:
     schema's field metadata (descriptions, units) and ``table``'s schema
     metadata (its provenance).
     """
-    schema = SCHEMAS[name]
+    schema = schema_of(name)
     extra = [c for c in table.column_names if c not in schema.names]
     if extra:
         raise ValueError(f"{name} table has unknown column(s) {extra}")
@@ -151,7 +151,7 @@ def hf_features(name: str, *, with_audio: bool = False, decode_audio: bool = Fal
     """
     import datasets  # deferred: datasets (and torch where installed)
 
-    features = datasets.Features.from_arrow_schema(SCHEMAS[name])
+    features = datasets.Features.from_arrow_schema(schema_of(name))
     if "uncertainty" in features:
         features["uncertainty"] = datasets.ClassLabel(names=list(UNCERTAINTY_TYPES))
     if "label" in features:

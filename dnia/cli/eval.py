@@ -9,7 +9,7 @@ from typing import Any
 import click
 
 from dnia.cli.common import PROGRESS_HELP, TableHelpOption, handle_errors, rho_option, root_argument
-from dnia.cues.kinds import paper_order
+from dnia.cue_kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.append_log import identity_key
 from dnia.eval.run.runner import CHOICES_FROM, grid_modes, run_eval

@@ -12,7 +12,7 @@ and the duration of every sub-instruction.  This package computes them:
   ``frames`` table, at any thresholds).
 - :mod:`dnia.cues.segments`: sub-instruction times from a word alignment and
   ``is_long``.
-- :mod:`dnia.cues.kinds`: the cue kinds (pitch, loudness, duration), one
+- :mod:`dnia.cue_kinds`: the cue kinds (pitch, loudness, duration), one
   table with each kind's line prefix and place in the block; adding a kind
   is a row there plus the feature that measures it (see that module).
 - :mod:`dnia.cues.text`: the cue block in the paper's exact format
@@ -27,7 +27,7 @@ and the duration of every sub-instruction.  This package computes them:
   :mod:`dnia.cues.plot`: ``dnia plot``.
 
 Importing this package imports none of its modules: each name below is
-imported from its module when first used (so :mod:`dnia.cues.kinds`, which
+imported from its module when first used (so :mod:`dnia.cue_kinds`, which
 the prompts read, loads no numpy).  Most modules import numpy; Praat,
 matplotlib and the aligners are imported by the functions that use them.
 """
@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING
 from dnia.lazy import LazyExports
 
 if TYPE_CHECKING:  # the names for type checkers; at run time __getattr__ imports them
+    from dnia.cue_kinds import CUE_KINDS, PREFIXES
     from dnia.cues.clip import ClipCues, CueSettings, audio_clip_cues, clip_cues
     from dnia.cues.detect import (
         EDGE_EXCLUSION_S,
@@ -50,7 +51,6 @@ if TYPE_CHECKING:  # the names for type checkers; at run time __getattr__ import
         detect_from_frames,
     )
     from dnia.cues.features import FeatureSettings, SecondSeries, measure
-    from dnia.cues.kinds import CUE_KINDS, PREFIXES
     from dnia.cues.segments import LONG_RATIO, Segment, build_segments, mark_long
     from dnia.cues.subinstructions import split_sub_instructions, sub_instruction_spans
     from dnia.cues.text import (
@@ -75,7 +75,7 @@ _NAMES: dict[str, tuple[str, ...]] = {
         "detect_from_frames",
     ),
     "dnia.cues.features": ("FeatureSettings", "SecondSeries", "measure"),
-    "dnia.cues.kinds": ("CUE_KINDS", "PREFIXES"),
+    "dnia.cue_kinds": ("CUE_KINDS", "PREFIXES"),
     "dnia.cues.segments": ("LONG_RATIO", "Segment", "build_segments", "mark_long"),
     "dnia.cues.subinstructions": ("split_sub_instructions", "sub_instruction_spans"),
     "dnia.cues.text": (

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from dnia.cue_kinds import cue_columns, in_block_order
 from dnia.cues.detect import (
     EDGE_EXCLUSION_S,
     LOUDNESS_THRESHOLD,
@@ -114,6 +115,8 @@ class ClipCues:
     word_segments: list[int | None]
     #: False when the aligner timed none of the clip's words (its durations are spread).
     aligned: bool = True
+    #: Every kind's ``cues`` columns, as their detectors gave them (:data:`dnia.cue_kinds.KINDS`).
+    values: dict[str, Any] = field(default_factory=dict)
 
     def frames_rows(self) -> list[dict[str, Any]]:
         """Rows of the ``frames`` table (:data:`dnia.schema.FRAMES`)."""
@@ -124,19 +127,11 @@ class ClipCues:
         return segment_rows(self.clip_id, self.segments)
 
     def cues_row(self) -> dict[str, Any]:
-        """The clip's row of the ``cues`` table."""
-        d = self.detection
+        """The clip's row of the ``cues`` table: each kind's detected columns, the block."""
         return {
             "clip_id": self.clip_id,
-            "loudness_time": d.loudness.time if d.loudness else None,
-            "loudness_delta": d.loudness.delta if d.loudness else None,
-            "loudness_direction": d.loudness.direction if d.loudness else None,
-            "pitch_time": d.pitch.time if d.pitch else None,
-            "pitch_delta": d.pitch.delta if d.pitch else None,
-            "pitch_direction": d.pitch.direction if d.pitch else None,
-            "loudness_threshold": d.loudness_threshold,
-            "pitch_threshold_hz": d.pitch_threshold_hz,
-            "edge_exclusion_s": d.edge_exclusion_s,
+            **{c.name: self.values.get(c.name) for c in cue_columns()},
+            "edge_exclusion_s": self.detection.edge_exclusion_s,
             "cue_text": self.cue_text,
         }
 
@@ -209,10 +204,11 @@ def clip_cues(
         pitch_threshold_hz=settings.pitch_threshold_hz,
         edge_s=settings.edge_exclusion_s,
     )
+    values: dict[str, Any] = {}
+    for kind in in_block_order():
+        values.update(kind.detect(series, settings))
     cue_text = render_cue_text(
-        loudness_time=detection.loudness.time if detection.loudness else None,
-        loudness_direction=detection.loudness.direction if detection.loudness else None,
-        pitch_time=detection.pitch.time if detection.pitch else None,
+        values=values,
         # A clip the aligner timed no word of has durations made up by word count:
         # no Duration lines unless asked for (segments.timing says "spread").
         segments=segments if aligned or settings.allow_estimated_durations else (),
@@ -226,6 +222,7 @@ def clip_cues(
         cue_text=cue_text,
         word_segments=word_segment_index(segments, len(words)),
         aligned=aligned,
+        values=values,
     )
 
 

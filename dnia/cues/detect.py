@@ -198,6 +198,62 @@ def detect_cues(
     )
 
 
+def _kind_cue(
+    series: Any, settings: Any, *, kind: str, values: np.ndarray, threshold: str, up: str, down: str
+) -> dict[str, Any]:
+    """One kind's ``cues`` columns: Algorithm 1 on one per-second series."""
+    theta = _check_threshold(threshold, getattr(settings, threshold))
+    edge = _check_threshold("edge_s", settings.edge_exclusion_s)
+    found = largest(
+        candidates(
+            series.t, values, theta, duration_s=series.duration_s, edge_s=edge, up=up, down=down
+        )
+    )
+    return {
+        f"{kind}_time": found.time if found else None,
+        f"{kind}_delta": found.delta if found else None,
+        f"{kind}_direction": found.direction if found else None,
+        threshold: theta,
+    }
+
+
+def loudness_cue(series: Any, settings: Any) -> dict[str, Any]:
+    """The loudness kind's detector (:data:`dnia.cue_kinds.KINDS`): its ``cues`` columns.
+
+    Parameters
+    ----------
+    series:
+        A :class:`dnia.cues.features.SecondSeries` (``t``, ``loudness``, ``duration_s``).
+    settings:
+        A :class:`dnia.cues.clip.CueSettings` (``loudness_threshold``, linear;
+        ``edge_exclusion_s``, seconds).
+    """
+    loud = np.asarray(_nan_for_none(series.loudness), dtype=np.float64)
+    return _kind_cue(
+        series,
+        settings,
+        kind="loudness",
+        values=loud,
+        threshold="loudness_threshold",
+        up="increase",
+        down="decrease",
+    )
+
+
+def pitch_cue(series: Any, settings: Any) -> dict[str, Any]:
+    """The pitch kind's detector: its ``cues`` columns (``pitch_threshold_hz``, Hz)."""
+    pitch = np.asarray(_nan_for_none(series.pitch_hz), dtype=np.float64)
+    return _kind_cue(
+        series,
+        settings,
+        kind="pitch",
+        values=pitch,
+        threshold="pitch_threshold_hz",
+        up="rise",
+        down="fall",
+    )
+
+
 def _nan_for_none(values: Any) -> Any:
     if isinstance(values, np.ndarray):
         return values

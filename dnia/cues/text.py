@@ -23,7 +23,7 @@ have three decimals, durations two, each Duration line ends with ``;``.
   direction; the ``cues`` table keeps it in ``pitch_direction``), or
   ``Large pitch change: No Change``.
 * The lines of a cue kind start with a fixed prefix, and the kinds' lines
-  come in a fixed order (the table of :mod:`dnia.cues.kinds`), so an
+  come in a fixed order (the table of :mod:`dnia.cue_kinds`), so an
   ablation can also keep lines by prefix (:func:`filter_cue_text`).
 
 The paper's lab B block ends its last line with a doubled ``););``, a typo
@@ -35,7 +35,7 @@ from __future__ import annotations
 from collections.abc import Collection, Iterable, Mapping, Sequence
 from typing import Any
 
-from dnia.cues.kinds import block_order, check_kinds, line_prefixes, prefix
+from dnia.cue_kinds import check_kinds, in_block_order, line_prefixes, prefix
 
 NO_CHANGE = "No Change"
 
@@ -114,6 +114,21 @@ def _seg_fields(seg: Any) -> tuple[str, float, float, float | None]:
     return seg.text, seg.start, seg.end, getattr(seg, "duration_s", None)
 
 
+def loudness_lines(row: Mapping[str, Any], segments: Any, wording: str) -> list[str]:
+    """The loudness kind's renderer: its one line from a ``cues`` row (:func:`loudness_line`)."""
+    return [loudness_line(row.get("loudness_time"), row.get("loudness_direction"), wording)]
+
+
+def pitch_lines(row: Mapping[str, Any], segments: Any, wording: str) -> list[str]:
+    """The pitch kind's renderer: its one line from a ``cues`` row (:func:`pitch_line`)."""
+    return [pitch_line(row.get("pitch_time"))]
+
+
+def duration_lines(row: Mapping[str, Any], segments: Iterable[Any], wording: str) -> list[str]:
+    """The duration kind's renderer: one :func:`duration_line` per sub-instruction."""
+    return [duration_line(*_seg_fields(seg)) for seg in segments]
+
+
 def render_cue_text(
     *,
     loudness_time: float | None = None,
@@ -122,8 +137,12 @@ def render_cue_text(
     segments: Iterable[Any] = (),
     include: Collection[str] | None = None,
     wording: str = DEFAULT_CUE_WORDING,
+    values: Mapping[str, Any] | None = None,
 ) -> str:
     """The cue block of one clip from its numbers.
+
+    Each kind's lines come from its renderer (:class:`dnia.cue_kinds.CueKind`),
+    in the block's order.
 
     Parameters
     ----------
@@ -138,11 +157,15 @@ def render_cue_text(
         :class:`dnia.cues.segments.Segment` objects, or
         ``(text, start, end[, duration_s])`` tuples.
     include:
-        The cue kinds to render, a subset of :func:`dnia.cues.kinds.block_order`
+        The cue kinds to render, a subset of :func:`dnia.cue_kinds.block_order`
         (or a comma-separated string); default all.  The lines come in the
         block's order whatever the order of ``include``.
     wording:
         How the loudness line names the change (:func:`loudness_line`).
+    values:
+        More ``cues`` columns (a row of the table, or what the kinds'
+        detectors gave), for the renderers of other kinds; where it names
+        the loudness or pitch columns it wins over the keywords.
 
     Returns
     -------
@@ -150,15 +173,17 @@ def render_cue_text(
         The lines joined by ``\\n``, no trailing newline.
     """
     inc = check_kinds(include)
-    lines_of = {
-        "loudness": lambda: [loudness_line(loudness_time, loudness_direction, wording)],
-        "pitch": lambda: [pitch_line(pitch_time)],
-        "duration": lambda: [duration_line(*_seg_fields(seg)) for seg in segments],
+    row = {
+        "loudness_time": loudness_time,
+        "loudness_direction": loudness_direction,
+        "pitch_time": pitch_time,
+        **(values or {}),
     }
+    segments = list(segments)
     lines: list[str] = []
-    for kind in block_order():
-        if kind in inc and kind in lines_of:
-            lines.extend(lines_of[kind]())
+    for kind in in_block_order():
+        if kind.name in inc:
+            lines.extend(kind.render(row, segments, wording))
     return "\n".join(lines)
 
 
@@ -190,37 +215,33 @@ def render_clip_block(
         ),
         key=lambda s: s["segment_index"],
     )
-    return render_cue_text(
-        loudness_time=cues_row.get("loudness_time"),
-        loudness_direction=cues_row.get("loudness_direction"),
-        pitch_time=cues_row.get("pitch_time"),
-        segments=segs,
-        include=include,
-        wording=wording,
-    )
+    return render_cue_text(segments=segs, include=include, wording=wording, values=cues_row)
 
 
-def replace_cue_lines(
-    cue_text: str, *, loudness: str | None = None, pitch: str | None = None
-) -> str:
-    """``cue_text`` with its ``Large loudness`` and/or ``Large pitch`` line replaced.
+def replace_cue_lines(cue_text: str, **lines: str | None) -> str:
+    """``cue_text`` with the line of each named kind replaced.
 
     Parameters
     ----------
     cue_text:
         A clip's block.
-    loudness, pitch:
-        The new line of that kind (:func:`loudness_line`, :func:`pitch_line`);
-        ``None`` keeps the block's own.
+    **lines:
+        ``kind=line``: the new line of that kind (``loudness=``
+        :func:`loudness_line`, ``pitch=`` :func:`pitch_line`, or any kind of
+        :data:`dnia.cue_kinds.KINDS` whose lines its prefix starts); ``None``
+        keeps the block's own.  Every line of the kind is replaced.
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind.
     """
-    loudness_prefix, pitch_prefix = prefix("loudness"), prefix("pitch")
+    check_kinds(list(lines))
+    prefixes = line_prefixes()
+    new = [(prefixes[kind], line) for kind, line in lines.items() if line is not None]
     out = []
-    for line in cue_text.split("\n"):
-        if loudness is not None and line.startswith(loudness_prefix):
-            line = loudness
-        elif pitch is not None and line.startswith(pitch_prefix):
-            line = pitch
-        out.append(line)
+    for old in cue_text.split("\n"):
+        out.append(next((line for p, line in new if old.startswith(p)), old))
     return "\n".join(out)
 
 
@@ -235,7 +256,7 @@ def filter_cue_text(cue_text: str, include: Collection[str] | None = None) -> st
         The kinds to keep, as :func:`render_cue_text` takes them; all kinds
         (or ``None``) return ``cue_text`` unchanged, a subset keeps the lines
         starting (after leading blanks) with the prefixes of its kinds
-        (:func:`dnia.cues.kinds.line_prefixes`).
+        (:func:`dnia.cue_kinds.line_prefixes`).
 
     Raises
     ------

@@ -68,7 +68,7 @@ from pathlib import Path
 from typing import Any
 
 from dnia import paths
-from dnia.cues.kinds import prefix
+from dnia.cue_kinds import prefix
 from dnia.cues.subinstructions import split_sub_instructions
 from dnia.eval.gencache import generate_cached
 from dnia.prompting.lexicon import Marker, find_markers

@@ -57,7 +57,7 @@ from dnia.errors import DniaError
 from dnia.export.built import concat_splits, derived_available, load_built
 from dnia.export.folder import ExportResult, check_out, staged_folder
 from dnia.root import Root, open_root
-from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY
+from dnia.schema import DESCRIPTION_KEY, EXTRA_FIELDS, SCHEMAS, UNIT_KEY, schema_of
 from dnia.tables import conform, field_doc
 from dnia.vocabulary import LETTERS, UNCERTAINTY_TYPES
 
@@ -142,7 +142,7 @@ def _audio_fields(audio: str) -> list[pa.Field]:
 def flat_schema(name: str, audio: str = "path") -> pa.Schema:
     """The columns of flat table ``name`` (see the module docstring), with descriptions."""
     if name != "clips":
-        return SCHEMAS[name]
+        return schema_of(name)
     fields: list[pa.Field] = []
     for f in SCHEMAS["clips"]:
         fields += _spread_fields(f) if f.name in _SPREAD else [f]

@@ -27,7 +27,7 @@ export name their prompts by mode.  A mode name is read left to right::
     the paper's "Ours"), ``cues-noreason`` (transcription and the cue block).
 ``[CUE, ...]``
     For ``cues`` and ``cues-noreason``: the subset of the cue kinds
-    (:mod:`dnia.cues.kinds`: ``pitch``, ``loudness``, ``duration``) kept in
+    (:mod:`dnia.cue_kinds`: ``pitch``, ``loudness``, ``duration``) kept in
     the cue block (the paper's Table
     "Ablation Study").  The full subset is the bare name (``cues``); the
     empty subset is ``reasoning`` / ``transcript``.
@@ -59,7 +59,7 @@ import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from dnia.cues.kinds import ablation_subsets, paper_order
+from dnia.cue_kinds import ablation_subsets, paper_order
 from dnia.errors import DniaError
 
 #: The paraphrasers of the adversarial attack.
@@ -112,7 +112,7 @@ class Mode:
         The prompt holds a generated reasoning ("Reasoning is: ...").
     cues:
         The vocal cues in the cue block, a subset of the cue kinds in the
-        paper's order (:func:`dnia.cues.kinds.paper_order`); empty for no cue
+        paper's order (:func:`dnia.cue_kinds.paper_order`); empty for no cue
         block.
     thresholds:
         ``(loudness, pitch_hz)`` to recompute the loudness and pitch lines
@@ -380,7 +380,7 @@ def ablation_modes() -> list[Mode]:
 
     The empty subset is ``transcript`` / ``reasoning``.  Order: without
     reasoning first, subsets in the paper's table order
-    (:func:`dnia.cues.kinds.ablation_subsets`).
+    (:func:`dnia.cue_kinds.ablation_subsets`).
     """
     return [Mode(reasoning, s) for reasoning in (False, True) for s in ablation_subsets()]
 

@@ -47,7 +47,7 @@ import hashlib
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
-from dnia.cues.kinds import prefix
+from dnia.cue_kinds import prefix
 from dnia.cues.text import filter_cue_text
 from dnia.errors import DniaError
 from dnia.prompting.destination import destination

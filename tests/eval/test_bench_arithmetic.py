@@ -107,7 +107,7 @@ def test_the_grid_bound_counts_each_shared_run_once(bench, llama) -> None:
 
 
 def test_grid_cue_blocks_have_the_release_lines(bench) -> None:
-    from dnia.cues.kinds import prefix
+    from dnia.cue_kinds import prefix
     from dnia.sources import ClipRecord
 
     grid = load_script("bench_grid")

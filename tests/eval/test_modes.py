@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dnia.cues.kinds import paper_order
+from dnia.cue_kinds import paper_order
 from dnia.prompting.modes import (
     Mode,
     ModeError,

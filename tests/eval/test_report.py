@@ -383,9 +383,9 @@ def test_audio_rows_sit_beside_the_text_rows(tmp_path):
 
 
 def test_a_fourth_cue_kind_gets_its_own_column_in_every_ablation_table(tmp_path, monkeypatch):
-    """A kind registered by one row of ``dnia.cues.kinds.KINDS`` is a column of the ablation
+    """A kind registered by one row of ``dnia.cue_kinds.KINDS`` is a column of the ablation
     rows, CSV and markdown, after the paper's three: nothing shifts."""
-    from dnia.cues import kinds
+    from dnia import cue_kinds as kinds
 
     monkeypatch.setattr(
         kinds, "KINDS", (*kinds.KINDS, kinds.CueKind("tempo", "Speaking rate", position=3))

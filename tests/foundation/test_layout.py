@@ -28,6 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "stages",
         "progress",
         "cluster",
+        "cue_kinds",
     ),
     ("sources", "schema", "tables", "findings", "outputs", "history"),
     ("root", "labels", "store", "vote_files", "voted_clips"),

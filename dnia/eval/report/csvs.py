@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from dnia import vocabulary
-from dnia.cues.kinds import paper_order
+from dnia.cue_kinds import paper_order
 from dnia.eval.report.compute import REPORT_GROUPS, Cell, ReportData
 from dnia.eval.report.tables import (
     ablation_layout,

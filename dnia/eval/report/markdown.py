@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dnia import vocabulary
-from dnia.cues.kinds import paper_headings
+from dnia.cue_kinds import paper_headings
 from dnia.eval import metrics
 from dnia.eval.calibration import ECE_BINS
 from dnia.eval.reasoning import SOURCES as REASONING_SOURCES

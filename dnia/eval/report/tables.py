@@ -12,7 +12,7 @@ import math
 from typing import Any
 
 from dnia import vocabulary
-from dnia.cues.kinds import paper_order
+from dnia.cue_kinds import paper_order
 from dnia.eval import metrics
 from dnia.eval.report.compute import REPORT_GROUPS, ReportData, mode_or_none
 from dnia.prompting.modes import Mode, ablation_modes
