@@ -5,9 +5,12 @@ from __future__ import annotations
 import contextlib
 import ipaddress
 import logging
+import signal
 import socket
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any
 
 from dnia.annotate.app import create_app
 from dnia.annotate.serve_lock import serve_lock
@@ -105,7 +108,34 @@ def _run(
     _log_to_stderr()
     app = create_app(study, store)
     config = uvicorn.Config(app, host=host, port=port, log_level="warning", access_log=False)
-    uvicorn.Server(config).run()
+    with _stopped_by_signal():
+        uvicorn.Server(config).run()
+    say(f"stopped serving {study.root}; the votes are in {store.shown}")
+
+
+@contextlib.contextmanager
+def _stopped_by_signal() -> Iterator[None]:
+    """Ctrl-C (SIGINT) or a service manager's SIGTERM stop the server as success (exit 0).
+
+    uvicorn catches both, shuts down (the app's lifespan closes the store and
+    the figures worker) and raises the signal again; here both become a
+    ``KeyboardInterrupt`` that ends the server's run, at startup too.
+    """
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _log_to_stderr() -> None:

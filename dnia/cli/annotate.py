@@ -183,7 +183,8 @@ def serve_command(
 
     Prints the admin page's link (a new token at each start).  Each listener
     opens the link 'dnia annotate invite' printed; each vote is committed to
-    the database before the browser is answered.
+    the database before the browser is answered.  Ctrl-C (or SIGTERM) stops
+    it: one 'stopped serving' line, exit 0.
     """
     from dnia.annotate.serve import serve  # deferred: starlette, uvicorn
     from dnia.annotate.study import DEFAULT_INSTRUCTIONS, Study, StudySettings  # deferred

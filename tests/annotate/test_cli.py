@@ -167,3 +167,56 @@ def test_serving_beyond_this_machine_warns(root: Path) -> None:
         proc.wait(10)
     assert lines[0].startswith("serving 10 clips of") and "admin page: http://0.0.0.0:" in lines[1]
     assert lines[2].startswith("warning: --host 0.0.0.0 serves the study to every machine")
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_stopped_server_is_quiet_and_leaves_no_process(root: Path, tmp_path: Path, sig: str):
+    """Stopping ``annotate serve`` (Ctrl-C or a service manager's SIGTERM) after the admin page
+    started its figures worker prints no "leaked semaphore objects" warning, exits 0 and leaves
+    no worker behind; on a fresh ``DNIA_CACHE_DIR``, where a new user first meets it."""
+    import os
+    import re
+    import signal
+    import time
+    import urllib.request
+
+    port = free_port()
+    env = {**os.environ, "DNIA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONWARNINGS": "always"}
+    cmd = [sys.executable, "-m", "dnia.cli", "annotate", "serve", str(root), "--port", str(port)]
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,
+    )
+    try:
+        assert proc.stdout is not None
+        admin = ""
+        while not admin:
+            line = proc.stdout.readline()
+            assert line, "the server exited before printing its admin page"
+            m = re.search(r"admin page: (\S+)", line)
+            admin = m.group(1) if m else ""
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with urllib.request.urlopen(admin, timeout=30) as r:
+                    assert r.status == 200 and b"agreement" in r.read().lower()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the admin page did not answer"
+                time.sleep(0.1)
+        proc.send_signal(getattr(signal, sig))
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    assert proc.returncode == 0, err
+    assert "leaked" not in err and "Traceback" not in err, err
+    # Zombies (state Z) have exited already: only their reaping is left, to init.
+    ps = ["ps", "-o", "stat=,pid=,args=", "-s", str(proc.pid)]
+    left = subprocess.run(ps, capture_output=True, text=True).stdout.splitlines()
+    assert [p for p in left if not p.startswith("Z")] == [], "a process of the server outlived it"
