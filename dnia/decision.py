@@ -146,6 +146,10 @@ class Decider:
         ``"none"`` (the paper's order), ``"cyclic"`` (the 4 rotations of A-D,
         E kept last) or ``"all"`` (the 5 rotations of A-E): the position-bias
         control of the score stage.
+    lazy:
+        ``True`` (the default): the models load on the first call (or
+        :meth:`load`); ``False``: :meth:`load` runs here, so the first
+        decision pays no loading.
     """
 
     def __init__(
@@ -160,6 +164,7 @@ class Decider:
         scorer_options: dict[str, Any] | None = None,
         generator_options: dict[str, Any] | None = None,
         permute: str = "none",
+        lazy: bool = True,
     ) -> None:
         from dnia.prompting.rotations import check_permute  # deferred: kept beside its use
 
@@ -175,6 +180,10 @@ class Decider:
         self._aligner: Any = None
         self._scorer: Any = None
         self._generator: Any = None
+        #: Tokens every scoring prompt starts with, kept computed by :meth:`load` (0: none).
+        self.shared_prompt_tokens = 0
+        if not lazy:
+            self.load()
 
     # -- the models, loaded on first use --------------------------------------------------
 
@@ -205,9 +214,61 @@ class Decider:
             self._generator = load_generator(self.generator_spec, **self.generator_options)
         return self._generator
 
+    def load(self) -> Decider:
+        """Load every model now and compute once what every decision's prompt shares.
+
+        Whisper, the scorer and the generator are loaded; with a scorer that
+        keeps key/value caches (``hf:``), the tokens every scoring prompt of
+        this decider starts with (the system prompt and the instructions up to
+        the transcript) are computed and kept, so each decision computes only
+        its own tokens.  Returns the decider; calling it again does nothing new.
+        """
+        _ = self.aligner
+        for obj in (self.scorer, self.generator):
+            load = getattr(obj, "load", None)
+            if callable(load):
+                load()
+        self._remember_shared_prompt()
+        return self
+
+    def _remember_shared_prompt(self) -> None:
+        """Keep the scorer's cache of the tokens two made-up decisions' prompts share."""
+        remember = getattr(self.scorer, "remember_prefix", None)
+        encode = getattr(self.scorer, "encode", None)
+        if not (callable(remember) and callable(encode)):
+            return
+        reasoning = "x" if self.generator_spec else None
+        ids = [
+            encode(self.scoring_prompts(text, "x", reasoning, LETTERS)[0].prompt)
+            for text in ("Go straight.", "Turn right at the hall.")
+        ]
+        n = next((i for i, (a, b) in enumerate(zip(*ids)) if a != b), min(map(len, ids)))
+        remember(ids[0][:n])
+        self.shared_prompt_tokens = n
+
     def warm_up(self, samples: np.ndarray, sample_rate: int, choices: Sequence[str]) -> None:
-        """Load every model and run the whole method once (before latency measurements)."""
+        """:meth:`load`, then run the whole method once (before latency measurements)."""
+        self.load()
         self(samples, sample_rate, choices=choices)
+
+    def scoring_prompts(
+        self, transcript: str, cues: str, reasoning: str | None, choices: Sequence[str]
+    ) -> list[Any]:
+        """The score stage's prompts (one per rotation of the options) for these inputs."""
+        from dnia.prompting.prompts import build_prompt  # deferred: the prompt shapes
+        from dnia.prompting.rotations import rotations  # deferred: kept beside its use
+
+        record = {
+            "clip_id": CLIP_ID,
+            "transcription": transcript,
+            "choices": tuple(choices),
+            "uncertainty": "",
+        }
+        mode = "cues" if reasoning is not None else "cues-noreason"
+        return [
+            build_prompt(record, mode, cue_text=cues, reasoning=reasoning, rotation=r)
+            for r in rotations(self.permute)
+        ]
 
     def close(self) -> None:
         """Release the scorer's and generator's resources."""
@@ -324,21 +385,10 @@ class Decider:
     ) -> np.ndarray:
         """rho over the options: of the paper's order, or debiased over the rotations."""
         from dnia.eval.permutation import debiased  # deferred: the scorers' metrics
-        from dnia.prompting.prompts import build_prompt  # deferred: the prompt shapes
         from dnia.prompting.rotations import rotations  # deferred: kept beside its use
 
-        record = {
-            "clip_id": CLIP_ID,
-            "transcription": transcript,
-            "choices": choices,
-            "uncertainty": "",
-        }
-        mode = "cues" if reasoning is not None else "cues-noreason"
+        items = self.scoring_prompts(transcript, cue_text, reasoning, choices)
         orders = rotations(self.permute)
-        items = [
-            build_prompt(record, mode, cue_text=cue_text, reasoning=reasoning, rotation=r)
-            for r in orders
-        ]
         t0 = time.perf_counter()
         scores = self.scorer.score(items)  # one call: the rotations share their prefix
         timings["score"] = time.perf_counter() - t0

@@ -401,3 +401,43 @@ def test_answers_that_end_leave_the_batch_and_the_rest_equal_plain_generate(
     monkeypatch.undo()
     assert got == _plain_generate(gen, prompts, GENERATION_SYSTEM_PROMPT, 30)
     assert rows[0] == 4 and min(rows) < 4  # rows left the first batch between rounds
+
+
+def _tokens_run(model):
+    """A list that grows by the number of input tokens of every forward pass of ``model``."""
+    seen: list[int] = []
+
+    def hook(_module, args, kwargs):
+        ids = kwargs.get("input_ids", args[0] if args else None)
+        seen.append(int(ids.numel()))
+
+    model.register_forward_pre_hook(hook, with_kwargs=True)
+    return seen
+
+
+def test_a_remembered_prefix_is_not_computed_again_for_a_lone_prompt(tiny_lm):
+    """A prompt alone in its call (a decider's one new clip) starts after a kept run of tokens
+    it begins with: only its own tokens are computed, and its log-probs equal a plain pass."""
+    model, tokenizer = tiny_lm
+    scorer = HfScorer(model, tokenizer, name="tiny", verify=False)
+    prefix_ids = scorer.encode(PREFIX.rstrip())
+    scorer.remember_prefix(prefix_ids)
+    seen = _tokens_run(model)
+    for item in _items()[:4]:
+        seen.clear()
+        (got,) = scorer.score([item])
+        assert sum(seen) == len(scorer.encode(item.prompt)) - len(prefix_ids)
+        assert got == pytest.approx(_plain(model, tokenizer, item.prompt), abs=1e-5)
+    # A call's shared run that extends the kept one is computed from where the kept one ends.
+    seen.clear()
+    pair = _items(suffixes=["Human: go left. Answer:", "Human: go right. Answer:"])
+    got = scorer.score(pair)
+    whole = sum(len(scorer.encode(i.prompt)) for i in pair)
+    assert sum(seen) < whole - 2 * len(prefix_ids) + 10
+    for item, lp in zip(pair, got):
+        assert lp == pytest.approx(_plain(model, tokenizer, item.prompt), abs=1e-5)
+    # Forgotten, the lone prompt is computed whole again.
+    scorer.forget_prefixes()
+    seen.clear()
+    scorer.score(_items()[:1])
+    assert sum(seen) == len(scorer.encode(_items()[0].prompt))

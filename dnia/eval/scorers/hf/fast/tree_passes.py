@@ -21,7 +21,10 @@ covers the tokens its items share), depth first from wave to wave:
   ``batch_size`` children are extended;
 * the first shared run of a call (the system prompt) comes from a small
   least-recently-used cache kept between calls (:data:`PREFIX_CACHE_SIZE`),
-  so a runner scoring in chunks computes it once.
+  so a runner scoring in chunks computes it once; a run not kept is computed
+  after the longest kept run it starts with, and a prompt that shares no run
+  with the others of its call is too (:meth:`TreePasses.remember_prefix`
+  keeps a run ahead of time: a decider's system prompt).
 
 A grid run's tree branches only a few times per clip (the transcription,
 then the cue blocks), so a walk node by node runs many small passes; waves
@@ -116,17 +119,42 @@ class TreePasses:
     def device(self) -> Any:
         return next(self.model.parameters()).device
 
+    def remember_prefix(self, ids: Sequence[int]) -> None:
+        """Compute and keep the key/value cache of ``ids``, a token run later prompts start with.
+
+        A prompt of a later call starting with a kept run computes only its
+        tokens after it (the system prompt every decision of :class:`dnia.Decider`
+        shares, say), within float32 rounding of a plain pass.
+        """
+        if ids:
+            self._prefix_kv(tuple(ids))
+
+    def _longest_kept(self, ids: Sequence[int]) -> tuple[int, ...] | None:
+        """The longest kept run that is a proper prefix of ``ids``, or None."""
+        best: tuple[int, ...] | None = None
+        for key in self._prefix_cache:
+            n = len(key)
+            if n < len(ids) and (best is None or n > len(best)) and tuple(ids[:n]) == key:
+                best = key
+        return best
+
     def _prefix_kv(self, prefix: tuple[int, ...]) -> Legacy:
-        """The legacy (key, value) tuples of a prefix, from the small LRU or one forward pass."""
+        """The legacy (key, value) tuples of a prefix, from the small LRU or a forward pass
+        (over its tokens after the longest kept run it starts with, if any)."""
         torch = import_torch()
         if prefix in self._prefix_cache:
             self._prefix_cache.move_to_end(prefix)
             return self._prefix_cache[prefix]
-        ids = torch.tensor([prefix], dtype=torch.long, device=self.device)
-        kwargs: dict[str, Any] = {"input_ids": ids, "use_cache": True}
-        if self._keeps_logits:
-            kwargs["logits_to_keep"] = 1
-        legacy = legacy_cache(self.model(**kwargs).past_key_values)
+        kept = self._longest_kept(prefix)
+        if kept is not None:
+            row = _Row(self._prefix_cache[kept], len(kept), prefix[len(kept) :])
+            legacy = legacy_cache(self._forward([row], None, True).past_key_values)
+        else:
+            ids = torch.tensor([prefix], dtype=torch.long, device=self.device)
+            kwargs: dict[str, Any] = {"input_ids": ids, "use_cache": True}
+            if self._keeps_logits:
+                kwargs["logits_to_keep"] = 1
+            legacy = legacy_cache(self.model(**kwargs).past_key_values)
         self._prefix_cache[prefix] = legacy
         while len(self._prefix_cache) > PREFIX_CACHE_SIZE:
             self._prefix_cache.popitem(last=False)
@@ -213,8 +241,19 @@ class TreePasses:
         if not encoded:
             return
         root = build_tree(encoded)
-        if root.leaves:  # prompts that share no run with any other: no cache
-            yield from self._run_rows([_Row(None, 0, encoded[i], leaf=i) for i in root.leaves])
+        if root.leaves:  # prompts that share no run with any other: after a kept run, if any
+            alone, after = [], []
+            for i in root.leaves:
+                kept = self._longest_kept(encoded[i])
+                if kept is None:
+                    alone.append(_Row(None, 0, encoded[i], leaf=i))
+                else:
+                    self._prefix_cache.move_to_end(kept)
+                    after.append(
+                        _Row(self._prefix_cache[kept], len(kept), encoded[i][len(kept) :], leaf=i)
+                    )
+            yield from self._run_rows(alone)
+            yield from self._run_rows(after)
         kids = root.children
         for start in range(0, len(kids), self.batch_size):  # first shared runs: the LRU
             group = kids[start : start + self.batch_size]
