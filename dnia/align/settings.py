@@ -34,6 +34,37 @@ def check_device(device: str) -> str:
     return device
 
 
+#: ``--device`` values: a device, or ``auto`` (CUDA where CTranslate2 sees one, else the CPU).
+DEVICES = ("cpu", "cuda", "auto")
+
+
+def resolve_device(device: str) -> str:
+    """``cpu`` or ``cuda`` for ``device`` (one of :data:`DEVICES`); else a one-line error.
+
+    ``auto`` is ``cuda`` where CTranslate2 sees a CUDA device, else ``cpu``
+    (CTranslate2's own ``auto``, resolved here so that the device used is
+    the one recorded).
+    """
+    if device not in DEVICES:
+        raise DniaError(f"device must be one of {', '.join(DEVICES)}, got {device!r}")
+    if device == "auto":
+        import ctranslate2  # deferred: ctranslate2
+
+        return "cuda" if ctranslate2.get_cuda_device_count() > 0 else "cpu"
+    return check_device(device)
+
+
+def default_compute_type(device: str) -> str:
+    """The compute type used where none is given: ``int8`` on ``cpu``, ``float16`` on ``cuda``.
+
+    faster-whisper's own default (``"default"``) keeps the type the model was
+    converted with (float16 for the Hub's conversions, run as float32 on a
+    CPU); int8 is what faster-whisper recommends for the CPU and what dnia's
+    transcripts and the embedded sample's tables have been computed with.
+    """
+    return "float16" if device == "cuda" else "int8"
+
+
 def check_compute_type(compute_type: str) -> str:
     """``compute_type`` if CTranslate2 knows it, else a one-line error."""
     if compute_type not in COMPUTE_TYPES:

@@ -2,20 +2,17 @@
 
 Every backend takes float32 mono samples at any rate (``Aligner.align``) and
 resamples internally: Whisper and wav2vec2 models need 16 kHz float32,
-pocketsphinx 16 kHz int16.  Resampling is polyphase (scipy's
-``resample_poly``, computed in blocks by :mod:`dnia.align.resample` so that
-no float64 copy of a whole clip is made), which is exact in rate for the
-release's 48 kHz (48000 / 16000 = 3).
+pocketsphinx 16 kHz int16.  Resampling is dnia's one resampler of every
+model input, soxr at its ``HQ`` quality (:func:`dnia.audio.resample.resample`,
+no float64 copy of a whole clip).
 """
 
 from __future__ import annotations
 
-from math import gcd
-
 import numpy as np
 
 from dnia.align.base import release_words
-from dnia.align.resample import resample_float32
+from dnia.audio.resample import resample
 from dnia.errors import AudioError, DniaError
 
 #: The sample rate every bundled model expects, Hz.
@@ -59,14 +56,9 @@ def check_audio(audio: np.ndarray, sample_rate: int) -> np.ndarray:
 
 
 def to_model_rate(audio: np.ndarray, sample_rate: int, rate: int = MODEL_RATE) -> np.ndarray:
-    """Checked samples resampled to ``rate`` Hz, float32, shape (frames * rate / sample_rate,)."""
-    x = check_audio(audio, sample_rate)
-    sample_rate = int(sample_rate)
-    if sample_rate == rate:
-        return np.ascontiguousarray(x)
-    g = gcd(sample_rate, rate)
-    # scipy's resample_poly, block by block: no float64 copy of the whole clip
-    return resample_float32(x, rate // g, sample_rate // g)
+    """Checked samples resampled to ``rate`` Hz (:func:`dnia.audio.resample.resample`),
+    float32, shape (about frames * rate / sample_rate,)."""
+    return resample(check_audio(audio, sample_rate), int(sample_rate), rate)
 
 
 def to_int16(audio: np.ndarray) -> np.ndarray:

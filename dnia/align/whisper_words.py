@@ -66,7 +66,10 @@ class WhisperWordsAligner(Aligner):
     """
 
     name = "whisper-words"
-    cache_rules: ClassVar[dict[str, Any]] = {"times": "whisper word timestamps"}
+    cache_rules: ClassVar[dict[str, Any]] = {
+        **Aligner.cache_rules,
+        "times": "whisper word timestamps",
+    }
 
     def __init__(
         self,

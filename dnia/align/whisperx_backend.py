@@ -41,7 +41,13 @@ import numpy as np
 
 from dnia.align.base import AlignedWord, Aligner, Alignment
 from dnia.align.punkt import ensure_punkt
-from dnia.align.settings import check_compute_type, check_device, check_positive, default_threads
+from dnia.align.settings import (
+    check_compute_type,
+    check_device,
+    check_positive,
+    default_compute_type,
+    default_threads,
+)
 from dnia.align.signal import MODEL_RATE, align_input, duration_s, to_model_rate
 from dnia.align.whisper_models import (
     hub_downloads_allowed,
@@ -154,9 +160,7 @@ class WhisperXAligner(Aligner):
         model_dir: str | os.PathLike | None = None,
     ) -> None:
         device = check_device(device)
-        self.compute_type = check_compute_type(
-            compute_type or ("float16" if device == "cuda" else "int8")
-        )
+        self.compute_type = check_compute_type(compute_type or default_compute_type(device))
         if threads is not None:
             check_positive("threads", threads)
         check_positive("batch_size", batch_size)

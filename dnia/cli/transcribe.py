@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from dnia.align.settings import COMPUTE_TYPES, DEVICES
 from dnia.cli.common import (
     fail,
     handle_errors,
@@ -54,6 +55,24 @@ from dnia.vocabulary import PAPER_PROMPT
     show_default=True,
     help="Beam width of the decoding.",
 )
+@click.option(
+    "--compute-type",
+    type=click.Choice(COMPUTE_TYPES),
+    default=None,
+    help="CTranslate2 compute type of the model.  Default: int8 on the CPU (what "
+    "faster-whisper recommends for the CPU and what dnia's transcripts and the embedded "
+    "sample's tables were computed with; faster-whisper's own 'default' keeps the "
+    "model's stored type, float16 run as float32 on a CPU), float16 on CUDA.  Recorded: "
+    "another compute type transcribes again.",
+)
+@click.option(
+    "--device",
+    type=click.Choice(DEVICES),
+    default="cpu",
+    show_default=True,
+    help="Where the model runs: cpu, cuda, or auto (CUDA where CTranslate2 sees a "
+    "device, else the CPU).  The device used is recorded.",
+)
 @jobs_option
 @progress_option
 @scheduler_options
@@ -90,6 +109,8 @@ def transcribe(
     initial_prompt: str,
     no_initial_prompt: bool,
     beam_size: int,
+    compute_type: str | None,
+    device: str,
     jobs: int,
     scheduler: str | None,
     connect_timeout_s: float,
@@ -102,7 +123,11 @@ def transcribe(
     """Transcribe every clip of ROOT with Whisper and score it against the annotation.
 
     faster-whisper with word timestamps, English, and the paper's initial prompt
-    by default.  Writes, atomically, ROOT/derived/transcripts.parquet: per clip the
+    by default; CTranslate2 int8 on the CPU unless --compute-type says otherwise.
+    Every clip is decoded by soundfile, mixed to mono and resampled to 16 kHz by
+    soxr (HQ), dnia's one resampler of every model input; given those samples
+    and the same options, the words are exactly faster-whisper's
+    WhisperModel.transcribe ones.  Writes, atomically, ROOT/derived/transcripts.parquet: per clip the
     text, Whisper's words with times and probabilities, the model, prompt and beam,
     and where the annotation has a transcription its WER against it and the
     hesitation tokens Whisper kept.  Prints a line per clip, then the pooled WER and
@@ -114,8 +139,8 @@ def transcribe(
     sides, word-level edit distance; pooled over clips as the sum of edits over the
     sum of reference words.
 
-    Incremental: a clip whose audio, model (and revision), prompt and beam are
-    unchanged is not transcribed again; --force transcribes all.  An interrupted
+    Incremental: a clip whose audio, model (and revision), prompt, beam, compute
+    type and device are unchanged is not transcribed again; --force transcribes all.  An interrupted
     run resumes.  A clip that fails is reported with its reason and the others go
     on; clips without audio are reported and skipped.  ROOT is locked while the
     run lasts.  A clip that is not a regular file (a FIFO, a device) or lasts
@@ -141,6 +166,8 @@ def transcribe(
             model=model,
             initial_prompt=None if no_initial_prompt else initial_prompt,
             beam_size=beam_size,
+            compute_type=compute_type,
+            device=device,
             jobs=jobs,
             executor=executor,
             force=force,

@@ -5,13 +5,23 @@ with :func:`dnia.store.write_table`: per clip the text, Whisper's words with
 their times and probabilities, the model, the initial prompt and the beam,
 and, where the annotation has a transcription, the WER against it
 (:mod:`dnia.transcribe.wer`) and the hesitation tokens Whisper kept.  The
-provenance records the request (model name and revision, prompt, beam), the
-faster-whisper and CTranslate2 versions and the sha256 of each clip's audio.
+provenance records the request (model name and revision, prompt, beam,
+CTranslate2 compute type and device, the resampler of the model's input),
+the faster-whisper and CTranslate2 versions and the sha256 of each clip's audio.
+
+The words are faster-whisper's: given the samples dnia feeds the model (the
+clip decoded by soundfile, mixed to mono, resampled to 16 kHz by
+:func:`dnia.audio.resample.resample`) and the same options, they are
+exactly those ``WhisperModel(...).transcribe(samples, ...)`` gives
+(tests/transcribe/test_faster_whisper_equal.py).
 
 Incremental
     A clip's transcript is reused when its audio sha256 and the request are
-    those recorded; anything else (a new prompt, another model or beam)
-    transcribes every clip again.  ``force`` recomputes everything.  The
+    those recorded; anything else (a new prompt, another model, beam, compute
+    type, device or resampler) transcribes every clip again.  A table written
+    before the compute type and device were recorded reads as int8 on the CPU
+    (what every earlier run used); one without the resampler is transcribed
+    again (its clips were resampled by scipy's ``resample_poly``).  ``force`` recomputes everything.  The
     WER columns and ``hesitations`` are derived again on every run, so a
     corrected annotation needs no model.
 Resumable
@@ -42,9 +52,16 @@ from pathlib import Path
 from typing import Any
 
 from dnia.align.registry import forget_aligners
-from dnia.align.settings import check_positive, default_threads
+from dnia.align.settings import (
+    check_compute_type,
+    check_positive,
+    default_compute_type,
+    default_threads,
+    resolve_device,
+)
 from dnia.align.whisper_models import DEFAULT_MODEL, WhisperSource, resolve_whisper_model
 from dnia.audio.clip_file import DEFAULT_MAX_DURATION_S, ClipRefused, check_clip
+from dnia.audio.resample import RESAMPLER
 from dnia.errors import DependencyError, DniaError, NothingToDoError
 from dnia.fsutil import clean_temporaries, sha256_file
 from dnia.lock import root_lock
@@ -67,7 +84,7 @@ from dnia.transcribe.worker import TranscribeTask, model_for, run_clip
 from dnia.vocabulary import PAPER_PROMPT
 from dnia.voted_clips import SetAside, check_regenerated
 
-__all__ = ["FillRefused", "model_provenance", "transcribe_root"]
+__all__ = ["FillRefused", "model_provenance", "recorded_request", "transcribe_root"]
 
 
 class FillRefused(DniaError):
@@ -99,7 +116,7 @@ def _previous(root: Root, request: dict[str, Any], force: bool, notes: list[str]
         notes.append(f"{path}: unreadable, transcribing again ({exc})")
         return _Previous()
     filled = dict(prov.get("filled_text_sha256") or {})
-    if force or prov.get("request") != request:
+    if force or recorded_request(prov.get("request")) != request:
         return _Previous(filled=filled)
     shas = prov.get("audio_sha256") or {}
     kept = {
@@ -110,6 +127,17 @@ def _previous(root: Root, request: dict[str, Any], force: bool, notes: list[str]
     own = ("table", "toolkit_version", "request", "audio_sha256", "filled_text_sha256")
     model = {k: v for k, v in prov.items() if k not in own}
     return _Previous(kept, model, filled)
+
+
+#: What a table written before these fields were recorded was computed with.
+_BEFORE = {"compute_type": "int8", "device": "cpu"}
+
+
+def recorded_request(request: Any) -> dict[str, Any] | None:
+    """A table's recorded request, with :data:`_BEFORE` where it lacks those fields."""
+    if not isinstance(request, dict):
+        return None
+    return {**_BEFORE, **request}
 
 
 # --------------------------------------------------------------------------- run
@@ -176,6 +204,7 @@ def model_provenance(aligner: Any) -> dict[str, Any]:
             "device": params.get("device"),
             "compute_type": params.get("compute_type"),
             "sample_rate": params.get("sample_rate"),
+            "resampler": params.get("resampler"),
             "beam_size": params.get("beam_size"),
         },
     }
@@ -277,13 +306,23 @@ def _resolve_model(model: str | None) -> tuple[str | None, WhisperSource]:
     return model, resolve_whisper_model(model)
 
 
-def _request(source: WhisperSource, initial_prompt: str | None, beam_size: int) -> dict[str, Any]:
-    """The cache key of a transcripts table: model and revision, initial prompt, beam."""
+def _request(
+    source: WhisperSource,
+    initial_prompt: str | None,
+    beam_size: int,
+    compute_type: str,
+    device: str,
+) -> dict[str, Any]:
+    """The cache key of a transcripts table: model and revision, initial prompt, beam,
+    compute type, device and the resampler of the model's input."""
     return {
         "model": source.name,
         "model_revision": source.revision,
         "initial_prompt": initial_prompt or None,
         "beam_size": int(beam_size),
+        "compute_type": compute_type,
+        "device": device,
+        "resampler": RESAMPLER,
     }
 
 
@@ -302,15 +341,25 @@ def _tasks(
     n_jobs = min(resolve_jobs(jobs), max(1, len(todo)))
     # Share the cores between the workers rather than oversubscribe them.
     threads = default_threads() if n_jobs == 1 else max(1, resolve_jobs(0) // n_jobs)
-    beam, prompt = collector.request["beam_size"], collector.request["initial_prompt"]
+    req = collector.request
+    beam, prompt = req["beam_size"], req["initial_prompt"]
+    device, compute_type = req["device"], req["compute_type"]
     if todo:
-        collector.model = model_provenance(model_for(model, beam, threads))
+        collector.model = model_provenance(model_for(model, beam, threads, device, compute_type))
         if n_jobs > 1:
             forget_aligners()
     root = collector.root
     tasks = [
         TranscribeTask(
-            r.clip_id, str(root.audio_path(r)), model, prompt, beam, threads, max_duration_s
+            r.clip_id,
+            str(root.audio_path(r)),
+            model,
+            prompt,
+            beam,
+            threads,
+            max_duration_s,
+            device,
+            compute_type,
         )
         for r in todo
     ]
@@ -388,6 +437,8 @@ def transcribe_root(
     model: str | None = None,
     initial_prompt: str | None = PAPER_PROMPT,
     beam_size: int = 5,
+    compute_type: str | None = None,
+    device: str = "cpu",
     jobs: int | None = None,
     executor: Executor | None = None,
     force: bool = False,
@@ -414,6 +465,13 @@ def transcribe_root(
         (:data:`~dnia.vocabulary.PAPER_PROMPT`); None or ``""`` for none.
     beam_size:
         Beam width of the decoding.
+    compute_type:
+        CTranslate2 compute type (``int8``, ``int8_float32``, ``float32``,
+        ...); None is ``int8`` on the CPU, ``float16`` on CUDA
+        (:func:`dnia.align.settings.default_compute_type`).
+    device:
+        ``cpu``, ``cuda`` or ``auto`` (CUDA where CTranslate2 sees a device);
+        the device used is recorded.
     jobs:
         Worker processes, each loading the model once (None or 0: one per core).
     executor:
@@ -456,8 +514,10 @@ def transcribe_root(
     records = root.records()
     if fill:
         _check_fill(root)
+    device = resolve_device(device)
+    compute_type = check_compute_type(compute_type or default_compute_type(device))
     model, source = _resolve_model(model)
-    request = _request(source, initial_prompt, beam_size)
+    request = _request(source, initial_prompt, beam_size, compute_type, device)
     with root_lock(root.path, "transcribe"):
         notes: list[str] = []
         clean_temporaries(root.derived_dir)

@@ -35,9 +35,19 @@ class TranscribeTask:
     threads: int
     #: Refuse the clip if its header says it lasts longer, seconds (None: no limit).
     max_duration_s: float | None = None
+    #: ``cpu`` or ``cuda`` (resolved from ``auto`` before the tasks are made).
+    device: str = "cpu"
+    #: CTranslate2 compute type (``int8``, ``float32``, ...).
+    compute_type: str = "int8"
 
 
-def model_for(model: str | None, beam_size: int, threads: int) -> FasterWhisperAligner:
+def model_for(
+    model: str | None,
+    beam_size: int,
+    threads: int,
+    device: str = "cpu",
+    compute_type: str = "int8",
+) -> FasterWhisperAligner:
     """The faster-whisper model of this process for these settings (loaded once).
 
     Raises
@@ -45,7 +55,12 @@ def model_for(model: str | None, beam_size: int, threads: int) -> FasterWhisperA
     DependencyError
         faster-whisper is not installed, or the model cannot be found or loaded.
     """
-    options: dict[str, Any] = {"beam_size": beam_size, "threads": threads}
+    options: dict[str, Any] = {
+        "beam_size": beam_size,
+        "threads": threads,
+        "device": device,
+        "compute_type": compute_type,
+    }
     if model is not None:
         options["model"] = model
     try:
@@ -85,7 +100,7 @@ def run_clip(task: TranscribeTask) -> dict[str, Any]:
     """
     try:
         audio = load_mono(task.path, max_duration_s=task.max_duration_s)
-        model = model_for(task.model, task.beam_size, task.threads)
+        model = model_for(task.model, task.beam_size, task.threads, task.device, task.compute_type)
         alignment = model.transcribe(audio.samples, audio.sample_rate, task.initial_prompt)
     except Exception as exc:  # one clip's failure must not stop the others
         return failure(task.clip_id, exc)

@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from dnia.align.resample import resample_float32
 from dnia.align.signal import to_model_rate
 from dnia.audio.clip_file import ClipRefused, check_clip
 from dnia.audio.decode import load_mono, mix_to_mono
+from dnia.audio.resample import resample
 from dnia.errors import DniaError
 from tests.safety.conftest import copy_sample, dnia, one_line_error
 
@@ -142,20 +142,26 @@ def test_a_fifo_or_device_clip_is_refused_without_blocking(tmp_path: Path) -> No
         load_mono(tmp_path / "missing.wav")
 
 
-def test_resampling_equals_scipys_and_holds_float64_a_block_at_a_time() -> None:
-    from scipy.signal import resample_poly
+def test_resampling_equals_decode_audio_and_holds_no_float64_copy(tmp_path: Path) -> None:
+    from faster_whisper.audio import decode_audio
 
     rng = np.random.default_rng(1)
-    for n, rate in [(48_000 * 3 + 5, 48_000), (44_100 * 2 + 1, 44_100), (8_000 * 4, 8_000)]:
-        x = (rng.standard_normal(n) * 0.2).astype(np.float32)
-        want = resample_poly(x.astype(np.float64), *_ratio(rate)).astype(np.float32)
-        assert np.array_equal(to_model_rate(x, rate), want)
-        assert np.array_equal(resample_float32(x, *_ratio(rate), block=1000), want)
+    for n, rate, subtype in [
+        (48_000 * 3 + 5, 48_000, "PCM_16"),
+        (44_100 * 2 + 1, 44_100, "FLOAT"),
+        (8_000 * 4, 8_000, "PCM_24"),
+    ]:
+        path = tmp_path / f"{rate}.wav"
+        sf.write(path, (rng.standard_normal(n) * 0.2).clip(-1, 0.99), rate, subtype=subtype)
+        x, _ = sf.read(path, dtype="float32")
+        want = decode_audio(str(path), sampling_rate=16_000)
+        assert np.array_equal(to_model_rate(x, rate), want), (rate, subtype)
+        assert np.array_equal(resample(x, rate, 16_000), want), (rate, subtype)
     x = (rng.standard_normal(48_000 * 60) * 0.2).astype(np.float32)  # a minute at 48 kHz
     peak = _peak_bytes(lambda: to_model_rate(x, 48_000))
     out = 16_000 * 60 * 4
-    # The float64 copy of the input alone was 23 MB; now the output and one block.
-    assert peak < out + 4 * 2**20, peak
+    # A float64 copy of the input alone would be 23 MB; the float32 output, its 16-bit parts.
+    assert peak < out + out // 2 + 2**20, peak
 
 
 def test_a_downmix_holds_float64_a_block_at_a_time(tmp_path: Path) -> None:

@@ -4,7 +4,8 @@ Both audio backends (``hf-audio:``, ``openai-audio:``) read an item's file
 (:attr:`dnia.prompting.item.PromptItem.audio`) here: decoded to float32
 mono (channels averaged), checked against the sha256 the run recorded (a
 file replaced mid-run would be scored under the old file's hash), resampled
-with soxr (its ``HQ`` quality) where the model wants another rate, and
+with soxr (its ``HQ`` quality: :func:`dnia.audio.resample.resample`, the
+resampler of every model input) where the model wants another rate, and
 refused, naming the clip, where it is longer than the model's audio window:
 a clip is never cut short silently.  :func:`wav_bytes` encodes samples as
 the 16-bit PCM WAV an ``input_audio`` part carries.
@@ -20,6 +21,7 @@ import numpy as np
 import soundfile as sf
 
 from dnia.audio.decode import load_mono
+from dnia.audio.resample import resample
 from dnia.errors import DniaError
 from dnia.prompting.item import PromptItem
 
@@ -38,15 +40,6 @@ class HeardClip:
 
     samples: Any
     sample_rate: int
-
-
-def resample(samples: Any, source_rate: int, rate: int) -> Any:
-    """``samples`` (float32 mono) from ``source_rate`` to ``rate`` Hz by soxr (``HQ``)."""
-    if source_rate == rate:
-        return samples
-    import soxr  # deferred: soxr (librosa's resampler)
-
-    return soxr.resample(samples, source_rate, rate, quality="HQ").astype(np.float32)
 
 
 def hear(

@@ -96,16 +96,15 @@ def test_the_model_hears_the_audio(scorer, sample_items, tmp_path: Path) -> None
 
 
 def test_audio_at_another_rate_is_resampled_to_the_processor_rate(scorer, tmp_path: Path) -> None:
-    import soxr
+    from faster_whisper.audio import decode_audio
 
     t = np.arange(int(44100 * 1.5)) / 44100
     x = (0.3 * np.sin(2 * np.pi * 220 * t) * np.hanning(t.size)).astype(np.float32)
     high = tmp_path / "high.wav"
     sf.write(high, x, 44100, subtype="FLOAT")
     low = tmp_path / "low.wav"
-    sf.write(
-        low, soxr.resample(x, 44100, 16000, quality="HQ").astype(np.float32), 16000, subtype="FLOAT"
-    )
+    # dnia's one resampler is faster-whisper's decode_audio (dnia.audio.resample)
+    sf.write(low, decode_audio(str(high), sampling_rate=16000), 16000, subtype="FLOAT")
     prompt = PREFIX + f" {AUDIO_SLOT}\n\nQuestion: where should you go next?\nAnswer:"
     a, b = scorer.score(
         [
