@@ -19,8 +19,6 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from dnia.audio.resample import RESAMPLER
-
 #: A word's status in an alignment and in the ``words`` table.
 WordStatus = Literal["aligned", "interpolated", "missing"]
 
@@ -64,9 +62,9 @@ class Aligner(ABC):
     #: The ``--aligner`` name: ``whisperx``, ``faster-whisper`` or ``pocketsphinx``.
     name: str = ""
     #: Rules that change the words without being an option, part of a words table's
-    #: cache key: words computed before a rule changed are aligned again.  Every
-    #: backend hears its 16 kHz input through dnia's one resampler, so it is one.
-    cache_rules: ClassVar[dict[str, Any]] = {"resampler": RESAMPLER}
+    #: cache key: words computed before a rule changed are aligned again (the bundled
+    #: backends name the resampler of their input, :data:`dnia.align.signal.INPUT_RULES`).
+    cache_rules: ClassVar[dict[str, Any]] = {}
 
     @abstractmethod
     def align(self, audio: np.ndarray, sample_rate: int, text: str) -> Alignment:

@@ -55,7 +55,7 @@ from dnia.align.settings import (
     default_threads,
     resolve_device,
 )
-from dnia.align.signal import MODEL_RATE, align_input, duration_s, to_model_rate
+from dnia.align.signal import INPUT_RULES, MODEL_RATE, align_input, duration_s, to_model_rate
 from dnia.align.whisper_models import (
     hub_downloads_allowed,
     load_error,
@@ -119,7 +119,7 @@ class FasterWhisperAligner(Aligner):
 
     name = "faster-whisper"
     cache_rules: ClassVar[dict[str, Any]] = {
-        **Aligner.cache_rules,
+        **INPUT_RULES,
         "min_word_score": MIN_WORD_SCORE,
     }
 

@@ -25,12 +25,12 @@ import os
 import re
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from dnia.align.base import AlignedWord, Aligner, Alignment
-from dnia.align.signal import MODEL_RATE, align_input, to_int16
+from dnia.align.signal import INPUT_RULES, MODEL_RATE, align_input, to_int16
 from dnia.align.words import ALIGNED, MISSING
 from dnia.errors import DependencyError, DniaError
 
@@ -83,6 +83,7 @@ class PocketSphinxAligner(Aligner):
     """
 
     name = "pocketsphinx"
+    cache_rules: ClassVar[dict[str, Any]] = dict(INPUT_RULES)
 
     def __init__(
         self,

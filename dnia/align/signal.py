@@ -12,11 +12,14 @@ from __future__ import annotations
 import numpy as np
 
 from dnia.align.base import release_words
-from dnia.audio.resample import resample
+from dnia.audio.resample import RESAMPLER, resample
 from dnia.errors import AudioError, DniaError
 
 #: The sample rate every bundled model expects, Hz.
 MODEL_RATE = 16_000
+#: The cache rule of every backend whose input goes through :func:`to_model_rate`: words
+#: computed from samples another resampler made are aligned again.
+INPUT_RULES: dict[str, str] = {"resampler": RESAMPLER}
 
 
 def check_audio(audio: np.ndarray, sample_rate: int) -> np.ndarray:

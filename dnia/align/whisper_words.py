@@ -24,6 +24,7 @@ import numpy as np
 
 from dnia.align.base import Aligner, Alignment, release_words
 from dnia.align.faster_whisper_backend import FasterWhisperAligner
+from dnia.align.signal import INPUT_RULES
 from dnia.align.words import BackendWord, map_to_release, missing_notes
 from dnia.vocabulary import PAPER_PROMPT
 
@@ -67,7 +68,7 @@ class WhisperWordsAligner(Aligner):
 
     name = "whisper-words"
     cache_rules: ClassVar[dict[str, Any]] = {
-        **Aligner.cache_rules,
+        **INPUT_RULES,
         "times": "whisper word timestamps",
     }
 

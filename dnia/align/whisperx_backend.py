@@ -35,7 +35,7 @@ import warnings
 from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -48,7 +48,7 @@ from dnia.align.settings import (
     default_compute_type,
     default_threads,
 )
-from dnia.align.signal import MODEL_RATE, align_input, duration_s, to_model_rate
+from dnia.align.signal import INPUT_RULES, MODEL_RATE, align_input, duration_s, to_model_rate
 from dnia.align.whisper_models import (
     hub_downloads_allowed,
     load_error,
@@ -146,6 +146,7 @@ class WhisperXAligner(Aligner):
     """
 
     name = "whisperx"
+    cache_rules: ClassVar[dict[str, Any]] = dict(INPUT_RULES)
 
     def __init__(
         self,

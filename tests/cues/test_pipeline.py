@@ -15,6 +15,7 @@ import pytest
 import soundfile as sf
 from click.testing import CliRunner
 
+from dnia.audio.resample import RESAMPLER
 from dnia.cli import main
 from dnia.cues import render_clip_block
 from dnia.cues.pipeline import precompute
@@ -70,7 +71,11 @@ def test_early_release_end_to_end_and_incremental(early_copy):
     assert stage["detection"]["loudness_threshold"] == 0.03
     assert stage["detection"]["pitch_threshold_hz"] == 300.0
     assert stage["detection"]["edge_exclusion_s"] == 3.0
-    assert stage["align"] == {"aligner": "faster-whisper", "min_word_score": 0.01}
+    assert stage["align"] == {
+        "aligner": "faster-whisper",
+        "min_word_score": 0.01,
+        "resampler": RESAMPLER,
+    }
     assert set(t["words"][1]["cue_stage"]) == {"align"}
     assert set(t["frames"][1]["cue_stage"]) == {"features"}
     wprov = t["words"][1]
