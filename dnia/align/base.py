@@ -62,7 +62,8 @@ class Aligner(ABC):
     #: The ``--aligner`` name: ``whisperx``, ``faster-whisper`` or ``pocketsphinx``.
     name: str = ""
     #: Rules that change the words without being an option, part of a words table's
-    #: cache key: words computed before a rule changed are aligned again.
+    #: cache key: words computed before a rule changed are aligned again (the bundled
+    #: backends name the resampler of their input, :data:`dnia.align.signal.INPUT_RULES`).
     cache_rules: ClassVar[dict[str, Any]] = {}
 
     @abstractmethod
