@@ -61,7 +61,7 @@ def test_importing_dnia_align_loads_no_model_stack():
 @pytest.mark.parametrize(
     ("name", "options", "message"),
     [
-        ("faster-whisper", {"device": "tpu"}, "device must be 'cpu' or 'cuda'"),
+        ("faster-whisper", {"device": "tpu"}, "device must be one of cpu, cuda, auto, got 'tpu'"),
         ("faster-whisper", {"compute_type": "int4"}, "compute_type must be one of"),
         ("faster-whisper", {"threads": 0}, "threads must be a positive integer"),
         ("faster-whisper", {"beam_size": True}, "beam_size must be a positive integer"),
