@@ -188,7 +188,11 @@ def _run_options() -> list[Callable[[Any], Any]]:
             "reasonings are generated once and shared; the report adds a position-bias section "
             "(position_bias.csv).",
         ),
-        click.option("--no-report", is_flag=True, help="Do not write DIR/report/."),
+        click.option(
+            "--no-report",
+            is_flag=True,
+            help="Do not write DIR/report/ (report.md, report.html, CSVs, plots).",
+        ),
         click.option(
             "--progress/--no-progress",
             default=None,
@@ -266,9 +270,10 @@ def _run_locked(
         data = written.data
     _print_summary(outcome, data)
     if data is not None:
-        click.echo(f"report: {written.folder / 'report.md'}")
+        click.echo(f"report: {written.folder / 'report.md'} and report.html")
         if data.ignored:
             click.echo(f"  ({ignored_note(data.ignored)})")
+        _print_notes(written.notes)
 
 
 def _print_summary(outcome: Any, data: Any) -> None:
@@ -326,8 +331,9 @@ def eval_group() -> None:
     (and loads no hf: weights); a result whose label, rho*, prompt, reasoning
     or paraphrase changed is stale and re-scored, never served.  Writes
     DIR/report/ (report.md, CSV tables, PNG plots) from the current results
-    only (see 'dnia eval report --help').  See 'dnia eval run --help' for the
-    options.
+    only, and report.html beside report.md: the tables and the clips with
+    their audio players (see 'dnia eval report --help').  See 'dnia eval run
+    --help' for the options.
 
     \b
     Where dnia departs from the paper:
@@ -450,8 +456,30 @@ def grid(root: str, attack: str, **kw: Any) -> None:
     help="Bootstrap resamples per interval.",
 )
 @click.option("--no-plots", is_flag=True, help="Write the tables only (no PNG).")
+@click.option(
+    "--html/--no-html",
+    default=True,
+    show_default=True,
+    help="Write report.html beside report.md (as 'dnia eval' always does): one self-contained "
+    "page with the tables, plots and a filterable list of the clips with their audio players.",
+)
+@click.option(
+    "--root",
+    type=click.Path(file_okay=False),
+    help="The DNIA root the results were run on, where it is now (default: the root the "
+    "latest run recorded); report.html links its audio relatively and shows its "
+    "transcriptions, options and cue blocks.",
+)
 @handle_errors
-def report(out_dir: str, dest: str | None, seed: int, resamples: int, no_plots: bool) -> None:
+def report(
+    out_dir: str,
+    dest: str | None,
+    seed: int,
+    resamples: int,
+    no_plots: bool,
+    html: bool,
+    root: str | None,
+) -> None:
     """Write the tables and plots of the results in DIR.
 
     Reads DIR/results/*.jsonl and reports the current results only: the
@@ -467,9 +495,34 @@ def report(out_dir: str, dest: str | None, seed: int, resamples: int, no_plots: 
     and the confidence change dC = C(vocal) - C(text) of each clip between a
     cue mode and the same mode without cues, both with bootstrap intervals),
     summary.json and PNG plots into DIR/report/ (or --out).
+
+    With --html (the default) also report.html: one page that opens from
+    file:// without a network (inline CSS, JavaScript and SVG plots): the
+    tables, the winning rate and choice plots, and the clips, filterable by
+    LU/VU, model, mode and 'model disagrees with the listeners', each with
+    its audio player (a link relative to the report's folder to the root's
+    clip), transcription, options, cue block, rho* against every model's rho
+    as bars, and each model's reasoning.  Where the root is gone (moved
+    since the run: give --root) or has no audio, the page has no players
+    and says why at its top; the same line goes to stderr.
     """
     from dnia.eval.report import write_report  # deferred: numpy via dnia.eval.report
 
-    written = write_report(out_dir, dest=dest, seed=seed, resamples=resamples, plots=not no_plots)
+    written = write_report(
+        out_dir,
+        dest=dest,
+        seed=seed,
+        resamples=resamples,
+        plots=not no_plots,
+        html=html,
+        root=root,
+    )
     for path in written.files:
         click.echo(str(path))
+    _print_notes(written.notes)
+
+
+def _print_notes(notes: list[str]) -> None:
+    """report.html's lines on what it could not show, on stderr."""
+    for note in notes:
+        click.echo(f"report.html: {note}", err=True)

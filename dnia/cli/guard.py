@@ -143,7 +143,7 @@ COMMAND_PATHS: dict[str, Paths] = {
     "eval grid": Paths(
         outputs=(Output("out"), Output("cache_dir")), reads=("votes",), text=("votes",)
     ),
-    "eval report": Paths(roots=(), outputs=(Output("dest"),), reads=("out_dir/results",)),
+    "eval report": Paths(roots=("root",), outputs=(Output("dest"),), reads=("out_dir/results",)),
     "annotate invite": Paths(outputs=(_DB,)),
     "annotate annotators": Paths(outputs=(_DB,)),
     "annotate serve": Paths(outputs=(_DB,), reads=("instructions",), text=("instructions",)),

@@ -1,14 +1,16 @@
-"""Write the report of a results folder: ``report.md``, the CSV files, ``summary.json``, PNGs."""
+"""Write the report of a results folder: ``report.md``, ``report.html``, CSVs, ``summary.json``, PNGs."""
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from dnia.eval import metrics
 from dnia.eval.report.compute import ReportData, compute, load_rows
 from dnia.eval.report.csvs import csvs
+from dnia.eval.report.html import page
+from dnia.eval.report.html_clips import clip_entries
 from dnia.eval.report.markdown import markdown
 from dnia.eval.report.plots import plots as draw_plots
 from dnia.eval.report.position import (
@@ -32,6 +34,8 @@ class WrittenReport:
     folder: Path
     files: list[Path]
     data: ReportData
+    #: What ``report.html`` could not show (no root, no audio), one line each.
+    notes: list[str] = field(default_factory=list)
 
 
 def write_report(
@@ -41,12 +45,20 @@ def write_report(
     seed: int = metrics.BOOTSTRAP_SEED,
     resamples: int = metrics.BOOTSTRAP_RESAMPLES,
     plots: bool = True,
+    html: bool = True,
+    root: str | Path | None = None,
 ) -> WrittenReport:
-    """Write the report of ``out_dir`` into ``dest`` (default ``out_dir/report``), atomically per file."""
+    """Write the report of ``out_dir`` into ``dest`` (default ``out_dir/report``), atomically per file.
+
+    With ``html``, ``report.html`` too (:mod:`~dnia.eval.report.html`), its
+    clips read from ``root`` (default: the root the latest run recorded).
+    """
     out_dir = Path(out_dir)
     found = load_rows(out_dir)
     data = compute(found.rows, seed=seed, resamples=resamples, ignored=found.ignored)
     folder = Path(dest) if dest is not None else out_dir / REPORT_DIR
+    # the clips first: a --root that is no root is refused before anything is written
+    entries = clip_entries(out_dir, data.rows, found.clips, folder, root=root) if html else None
     folder.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
     models = {r["scorer_key"]: r["_model"] for r in data.rows}
@@ -56,6 +68,12 @@ def write_report(
         text = text.rstrip("\n") + "\n\n" + "\n".join(position_markdown(biases))
     atomic_write_text(folder / "report.md", text)
     files.append(folder / "report.md")
+    notes: list[str] = []
+    if entries is not None:
+        notes = entries.notes
+        title = f"dnia evaluation report: {out_dir.resolve().name}"
+        atomic_write_text(folder / "report.html", page(data, text, entries, title))
+        files.append(folder / "report.html")
     for name, text in {**csvs(data), CSV_NAME: position_csv(biases)}.items():
         atomic_write_text(folder / name, text)
         files.append(folder / name)
@@ -68,4 +86,4 @@ def write_report(
         for name, png in draw_plots(data).items():
             atomic_write_bytes(folder / name, png)
             files.append(folder / name)
-    return WrittenReport(folder, files, data)
+    return WrittenReport(folder, files, data, notes)

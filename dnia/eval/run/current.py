@@ -92,7 +92,7 @@ class RunInfo:
     clips:
         The run's clips (annotation order) and their :func:`clip_fingerprint`.
     root:
-        The DNIA root it read.
+        The DNIA root it read, absolute (records of older versions may hold it as given).
     started:
         When it started (UTC, ISO 8601).
     """
@@ -104,8 +104,9 @@ class RunInfo:
 
     @classmethod
     def new(cls, clips: Mapping[str, str], root: str | Path = "") -> RunInfo:
-        """A run with a fresh id."""
-        return cls(f"{time.time_ns():x}-{os.getpid()}", dict(clips), str(root))
+        """A run with a fresh id (``root`` recorded absolute, so the report finds it from anywhere)."""
+        where = str(Path(root).resolve()) if str(root) else ""
+        return cls(f"{time.time_ns():x}-{os.getpid()}", dict(clips), where)
 
 
 @contextlib.contextmanager
