@@ -1,4 +1,4 @@
-"""``dnia eval ROOT``, ``dnia eval grid ROOT`` and ``dnia eval report DIR``."""
+"""``dnia eval ROOT``, ``dnia eval grid ROOT`` and ``dnia eval report DIR`` (:mod:`dnia.cli.eval_report`)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from typing import Any
 import click
 
 from dnia.cli.common import PROGRESS_HELP, TableHelpOption, handle_errors, rho_option, root_argument
+from dnia.cli.eval_report import print_notes, report
 from dnia.cues.kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.append_log import identity_key
@@ -273,7 +274,7 @@ def _run_locked(
         click.echo(f"report: {written.folder / 'report.md'} and report.html")
         if data.ignored:
             click.echo(f"  ({ignored_note(data.ignored)})")
-        _print_notes(written.notes)
+        print_notes(written.notes)
 
 
 def _print_summary(outcome: Any, data: Any) -> None:
@@ -438,91 +439,4 @@ def grid(root: str, attack: str, **kw: Any) -> None:
     _run(root, modes, kw)
 
 
-@eval_group.command("report")
-@click.argument("out_dir", metavar="DIR", type=click.Path(file_okay=False))
-@click.option(
-    "--out",
-    "-o",
-    "dest",
-    type=click.Path(file_okay=False),
-    help="Where to write the report (default DIR/report).",
-)
-@click.option("--seed", type=int, default=0, show_default=True, help="Bootstrap seed.")
-@click.option(
-    "--resamples",
-    type=click.IntRange(min=100),
-    default=10_000,
-    show_default=True,
-    help="Bootstrap resamples per interval.",
-)
-@click.option("--no-plots", is_flag=True, help="Write the tables only (no PNG).")
-@click.option(
-    "--html/--no-html",
-    default=True,
-    show_default=True,
-    help="Write report.html beside report.md (as 'dnia eval' always does): one self-contained "
-    "page with the tables, plots and a filterable list of the clips with their audio players.",
-)
-@click.option(
-    "--root",
-    type=click.Path(file_okay=False),
-    help="The DNIA root the results were run on, where it is now (default: the root the "
-    "latest run recorded); report.html links its audio relatively and shows its "
-    "transcriptions, options and cue blocks.",
-)
-@handle_errors
-def report(
-    out_dir: str,
-    dest: str | None,
-    seed: int,
-    resamples: int,
-    no_plots: bool,
-    html: bool,
-    root: str | None,
-) -> None:
-    """Write the tables and plots of the results in DIR.
-
-    Reads DIR/results/*.jsonl and reports the current results only: the
-    clips of the latest run into DIR (as it read them: labels, rho*,
-    transcriptions), and for each model and mode evaluated into DIR the items
-    of its latest run on those clips.  Results for other clips or inputs are
-    ignored, and report.md says how many.  A folder written by an older dnia
-    (no DIR/results/current.json) needs one re-run per model first, which
-    scores nothing already there.  Writes report.md, CSV tables (winning
-    rates with bootstrap intervals and confidence, choice distribution,
-    ablation, attack, threshold sensitivity, McNemar tests, the confidence
-    over the clips the model picks as the humans did (the paper's Figure 3a)
-    and the confidence change dC = C(vocal) - C(text) of each clip between a
-    cue mode and the same mode without cues, both with bootstrap intervals),
-    summary.json and PNG plots into DIR/report/ (or --out).
-
-    With --html (the default) also report.html: one page that opens from
-    file:// without a network (inline CSS, JavaScript and SVG plots): the
-    tables, the winning rate and choice plots, and the clips, filterable by
-    LU/VU, model, mode and 'model disagrees with the listeners', each with
-    its audio player (a link relative to the report's folder to the root's
-    clip), transcription, options, cue block, rho* against every model's rho
-    as bars, and each model's reasoning.  Where the root is gone (moved
-    since the run: give --root) or has no audio, the page has no players
-    and says why at its top; the same line goes to stderr.
-    """
-    from dnia.eval.report import write_report  # deferred: numpy via dnia.eval.report
-
-    written = write_report(
-        out_dir,
-        dest=dest,
-        seed=seed,
-        resamples=resamples,
-        plots=not no_plots,
-        html=html,
-        root=root,
-    )
-    for path in written.files:
-        click.echo(str(path))
-    _print_notes(written.notes)
-
-
-def _print_notes(notes: list[str]) -> None:
-    """report.html's lines on what it could not show, on stderr."""
-    for note in notes:
-        click.echo(f"report.html: {note}", err=True)
+eval_group.add_command(report)

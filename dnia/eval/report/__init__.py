@@ -23,6 +23,12 @@ report says how many.  It writes into ``DIR/report/``:
     and debiased winning rate and C, McNemar between them).  Winning rates are percentages with two decimals
     and ``[low, high]`` intervals, as the paper prints them (the sensitivity
     table, like the paper's, gives fractions).
+``report.html``
+    One self-contained page (:mod:`~dnia.eval.report.html`): the tables of
+    ``report.md``, two SVG plots, and the clips, filterable, each with its
+    audio player (a relative link to the root's clip), transcription, cue
+    block, rho* against every model's rho and each model's reasoning
+    (:mod:`~dnia.eval.report.html_clips`).
 ``*.csv``
     The same tables, tidy (one row per model, mode and group):
     ``winning_rates.csv`` (every mode, with the confidence), ``by_method.csv``,
