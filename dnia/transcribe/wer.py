@@ -14,24 +14,29 @@ Normalisation (:func:`normalise_words`)
     as insertions would penalise the very thing the prompt asks for.
 Edit distance (:func:`word_edits`)
     Levenshtein distance over the normalised words: substitutions, deletions
-    and insertions each cost one.
+    and insertions each cost one, counted by ``jiwer.process_words`` with
+    the normalisation above as its transform (:func:`jiwer_transform`), so
+    the number is jiwer's WER of dnia's words.
 Pooling (:func:`pooled_wer`)
     A corpus WER is the sum of the clips' edits over the sum of their
     reference words (not the mean of per-clip rates), so a long clip weighs
     as much as its words.
 
-Pure Python; no dependency.
+The normalisation is pure Python; the alignment is jiwer's (imported on first use).
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
+from typing import Any
 
 from dnia.vocabulary import FILLERS
 
 __all__ = [
     "HESITATIONS",
     "hesitations_in",
+    "jiwer_transform",
     "normalise_words",
     "pooled_from_counts",
     "pooled_wer",
@@ -88,17 +93,26 @@ def hesitations_in(text: str) -> list[str]:
     return [w for w in _tokens(text) if w in HESITATIONS]
 
 
-def _levenshtein(a: list[str], b: list[str]) -> int:
-    """Edit distance between two word lists (each substitution, deletion, insertion costs 1)."""
-    if len(a) < len(b):
-        a, b = b, a
-    prev = list(range(len(b) + 1))
-    for i, x in enumerate(a, 1):
-        cur = [i]
-        for j, y in enumerate(b, 1):
-            cur.append(min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (x != y)))
-        prev = cur
-    return prev[-1]
+@functools.cache
+def jiwer_transform() -> Any:
+    """:func:`normalise_words` as a jiwer transform (a ``jiwer.Compose``), for jiwer's measures.
+
+    Examples
+    --------
+    >>> import jiwer
+    >>> t = jiwer_transform()
+    >>> jiwer.wer("Um, turn LEFT.", "turn right", reference_transform=t, hypothesis_transform=t)
+    0.5
+    """
+    import jiwer  # deferred: jiwer and rapidfuzz cost about 0.17 s at import
+
+    class DniaWords(jiwer.AbstractTransform):  # type: ignore[misc]
+        """dnia's normalisation of one string: its words joined by single spaces."""
+
+        def process_string(self, s: str) -> str:
+            return " ".join(normalise_words(s))
+
+    return jiwer.Compose([DniaWords(), jiwer.ReduceToListOfListOfWords()])
 
 
 def word_edits(reference: str, hypothesis: str) -> tuple[int, int]:
@@ -124,7 +138,13 @@ def word_edits(reference: str, hypothesis: str) -> tuple[int, int]:
     (2, 5)
     """
     ref, hyp = normalise_words(reference), normalise_words(hypothesis)
-    return _levenshtein(ref, hyp), len(ref)
+    if not ref or not hyp:  # jiwer 3 refuses an empty side; the distance is the other's length
+        return len(ref) + len(hyp), len(ref)
+    import jiwer  # deferred: jiwer and rapidfuzz cost about 0.17 s at import
+
+    t = jiwer_transform()
+    out = jiwer.process_words(reference, hypothesis, reference_transform=t, hypothesis_transform=t)
+    return out.substitutions + out.deletions + out.insertions, len(ref)
 
 
 def pooled_from_counts(counts: Iterable[tuple[int, int]]) -> float:

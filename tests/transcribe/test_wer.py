@@ -7,6 +7,7 @@ import pytest
 from dnia.transcribe.wer import (
     HESITATIONS,
     hesitations_in,
+    jiwer_transform,
     normalise_words,
     pooled_from_counts,
     pooled_wer,
@@ -98,3 +99,67 @@ def test_hesitations_in_keeps_order_and_repeats_and_lowercases() -> None:
     text = "Um, turn left, uh... Hmm, no, UMM right. umbrella, uh"
     assert hesitations_in(text) == ["um", "uh", "hmm", "umm", "uh"]
     assert hesitations_in("go left") == []
+
+
+def _levenshtein_reference(a: list[str], b: list[str]) -> int:
+    """dnia's hand-written word edit distance before jiwer: the reference the jiwer WER must equal."""
+    if len(a) < len(b):
+        a, b = b, a
+    prev = list(range(len(b) + 1))
+    for i, x in enumerate(a, 1):
+        cur = [i]
+        for j, y in enumerate(b, 1):
+            cur.append(min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (x != y)))
+        prev = cur
+    return prev[-1]
+
+
+#: Every pair of the WER tests above plus made-up ones: hesitations, hyphens, reordering,
+#: repeats, unicode, empty sides, long transcripts with several kinds of error at once.
+_MADE_UP = [
+    ("turn left at the lab", "lab the at left turn"),
+    ("go go go to the the door", "go to the door door door"),
+    ("Café über straße", "cafe uber strasse"),
+    ("um, uh, hmm", "er erm ah"),
+    ("", ""),
+    ("the left-hand door, then the second-floor lab", "the left hand door then second floor lab"),
+    ("don't turn 'til the lab's door", "dont turn til the labs door"),
+    (
+        "Walk out of the elevator and turn right at the reception desk. Go down the hallway "
+        "past the copy room, and then I think the mail room is maybe the second door.",
+        "um walk out of elevator and uh turn left at reception desk go down hallway past "
+        "copy room and then i think mail room is maybe second or third door",
+    ),
+    ("a b c d e f g", "g f e d c b a"),
+    ("one two three", "one two three four five six seven"),
+]
+
+
+def _every_pair() -> list[tuple[str, str]]:
+    pairs = [(r, h) for r, h, _ in test_word_edits.pytestmark[0].args[1]]  # type: ignore[attr-defined]
+    pairs += [("k i t t e n", "s i t t i n g"), ("s i t t i n g", "k i t t e n")]
+    pairs += [("turn left", "turn right"), ("um", "a b c")]
+    return pairs + _MADE_UP + [(h, r) for r, h in _MADE_UP]
+
+
+@pytest.mark.parametrize(("reference", "hypothesis"), _every_pair())
+def test_jiwer_wer_equals_dnias_previous_wer(reference: str, hypothesis: str) -> None:
+    import jiwer
+
+    ref, hyp = normalise_words(reference), normalise_words(hypothesis)
+    expected = (_levenshtein_reference(ref, hyp), len(ref))
+    assert word_edits(reference, hypothesis) == expected
+    if ref:  # jiwer's own WER through dnia's transform, where it is defined
+        t = jiwer_transform()
+        got = jiwer.wer(reference, hypothesis, reference_transform=t, hypothesis_transform=t)
+        assert got == pytest.approx(expected[0] / expected[1])
+
+
+def test_pooled_wer_through_jiwer_equals_jiwers_corpus_wer() -> None:
+    import jiwer
+
+    pairs = [(r, h) for r, h in _MADE_UP if normalise_words(r) and normalise_words(h)]
+    t = jiwer_transform()
+    refs, hyps = [r for r, _ in pairs], [h for _, h in pairs]
+    corpus = jiwer.wer(refs, hyps, reference_transform=t, hypothesis_transform=t)
+    assert pooled_wer(pairs) == pytest.approx(corpus)
