@@ -192,6 +192,13 @@ def bootstrap_ci(
         The statistic on ``values`` and the ``(1 - level) / 2`` and
         ``(1 + level) / 2`` quantiles of its bootstrap distribution.  For no
         values all three are NaN.
+
+    Notes
+    -----
+    The interval is ``scipy.stats.bootstrap(method="percentile")``'s within
+    Monte Carlo error (``tests/eval/test_bootstrap_scipy.py``); this one is
+    kept for its seeded chunked draws and row-wise statistics of index
+    resamples (the paired and calibration intervals).
     """
     if not 0 < level < 1:
         raise ValueError(f"level must be in (0, 1), got {level}")
