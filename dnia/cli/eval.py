@@ -1,4 +1,4 @@
-"""``dnia eval ROOT``, ``dnia eval grid ROOT`` and ``dnia eval report DIR``."""
+"""``dnia eval ROOT``, ``dnia eval grid ROOT`` and ``dnia eval report DIR`` (:mod:`dnia.cli.eval_report`)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from typing import Any
 import click
 
 from dnia.cli.common import PROGRESS_HELP, TableHelpOption, handle_errors, rho_option, root_argument
+from dnia.cli.eval_report import print_notes, report
 from dnia.cue_kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.append_log import identity_key
@@ -188,7 +189,11 @@ def _run_options() -> list[Callable[[Any], Any]]:
             "reasonings are generated once and shared; the report adds a position-bias section "
             "(position_bias.csv).",
         ),
-        click.option("--no-report", is_flag=True, help="Do not write DIR/report/."),
+        click.option(
+            "--no-report",
+            is_flag=True,
+            help="Do not write DIR/report/ (report.md, report.html, CSVs, plots).",
+        ),
         click.option(
             "--progress/--no-progress",
             default=None,
@@ -266,9 +271,10 @@ def _run_locked(
         data = written.data
     _print_summary(outcome, data)
     if data is not None:
-        click.echo(f"report: {written.folder / 'report.md'}")
+        click.echo(f"report: {written.folder / 'report.md'} and report.html")
         if data.ignored:
             click.echo(f"  ({ignored_note(data.ignored)})")
+        print_notes(written.notes)
 
 
 def _print_summary(outcome: Any, data: Any) -> None:
@@ -326,8 +332,9 @@ def eval_group() -> None:
     (and loads no hf: weights); a result whose label, rho*, prompt, reasoning
     or paraphrase changed is stale and re-scored, never served.  Writes
     DIR/report/ (report.md, CSV tables, PNG plots) from the current results
-    only (see 'dnia eval report --help').  See 'dnia eval run --help' for the
-    options.
+    only, and report.html beside report.md: the tables and the clips with
+    their audio players (see 'dnia eval report --help').  See 'dnia eval run
+    --help' for the options.
 
     \b
     Where dnia departs from the paper:
@@ -432,44 +439,4 @@ def grid(root: str, attack: str, **kw: Any) -> None:
     _run(root, modes, kw)
 
 
-@eval_group.command("report")
-@click.argument("out_dir", metavar="DIR", type=click.Path(file_okay=False))
-@click.option(
-    "--out",
-    "-o",
-    "dest",
-    type=click.Path(file_okay=False),
-    help="Where to write the report (default DIR/report).",
-)
-@click.option("--seed", type=int, default=0, show_default=True, help="Bootstrap seed.")
-@click.option(
-    "--resamples",
-    type=click.IntRange(min=100),
-    default=10_000,
-    show_default=True,
-    help="Bootstrap resamples per interval.",
-)
-@click.option("--no-plots", is_flag=True, help="Write the tables only (no PNG).")
-@handle_errors
-def report(out_dir: str, dest: str | None, seed: int, resamples: int, no_plots: bool) -> None:
-    """Write the tables and plots of the results in DIR.
-
-    Reads DIR/results/*.jsonl and reports the current results only: the
-    clips of the latest run into DIR (as it read them: labels, rho*,
-    transcriptions), and for each model and mode evaluated into DIR the items
-    of its latest run on those clips.  Results for other clips or inputs are
-    ignored, and report.md says how many.  A folder written by an older dnia
-    (no DIR/results/current.json) needs one re-run per model first, which
-    scores nothing already there.  Writes report.md, CSV tables (winning
-    rates with bootstrap intervals and confidence, choice distribution,
-    ablation, attack, threshold sensitivity, McNemar tests, the confidence
-    over the clips the model picks as the humans did (the paper's Figure 3a)
-    and the confidence change dC = C(vocal) - C(text) of each clip between a
-    cue mode and the same mode without cues, both with bootstrap intervals),
-    summary.json and PNG plots into DIR/report/ (or --out).
-    """
-    from dnia.eval.report import write_report  # deferred: numpy via dnia.eval.report
-
-    written = write_report(out_dir, dest=dest, seed=seed, resamples=resamples, plots=not no_plots)
-    for path in written.files:
-        click.echo(str(path))
+eval_group.add_command(report)
