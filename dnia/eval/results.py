@@ -35,6 +35,12 @@ inputs):
     shown, as the scorer returned them, and ``rho``, ``pick``, ``choice`` and
     ``kl`` are per original option (mapped back), so ``pick`` compares with
     ``label`` in every row.
+``scoring``, ``sample_counts``, ``unparsed``
+    For ``--scoring sample:K`` (:mod:`dnia.eval.sampling`): the method, ``k``,
+    temperature, seed, smoothing ``alpha`` and how the backend answered (an
+    input of the row); the answers per letter shown and the answers the
+    strict parser could not read.  ``logprobs`` are then the natural logs of
+    the smoothed counts.  Rows of the default ``logprobs`` have none of them.
 ``reused_from``
     Present when the log-probabilities were not scored again but copied
     from a row with the same scorer and the same prompt hash: of another mode
@@ -46,9 +52,10 @@ scorer key, mode and clip and the same inputs: the prompt hash and every
 field of :data:`INPUT_FIELDS` (the label and rho* it is scored against, the
 reasoning and its generator, the attack paraphrase, the audio of an audio
 mode: :data:`AUDIO_INPUT_FIELDS`, and the rotation of the options,
-:data:`ROTATION_INPUT_FIELDS`, both hashed only where present, so text rows
-of the paper's order hash as they did before audio modes and ``--permute``
-existed), hashed together by
+:data:`ROTATION_INPUT_FIELDS`, and a sampled row's settings,
+:data:`SCORING_INPUT_FIELDS`, all hashed only where present, so text rows
+of the paper's order scored by log-probabilities hash as they did before
+audio modes, ``--permute`` and ``--scoring`` existed), hashed together by
 :func:`item_sha256`; the scorer's options are in its key.  A re-run scores
 only the others, so a finished run re-run calls no scorer and a killed run
 resumes where it stopped; a row whose inputs changed (a label corrected, a
@@ -121,8 +128,17 @@ AUDIO_INPUT_FIELDS: tuple[str, ...] = ("audio_sha256",)
 #: has one: rows of the paper's order have none, so they hash as before ``--permute`` existed.
 ROTATION_INPUT_FIELDS: tuple[str, ...] = ("rotation",)
 
+#: How rho was read where it was not the default log-probabilities (``--scoring sample:K``:
+#: :mod:`dnia.eval.sampling`), hashed only where a row has it, so rows of ``logprobs`` hash
+#: as before ``--scoring`` existed.
+SCORING_INPUT_FIELDS: tuple[str, ...] = ("scoring",)
+
 #: Every input hashed only where present.
-OPTIONAL_INPUT_FIELDS: tuple[str, ...] = (*AUDIO_INPUT_FIELDS, *ROTATION_INPUT_FIELDS)
+OPTIONAL_INPUT_FIELDS: tuple[str, ...] = (
+    *AUDIO_INPUT_FIELDS,
+    *ROTATION_INPUT_FIELDS,
+    *SCORING_INPUT_FIELDS,
+)
 
 
 def item_sha256(row: Mapping[str, Any]) -> str:

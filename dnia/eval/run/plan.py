@@ -26,6 +26,7 @@ from dnia.eval.results import (
 )
 from dnia.eval.run.current import RunInfo, clip_fingerprint
 from dnia.eval.run.outcome import ModeOutcome
+from dnia.eval.sampling import SAMPLE_FIELDS, SampleScoring
 from dnia.prompting.cue_texts import CueTexts
 from dnia.prompting.destination import destination
 from dnia.prompting.modes import (
@@ -75,12 +76,19 @@ class Scoring:
         return cls(scorer, spec, identity, identity_key(identity), per_item)
 
     def reuse_key(
-        self, prompt_hash: str, mode_name: str, clip_id: str, audio_sha256: str | None = None
+        self,
+        prompt_hash: str,
+        mode_name: str,
+        clip_id: str,
+        audio_sha256: str | None = None,
+        method: Mapping[str, Any] | None = None,
     ) -> tuple[str, ...]:
         """What a row must share with an item to lend it its log-probabilities (the audio
-        heard too, for audio modes)."""
+        heard too, for audio modes; the sampling settings, ``method``, for a sampled row:
+        a sampled row never lends to a scored one, nor the other way)."""
         key = (prompt_hash, mode_name, clip_id) if self.per_item else (prompt_hash,)
-        return (*key, audio_sha256) if audio_sha256 else key
+        key = (*key, audio_sha256) if audio_sha256 else key
+        return (*key, "scoring=" + canonical_json(method)) if method else key
 
     def row(
         self,
@@ -89,10 +97,12 @@ class Scoring:
         inputs: Mapping[str, Any],
         prompt_hash: str,
         reused_from: str | None = None,
+        extra: Mapping[str, Any] | None = None,
     ) -> dict[str, Any]:
         """A results row of this scorer: the item, its log-probabilities, rho, pick and KL.
 
-        ``reused_from`` names the mode whose row lent the log-probabilities.  Where
+        ``reused_from`` names the mode whose row lent the log-probabilities;
+        ``extra`` are fields added as they are (a sampled row's counts).  Where
         ``inputs`` has a ``rotation``, the log-probabilities are per letter shown and
         rho, the pick and the KL divergence are per original option (mapped back:
         :func:`dnia.prompting.rotations.to_options`).
@@ -126,6 +136,7 @@ class Scoring:
             "toolkit_version": __version__,
         }
         row.update({k: v for k, v in inputs.items() if k not in label_fields})
+        row.update(extra or {})
         if reused_from is not None:
             row["reused_from"] = reused_from
         return row
@@ -161,6 +172,10 @@ class Run:
     #: ``--permute``'s name and its rotations of the options (the paper's order first)
     permute: str = "none"
     rotations: tuple[str, ...] = (IDENTITY,)
+    #: ``--scoring sample:K``'s settings (``None``: the log-probabilities) and the ``scoring``
+    #: input of its rows (:mod:`dnia.eval.sampling`)
+    sampling: SampleScoring | None = None
+    scoring_input: dict[str, Any] | None = None
 
     @classmethod
     def start(
@@ -175,6 +190,7 @@ class Run:
         chunk_size: int,
         progress: bool | None,
         permute: str = "none",
+        sampling: SampleScoring | None = None,
     ) -> Run:
         """A run's shared state, with its run record's clip fingerprints (``root``: an open root)."""
         records, labels = inputs.records, inputs.labels
@@ -195,7 +211,17 @@ class Run:
             info=RunInfo.new(fingerprints, root.path),
             permute=permute,
             rotations=rotations(permute),
+            sampling=sampling,
+            scoring_input=_scoring_input(scoring, sampling),
         )
+
+
+def _scoring_input(scoring: Scoring, sampling: SampleScoring | None) -> dict[str, Any] | None:
+    """The ``scoring`` input of a sampled run's rows (``None`` for log-probabilities), as
+    JSON reads it back; a scorer that cannot sample stops the run here, before anything."""
+    if sampling is None:
+        return None
+    return json.loads(canonical_json(sampling.input(scoring.scorer.sampling())))
 
 
 @dataclass
@@ -203,8 +229,8 @@ class Earlier:
     """The rows already in the results file of this scorer, as the run reuses them."""
 
     by_hash: dict[tuple[str, ...], Mapping[str, Any]] = field(default_factory=dict)
-    #: (mode, clip, rotation or "") of every row of this scorer
-    scored_before: set[tuple[str, str, str]] = field(default_factory=set)
+    #: (mode, clip, rotation or "", scoring settings or "") of every row of this scorer
+    scored_before: set[tuple[str, str, str, str]] = field(default_factory=set)
 
     @classmethod
     def of(cls, rows: Sequence[Mapping[str, Any]], scoring: Scoring) -> Earlier:
@@ -212,15 +238,26 @@ class Earlier:
         for row in rows:
             if row["scorer_key"] == scoring.key:
                 out.add(row, scoring)
-                out.scored_before.add((row["mode"], row["clip_id"], row.get("rotation") or ""))
+                out.scored_before.add(
+                    (row["mode"], row["clip_id"], row.get("rotation") or "", _method(row))
+                )
         return out
 
     def add(self, row: Mapping[str, Any], scoring: Scoring) -> None:
         """Offer a row's log-probabilities to later items (the first row of a key is kept)."""
         key = scoring.reuse_key(
-            row["prompt_sha256"], row["mode"], row["clip_id"], row.get("audio_sha256")
+            row["prompt_sha256"],
+            row["mode"],
+            row["clip_id"],
+            row.get("audio_sha256"),
+            row.get("scoring"),
         )
         self.by_hash.setdefault(key, row)
+
+
+def _method(row: Mapping[str, Any]) -> str:
+    """A row's (or an item's inputs') scoring settings as text, ``""`` for log-probabilities."""
+    return canonical_json(row["scoring"]) if row.get("scoring") else ""
 
 
 def attack_paraphrases(
@@ -292,6 +329,8 @@ def item_inputs(
         extra["attack_fallback"] = p.fallback
     if mode.has_audio:
         extra["audio_sha256"] = run.audio[clip_id].sha256
+    if run.scoring_input is not None:
+        extra["scoring"] = run.scoring_input
     return row_inputs(run.labels[clip_id], extra)
 
 
@@ -323,13 +362,16 @@ def plan_mode(
         if (scoring.key, mode.name, item.clip_id, sha) in results.keys:
             outcome.cached += 1
             continue
-        stale = (mode.name, item.clip_id, item.rotation) in earlier.scored_before
+        stale = (mode.name, item.clip_id, item.rotation, _method(inputs)) in earlier.scored_before
         outcome.stale += stale
         src = earlier.by_hash.get(
-            scoring.reuse_key(h, mode.name, item.clip_id, inputs.get("audio_sha256"))
+            scoring.reuse_key(
+                h, mode.name, item.clip_id, inputs.get("audio_sha256"), inputs.get("scoring")
+            )
         )
         if src is not None:
-            copies.append(scoring.row(item, src["logprobs"], inputs, h, src["mode"]))
+            lent = {f: src[f] for f in SAMPLE_FIELDS if f in src}
+            copies.append(scoring.row(item, src["logprobs"], inputs, h, src["mode"], lent))
             outcome.stale_reused += stale
             continue
         todo.append(Todo(item, h, inputs, outcome, bool(stale)))
@@ -350,7 +392,11 @@ class Todo:
     def key(self, scoring: Scoring) -> tuple[str, ...]:
         """What an item must share with this one to take its log-probabilities."""
         return scoring.reuse_key(
-            self.prompt_hash, self.item.mode, self.item.clip_id, self.inputs.get("audio_sha256")
+            self.prompt_hash,
+            self.item.mode,
+            self.item.clip_id,
+            self.inputs.get("audio_sha256"),
+            self.inputs.get("scoring"),
         )
 
 

@@ -79,6 +79,7 @@ from dnia.eval.run.plan import (
 from dnia.eval.run.readiness import check_ready
 from dnia.eval.run.selection import select_clips
 from dnia.eval.run.settings import EvalSettings
+from dnia.eval.sampling import item_seed, parse_scoring, sample_scores
 from dnia.eval.scorers import GENERATORS, load_generator, load_scorer, parse_spec
 from dnia.progress import progress_bar
 from dnia.prompting.cue_texts import CueTexts
@@ -162,12 +163,13 @@ def _score(run: Run, todo: Sequence[Todo], results: ResultsFile, earlier: Earlie
             for t in chunk:
                 unique.setdefault(t.key(scoring), t)
             firsts = list(unique.values())
-            scores = scoring.scorer.score([t.item for t in firsts])
+            scores, fields = _scores(run, firsts)
             if len(scores) != len(firsts):
                 raise DniaError(
                     f"{scoring.spec}: returned {len(scores)} scores for {len(firsts)} prompts"
                 )
             scored = {id(t): lp for t, lp in zip(firsts, scores)}
+            sampled = {id(t): f for t, f in zip(firsts, fields)}
             rows = []
             for t in chunk:
                 src = unique[t.key(scoring)]
@@ -179,6 +181,7 @@ def _score(run: Run, todo: Sequence[Todo], results: ResultsFile, earlier: Earlie
                         t.inputs,
                         t.prompt_hash,
                         src.item.mode if copied else None,
+                        sampled[id(src)],
                     )
                 )
                 t.outcome.reused += copied
@@ -190,6 +193,20 @@ def _score(run: Run, todo: Sequence[Todo], results: ResultsFile, earlier: Earlie
             bar.update(len(rows))
     finally:
         bar.close()
+
+
+def _scores(run: Run, firsts: Sequence[Todo]) -> tuple[list[list[float]], list[dict | None]]:
+    """The five log-probabilities of each item (per letter shown) and its extra row fields:
+    the scorer's (``--scoring logprobs``), or the smoothed answer counts of ``sample:K``
+    (:func:`dnia.eval.sampling.sample_scores`, each item with its own seed)."""
+    items = [t.item for t in firsts]
+    if run.sampling is None:
+        return run.scoring.scorer.score(items), [None] * len(items)
+    seeds = [
+        item_seed(run.sampling.seed, t.prompt_hash, t.inputs.get("audio_sha256")) for t in firsts
+    ]
+    scores, fields = sample_scores(run.scoring.scorer, items, seeds, run.sampling)
+    return scores, list(fields)
 
 
 @dataclass
@@ -364,6 +381,7 @@ def run_eval(
     """
     s = (settings or EvalSettings()).with_keywords(keywords)
     check_permute(s.permute)
+    sampling = parse_scoring(s.scoring, s.sample_temperature, s.sample_seed)
     r, parsed, records, labels = _select(
         root,
         modes,
@@ -394,6 +412,7 @@ def run_eval(
         s.chunk_size,
         s.progress,
         s.permute,
+        sampling,
     )
     path = results_path(out, scoring.identity)
     try:

@@ -7,6 +7,9 @@ keywords.  None of these fields enters a result's cache key directly: a row is
 keyed by what it was computed from (:func:`dnia.eval.results.item_sha256`: the
 prompt, label, rho*, reasoning, paraphrase, audio), so ``cache_dir``,
 ``limit``, ``progress`` or ``chunk_size`` never make a scored item stale.
+``scoring`` is the one exception: a row of ``sample:K`` carries its settings
+(K, temperature, seed, alpha) as an input, ``scoring``, hashed into its key;
+rows of the default ``logprobs`` carry none and hash as before.
 """
 
 from __future__ import annotations
@@ -75,6 +78,16 @@ class EvalSettings:
         A-D, E kept last) or ``"all"`` (the 5 rotations of A-E).  Every
         rotation is an item of its own (its row keyed by it); the paper's
         order is the plain item, so rows of ``"none"`` serve every permute.
+    scoring:
+        How rho is read (:mod:`dnia.eval.sampling`): ``"logprobs"`` (the
+        paper's protocol: the next-token log-probabilities of A-E) or
+        ``"sample:K"`` (K answers drawn and counted, for a model without
+        log-probabilities).  A sampled row has its settings as an input
+        (``scoring``), so it is keyed by them; ``logprobs`` rows have none and
+        hash as before.
+    sample_temperature, sample_seed:
+        The temperature and seed of ``sample:K`` (default 1.0 and 0; ``None``
+        for those defaults); given with ``logprobs``, an error.
 
     """
 
@@ -93,6 +106,9 @@ class EvalSettings:
     choices_from: str = "release"
     keep_unheard: bool = False
     permute: str = "none"
+    scoring: str = "logprobs"
+    sample_temperature: float | None = None
+    sample_seed: int | None = None
 
     def with_keywords(self, keywords: Mapping[str, Any]) -> EvalSettings:
         """These settings with ``keywords`` (names of fields) replaced; an unknown name is a

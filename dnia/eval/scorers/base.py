@@ -50,6 +50,25 @@ class Scorer(ABC):
         usable log-probabilities (never chance-level filler).
         """
 
+    def sampling(self) -> dict[str, Any]:
+        """How :meth:`sample` answers (``--scoring sample:K``), for the cache key of its rows."""
+        raise DniaError(
+            f"{self.spec or type(self).__name__}: this scorer cannot sample answers, so "
+            "--scoring sample:K does not apply to it (hf:, hf-audio:, openai: and "
+            "openai-audio: can); use --scoring logprobs"
+        )
+
+    def sample(
+        self, items: Sequence[PromptItem], k: int, temperature: float, seeds: Sequence[int]
+    ) -> list[list[str]]:
+        """``k`` answers (texts) per item, drawn at ``temperature`` with the item's seed.
+
+        For ``--scoring sample:K`` (:mod:`dnia.eval.sampling`); a scorer that
+        cannot sample raises :class:`DniaError` naming itself.
+        """
+        self.sampling()  # raises for a scorer that cannot
+        raise NotImplementedError
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources (threads, sessions)."""
 

@@ -50,6 +50,7 @@ from dnia.eval.scorers.audio_clip import hear
 from dnia.eval.scorers.base import Scorer
 from dnia.eval.scorers.hf.deps import import_torch, import_transformers
 from dnia.eval.scorers.hf.fast.tree_passes import pack_batches
+from dnia.eval.scorers.hf.letter_sampling import LetterSampling
 from dnia.eval.scorers.hf.loading import (
     LazyWeights,
     check_batch_size,
@@ -160,7 +161,7 @@ def open_audio_model(
     return processor, config, model_class(config, name), resolved
 
 
-class HfAudioScorer(LazyWeights, Scorer):
+class HfAudioScorer(LetterSampling, LazyWeights, Scorer):
     """Next-token log-probabilities of ``" A"`` .. ``" E"`` from a model that hears the clip.
 
     Parameters

@@ -54,6 +54,7 @@ from dnia.errors import DniaError
 from dnia.eval.scorers.base import Scorer
 from dnia.eval.scorers.hf.deps import import_torch
 from dnia.eval.scorers.hf.fast.tree_passes import TreePasses
+from dnia.eval.scorers.hf.letter_sampling import LetterSampling
 from dnia.eval.scorers.hf.loading import (
     LazyWeights,
     check_batch_size,
@@ -93,7 +94,7 @@ def letter_token_ids(tokenizer: Any, model_name: str) -> list[int]:
     return ids
 
 
-class HfScorer(TreePasses, LazyWeights, Scorer):
+class HfScorer(LetterSampling, TreePasses, LazyWeights, Scorer):
     """Next-token log-probabilities of ``" A"`` .. ``" E"`` from a causal LM (module docstring).
 
     Parameters

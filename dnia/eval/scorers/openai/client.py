@@ -52,6 +52,15 @@ class NotFound(Exception):
     """The endpoint answered 404 or 405 (the ``auto`` endpoint then tries chat)."""
 
 
+class Refused(DniaError):
+    """A 4xx other than 404, 405 and 429: the server refused the request (``message``: its reason)."""
+
+    def __init__(self, text: str, status: int, message: str) -> None:
+        super().__init__(text)
+        self.status = status
+        self.message = message
+
+
 class Retryable(Exception):
     def __init__(self, reason: str, delay: float | None = None) -> None:
         super().__init__(reason)
@@ -262,9 +271,12 @@ class OpenAIClient:
             raise Retryable(f"HTTP {status}", delay)
         if status in (404, 405):
             raise NotFound(f"HTTP {status}: {self.redact(_error_text(response))}")
-        raise DniaError(
+        message = self.redact(_error_text(response))
+        raise Refused(
             f"{self.spec}: {public_url(url)} answered HTTP {status} to the {what} "
-            f"request: {self.redact(_error_text(response))}"
+            f"request: {message}",
+            status,
+            message,
         )
 
 

@@ -59,6 +59,7 @@ from dnia.eval.scorers.openai.client import (
     Endpoint,
     NotFound,
     OpenAIClient,
+    Refused,
     check_positive_int,
     run_ordered,
 )
@@ -74,6 +75,12 @@ PAPER_LETTER_IDS: dict[str, tuple[int, ...]] = {
 
 #: The bias the paper put on each letter token.
 LOGIT_BIAS = 100
+
+#: The tokens a sampled answer may take (``--scoring sample:K``): a letter, "A: text" cut short.
+SAMPLE_MAX_TOKENS = 8
+
+#: What the errors of a model without log-probabilities tell the user to do instead.
+SAMPLE_HINT = "score it by sampling answers instead: --scoring sample:K (e.g. --scoring sample:20)"
 
 
 class OpenAIBackend:
@@ -286,7 +293,8 @@ class OpenAIScorer(OpenAIBackend, Scorer):
             if not logprobs:
                 raise DniaError(
                     f"{where} has no log-probabilities (logprobs): this server or model does "
-                    f"not return them, so A-E cannot be scored (no chance-level filler is used)"
+                    f"not return them, so A-E cannot be scored (no chance-level filler is "
+                    f"used); {SAMPLE_HINT}"
                 )
             if endpoint == "completions":
                 top = logprobs["top_logprobs"][0]
@@ -348,12 +356,89 @@ class OpenAIScorer(OpenAIBackend, Scorer):
             raise DniaError(f"{self.spec}: cannot score an empty prompt ({item.clip_id})")
         endpoint = self.endpoint.chosen()
         path = "/completions" if endpoint == "completions" else "/chat/completions"
-        data = self.client.post(
-            self.client.base_url + path,
-            self._body(endpoint, prompt, item),
-            what=f"{endpoint} ({item.clip_id}, {item.mode})",
-        )
+        try:
+            data = self.client.post(
+                self.client.base_url + path,
+                self._body(endpoint, prompt, item),
+                what=f"{endpoint} ({item.clip_id}, {item.mode})",
+            )
+        except Refused as exc:
+            if "logprobs" not in exc.message.lower():
+                raise
+            raise DniaError(
+                f"{self.spec}: the server refuses log-probabilities for this model "
+                f"(HTTP {exc.status}: {exc.message}), so A-E cannot be scored from them; "
+                f"{SAMPLE_HINT}"
+            ) from None
         return self._letters(endpoint, self._top(endpoint, data, item), item)
+
+    # -- sampling (--scoring sample:K) ----------------------------------------------------------
+
+    def sampling(self) -> dict[str, Any]:
+        """How answers are drawn: free text, at most :data:`SAMPLE_MAX_TOKENS` tokens, no bias."""
+        return {"answers": "free text", "max_tokens": SAMPLE_MAX_TOKENS}
+
+    def _sample_body(
+        self, item: PromptItem, prompt: str, n: int, temperature: float, seed: int
+    ) -> dict[str, Any]:
+        """A request for ``n`` answers: no ``logprobs``, no ``logit_bias`` (free text)."""
+        body: dict[str, Any] = {
+            "model": self.model,
+            "max_tokens": SAMPLE_MAX_TOKENS,
+            "temperature": temperature,
+            "seed": seed,
+            "n": n,
+        }
+        if self.endpoint.chosen() == "completions":
+            body["prompt"] = prompt
+        else:
+            body["messages"] = [{"role": "user", "content": self._content(item, prompt)}]
+        return body
+
+    def _answers(self, data: dict[str, Any], item: PromptItem) -> list[str]:
+        """The answer texts of a response (``text`` or ``message.content`` of each choice)."""
+        texts = []
+        for choice in data.get("choices") or []:
+            if not isinstance(choice, dict):
+                continue
+            message = choice.get("message")
+            text = message.get("content") if isinstance(message, dict) else choice.get("text")
+            texts.append(text if isinstance(text, str) else "")
+        if not texts:
+            raise DniaError(
+                f"{self.spec}: the server's answer for {item.clip_id} ({item.mode}) has no "
+                "choices (expected choices[].message.content or choices[].text)"
+            )
+        return texts
+
+    def _sample_one(self, item: PromptItem, k: int, temperature: float, seed: int) -> list[str]:
+        """``k`` answers for ``item``: ``n`` per request; a server that answers fewer is asked
+        again (request ``j`` with seed ``seed + j``) until there are ``k``."""
+        prompt = item.prompt.rstrip()
+        if not prompt:
+            raise DniaError(f"{self.spec}: cannot sample an empty prompt ({item.clip_id})")
+        endpoint = self.endpoint.chosen()
+        path = "/completions" if endpoint == "completions" else "/chat/completions"
+        answers: list[str] = []
+        for j in range(k):
+            if len(answers) >= k:
+                break
+            body = self._sample_body(item, prompt, k - len(answers), temperature, seed + j)
+            data = self.client.post(
+                self.client.base_url + path,
+                body,
+                what=f"{endpoint} sample ({item.clip_id}, {item.mode})",
+            )
+            answers.extend(self._answers(data, item)[: k - len(answers)])
+        return answers
+
+    def sample(
+        self, items: Sequence[PromptItem], k: int, temperature: float, seeds: Sequence[int]
+    ) -> list[list[str]]:
+        """``k`` free-text answers per item, in order (``seeds[i]`` for item ``i``)."""
+        return self._run(
+            lambda i: self._sample_one(items[i], k, temperature, int(seeds[i])), len(items)
+        )
 
     def score(self, items: Sequence[PromptItem]) -> list[list[float]]:
         """Five log-probabilities (A..E) per item, in order; stops on the first unusable answer."""
