@@ -13,6 +13,7 @@ from dnia.cues.kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.append_log import identity_key
 from dnia.eval.run.runner import CHOICES_FROM, grid_modes, run_eval
+from dnia.eval.sampling import SCORING_HELP
 from dnia.eval.scorers import GENERATORS, SCORERS, join_words
 from dnia.lock import lock_if_inside
 from dnia.prompting.modes import parse_modes
@@ -188,6 +189,27 @@ def _run_options() -> list[Callable[[Any], Any]]:
             "reasonings are generated once and shared; the report adds a position-bias section "
             "(position_bias.csv).",
         ),
+        click.option(
+            "--scoring",
+            default="logprobs",
+            show_default=True,
+            metavar="logprobs|sample:K",
+            help=SCORING_HELP,
+        ),
+        click.option(
+            "--sample-temperature",
+            type=click.FloatRange(min=0),
+            metavar="T",
+            help="--scoring sample:K: the temperature answers are drawn at (0 is greedy).  "
+            "[default: 1.0]",
+        ),
+        click.option(
+            "--sample-seed",
+            type=click.IntRange(min=0),
+            metavar="N",
+            help="--scoring sample:K: the seed; each prompt draws from a seed made of it and "
+            "the prompt's hash.  [default: 0]",
+        ),
         click.option("--no-report", is_flag=True, help="Do not write DIR/report/."),
         click.option(
             "--progress/--no-progress",
@@ -258,6 +280,9 @@ def _run_locked(
         cue_wording=kw.get("cue_wording"),
         choices_from=kw.get("choices_from") or "release",
         permute=kw.get("permute") or "none",
+        scoring=kw.get("scoring") or "logprobs",
+        sample_temperature=kw.get("sample_temperature"),
+        sample_seed=kw.get("sample_seed"),
     )
     click.echo(f"results: {outcome.results_path} ({outcome.clips} clips)")
     data = None

@@ -20,7 +20,10 @@ report says how many.  It writes into ``DIR/report/``:
     choice distribution, McNemar tests between modes, and how the
     reasonings were read; where ``--permute`` ran, a last section on
     position bias (pick rate by position shown against by option, the plain
-    and debiased winning rate and C, McNemar between them).  Winning rates are percentages with two decimals
+    and debiased winning rate and C, McNemar between them); where
+    ``--scoring sample:K`` ran, a section on the sampling (its settings and
+    the unparsed answers per mode: :mod:`~dnia.eval.report.sampled`; the
+    ``sampling`` list of ``summary.json``).  Winning rates are percentages with two decimals
     and ``[low, high]`` intervals, as the paper prints them (the sensitivity
     table, like the paper's, gives fractions).
 ``*.csv``

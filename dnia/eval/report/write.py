@@ -18,6 +18,7 @@ from dnia.eval.report.position import (
     position_markdown,
     position_summary,
 )
+from dnia.eval.report.sampled import sampled_markdown, sampled_modes, sampled_summary
 from dnia.eval.report.summary import summary
 from dnia.fsutil import atomic_write_bytes, atomic_write_text
 
@@ -51,9 +52,12 @@ def write_report(
     files: list[Path] = []
     models = {r["scorer_key"]: r["_model"] for r in data.rows}
     biases = position_bias(found, models)
+    sampled = sampled_modes(found, models)
     text = markdown(data, out_dir)
     if biases:
         text = text.rstrip("\n") + "\n\n" + "\n".join(position_markdown(biases))
+    if sampled:
+        text = text.rstrip("\n") + "\n\n" + "\n".join(sampled_markdown(sampled))
     atomic_write_text(folder / "report.md", text)
     files.append(folder / "report.md")
     for name, text in {**csvs(data), CSV_NAME: position_csv(biases)}.items():
@@ -62,6 +66,8 @@ def write_report(
     numbers = summary(data)
     if biases:
         numbers["position_bias"] = position_summary(biases)
+    if sampled:
+        numbers["sampling"] = sampled_summary(sampled)
     atomic_write_text(folder / "summary.json", json.dumps(numbers, indent=1, sort_keys=True) + "\n")
     files.append(folder / "summary.json")
     if plots:
