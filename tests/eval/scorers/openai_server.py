@@ -21,6 +21,16 @@ endpoint takes the next entry of ``faults`` (``None`` = answer normally):
 Every request is recorded (path, body, fault, arrival time, whether the
 Authorization header carried the expected key).
 
+A model without log-probabilities (``refuse_logprobs=True``): a request
+that has ``logprobs`` is answered HTTP 400 naming the parameter, as OpenAI's
+gpt-4o audio models answer it.  A sampling request (``temperature > 0``,
+``max_tokens > 1``, no ``response_format``: what ``--scoring sample:K``
+sends) is answered with ``n`` choices (one unless ``n_supported``), each one
+token drawn from the model's next-token distribution after the prompt (the
+clip heard where the message has it) at the request's temperature, from a
+``torch.Generator`` seeded with the request's ``seed``; the texts answered
+are recorded in ``answered``.
+
 Served by a model that hears audio (``scorer.hears_audio``, an
 :class:`dnia.eval.scorers.hf.audio.HfAudioScorer`), a chat message whose
 content holds an ``input_audio`` part is heard: the part is base64-decoded,
@@ -62,6 +72,9 @@ class ServerState:
     retry_after: str = "1"
     completions: bool = True
     tokenize: bool = True
+    refuse_logprobs: bool = False
+    n_supported: bool = True
+    answered: list[str] = field(default_factory=list)
     seen: list[Seen] = field(default_factory=list)
     heard: list[str] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -177,6 +190,20 @@ class _Handler(BaseHTTPRequestHandler):
         if fault == "400":
             self._send(400, {"error": {"message": "bad request: max_tokens is too large"}})
             return
+        if state.refuse_logprobs and "logprobs" in body:
+            self._send(
+                400,
+                {
+                    "error": {
+                        "message": "Unsupported parameter: 'logprobs' is not supported with "
+                        "this model.",
+                        "type": "invalid_request_error",
+                        "param": "logprobs",
+                        "code": "unsupported_parameter",
+                    }
+                },
+            )
+            return
         if fault == "reset":
             self.connection.shutdown(socket.SHUT_RDWR)
             self.close_connection = True
@@ -204,7 +231,14 @@ class _Handler(BaseHTTPRequestHandler):
         chat = path.endswith("/chat/completions")
         prompt = _prompt_of(body)
         max_tokens = int(body.get("max_tokens", 16))
+        sampling = (
+            max_tokens > 1
+            and float(body.get("temperature", 0)) > 0
+            and not body.get("response_format")
+        )
         with state.model_lock:
+            if sampling:
+                return self._sampled(body, prompt, chat)
             if max_tokens > 1:
                 from dnia.eval.scorers.hf.generator import HfGenerator
 
@@ -270,6 +304,31 @@ class _Handler(BaseHTTPRequestHandler):
                 else None,
             }
         return {"object": "chat.completion" if chat else "text_completion", "choices": [choice]}
+
+    def _sampled(self, body: dict[str, Any], prompt: str, chat: bool) -> dict[str, Any]:
+        """``n`` one-token answers drawn at the request's temperature and seed (module docstring)."""
+        import torch
+
+        state = self.state
+        if getattr(state.scorer, "hears_audio", False):
+            logits = heard_logits(state, body, prompt).double()
+        else:
+            logits = state.scorer.last_logits([prompt])[0].double()
+        n = int(body.get("n", 1)) if state.n_supported else 1
+        probs = torch.softmax(logits / float(body["temperature"]), -1)
+        gen = torch.Generator().manual_seed(int(body.get("seed", 0)))
+        drawn = torch.multinomial(probs, n, replacement=True, generator=gen).tolist()
+        texts = [state.scorer.tokenizer.decode([int(i)]) for i in drawn]
+        with state.lock:
+            state.answered.extend(texts)
+        if chat:
+            choices = [
+                {"index": i, "message": {"role": "assistant", "content": t}, "logprobs": None}
+                for i, t in enumerate(texts)
+            ]
+        else:
+            choices = [{"index": i, "text": t, "logprobs": None} for i, t in enumerate(texts)]
+        return {"object": "chat.completion" if chat else "text_completion", "choices": choices}
 
 
 def _chat_parts(body: dict[str, Any]) -> tuple[str | None, str]:
