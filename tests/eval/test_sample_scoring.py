@@ -207,3 +207,26 @@ def test_cli_scoring_errors_are_one_line_exit_2(tmp_path: Path) -> None:
         assert res.exit_code == 2, res.output
         err = res.output.strip()
         assert words in err and len(err.splitlines()) == 1, err
+
+
+def test_hf_audio_samples_the_letters_of_the_model_that_heard_the_clip(
+    tiny_audio_folder: Path, tmp_path: Path
+) -> None:
+    """hf-audio: on an audio mode, the one-token answers fit the exact distribution (the
+    tiny Qwen2-Audio model of the tests; chi-square per item at 1 %, Bonferroni over 2)."""
+    from dnia.eval.scorers import load_scorer
+
+    scorer = load_scorer(f"hf-audio:{tiny_audio_folder}", batch_size=2, threads=1)
+    try:
+        kw = {"out": tmp_path / "exact", "limit_total": 2}
+        run_eval(sample_root(), scorer, "audio", **kw)
+        kw = {"out": tmp_path / "sampled", "limit_total": 2, "scoring": "sample:1000"}
+        run_eval(sample_root(), scorer, "audio", sample_seed=SEED, **kw)
+    finally:
+        scorer.close()
+    exact = {r["clip_id"]: r["rho"] for r in read_rows(results_files(tmp_path / "exact")[0])}
+    rows = read_rows(results_files(tmp_path / "sampled")[0])
+    assert len(rows) == 2 and all(r["audio_sha256"] for r in rows)
+    for row in rows:
+        assert sum(row["sample_counts"]) == 1000 and row["unparsed"] == 0
+        assert _pooled_chisquare(row["sample_counts"], exact[row["clip_id"]]) > 0.01 / 2
