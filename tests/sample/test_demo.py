@@ -45,8 +45,13 @@ def test_demo_runs_every_step_and_a_second_run_reuses_them(tmp_path: Path) -> No
     # 5. the evaluation of a baseline and the model, and its report
     assert "baseline:keyword: transcript: 10 items (10 scored)" in text
     assert f"hf:{model}: transcript: 10 items (10 scored)" in text
+    # 6. the position-bias control: the rotations scored, the paper's order reused
+    assert f"hf:{model} --permute cyclic: transcript: 40 items (30 scored)" in text
+    assert "plain = the paper's option order; debiased" in text
+    bias = text.split("[6/6]")[1]
+    assert all(f" {g} " in bias for g in ("All", "VU", "LU"))
     report = out / "eval" / "report" / "report.md"
-    assert report.is_file()
+    assert report.is_file() and "position bias" in report.read_text().lower()
     first = report.read_bytes()
 
     rc, again = run_demo("--out", str(out), "--model", f"hf:{model}")
@@ -54,6 +59,7 @@ def test_demo_runs_every_step_and_a_second_run_reuses_them(tmp_path: Path) -> No
     assert f"hf:{model}: transcript: 10 items (0 scored), cues-noreason: 10 items (0 scored)" in (
         again
     )
+    assert f"hf:{model} --permute cyclic: transcript: 40 items (0 scored)" in again
     assert report.read_bytes() == first
 
 
@@ -61,4 +67,5 @@ def test_demo_no_model_evaluates_the_baseline_only(tmp_path: Path) -> None:
     rc, text = run_demo("--out", str(tmp_path / "demo"), "--no-model")
     assert rc == 0, text
     assert "baseline:keyword: transcript: 10 items (10 scored)" in text
-    assert "hf:" not in text.split("[5/5]")[1]
+    assert "hf:" not in text.split("[5/6]")[1]
+    assert "baseline:keyword --permute cyclic: transcript: 40 items (30 scored)" in text
