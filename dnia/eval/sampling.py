@@ -127,7 +127,7 @@ def parse_scoring(
         )
     t = DEFAULT_TEMPERATURE if temperature is None else temperature
     if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and t >= 0):
-        raise DniaError(f"--sample-temperature must be 0 or a positive number, got {t!r}")
+        raise DniaError(f"--sample-temperature must be a finite number >= 0, got {t!r}")
     s = DEFAULT_SEED if seed is None else seed
     if isinstance(s, bool) or not isinstance(s, int) or s < 0:
         raise DniaError(f"--sample-seed must be a whole number >= 0, got {s!r}")

@@ -139,6 +139,27 @@ FLOAT_BASE: dict[str, list[str]] = {
     "annotate serve": ["annotate", "serve", "ROOT", "--host", "203.0.113.7"],
     "transcribe": ["transcribe", "ROOT"],
     "decide": ["decide", "ROOT/annotation.csv", "--choices", "a|b|c|d|e"],
+    "eval run": [
+        "eval",
+        "ROOT",
+        "-m",
+        "baseline:always-A",
+        "--out",
+        "OUT",
+        "--scoring",
+        "sample:2",
+    ],
+    "eval grid": [
+        "eval",
+        "grid",
+        "ROOT",
+        "-m",
+        "baseline:always-A",
+        "--out",
+        "OUT",
+        "--scoring",
+        "sample:2",
+    ],
 }
 
 
