@@ -221,7 +221,9 @@ class Decider:
         keeps key/value caches (``hf:``), the tokens every scoring prompt of
         this decider starts with (the system prompt and the instructions up to
         the transcript) are computed and kept, so each decision computes only
-        its own tokens.  Returns the decider; calling it again does nothing new.
+        its own tokens, and one made-up prompt is scored, so the scorer's
+        first-call check (``verify``) is paid here.  Returns the decider;
+        calling it again loads nothing new.
         """
         _ = self.aligner
         for obj in (self.scorer, self.generator):
@@ -238,13 +240,17 @@ class Decider:
         if not (callable(remember) and callable(encode)):
             return
         reasoning = "x" if self.generator_spec else None
-        ids = [
-            encode(self.scoring_prompts(text, "x", reasoning, LETTERS)[0].prompt)
+        made_up = [
+            self.scoring_prompts(text, "x", reasoning, LETTERS)[0]
             for text in ("Go straight.", "Turn right at the hall.")
         ]
+        ids = [encode(item.prompt) for item in made_up]
         n = next((i for i, (a, b) in enumerate(zip(*ids)) if a != b), min(map(len, ids)))
         remember(ids[0][:n])
         self.shared_prompt_tokens = n
+        # A first score: the scorer's first-call check of its fast path runs here, not in the
+        # first decision.
+        self.scorer.score(made_up[:1])
 
     def warm_up(self, samples: np.ndarray, sample_rate: int, choices: Sequence[str]) -> None:
         """:meth:`load`, then run the whole method once (before latency measurements)."""

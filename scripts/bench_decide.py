@@ -15,8 +15,11 @@ given, each stage timed by the decider itself (``timings_s``):
 ``align``        the transcript's words take Whisper's word times;
 ``cues``         Algorithm 1 and the durations on the clip;
 ``score``        SmolLM2-135M-Instruct, float32, the paper's prompt (mode
-                 cues-noreason), every token computed (no key/value cache
-                 kept from the warm-up).
+                 cues-noreason), for a clip never seen, in two states: *cold*,
+                 every token computed (no key/value cache kept), and *warm*,
+                 as :meth:`dnia.Decider.load` leaves the decider: the tokens
+                 every decision's prompt shares (the system prompt) kept
+                 computed, the clip's own tokens computed.
 
 Beside it, the obvious alternative for the front half: faster-whisper's own
 ``WhisperModel.transcribe(audio_16k, word_timestamps=True, beam_size=5,
@@ -30,7 +33,8 @@ constrained JSON) is timed too, on the first clip, and reported apart.
 Printed per clip: median seconds of each stage and of faster-whisper's call;
 then the medians over clips and, last, the ratio
 ``(transcribe + align + cues) / faster-whisper's own call`` (goal: at most
-1.15) and the score stage (goal: under 1 s).  What ``small`` costs is
+1.15) and the warm score stage of a new clip (goal: under 1 s), with the
+prompt's tokens and the new ones per clip.  What ``small`` costs is
 printed where that model is found (Hugging Face cache), else why not.
 
 The clips default to ``../shared/dnia/early/audio`` (real 48 kHz
@@ -93,17 +97,26 @@ def _own_call(model, x16, beam: int) -> float:
 
 
 def _cold(decider: Decider, clip) -> dict:
-    """One run's timings with no key/value cache kept from an earlier call of the same prompt.
-
-    The scorer keeps the caches of recent prompts; a repeated clip would score
-    its one last token only, which no robot hearing a new instruction sees.
-    The shared system prompt is computed again too, so the score stage is, if
-    anything, slower here than in use.
-    """
-    forget = getattr(decider.scorer, "forget_prefixes", None)
-    if callable(forget):
-        forget()
+    """One run's timings with no key/value cache kept: every token of the prompt computed."""
+    decider.scorer.forget_prefixes()
     return decider(clip.samples, clip.sample_rate, choices=CHOICES).timings_s
+
+
+def _warm(decider: Decider, clip) -> dict:
+    """One run's timings as a loaded decider meets a clip never seen: only the shared prompt
+    kept (the caches of this clip's earlier runs dropped, the shared prompt computed again)."""
+    decider.scorer.forget_prefixes()
+    decider.load()
+    return decider(clip.samples, clip.sample_rate, choices=CHOICES).timings_s
+
+
+def _tokens(decider: Decider, decision) -> tuple[int, int]:
+    """The scoring prompt's tokens and those not shared with every decision's prompt."""
+    (item,) = decider.scoring_prompts(
+        decision.transcript, decision.cues, decision.reasoning, decision.choices
+    )
+    total = len(decider.scorer.encode(item.prompt))
+    return total, total - decider.shared_prompt_tokens
 
 
 def _small_cost(x16) -> str:
@@ -132,7 +145,9 @@ def main() -> int:
     if not paths:
         print(f"no audio in {folder}", file=sys.stderr)
         return 2
-    decider = Decider(args.model)
+    t0 = time.perf_counter()
+    decider = Decider(args.model, lazy=False)
+    load_s = time.perf_counter() - t0
     from faster_whisper import WhisperModel
 
     aligner = decider.aligner.whisper
@@ -145,31 +160,36 @@ def main() -> int:
     )
     print(
         f"whisper {aligner.source.name} ({aligner.compute_type}, {aligner.threads} threads, "
-        f"beam {aligner.beam_size}); scorer {args.model}; {args.repeat} runs per clip after "
-        "a warm-up"
+        f"beam {aligner.beam_size}); scorer {args.model}; Decider(lazy=False) loaded in "
+        f"{load_s:.1f} s; {args.repeat} runs per clip after a warm-up"
     )
     head = f"{'clip':<10}{'dur s':>7}{'transcribe':>11}{'align':>8}{'cues':>7}{'front':>8}"
-    print(head + f"{'fw own':>8}{'ratio':>7}{'score':>7}")
-    fronts, owns, scores = [], [], []
+    print(head + f"{'fw own':>8}{'ratio':>7}{'cold':>7}{'warm':>7}{'tokens':>8}{'new':>5}")
+    fronts, owns, scores, colds = [], [], [], []
     first16 = None
     for path in paths:
         clip = load_mono(path)
         x16 = to_model_rate(clip.samples, clip.sample_rate)
         first16 = first16 if first16 is not None else x16
-        decider(clip.samples, clip.sample_rate, choices=CHOICES)  # warm-up
+        first = decider(clip.samples, clip.sample_rate, choices=CHOICES)  # warm-up
         _own_call(own, x16, aligner.beam_size)
-        runs = [_cold(decider, clip) for _ in range(args.repeat)]
+        runs, cold = [], []
+        for _ in range(args.repeat):  # interleaved: a warm run, then a cold one
+            runs.append(_warm(decider, clip))
+            cold.append(_cold(decider, clip)["score"])
         own_s = statistics.median(_own_call(own, x16, aligner.beam_size) for _ in runs)
         med = {k: statistics.median(r[k] for r in runs) for k in ("transcribe", "align", "cues")}
-        score = statistics.median(r["score"] for r in runs)
+        score, cold_s = statistics.median(r["score"] for r in runs), statistics.median(cold)
         front = med["transcribe"] + med["align"] + med["cues"]
+        total, new = _tokens(decider, first)
         fronts.append(front)
         owns.append(own_s)
         scores.append(score)
+        colds.append(cold_s)
         print(
             f"{path.stem:<10}{clip.samples.size / clip.sample_rate:>7.1f}"
             f"{med['transcribe']:>11.3f}{med['align']:>8.4f}{med['cues']:>7.3f}{front:>8.3f}"
-            f"{own_s:>8.3f}{front / own_s:>7.2f}{score:>7.3f}"
+            f"{own_s:>8.3f}{front / own_s:>7.2f}{cold_s:>7.3f}{score:>7.3f}{total:>8}{new:>5}"
         )
     if args.generator:
         gen = Decider(args.model, generator=args.generator)
@@ -178,10 +198,11 @@ def main() -> int:
         t = gen(clip.samples, clip.sample_rate).timings_s
         print(f"generation (stage 1, {args.generator}, {paths[0].stem}): {t['generate']:.2f} s")
     print(f"whisper small: {_small_cost(first16)}")
-    front, own_s, score = (statistics.median(v) for v in (fronts, owns, scores))
+    front, own_s, score, cold_s = (statistics.median(v) for v in (fronts, owns, scores, colds))
     print(
         f"median over {len(paths)} clips: front half {front:.3f} s, faster-whisper's own call "
-        f"{own_s:.3f} s, score {score:.3f} s (goal under 1 s)"
+        f"{own_s:.3f} s, score of a new clip cold {cold_s:.3f} s, warm {score:.3f} s "
+        f"(goal under 1 s; {decider.shared_prompt_tokens} shared tokens kept)"
     )
     print(
         f"front half (transcribe + align + cues) / faster-whisper's own call: "

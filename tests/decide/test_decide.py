@@ -223,3 +223,35 @@ def test_pitch_tracker_changes_only_the_pitch_cue_of_a_real_clip() -> None:
     assert blocks["praat"][0] == blocks["piptrack"][0]  # the loudness line
     bad = _run(str(clip), "--choices", "|".join(CHOICES), "--pitch-tracker", "crepe")
     assert bad.returncode == 2 and "praat" in bad.stderr
+
+
+def test_load_keeps_the_shared_prompt_so_a_new_clip_computes_only_its_own_tokens(
+    tmp_path: Path,
+) -> None:
+    """``Decider(lazy=False)`` loads every model at construction and keeps the tokens every
+    decision's prompt starts with: a decision on a clip never seen computes only the rest, and
+    its distribution equals scoring that prompt alone from scratch (within float32 rounding)."""
+    from tests.eval.tiny_models import build_long_tiny
+
+    spec = f"hf:{build_long_tiny(tmp_path / 'tiny')}"
+    lazy = Decider(spec)
+    assert lazy._scorer is None and lazy._aligner is None and lazy.shared_prompt_tokens == 0
+    d = Decider(spec, lazy=False)
+    assert d._scorer is not None and d._aligner is not None and d.shared_prompt_tokens > 50
+    seen: list[int] = []
+    d.scorer.model.register_forward_pre_hook(
+        lambda _m, args, kw: seen.append(
+            int(kw.get("input_ids", args[0] if args else None).numel())
+        ),
+        with_kwargs=True,
+    )
+    clip = load_mono(SAMPLE_CLIP)
+    got = d(clip.samples, clip.sample_rate, choices=CHOICES)
+    (item,) = d.scoring_prompts(got.transcript, got.cues, got.reasoning, got.choices)
+    total = len(d.scorer.encode(item.prompt))
+    assert sum(seen) == total - d.shared_prompt_tokens
+    d.scorer.forget_prefixes()
+    alone = d(clip.samples, clip.sample_rate, choices=CHOICES)
+    assert got.distribution == pytest.approx(alone.distribution, abs=1e-5)
+    assert got.pick == alone.pick
+    d.close()
