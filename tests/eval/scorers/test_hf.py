@@ -441,3 +441,15 @@ def test_a_remembered_prefix_is_not_computed_again_for_a_lone_prompt(tiny_lm):
     seen.clear()
     scorer.score(_items()[:1])
     assert sum(seen) == len(scorer.encode(_items()[0].prompt))
+
+
+def test_a_batch_of_prompts_prints_no_tokenizer_notice(tiny_lm_folder, capfd):
+    """Generating in batches pads ids the fast tokenizer made, deliberately: transformers'
+    "You're using a ...TokenizerFast ... the `__call__` method is faster" notice must not
+    reach a user's terminal (it did, once per process, on `dnia options`)."""
+    gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=3)
+    assert type(gen.tokenizer).__name__.endswith("Fast")
+    capfd.readouterr()
+    gen.generate(["go straight and", "turn left at the library then"], max_new_tokens=4)
+    err = capfd.readouterr().err
+    assert "You're using a" not in err and "__call__" not in err, err

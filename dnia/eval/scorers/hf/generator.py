@@ -306,7 +306,9 @@ class HfGenerator(LazyWeights, Generator):
                     enc = self._after_prefix(shared, rows, pad_id, max_new_tokens)
                 else:
                     # the ids tokenized once above, left-padded; no token types (all zero
-                    # for a decoder's prompt, and GPT-2 would add token 0's embedding)
+                    # for a decoder's prompt, and GPT-2 would add token 0's embedding).
+                    # Padding ids a fast tokenizer made is deliberate here: no notice.
+                    tok.deprecation_warnings["Asking-to-pad-a-fast-tokenizer"] = True
                     enc = tok.pad({"input_ids": [ids[i] for i in rows]}, return_tensors="pt")
                     enc = dict(enc.to(next(self.model.parameters()).device))
                     enc["past_key_values"] = reserved_cache(None, len(rows), max_new_tokens)
