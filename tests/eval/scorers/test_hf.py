@@ -443,13 +443,22 @@ def test_a_remembered_prefix_is_not_computed_again_for_a_lone_prompt(tiny_lm):
     assert sum(seen) == len(scorer.encode(_items()[0].prompt))
 
 
-def test_a_batch_of_prompts_prints_no_tokenizer_notice(tiny_lm_folder, capfd):
+def test_a_batch_of_prompts_prints_no_tokenizer_notice(tiny_lm_folder):
     """Generating in batches pads ids the fast tokenizer made, deliberately: transformers'
     "You're using a ...TokenizerFast ... the `__call__` method is faster" notice must not
-    reach a user's terminal (it did, once per process, on `dnia options`)."""
-    gen = load_generator(f"hf:{tiny_lm_folder}", batch_size=3)
-    assert type(gen.tokenizer).__name__.endswith("Fast")
-    capfd.readouterr()
-    gen.generate(["go straight and", "turn left at the library then"], max_new_tokens=4)
-    err = capfd.readouterr().err
-    assert "You're using a" not in err and "__call__" not in err, err
+    reach a user's terminal (it did, once per process, on `dnia options`).  In a process
+    of its own: transformers' log handler keeps the stderr it first saw."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from dnia.eval.scorers import load_generator\n"
+        f"gen = load_generator({f'hf:{tiny_lm_folder}'!r}, batch_size=3)\n"
+        "assert type(gen.tokenizer).__name__.endswith('Fast')\n"
+        "gen.generate(['go straight and', 'turn left at the library then'], max_new_tokens=4)\n"
+        "print('generated', file=sys.stderr)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and "generated" in res.stderr, res.stderr
+    assert "You're using a" not in res.stderr and "__call__" not in res.stderr, res.stderr
