@@ -28,7 +28,7 @@ import contextlib
 import logging
 import os
 import re
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Executor
 from dataclasses import dataclass
 from importlib import metadata
@@ -40,6 +40,7 @@ from dnia.errors import DependencyError, DniaError
 __all__ = [
     "CHECKED_PACKAGES",
     "DEFAULT_CONNECT_TIMEOUT_S",
+    "DEFAULT_WORKER_TIMEOUT_S",
     "SCHEDULER_ENV",
     "ClusterError",
     "Scheduler",
@@ -55,6 +56,8 @@ __all__ = [
 SCHEDULER_ENV = "DNIA_SCHEDULER"
 #: Seconds to wait for a scheduler to answer, and then for its first worker.
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
+#: Seconds with no worker at all after which a run stops (``--worker-timeout``).
+DEFAULT_WORKER_TIMEOUT_S = 60.0
 #: Packages whose version every worker must share with the driver.
 CHECKED_PACKAGES = ("dnia", "faster-whisper", "ctranslate2")
 #: What the refusal of a worker that cannot read the root says.
@@ -240,8 +243,18 @@ def cluster_executor(
     root_path: str | Path,
     *,
     connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+    worker_timeout_s: float = DEFAULT_WORKER_TIMEOUT_S,
+    warn: Callable[[str], None] | None = None,
 ) -> Iterator[Executor]:
     """An executor on ``scheduler``'s workers, checked; closes what it started.
+
+    The executor is a :class:`dnia.cluster_watch.ClusterExecutor`: its
+    futures fail with :class:`~dnia.cluster_watch.NoWorkerLeft` when the
+    scheduler has had no worker for ``worker_timeout_s``; a worker that
+    joins later is checked as the first ones (refused: closed, and named
+    through ``warn``); leaving the block (Ctrl-C included) cancels on the
+    cluster what is not done, then closes the client (and a ``local:N``
+    cluster, its worker processes with it).
 
     Parameters
     ----------
@@ -252,6 +265,10 @@ def cluster_executor(
         made absolute here.
     connect_timeout_s:
         Seconds to wait for the scheduler, and then for a first worker.
+    worker_timeout_s:
+        Seconds without any worker after which the clips not done fail.
+    warn:
+        Called with one line per late worker refused (default: nothing).
 
     Raises
     ------
@@ -266,5 +283,11 @@ def cluster_executor(
             stack.callback(logger.setLevel, logger.level)
             logger.setLevel(logging.CRITICAL)
         client = _connect(scheduler, connect_timeout_s, stack)
-        check_workers(package_versions(), client.run(worker_facts, path), path)
-        yield client.get_executor()
+        versions = package_versions()
+        check_workers(versions, client.run(worker_facts, path), path)
+        from dnia.cluster_watch import ClusterExecutor, JoinCheck  # deferred: distributed
+
+        client.register_plugin(JoinCheck(versions, path))
+        executor = ClusterExecutor(client, worker_timeout_s, warn)
+        stack.callback(executor.shutdown)
+        yield executor

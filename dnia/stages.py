@@ -31,7 +31,9 @@ Executors
     not used here.  A broken executor (a worker process gone) ends the run
     with :class:`~dnia.parallel.WorkerDied` naming the first clip not done;
     so does Dask's ``KilledWorker`` (a clip whose workers died more often
-    than the cluster retries it, :mod:`dnia.cluster`), naming the clips not done.
+    than the cluster retries it, :mod:`dnia.cluster`), naming the clips not done,
+    and a cluster left without any worker for its worker timeout
+    (``dnia.cluster_watch.NoWorkerLeft``).
 """
 
 from __future__ import annotations
@@ -92,6 +94,13 @@ def _lost_worker(exc: BaseException) -> bool:
     return kind.__name__ == "KilledWorker" and kind.__module__.startswith("distributed")
 
 
+def _names_not_done(exc: BaseException) -> bool:
+    """Whether a broken executor's message lists the clips not done: a cluster's
+    (``dnia.cluster_watch.NoWorkerLeft``, told by its class's module, so that
+    this module does not import ``distributed``)."""
+    return type(exc).__module__ == "dnia.cluster_watch"
+
+
 def _not_done(tasks: Sequence[Any], done: int, label: Callable[[Any], str]) -> str:
     """The clips from ``tasks[done]`` on, named up to :data:`NAMED_NOT_DONE`."""
     rest = [label(t) for t in tasks[done:]]
@@ -105,16 +114,22 @@ def _broken(
 ) -> WorkerDied:
     """The message of an executor broken before ``tasks[done]`` came back."""
     why = one_line(exc)
+    rest = (
+        f"the {done} items before it are done, and running the same command again finishes the rest"
+    )
+    if _names_not_done(exc):
+        return WorkerDied(
+            f"{why}; not done: {_not_done(tasks, done, label)}; "
+            f"{rest.replace('before it', f'before {label(tasks[done])}')}"
+        )
     if isinstance(exc, BrokenExecutor):
         return WorkerDied(
             f"a worker died before {label(tasks[done])} was done ({why}; out of memory? try "
-            f"fewer workers); the {done} items before it are done, and running the same "
-            "command again finishes the rest"
+            f"fewer workers); {rest}"
         )
     return WorkerDied(
         f"a worker died before {label(tasks[done])} was done ({why}); not done: "
-        f"{_not_done(tasks, done, label)}; the {done} items before it are done, and "
-        "running the same command again finishes the rest"
+        f"{_not_done(tasks, done, label)}; {rest}"
     )
 
 

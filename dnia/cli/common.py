@@ -15,6 +15,7 @@ import click
 from dnia.cli.guard import check_command
 from dnia.cluster import (
     DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_WORKER_TIMEOUT_S,
     SCHEDULER_ENV,
     cluster_executor,
     parse_scheduler,
@@ -94,13 +95,27 @@ SCHEDULER_HELP = (
     f"worker processes (one thread each) on 127.0.0.1.  Also read from {SCHEDULER_ENV}.  "
     "Workers read the clips by path (the root must be on storage every worker can read) "
     "and need this machine's dnia, faster-whisper and ctranslate2 versions; this process "
-    "alone writes the root.  Not together with -j; the models' threads are shared out as "
-    "for -j 0 (local:N: as for -j N)."
+    "alone writes the root.  A worker that joins later is checked the same way before it "
+    "gets work (refused: it is closed, with its nanny, and named on stderr; the run goes on "
+    "with the others).  Not together with -j; the models' threads are shared out as "
+    "for -j 0 (local:N: as for -j N).  Ctrl-C cancels the cluster's work (local:N: its "
+    "workers stop) and keeps the clips done, as with -j."
 )
 
 
 def scheduler_options(fn: F) -> F:
-    """The ``--scheduler`` (or ``DNIA_SCHEDULER``) and ``--connect-timeout`` options."""
+    """The ``--scheduler`` (or ``DNIA_SCHEDULER``), ``--connect-timeout`` and
+    ``--worker-timeout`` options."""
+    fn = click.option(
+        "--worker-timeout",
+        "worker_timeout_s",
+        type=click.FloatRange(min=0, min_open=True),
+        default=DEFAULT_WORKER_TIMEOUT_S,
+        show_default=True,
+        help="With --scheduler: when the cluster has had no worker for this many seconds, "
+        "stop (exit 2) naming the clips not done; those done are kept and the same command "
+        "again finishes the rest.",
+    )(fn)
     fn = click.option(
         "--connect-timeout",
         "connect_timeout_s",
@@ -120,7 +135,11 @@ def scheduler_options(fn: F) -> F:
 
 @contextlib.contextmanager
 def stage_executor(
-    scheduler: str | None, connect_timeout_s: float, jobs: int, annotation: Path
+    scheduler: str | None,
+    connect_timeout_s: float,
+    jobs: int,
+    annotation: Path,
+    worker_timeout_s: float = DEFAULT_WORKER_TIMEOUT_S,
 ) -> Iterator[tuple[Executor | None, int]]:
     """The executor and ``jobs`` a stage runs with: the process pool's, or a cluster's.
 
@@ -128,7 +147,9 @@ def stage_executor(
     refused (one line, exit 2); the cluster is checked against ``annotation``
     (every worker must read it, :func:`dnia.cluster.cluster_executor`) and
     closed at the end; ``jobs`` is N for ``local:N`` (the cores are shared
-    between N workers) and 0 otherwise (one thread per worker).
+    between N workers) and 0 otherwise (one thread per worker).  The run
+    stops when no worker is left for ``worker_timeout_s`` seconds; a late
+    worker refused is named on stderr.
     """
     if not scheduler:
         yield None, jobs
@@ -143,7 +164,13 @@ def stage_executor(
             f"give -j N or --scheduler{where}, not both: the cluster's workers replace -j's processes"
         )
     parsed = parse_scheduler(scheduler)
-    with cluster_executor(parsed, annotation, connect_timeout_s=connect_timeout_s) as executor:
+    with cluster_executor(
+        parsed,
+        annotation,
+        connect_timeout_s=connect_timeout_s,
+        worker_timeout_s=worker_timeout_s,
+        warn=lambda line: click.echo(f"dnia: warning: {line}", err=True),
+    ) as executor:
         yield executor, parsed.local_workers or 0
 
 

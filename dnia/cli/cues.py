@@ -99,6 +99,7 @@ def precompute_cues(
     jobs: int,
     scheduler: str | None,
     connect_timeout_s: float,
+    worker_timeout_s: float,
     loudness_threshold: float,
     pitch_threshold: float,
     pitch_tracker: str,
@@ -142,7 +143,9 @@ def precompute_cues(
     opened = open_root(Path(root).resolve() if scheduler else root)
     with (
         root_lock(opened.path, "precompute-cues"),
-        stage_executor(scheduler, connect_timeout_s, jobs, opened.annotation_path) as (
+        stage_executor(
+            scheduler, connect_timeout_s, jobs, opened.annotation_path, worker_timeout_s
+        ) as (
             executor,
             jobs,
         ),

@@ -114,6 +114,7 @@ def transcribe(
     jobs: int,
     scheduler: str | None,
     connect_timeout_s: float,
+    worker_timeout_s: float,
     fill: bool,
     discard_votes: bool,
     force: bool,
@@ -157,7 +158,9 @@ def transcribe(
     if no_initial_prompt and source is not click.core.ParameterSource.DEFAULT:
         fail("give --initial-prompt TEXT or --no-initial-prompt, not both")
     opened = open_root(Path(root).resolve() if scheduler else root)
-    with stage_executor(scheduler, connect_timeout_s, jobs, opened.annotation_path) as (
+    with stage_executor(
+        scheduler, connect_timeout_s, jobs, opened.annotation_path, worker_timeout_s
+    ) as (
         executor,
         jobs,
     ):
