@@ -66,6 +66,22 @@ def _refusal(versions: dict[str, str | None], path: str) -> str | None:
     return None
 
 
+def _no_tqdm_process_lock() -> None:
+    """Keep tqdm (a model download's bar) from creating a multiprocessing lock here.
+
+    A worker closed mid-clip (Ctrl-C on the driver) would leave that
+    semaphore to the driver's resource tracker, which then warns about
+    "leaked semaphore objects" on the driver's stderr after its one line.
+    Threads of a worker keep tqdm's thread lock.
+    """
+    try:
+        from tqdm.std import TqdmDefaultWriteLock
+    except ImportError:
+        return
+    if not hasattr(TqdmDefaultWriteLock, "mp_lock"):
+        TqdmDefaultWriteLock.mp_lock = None
+
+
 class JoinCheck(WorkerPlugin):
     """A worker plugin: on every worker, now and joining later, check versions and the root.
 
@@ -82,6 +98,7 @@ class JoinCheck(WorkerPlugin):
 
     def setup(self, worker: Any) -> None:
         """Run on the worker before it takes work; close it if refused."""
+        _no_tqdm_process_lock()
         why = _refusal(self.versions, self.path)
         if why is None:
             return

@@ -119,7 +119,7 @@ def _broken(
     )
     if _names_not_done(exc):
         return WorkerDied(
-            f"{why}; not done: {_not_done(tasks, done, label)}; "
+            f"{exc}; not done: {_not_done(tasks, done, label)}; "
             f"{rest.replace('before it', f'before {label(tasks[done])}')}"
         )
     if isinstance(exc, BrokenExecutor):
