@@ -129,6 +129,12 @@ def options(root: str, generator: str, **kw: Any) -> None:
     earlier run wrote (choices edited by hand are kept).  'dnia eval
     --choices-from generated' scores against these options.
 
+    No --scheduler: the work here is the generator's, not per-clip
+    computation in worker processes (it does not run through the stage
+    helper precompute-cues and transcribe share); to spread it over machines,
+    serve the model (vLLM or any OpenAI-compatible server) and give
+    --generator openai:... its address.
+
     Exit 0 when every clip has its options, 1 when some clip failed the checks
     after its retries (listed), 2 for a usage error (no transcription or cue
     block yet: the message says what to run).

@@ -205,3 +205,38 @@ def test_ctrl_c_stops_the_cluster_and_leaves_the_root_as_j_does(
     if command == "precompute-cues":
         summary = SUMMARY.search(again.stdout)
         assert summary and summary.groups() == ("30", str(30 - kept), str(kept))
+
+
+def _where(clip: str) -> str:
+    """The address of the worker that ran a clip."""
+    return distributed.get_worker().address
+
+
+@pytest.mark.slow
+def test_a_worker_that_joins_later_is_checked_before_it_gets_work(tmp_path: Path) -> None:
+    from dnia.cluster import cluster_executor, parse_scheduler, start_local_cluster
+
+    path = tmp_path / "annotation.csv"
+    path.write_text("clip_id\n")
+    lines: list[str] = []
+    cluster = start_local_cluster(1)
+    try:
+        first = list(cluster.scheduler_info["workers"])
+        scheduler = parse_scheduler(cluster.scheduler_address)
+        with cluster_executor(scheduler, path, worker_timeout_s=30, warn=lines.append) as pool:
+            path.unlink()  # a worker started now cannot read the root
+            cluster.scale(2)
+            deadline = time.monotonic() + 60
+            while not lines and time.monotonic() < deadline:
+                time.sleep(0.2)
+            where = {pool.submit(_where, f"c{i}").result(timeout=60) for i in range(6)}
+    finally:
+        cluster.close()
+    assert len(lines) == 1, lines
+    assert re.fullmatch(
+        rf"worker tcp://127\.0\.0\.1:\d+ joined and was refused: it cannot read "
+        rf"{re.escape(str(path))} \(No such file or directory\): the root must be on storage "
+        "every worker can read",
+        lines[0],
+    ), lines[0]
+    assert lines[0].split()[1] not in first and where == set(first)
