@@ -48,6 +48,7 @@ __all__ = [
     "cluster_executor",
     "package_versions",
     "parse_scheduler",
+    "refusal",
     "start_local_cluster",
     "worker_facts",
 ]
@@ -169,6 +170,23 @@ def check_workers(
             )
 
 
+def refusal(versions: dict[str, str | None], path: str) -> str | None:
+    """Why this worker must not work for a driver of ``versions`` on ``path`` (None: it may).
+
+    Runs on a worker that joins after the start (:class:`dnia.cluster_watch.JoinCheck`).
+    """
+    facts = worker_facts(path)
+    for name in CHECKED_PACKAGES:
+        theirs, ours = facts["versions"].get(name), versions.get(name)
+        if theirs != ours:
+            return (
+                f"it has {name} {theirs or 'not installed'}, the driver {ours or 'not installed'}"
+            )
+    if facts["readable"] is not None:
+        return f"it cannot read {path} ({facts['readable']}): {SHARED_STORAGE}"
+    return None
+
+
 #: The environment Dask's nannies set in a worker before it starts, here without their
 #: OMP_NUM_THREADS=1 (and MKL's, OpenBLAS's): CTranslate2's word times move by a frame
 #: with it, and the workers of ``local:N`` must give the numbers of ``-j N``.
@@ -287,7 +305,7 @@ def cluster_executor(
         check_workers(versions, client.run(worker_facts, path), path)
         from dnia.cluster_watch import ClusterExecutor, JoinCheck  # deferred: distributed
 
-        client.register_plugin(JoinCheck(versions, path))
+        client.register_plugin(JoinCheck(versions, path, refusal))
         executor = ClusterExecutor(client, worker_timeout_s, warn)
         stack.callback(executor.shutdown)
         yield executor

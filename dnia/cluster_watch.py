@@ -50,22 +50,6 @@ class NoWorkerLeft(BrokenExecutor):
     """The cluster had no worker for the worker timeout; the clips not done cannot run."""
 
 
-def _refusal(versions: dict[str, str | None], path: str) -> str | None:
-    """Why this worker must not work for a driver of ``versions`` on ``path`` (None: it may)."""
-    from dnia.cluster import CHECKED_PACKAGES, SHARED_STORAGE, worker_facts
-
-    facts = worker_facts(path)
-    for name in CHECKED_PACKAGES:
-        theirs, ours = facts["versions"].get(name), versions.get(name)
-        if theirs != ours:
-            return (
-                f"it has {name} {theirs or 'not installed'}, the driver {ours or 'not installed'}"
-            )
-    if facts["readable"] is not None:
-        return f"it cannot read {path} ({facts['readable']}): {SHARED_STORAGE}"
-    return None
-
-
 def _no_tqdm_process_lock() -> None:
     """Keep tqdm (a model download's bar) from creating a multiprocessing lock here.
 
@@ -75,7 +59,7 @@ def _no_tqdm_process_lock() -> None:
     Threads of a worker keep tqdm's thread lock.
     """
     try:
-        from tqdm.std import TqdmDefaultWriteLock
+        from tqdm.std import TqdmDefaultWriteLock  # deferred: tqdm, as a worker has it
     except ImportError:
         return
     if not hasattr(TqdmDefaultWriteLock, "mp_lock"):
@@ -85,21 +69,29 @@ def _no_tqdm_process_lock() -> None:
 class JoinCheck(WorkerPlugin):
     """A worker plugin: on every worker, now and joining later, check versions and the root.
 
-    Registered with ``client.register_plugin``.  A worker that fails logs the reason on
+    Registered with ``client.register_plugin``; ``refusal(versions, path)``
+    (:func:`dnia.cluster.refusal`) says why a worker may not work for a
+    driver of ``versions`` on ``path``, or None.  A worker that fails logs the reason on
     :data:`REFUSED_TOPIC`, marks itself refused (a clip it still gets is
     rescheduled) and closes with its nanny.
     """
 
     name = "dnia-join-check"
 
-    def __init__(self, versions: dict[str, str | None], path: str) -> None:
+    def __init__(
+        self,
+        versions: dict[str, str | None],
+        path: str,
+        refusal: Callable[[dict[str, str | None], str], str | None],
+    ) -> None:
         self.versions = dict(versions)
         self.path = path
+        self.refusal = refusal
 
     def setup(self, worker: Any) -> None:
         """Run on the worker before it takes work; close it if refused."""
         _no_tqdm_process_lock()
-        why = _refusal(self.versions, self.path)
+        why = self.refusal(self.versions, self.path)
         if why is None:
             return
         setattr(worker, _REFUSED_ATTR, why)

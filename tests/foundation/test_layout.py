@@ -28,6 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "stages",
         "progress",
         "cluster",
+        "cluster_watch",
         "cue_kinds",
     ),
     ("sources", "schema", "tables", "findings", "outputs", "history"),
