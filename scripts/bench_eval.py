@@ -63,6 +63,12 @@ Usage::
     python scripts/bench_eval.py --limit 20 --threads 2   # 20 LU + 20 VU prompts
     python scripts/bench_eval.py --device cuda    # on a GPU (both backends)
     python scripts/bench_eval.py --permute cyclic --limit 2   # the cost of --permute cyclic
+    python scripts/bench_eval.py --grid --limit 2 --gen-clips 0 --profile   # dnia's stages
+
+``--profile`` runs dnia alone (no lm-eval) in the first ``--dtypes`` entry and
+prints where its time goes by stage (:mod:`bench_profile`: model load, set-up
+per call, tokenising, tree build, the verify pass, each forward pass by size
+with its count and tokens, Python between passes).
 """
 
 from __future__ import annotations
@@ -297,6 +303,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default="none",
         help="time dnia --permute (cyclic or all) against k times the plain run, no lm-eval",
     )
+    parser.add_argument(
+        "--profile",
+        action="store_true",
+        help="dnia alone, its time by stage (tokenising, tree build, passes by size, verify)",
+    )
     args = parser.parse_args(argv)
     args.lmeval_batch_sizes = [
         int(b) for b in (args.lmeval_batch_size or ("1,4,8" if args.grid else "1")).split(",")
@@ -359,6 +370,8 @@ def main(argv: list[str] | None = None) -> int:
         f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs",
         flush=True,
     )
+    if args.profile:
+        return profile_run(args, folder, items, HfScorer)
     labels = {r.clip_id: r.label for r in records}
     tokenizer = AutoTokenizer.from_pretrained(folder)
     encoded = [tokenizer(i.prompt.rstrip())["input_ids"] for i in items]
@@ -455,6 +468,23 @@ def permute_cost(args, records, folder, scorer_cls) -> int:
     print(f"cost of --permute {args.permute}: {perm_wall / base_wall:.2f}x the plain wall "
           f"({perm_cpu / base_cpu:.2f}x cpu), against {k}x for {k} separate plain runs: "
           f"{perm_wall / (k * base_wall):.2f} of {k}x plain")  # fmt: skip
+    return 0
+
+
+def profile_run(args, folder, items, scorer_cls) -> int:
+    """``--profile``: dnia's scoring of ``items`` by stage (:mod:`bench_profile`), printed."""
+    import bench_profile
+
+    dtype = args.dtypes.split(",")[0].strip()
+
+    def make():
+        return scorer_cls.from_pretrained(
+            folder, dtype=dtype, batch_size=args.batch_size, device=args.device
+        )
+
+    profile, _ = bench_profile.profile_scoring(make, items)
+    print(f"dnia hf {dtype} batch {args.batch_size}, {len(items)} prompts, by stage:")
+    print(bench_profile.profile_table(profile))
     return 0
 
 

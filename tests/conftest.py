@@ -45,6 +45,24 @@ def _isolated_user_dirs(tmp_path_factory: pytest.TempPathFactory, monkeypatch: p
     yield
 
 
+@pytest.fixture(autouse=True)
+def _verify_verdicts_apart(
+    tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
+):
+    """Keep the hf: scorer's verify verdicts out of the user's cache folder: in a folder of
+    the session's, unless the test points ``DNIA_CACHE_DIR`` somewhere itself."""
+    from dnia import paths
+    from dnia.eval.scorers.hf import verify_cache
+
+    folder = tmp_path_factory.getbasetemp() / "verify-verdicts"
+
+    def where() -> Path:
+        return paths.cache_dir() if os.environ.get(paths.ENV_CACHE_DIR) else folder
+
+    monkeypatch.setattr(verify_cache, "cache_dir", where)
+    yield
+
+
 @pytest.fixture
 def private_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch):
     """Point the dnia cache at a fresh folder so a test neither sees nor fills the user's.

@@ -32,7 +32,10 @@ reports as the log-likelihood of the continuation ``" A"`` for a
   plain full forward pass; if the fast path disagrees (by more than 1e-4 in
   float32, 0.5 in 16-bit types) the scorer logs a warning and scores every
   item by plain full passes from then on.  This guards models whose
-  positions or cache do not follow the usual conventions.
+  positions or cache do not follow the usual conventions.  The verdict is
+  kept on disk per revision of the weights, dtype, device and versions of
+  dnia, torch and transformers (:mod:`dnia.eval.scorers.hf.verify_cache`),
+  so a later process scoring with the same model runs no verify pass.
 
 Threads come from the environment (``OMP_NUM_THREADS``, torch's default)
 unless ``threads=`` is given.
@@ -61,6 +64,7 @@ from dnia.eval.scorers.hf.loading import (
     context_length,
     pad_token_id,
 )
+from dnia.eval.scorers.hf.verify_cache import read_verdict, verdict_key, write_verdict
 from dnia.prompting.item import PromptItem
 from dnia.vocabulary import LETTERS
 
@@ -225,8 +229,32 @@ class HfScorer(LetterSampling, TreePasses, LazyWeights, Scorer):
                     f"the model's context of {self.max_tokens} tokens"
                 )
 
-    def _check_fast_path(self, first: list[list[int]]) -> None:
-        """Compare the fast path with a plain pass on the first item (``verify``).
+    def _verify(self, first: list[list[int]]) -> None:
+        """The verdict on the fast path: kept on disk for this model and software
+        (:mod:`dnia.eval.scorers.hf.verify_cache`), else :meth:`_check_fast_path` (kept then)."""
+        key = verdict_key(
+            revision=self.revision,
+            dtype=self.dtype,
+            device=self.device.type,
+            attn_implementation=self.attn_implementation,
+            tolerance=VERIFY_TOLERANCE[self.dtype],
+        )
+        kept = read_verdict(key)
+        if kept is not None:
+            self._verified, self._fast = True, kept
+            if not kept:
+                log.warning(
+                    "%s: prefix reuse and batching failed verify for this model before (a "
+                    "kept verdict); scoring with plain passes (slower)",
+                    self.spec,
+                )
+            return
+        diff = self._check_fast_path(first)
+        write_verdict(key, self._fast, diff)
+
+    def _check_fast_path(self, first: list[list[int]]) -> float:
+        """Compare the fast path with a plain pass on the first item (``verify``); the
+        largest |d log-prob| of the letters.
 
         ``first`` holds the token ids of up to two items: two exercise both the
         shared prefix and the padding of a batch.
@@ -247,6 +275,7 @@ class HfScorer(LetterSampling, TreePasses, LazyWeights, Scorer):
                 diff,
             )
             self._fast = False
+        return diff
 
     def score(self, items: Sequence[PromptItem]) -> list[list[float]]:
         """Five natural-log probabilities (A..E) per item, in order."""
@@ -257,7 +286,7 @@ class HfScorer(LetterSampling, TreePasses, LazyWeights, Scorer):
         self.load()
         self._check_lengths(encoded, [f"{item.clip_id} ({item.mode})" for item in items])
         if not self._verified:
-            self._check_fast_path(encoded[:2])
+            self._verify(encoded[:2])
         letters = torch.tensor(self.letter_ids, device=self.device)
         out: list[list[float]] = [[]] * len(items)
         with torch.inference_mode():
