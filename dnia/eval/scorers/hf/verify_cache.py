@@ -31,6 +31,8 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
+import dnia
+from dnia.eval.scorers.hf.deps import import_torch
 from dnia.fsutil import atomic_write_text
 from dnia.paths import cache_dir
 
@@ -53,9 +55,6 @@ def verdict_key(
     """What a verdict holds for (module docstring); ``None`` where ``revision`` is empty."""
     if not revision:
         return None
-    import dnia
-    from dnia.eval.scorers.hf.deps import import_torch
-
     return {
         "revision": revision,
         "dtype": dtype,
