@@ -14,6 +14,7 @@ from dnia.cue_kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.append_log import identity_key
 from dnia.eval.run.runner import CHOICES_FROM, grid_modes, run_eval
+from dnia.eval.run.shards import SHARD_HELP, parse_shard
 from dnia.eval.sampling import SCORING_HELP
 from dnia.eval.scorers import GENERATORS, SCORERS, join_words
 from dnia.lock import lock_if_inside
@@ -102,6 +103,7 @@ def _what_options() -> list[Callable[[Any], Any]]:
             metavar="N",
             help="Evaluate only the first N clips of the annotation, whatever their group.",
         ),
+        click.option("--shard", metavar="I/N", help=SHARD_HELP),
     ]
 
 
@@ -255,6 +257,7 @@ def _scorer_options(kw: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]
 
 def _run(root: str, modes: Any, kw: dict[str, Any]) -> None:
     """Lock the root where DIR lies inside it, run, report (DIR was checked by the guard)."""
+    kw["shard"] = parse_shard(kw.get("shard"))  # a bad --shard: one line, before anything
     scorer_opts, gen_opts = _scorer_options(kw)
     with lock_if_inside(kw["out"], [root], "eval"):
         _run_locked(root, modes, kw, scorer_opts, gen_opts)
@@ -288,8 +291,12 @@ def _run_locked(
         scoring=kw.get("scoring") or "logprobs",
         sample_temperature=kw.get("sample_temperature"),
         sample_seed=kw.get("sample_seed"),
+        shard=kw.get("shard"),
     )
     click.echo(f"results: {outcome.results_path} ({outcome.clips} clips)")
+    if kw.get("shard") is not None:
+        _shard_summary(outcome, kw["out"], kw["shard"])
+        return
     data = None
     if not kw.get("no_report"):
         written = write_report(kw["out"])
@@ -300,6 +307,21 @@ def _run_locked(
         if data.ignored:
             click.echo(f"  ({ignored_note(data.ignored)})")
         print_notes(written.notes)
+
+
+def _shard_summary(outcome: Any, out: str, shard: Any) -> None:
+    """A shard's own summary (of its clips; no report written) and what the report needs."""
+    from dnia.eval.report import compute  # deferred: numpy via dnia.eval.report
+    from dnia.eval.results import read_results
+    from dnia.eval.run.current import current_rows, read_record
+
+    found = current_rows(out, read_results(out), record=read_record(out, shard))
+    _print_summary(outcome, compute(found.rows) if found.rows else None)
+    click.echo(
+        f"shard {shard.label}: the summary above is of this shard's {outcome.clips} clips; "
+        f"no report written: once every shard 1/{shard.count}..{shard.count}/{shard.count} "
+        f"has run, 'dnia eval report {out}' writes the report of them all"
+    )
 
 
 def _print_summary(outcome: Any, data: Any) -> None:

@@ -39,6 +39,13 @@ from dnia.cli.common import handle_errors
     "latest run recorded); report.html links its audio relatively and shows its "
     "transcriptions, options and cue blocks.",
 )
+@click.option(
+    "--partial",
+    is_flag=True,
+    help="Where the latest run is sharded (dnia eval --shard I/N) and a shard has not run: "
+    "report the shards there, naming the missing ones in report.md and on stderr (without "
+    "it, exit 2 naming them).",
+)
 @handle_errors
 def report(
     out_dir: str,
@@ -48,6 +55,7 @@ def report(
     no_plots: bool,
     html: bool,
     root: str | None,
+    partial: bool,
 ) -> None:
     """Write the tables and plots of the results in DIR.
 
@@ -74,6 +82,10 @@ def report(
     as bars, and each model's reasoning.  Where the root is gone (moved
     since the run: give --root) or has no audio, the page has no players
     and says why at its top; the same line goes to stderr.
+
+    The shards of a sharded run (dnia eval --shard 1/N .. N/N into DIR) are
+    merged: their report equals the report of one unsharded run of the same
+    clips.  A missing shard is refused (exit 2, naming it) unless --partial.
     """
     from dnia.eval.report import write_report  # deferred: numpy via dnia.eval.report
 
@@ -85,9 +97,12 @@ def report(
         plots=not no_plots,
         html=html,
         root=root,
+        partial=partial,
     )
     for path in written.files:
         click.echo(str(path))
+    for line in written.missing:
+        click.echo(f"partial report: {line}", err=True)
     print_notes(written.notes)
 
 

@@ -525,6 +525,7 @@ def llm_paraphrase(
     max_new_tokens: int = MAX_NEW_TOKENS,
     batch_size: int = 8,
     progress: bool | None = None,
+    shard: Any = None,
 ) -> dict[str, Paraphrase]:
     """The paper's LLM attack on clips, through any generator, cached.
 
@@ -536,6 +537,9 @@ def llm_paraphrase(
         A :class:`dnia.eval.scorers.base.Generator`.
     cache_dir:
         Cache folder; default :func:`default_cache_dir`.
+    shard:
+        The :class:`dnia.eval.run.shards.Shard` of ``dnia eval --shard`` (its
+        answers cached in its own file), or ``None``.
 
     Returns
     -------
@@ -552,6 +556,7 @@ def llm_paraphrase(
         max_new_tokens=max_new_tokens,
         batch_size=batch_size,
         progress=progress,
+        shard=shard,
         desc="attack (llm)",
         what="LLM attack",
     )

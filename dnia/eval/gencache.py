@@ -15,6 +15,15 @@ generated again and an unchanged one never is.  Appends are flushed and
 fsynced per batch and a torn last line is dropped (as in
 :mod:`dnia.eval.results`), so a killed stage resumes without losing or
 repeating an answer.
+
+**Shards.**  A job of ``dnia eval --shard I/N`` appends to its own file,
+``<folder>/<generator>.shard-I-of-N.jsonl`` (:mod:`dnia.eval.run.shards`),
+under its own lock, so N jobs sharing one cache folder (on one machine or on
+an NFS mount, where an flock may not hold across hosts) never append to one
+file.  Every cache reads the answers of the generator's other files too
+(unsharded and every shard's), as they are when it opens: a line another job
+is still writing is torn, and left out (it is generated again only where this
+job needs it, which a shard's disjoint clips never do).
 """
 
 from __future__ import annotations
@@ -24,7 +33,8 @@ from pathlib import Path
 from typing import Any
 
 from dnia.errors import DniaError
-from dnia.eval.append_log import AppendLog, identity_key, identity_slug, iter_batches
+from dnia.eval.append_log import AppendLog, identity_key, identity_slug, iter_batches, read_log
+from dnia.eval.run.shards import Shard, scorer_files, with_shard
 from dnia.progress import progress_bar
 from dnia.prompting.prompts import prompt_sha256
 
@@ -43,12 +53,18 @@ def generation_hash(system: str | None, prompt: str, max_new_tokens: int) -> str
 class GenerationCache(AppendLog):
     """The answers of one generator in one folder (see the module docstring)."""
 
-    def __init__(self, folder: str | Path, identity: Mapping[str, Any], what: str) -> None:
+    def __init__(
+        self,
+        folder: str | Path,
+        identity: Mapping[str, Any],
+        what: str,
+        shard: Shard | None = None,
+    ) -> None:
         self.identity = dict(identity)
         self.generator_key = identity_key(identity)
         self._latest: dict[tuple[str, str], str] = {}
         super().__init__(
-            Path(folder) / f"{identity_slug(identity)}.jsonl",
+            with_shard(Path(folder) / f"{identity_slug(identity)}.jsonl", shard),
             required=_FIELDS,
             key=_key,
             what=what,
@@ -56,7 +72,12 @@ class GenerationCache(AppendLog):
 
     def __enter__(self) -> GenerationCache:
         super().__enter__()
-        self._latest = {(r["clip_id"], r["prompt_sha256"]): r["output"] for r in self.rows}
+        others = [r for p in scorer_files(self.path)[1:] for r in read_log(p, _FIELDS)]
+        self._latest = {
+            (r["clip_id"], r["prompt_sha256"]): r["output"]
+            for r in [*others, *self.rows]
+            if r["generator_key"] == self.generator_key
+        }
         return self
 
     def get(self, clip_id: str, prompt_hash: str) -> str | None:
@@ -91,6 +112,7 @@ def generate_cached(
     progress: bool | None = None,
     desc: str = "generating",
     what: str = "generation stage",
+    shard: Shard | None = None,
 ) -> dict[str, tuple[str, str]]:
     """Answers to ``(clip_id, prompt)`` requests, from the cache or the generator.
 
@@ -110,6 +132,9 @@ def generate_cached(
         Prompts per ``generate`` call; each batch is stored before the next.
     progress:
         Show a progress bar (default: when stderr is a terminal).
+    shard:
+        The shard of ``dnia eval --shard`` this job is: its answers go to its
+        own file (see the module docstring).
 
     Returns
     -------
@@ -125,7 +150,7 @@ def generate_cached(
     _check_requests(requests, max_new_tokens, batch_size)
     out: dict[str, tuple[str, str]] = {}
     todo: list[tuple[str, str, str]] = []
-    with GenerationCache(folder, generator.identity(), what) as cache:
+    with GenerationCache(folder, generator.identity(), what, shard) as cache:
         for clip_id, prompt in requests:
             h = generation_hash(system, prompt, max_new_tokens)
             hit = cache.get(clip_id, h)

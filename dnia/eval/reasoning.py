@@ -334,6 +334,7 @@ def generate_reasonings(
     batch_size: int = 8,
     progress: bool | None = None,
     desc: str = "reasoning",
+    shard: Any = None,
 ) -> dict[str, Reasoning]:
     """Reasonings for clips, from the cache or the generator.
 
@@ -354,6 +355,9 @@ def generate_reasonings(
         Prompts per ``generate`` call; each batch is cached before the next.
     progress:
         Show a progress bar (default: when stderr is a terminal).
+    shard:
+        The :class:`dnia.eval.run.shards.Shard` of ``dnia eval --shard`` (its
+        answers cached in its own file), or ``None``.
 
     Returns
     -------
@@ -372,6 +376,7 @@ def generate_reasonings(
         max_new_tokens=max_new_tokens,
         batch_size=batch_size,
         progress=progress,
+        shard=shard,
         desc=desc,
         what="reasoning stage",
     )

@@ -73,7 +73,10 @@ reading stops with an error naming the file and the line.
 A (scorer, mode, clip) may have several rows (its label or prompt changed);
 which of them the report uses is the run record's business
 (:mod:`dnia.eval.run.current`), never the file order.  An exclusive lock on
-``<file>.lock`` keeps two runs from appending to one file at once.
+``<file>.lock`` keeps two runs from appending to one file at once.  A job of
+``dnia eval --shard I/N`` writes its own file, ``<scorer>.shard-I-of-N.jsonl``
+(:mod:`dnia.eval.run.shards`); a run finds its items in every file of its
+scorer (unsharded and every shard's), so rows are never scored twice.
 """
 
 from __future__ import annotations
@@ -165,9 +168,12 @@ class ResultsFile(AppendLog):
         super().__init__(path, required=REQUIRED_FIELDS, key=row_key, what="dnia eval")
 
 
-def results_path(out_dir: str | Path, identity: Mapping[str, Any]) -> Path:
-    """Where the results of the scorer with ``identity`` go under ``out_dir``."""
-    return Path(out_dir) / RESULTS_DIR / f"{identity_slug(identity)}.jsonl"
+def results_path(out_dir: str | Path, identity: Mapping[str, Any], shard: Any = None) -> Path:
+    """Where the results of the scorer with ``identity`` go under ``out_dir`` (those of a
+    ``--shard``, a :class:`dnia.eval.run.shards.Shard`: ``<scorer>.shard-I-of-N.jsonl``)."""
+    from dnia.eval.run.shards import with_shard  # deferred: dnia.eval.run imports this module
+
+    return with_shard(Path(out_dir) / RESULTS_DIR / f"{identity_slug(identity)}.jsonl", shard)
 
 
 def results_files(out_dir: str | Path) -> list[Path]:

@@ -84,13 +84,15 @@ def mode_or_none(name: str) -> Mode | None:
         return None
 
 
-def load_rows(out_dir: str | Path) -> CurrentRows:
-    """The current result rows of ``out_dir/results/`` (:func:`dnia.eval.run.current.current_rows`).
+def load_rows(out_dir: str | Path, *, partial: bool = False) -> CurrentRows:
+    """The current result rows of ``out_dir/results/`` (:func:`dnia.eval.run.current.current_rows`),
+    its shards' merged (``partial``: a missing shard is a note, not an error).
 
     Raises
     ------
     DniaError
-        When the folder holds no results, or results without a run record.
+        When the folder holds no results, or results without a run record, or
+        the latest run is sharded, a shard is missing and not ``partial``.
     """
     folder = Path(out_dir)
     if not folder.is_dir():
@@ -100,7 +102,7 @@ def load_rows(out_dir: str | Path) -> CurrentRows:
         raise DniaError(
             f"{folder / RESULTS_DIR}: no results; run 'dnia eval ROOT --model SPEC --out {folder}'"
         )
-    found = current_rows(folder, rows)
+    found = current_rows(folder, rows, partial=partial)
     if not found.rows:
         raise DniaError(
             f"{folder / RESULTS_DIR}: none of its {found.ignored} results is current (the run "

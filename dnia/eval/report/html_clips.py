@@ -22,7 +22,8 @@ from typing import Any
 from urllib.parse import quote
 
 from dnia.errors import DniaError, few
-from dnia.eval.run.current import read_record, record_path
+from dnia.eval.run.current import record_path
+from dnia.eval.run.record_merge import folder_record
 from dnia.root import Root, open_root
 from dnia.vocabulary import LETTERS
 
@@ -47,8 +48,9 @@ class ClipEntries:
 
 
 def recorded_root(out_dir: str | Path) -> str:
-    """The root the latest run into ``out_dir`` read, as its run record says ("" for none)."""
-    data = read_record(out_dir) or {}
+    """The root the latest run into ``out_dir`` read, as its run record (or its shards') says
+    ("" for none)."""
+    data = folder_record(out_dir, partial=True)[0] or {}
     run = data.get("runs", {}).get(data.get("latest"), {})
     return str(run.get("root") or "")
 

@@ -37,6 +37,8 @@ class WrittenReport:
     data: ReportData
     #: What ``report.html`` could not show (no root, no audio), one line each.
     notes: list[str] = field(default_factory=list)
+    #: The shards of the latest run missing from the report (``partial``), one line each.
+    missing: list[str] = field(default_factory=list)
 
 
 def write_report(
@@ -48,14 +50,18 @@ def write_report(
     plots: bool = True,
     html: bool = True,
     root: str | Path | None = None,
+    partial: bool = False,
 ) -> WrittenReport:
     """Write the report of ``out_dir`` into ``dest`` (default ``out_dir/report``), atomically per file.
 
     With ``html``, ``report.html`` too (:mod:`~dnia.eval.report.html`), its
-    clips read from ``root`` (default: the root the latest run recorded).
+    clips read from ``root`` (default: the root the latest run recorded).  The
+    shards of a sharded run are merged (:mod:`dnia.eval.run.record_merge`); a
+    missing one is refused, or with ``partial`` named in one line of
+    ``report.md`` (and in ``missing``).
     """
     out_dir = Path(out_dir)
-    found = load_rows(out_dir)
+    found = load_rows(out_dir, partial=partial)
     data = compute(found.rows, seed=seed, resamples=resamples, ignored=found.ignored)
     folder = Path(dest) if dest is not None else out_dir / REPORT_DIR
     # the clips first: a --root that is no root is refused before anything is written
@@ -70,6 +76,9 @@ def write_report(
         text = text.rstrip("\n") + "\n\n" + "\n".join(position_markdown(biases))
     if sampled:
         text = text.rstrip("\n") + "\n\n" + "\n".join(sampled_markdown(sampled))
+    if found.notes:
+        lines = [f"**Partial report:** {note}." for note in found.notes]
+        text = text.rstrip("\n") + "\n\n" + "\n\n".join(lines) + "\n"
     atomic_write_text(folder / "report.md", text)
     files.append(folder / "report.md")
     notes: list[str] = []
@@ -92,4 +101,4 @@ def write_report(
         for name, png in draw_plots(data).items():
             atomic_write_bytes(folder / name, png)
             files.append(folder / name)
-    return WrittenReport(folder, files, data, notes)
+    return WrittenReport(folder, files, data, notes, list(found.notes))

@@ -46,6 +46,7 @@ from typing import Any
 from dnia.errors import DniaError
 from dnia.eval.append_log import canonical_json
 from dnia.eval.results import RESULTS_DIR, row_key
+from dnia.eval.run.shards import Shard, with_shard
 from dnia.fsutil import atomic_write_text
 from dnia.lock import flocked
 
@@ -54,9 +55,9 @@ RECORD_NAME = "current.json"
 RECORD_FORMAT = 1
 
 
-def record_path(out_dir: str | Path) -> Path:
-    """Where the run record of ``out_dir`` is."""
-    return Path(out_dir) / RESULTS_DIR / RECORD_NAME
+def record_path(out_dir: str | Path, shard: Shard | None = None) -> Path:
+    """Where the run record of ``out_dir`` is (a shard's: ``current.shard-I-of-N.json``)."""
+    return with_shard(Path(out_dir) / RESULTS_DIR / RECORD_NAME, shard)
 
 
 def clip_fingerprint(record: Any, label_row: Mapping[str, Any]) -> str:
@@ -95,18 +96,41 @@ class RunInfo:
         The DNIA root it read, absolute (records of older versions may hold it as given).
     started:
         When it started (UTC, ISO 8601).
+    shard:
+        The shard of ``--shard I/N`` it scored (``None``: every clip); its
+        ``clips`` are then the shard's.
+    selection:
+        For a shard: every clip id ``--limit`` kept before sharding, in
+        annotation order (the report merges the shards in this order).
     """
 
     run_id: str
     clips: dict[str, str]
     root: str = ""
     started: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    shard: Shard | None = None
+    selection: tuple[str, ...] = ()
 
     @classmethod
-    def new(cls, clips: Mapping[str, str], root: str | Path = "") -> RunInfo:
+    def new(
+        cls,
+        clips: Mapping[str, str],
+        root: str | Path = "",
+        shard: Shard | None = None,
+        selection: Iterable[str] = (),
+    ) -> RunInfo:
         """A run with a fresh id (``root`` recorded absolute, so the report finds it from anywhere)."""
         where = str(Path(root).resolve()) if str(root) else ""
-        return cls(f"{time.time_ns():x}-{os.getpid()}", dict(clips), where)
+        run_id = f"{time.time_ns():x}-{os.getpid()}"
+        return cls(run_id, dict(clips), where, shard=shard, selection=tuple(selection))
+
+    def entry(self) -> dict[str, Any]:
+        """The run as the record keeps it under ``runs``."""
+        out: dict[str, Any] = {"clips": self.clips, "root": self.root, "started": self.started}
+        if self.shard is not None:
+            out["shard"] = [self.shard.index, self.shard.count]
+            out["selection"] = list(self.selection)
+        return out
 
 
 @contextlib.contextmanager
@@ -143,15 +167,15 @@ def _check_shape(data: Mapping[str, Any]) -> None:
                 raise ValueError(f"mode {mode} names no run")
 
 
-def read_record(out_dir: str | Path) -> dict[str, Any] | None:
-    """The run record of ``out_dir``, or ``None`` when it has none.
+def read_record(out_dir: str | Path, shard: Shard | None = None) -> dict[str, Any] | None:
+    """The run record of ``out_dir`` (of its ``shard``), or ``None`` when it has none.
 
     Raises
     ------
     DniaError
         When the record is unreadable, damaged or of another format.
     """
-    path = record_path(out_dir)
+    path = record_path(out_dir, shard)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -188,17 +212,19 @@ def record_mode(
 
     ``permute`` and ``rotations`` (rotation -> clip -> item sha, the paper's
     order left out) are recorded where ``permute`` is not ``"none"``.
-    ``run`` becomes the folder's latest run; runs no longer referenced are dropped.
+    ``run`` becomes the folder's latest run; runs no longer referenced are dropped.  A
+    shard's run (``run.shard``) is recorded in the shard's own record
+    (:func:`record_path`), so the N jobs of an array never rewrite one file.
     """
-    path = record_path(out_dir)
+    path = record_path(out_dir, run.shard)
     with _locked(path):
-        data = read_record(out_dir) or {
+        data = read_record(out_dir, run.shard) or {
             "format": RECORD_FORMAT,
             "latest": None,
             "runs": {},
             "scorers": {},
         }
-        data["runs"][run.run_id] = {"clips": run.clips, "root": run.root, "started": run.started}
+        data["runs"][run.run_id] = run.entry()
         data["latest"] = run.run_id
         scorer = data["scorers"].setdefault(scorer_key, {"spec": spec, "modes": {}})
         scorer["spec"] = spec
@@ -237,21 +263,40 @@ class CurrentRows:
     ignored: int
     clips: list[str]
     rotated: list[dict] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
 
-def current_rows(out_dir: str | Path, rows: Iterable[Mapping[str, Any]]) -> CurrentRows:
+def current_rows(
+    out_dir: str | Path,
+    rows: Iterable[Mapping[str, Any]],
+    *,
+    partial: bool = False,
+    record: Mapping[str, Any] | None = None,
+) -> CurrentRows:
     """The rows of ``rows`` (read from ``out_dir``'s results) that are current.
+
+    The record is the folder's, its shards' records merged
+    (:func:`dnia.eval.run.record_merge.folder_record`; ``partial``: a missing
+    shard is a note in ``notes``, not an error), or ``record`` where given
+    (one shard's, for its own summary).
 
     Raises
     ------
     DniaError
         When ``out_dir`` has results but no run record (an older folder, or
-        no run finished a mode): the message says to re-run.
+        no run finished a mode): the message says to re-run; when a shard of
+        the latest sharded run is missing and not ``partial``.
     """
+    from dnia.eval.run.record_merge import folder_record  # deferred: it reads this module
+
     index: dict[tuple[str, str, str, str], dict] = {}
     for r in rows:
         index[row_key(r)] = dict(r)
-    data = read_record(out_dir)
+    notes: list[str] = []
+    if record is None:
+        data, notes = folder_record(out_dir, partial=partial)
+    else:
+        data = dict(record)
     if data is None:
         raise DniaError(
             f"{record_path(out_dir)}: no run record, so which results are current is unknown "
@@ -271,7 +316,7 @@ def current_rows(out_dir: str | Path, rows: Iterable[Mapping[str, Any]]) -> Curr
                 found = _recorded(index, (key, mode), items, fresh)
                 rotated += [{**r, "permute": entry.get("permute")} for r in found]
     left = len(index) - len(chosen) - len(rotated)
-    return CurrentRows(chosen, left, list(latest), rotated)
+    return CurrentRows(chosen, left, list(latest), rotated, notes)
 
 
 def _recorded(

@@ -26,6 +26,7 @@ from dnia.eval.results import (
 )
 from dnia.eval.run.current import RunInfo, clip_fingerprint
 from dnia.eval.run.outcome import ModeOutcome
+from dnia.eval.run.shards import Shard
 from dnia.eval.sampling import SAMPLE_FIELDS, SampleScoring
 from dnia.prompting.cue_texts import CueTexts
 from dnia.prompting.destination import destination
@@ -191,8 +192,11 @@ class Run:
         progress: bool | None,
         permute: str = "none",
         sampling: SampleScoring | None = None,
+        shard: Shard | None = None,
+        selection: Sequence[str] = (),
     ) -> Run:
-        """A run's shared state, with its run record's clip fingerprints (``root``: an open root)."""
+        """A run's shared state, with its run record's clip fingerprints (``root``: an open root;
+        ``shard`` and ``selection``: the run's ``--shard`` and the clips before it)."""
         records, labels = inputs.records, inputs.labels
         fingerprints = {rec.clip_id: clip_fingerprint(rec, labels[rec.clip_id]) for rec in records}
         return cls(
@@ -208,7 +212,7 @@ class Run:
             max_new_tokens=max_new_tokens,
             chunk_size=chunk_size,
             progress=progress,
-            info=RunInfo.new(fingerprints, root.path),
+            info=RunInfo.new(fingerprints, root.path, shard, selection),
             permute=permute,
             rotations=rotations(permute),
             sampling=sampling,
@@ -276,6 +280,7 @@ def attack_paraphrases(
             cache_dir=(run.cache_root / attack_mod.CACHE_SUBDIR) if run.cache_root else None,
             max_new_tokens=run.max_new_tokens or attack_mod.MAX_NEW_TOKENS,
             progress=run.progress,
+            shard=run.info.shard,
         )
     outcome.attack_fallbacks = sum(1 for p in paraphrases.values() if p.fallback is not None)
     return paraphrases
@@ -298,6 +303,7 @@ def mode_reasonings(
         cache_dir=(run.cache_root / reasoning_mod.CACHE_SUBDIR) if run.cache_root else None,
         max_new_tokens=run.max_new_tokens or reasoning_mod.MAX_NEW_TOKENS,
         progress=run.progress,
+        shard=run.info.shard,
         desc=f"reasoning {mode.name}",
     )
     for x in found.values():

@@ -60,7 +60,9 @@ from dnia.errors import DniaError
 from dnia.eval.options.table import with_generated_choices
 from dnia.eval.results import (
     ResultsFile,
+    read_rows,
     results_path,
+    row_key,
 )
 from dnia.eval.run.audio_inputs import check_hears_audio, clip_audio
 from dnia.eval.run.current import read_record, record_mode
@@ -79,6 +81,7 @@ from dnia.eval.run.plan import (
 from dnia.eval.run.readiness import check_ready
 from dnia.eval.run.selection import select_clips
 from dnia.eval.run.settings import EvalSettings
+from dnia.eval.run.shards import Shard, parse_shard, scorer_files, select_shard
 from dnia.eval.sampling import item_seed, parse_scoring, sample_scores
 from dnia.eval.scorers import GENERATORS, load_generator, load_scorer, parse_spec
 from dnia.progress import progress_bar
@@ -284,10 +287,13 @@ def _select(
     votes: tuple[str | Path | None, str, bool],
     cue_wording: str | None,
     choices_from: str = "release",
-) -> tuple[Any, list[Mode], list[Any], dict[str, dict]]:
-    """Check the options and read the root: ``(root, modes, records kept, label rows)``.
+    shard: Shard | None = None,
+) -> tuple[Any, list[Mode], list[Any], dict[str, dict], list[str]]:
+    """Check the options and read the root: ``(root, modes, records kept, label rows,
+    the clip ids kept before the shard)``.
 
-    With ``choices_from="generated"`` the records carry the choices of
+    ``--limit``/``--limit-total`` select first, then ``shard`` takes its part of those
+    clips.  With ``choices_from="generated"`` the records carry the choices of
     ``ROOT/derived/options.parquet`` (:func:`dnia.eval.options.table.with_generated_choices`).
     """
     if choices_from not in CHOICES_FROM:
@@ -305,13 +311,16 @@ def _select(
         raise DniaError(f"{r.annotation_path}: no clips to evaluate")
     labels, notes = _label_rows(r, records, *votes)  # all rows: votes may name clips past --limit
     records = select_clips(records, limit=limit, limit_total=limit_total)
+    selection = [rec.clip_id for rec in records]
+    records = select_shard(records, shard)
     check_ready(r.annotation_path, records, labels, need_choices=choices_from == "release")
     for note in notes:  # after the refusals: a refused run's error stays one line
         print(note, file=sys.stderr)
     if choices_from == "generated":
         records = with_generated_choices(r, records)
     read_record(out)  # a damaged run record stops the run before anything is loaded or scored
-    return r, parsed, records, labels
+    read_record(out, shard)
+    return r, parsed, records, labels, selection
 
 
 def _load_models(
@@ -382,7 +391,8 @@ def run_eval(
     s = (settings or EvalSettings()).with_keywords(keywords)
     check_permute(s.permute)
     sampling = parse_scoring(s.scoring, s.sample_temperature, s.sample_seed)
-    r, parsed, records, labels = _select(
+    shard = parse_shard(s.shard)
+    r, parsed, records, labels, selection = _select(
         root,
         modes,
         out,
@@ -392,6 +402,7 @@ def run_eval(
         (s.votes, s.rho, s.keep_unheard),
         s.cue_wording,
         s.choices_from,
+        shard,
     )
     check_hears_audio(model, parsed)
     inputs = Inputs(
@@ -413,15 +424,26 @@ def run_eval(
         s.progress,
         s.permute,
         sampling,
+        shard,
+        selection,
     )
-    path = results_path(out, scoring.identity)
+    path = results_path(out, scoring.identity, shard)
     try:
         with ResultsFile(path) as results:
-            earlier = Earlier.of(results.rows, scoring)
+            earlier = _serve_siblings(results, scoring)
             outcomes = _run_modes(run, parsed, results, earlier)
     finally:
         _close(owned)
     return RunOutcome(path, scoring.identity, outcomes, len(records))
+
+
+def _serve_siblings(results: ResultsFile, scoring: Scoring) -> Earlier:
+    """The earlier rows of the scorer: its file's and those of its other files (unsharded
+    and every shard's, read as they are now: a line another shard is still writing is left
+    out), whose items are served as this file's are (their keys joined to ``results.keys``)."""
+    others = [row for p in scorer_files(results.path)[1:] for row in read_rows(p)]
+    results.keys |= {row_key(row) for row in others}
+    return Earlier.of([*results.rows, *others], scoring)
 
 
 def _generator(

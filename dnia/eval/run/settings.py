@@ -6,7 +6,8 @@ faster-whisper's ``TranscriptionOptions`` stands behind ``transcribe``'s
 keywords.  None of these fields enters a result's cache key directly: a row is
 keyed by what it was computed from (:func:`dnia.eval.results.item_sha256`: the
 prompt, label, rho*, reasoning, paraphrase, audio), so ``cache_dir``,
-``limit``, ``progress`` or ``chunk_size`` never make a scored item stale.
+``limit``, ``shard``, ``progress`` or ``chunk_size`` never make a scored item
+stale (a sharded run's rows equal the unsharded run's).
 ``scoring`` is the one exception: a row of ``sample:K`` carries its settings
 (K, temperature, seed, alpha) as an input, ``scoring``, hashed into its key;
 rows of the default ``logprobs`` carry none and hash as before.
@@ -88,6 +89,12 @@ class EvalSettings:
     sample_temperature, sample_seed:
         The temperature and seed of ``sample:K`` (default 1.0 and 0; ``None``
         for those defaults); given with ``logprobs``, an error.
+    shard:
+        ``(I, N)``, ``"I/N"`` or a :class:`dnia.eval.run.shards.Shard`: score
+        only the I-th of N disjoint parts of the clips (sha256 of the clip id
+        mod N), taken after ``limit``/``limit_total``; its results, run record
+        and generations go to files of its own (:mod:`dnia.eval.run.shards`).
+        Not an input of any row.
 
     """
 
@@ -109,6 +116,7 @@ class EvalSettings:
     scoring: str = "logprobs"
     sample_temperature: float | None = None
     sample_seed: int | None = None
+    shard: Any = None
 
     def with_keywords(self, keywords: Mapping[str, Any]) -> EvalSettings:
         """These settings with ``keywords`` (names of fields) replaced; an unknown name is a
