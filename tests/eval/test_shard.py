@@ -106,6 +106,17 @@ def test_bad_shard_values_are_one_line_usage_errors(value, tmp_path):
         parse_shard(value)
 
 
+def test_grid_takes_shard_and_refuses_a_bad_one_in_one_line(tmp_path):
+    out = tmp_path / "o"
+    res = CliRunner().invoke(
+        main, ["eval", "grid", str(sample_root()), "-m", "baseline:always-A", "-o", str(out),
+               "--shard", "3/2"],
+    )  # fmt: skip
+    assert res.exit_code == 2
+    assert res.output.strip() == "dnia: error: --shard 3/2: expected I/N with 1 <= I <= N, e.g. 1/4"
+    assert "--shard I/N" in CliRunner().invoke(main, ["eval", "grid", "--help"]).output
+
+
 def test_more_shards_than_clips_is_refused_naming_the_most(tmp_path):
     n = len(sample_ids())
     out = tmp_path / "o"
