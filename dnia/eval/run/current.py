@@ -27,6 +27,11 @@ folder can compare several models run one after the other.  The cue tables
 are not in the fingerprint: a cue mode's results stay current until that
 mode is run again (when a changed cue block changes its prompts).
 
+A job of ``dnia eval --shard I/N`` keeps its own record,
+``current.shard-I-of-N.json``, which also names its shard and the whole
+selection; :mod:`dnia.eval.run.record_merge` reads the shards' records with
+this one as one record, which :func:`current_rows` uses.
+
 Folders written before the record existed have none; the report then says
 to re-run (which scores nothing already in the results and writes it).
 """
