@@ -13,10 +13,12 @@ from dnia.cli.eval_report import print_notes, report
 from dnia.cue_kinds import paper_order
 from dnia.errors import DniaError
 from dnia.eval.append_log import identity_key
+from dnia.eval.results import read_results
+from dnia.eval.run.current import current_rows, read_record
 from dnia.eval.run.runner import CHOICES_FROM, grid_modes, run_eval
-from dnia.eval.run.shards import SHARD_HELP, parse_shard
 from dnia.eval.sampling import SCORING_HELP
 from dnia.eval.scorers import GENERATORS, SCORERS, join_words
+from dnia.eval.shards import SHARD_HELP, parse_shard
 from dnia.lock import lock_if_inside
 from dnia.prompting.modes import parse_modes
 from dnia.prompting.rotations import PERMUTE_CHOICES, PERMUTE_HELP
@@ -312,8 +314,6 @@ def _run_locked(
 def _shard_summary(outcome: Any, out: str, shard: Any) -> None:
     """A shard's own summary (of its clips; no report written) and what the report needs."""
     from dnia.eval.report import compute  # deferred: numpy via dnia.eval.report
-    from dnia.eval.results import read_results
-    from dnia.eval.run.current import current_rows, read_record
 
     found = current_rows(out, read_results(out), record=read_record(out, shard))
     _print_summary(outcome, compute(found.rows) if found.rows else None)

@@ -538,7 +538,7 @@ def llm_paraphrase(
     cache_dir:
         Cache folder; default :func:`default_cache_dir`.
     shard:
-        The :class:`dnia.eval.run.shards.Shard` of ``dnia eval --shard`` (its
+        The :class:`dnia.eval.shards.Shard` of ``dnia eval --shard`` (its
         answers cached in its own file), or ``None``.
 
     Returns

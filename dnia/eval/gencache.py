@@ -17,7 +17,7 @@ fsynced per batch and a torn last line is dropped (as in
 repeating an answer.
 
 **Shards.**  A job of ``dnia eval --shard I/N`` appends to its own file,
-``<folder>/<generator>.shard-I-of-N.jsonl`` (:mod:`dnia.eval.run.shards`),
+``<folder>/<generator>.shard-I-of-N.jsonl`` (:mod:`dnia.eval.shards`),
 under its own lock, so N jobs sharing one cache folder (on one machine or on
 an NFS mount, where an flock may not hold across hosts) never append to one
 file.  Every cache reads the answers of the generator's other files too
@@ -34,7 +34,7 @@ from typing import Any
 
 from dnia.errors import DniaError
 from dnia.eval.append_log import AppendLog, identity_key, identity_slug, iter_batches, read_log
-from dnia.eval.run.shards import Shard, scorer_files, with_shard
+from dnia.eval.shards import Shard, scorer_files, with_shard
 from dnia.progress import progress_bar
 from dnia.prompting.prompts import prompt_sha256
 

@@ -356,7 +356,7 @@ def generate_reasonings(
     progress:
         Show a progress bar (default: when stderr is a terminal).
     shard:
-        The :class:`dnia.eval.run.shards.Shard` of ``dnia eval --shard`` (its
+        The :class:`dnia.eval.shards.Shard` of ``dnia eval --shard`` (its
         answers cached in its own file), or ``None``.
 
     Returns

@@ -75,7 +75,7 @@ which of them the report uses is the run record's business
 (:mod:`dnia.eval.run.current`), never the file order.  An exclusive lock on
 ``<file>.lock`` keeps two runs from appending to one file at once.  A job of
 ``dnia eval --shard I/N`` writes its own file, ``<scorer>.shard-I-of-N.jsonl``
-(:mod:`dnia.eval.run.shards`); a run finds its items in every file of its
+(:mod:`dnia.eval.shards`); a run finds its items in every file of its
 scorer (unsharded and every shard's), so rows are never scored twice.
 """
 
@@ -92,6 +92,7 @@ from dnia.eval.append_log import (
     identity_slug,
     read_log,
 )
+from dnia.eval.shards import Shard, with_shard
 
 RESULTS_DIR = "results"
 
@@ -168,11 +169,11 @@ class ResultsFile(AppendLog):
         super().__init__(path, required=REQUIRED_FIELDS, key=row_key, what="dnia eval")
 
 
-def results_path(out_dir: str | Path, identity: Mapping[str, Any], shard: Any = None) -> Path:
+def results_path(
+    out_dir: str | Path, identity: Mapping[str, Any], shard: Shard | None = None
+) -> Path:
     """Where the results of the scorer with ``identity`` go under ``out_dir`` (those of a
-    ``--shard``, a :class:`dnia.eval.run.shards.Shard`: ``<scorer>.shard-I-of-N.jsonl``)."""
-    from dnia.eval.run.shards import with_shard  # deferred: dnia.eval.run imports this module
-
+    ``--shard``, a :class:`dnia.eval.shards.Shard`: ``<scorer>.shard-I-of-N.jsonl``)."""
     return with_shard(Path(out_dir) / RESULTS_DIR / f"{identity_slug(identity)}.jsonl", shard)
 
 

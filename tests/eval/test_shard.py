@@ -16,7 +16,7 @@ from dnia.cli import main
 from dnia.errors import DniaError
 from dnia.eval.gencache import GenerationCache
 from dnia.eval.results import read_rows, results_files
-from dnia.eval.run.shards import Shard, deal, parse_shard, select_shard
+from dnia.eval.shards import Shard, deal, parse_shard, select_shard
 from dnia.lock import flocked
 from dnia.paths import sample_root
 from dnia.root import open_root

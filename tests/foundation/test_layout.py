@@ -46,7 +46,16 @@ LAYER_OF = {name: i for i, names in enumerate(LAYERS) for name in names}
 #: and results file at the bottom, then scorers, the generation stages, stage 1
 #: (``options``), a run, and the report of a run's results on top.
 EVAL_LAYERS: tuple[tuple[str, ...], ...] = (
-    ("metrics", "calibration", "append_log", "results", "permutation", "answer_parser", "sampling"),
+    (
+        "metrics",
+        "calibration",
+        "append_log",
+        "results",
+        "permutation",
+        "answer_parser",
+        "sampling",
+        "shards",
+    ),
     ("gencache", "scorers"),
     ("attack", "reasoning"),
     ("options",),

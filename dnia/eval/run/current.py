@@ -51,7 +51,7 @@ from typing import Any
 from dnia.errors import DniaError
 from dnia.eval.append_log import canonical_json
 from dnia.eval.results import RESULTS_DIR, row_key
-from dnia.eval.run.shards import Shard, with_shard
+from dnia.eval.shards import Shard, with_shard
 from dnia.fsutil import atomic_write_text
 from dnia.lock import flocked
 

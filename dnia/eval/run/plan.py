@@ -26,8 +26,8 @@ from dnia.eval.results import (
 )
 from dnia.eval.run.current import RunInfo, clip_fingerprint
 from dnia.eval.run.outcome import ModeOutcome
-from dnia.eval.run.shards import Shard
 from dnia.eval.sampling import SAMPLE_FIELDS, SampleScoring
+from dnia.eval.shards import Shard
 from dnia.prompting.cue_texts import CueTexts
 from dnia.prompting.destination import destination
 from dnia.prompting.modes import (

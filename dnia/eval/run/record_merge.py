@@ -1,7 +1,7 @@
 """The run record of a folder with shards: its own record and its shards' records as one.
 
 ``dnia eval --shard I/N`` writes ``DIR/results/current.shard-I-of-N.json``
-(:mod:`dnia.eval.run.shards`); :func:`folder_record` reads those beside
+(:mod:`dnia.eval.shards`); :func:`folder_record` reads those beside
 ``DIR/results/current.json`` and returns one record of the format
 :mod:`dnia.eval.run.current` reads, so the report of shards 1/N..N/N equals
 the report of one unsharded run of the same clips:
@@ -29,7 +29,7 @@ from typing import Any
 from dnia.errors import DniaError
 from dnia.eval.results import RESULTS_DIR
 from dnia.eval.run.current import RECORD_FORMAT, RECORD_NAME, read_record, record_path
-from dnia.eval.run.shards import Shard, deal, shard_of_path
+from dnia.eval.shards import Shard, deal, shard_of_path
 
 
 def run_time(run_id: str) -> int:

@@ -81,9 +81,9 @@ from dnia.eval.run.plan import (
 from dnia.eval.run.readiness import check_ready
 from dnia.eval.run.selection import select_clips
 from dnia.eval.run.settings import EvalSettings
-from dnia.eval.run.shards import Shard, parse_shard, scorer_files, select_shard
 from dnia.eval.sampling import item_seed, parse_scoring, sample_scores
 from dnia.eval.scorers import GENERATORS, load_generator, load_scorer, parse_spec
+from dnia.eval.shards import Shard, parse_shard, scorer_files, select_shard
 from dnia.progress import progress_bar
 from dnia.prompting.cue_texts import CueTexts
 from dnia.prompting.modes import (

@@ -90,10 +90,10 @@ class EvalSettings:
         The temperature and seed of ``sample:K`` (default 1.0 and 0; ``None``
         for those defaults); given with ``logprobs``, an error.
     shard:
-        ``(I, N)``, ``"I/N"`` or a :class:`dnia.eval.run.shards.Shard`: score
+        ``(I, N)``, ``"I/N"`` or a :class:`dnia.eval.shards.Shard`: score
         only the I-th of N disjoint parts of the clips (sha256 of the clip id
         mod N), taken after ``limit``/``limit_total``; its results, run record
-        and generations go to files of its own (:mod:`dnia.eval.run.shards`).
+        and generations go to files of its own (:mod:`dnia.eval.shards`).
         Not an input of any row.
 
     """
