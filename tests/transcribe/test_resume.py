@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import os
 import signal
 import subprocess
@@ -11,9 +12,8 @@ from pathlib import Path
 
 from dnia.paths import sample_root
 from dnia.store import read_table
-from dnia.transcribe import transcribe_root
 from tests.synth import REPO
-from tests.transcribe.conftest import Transcribed, writable_copy
+from tests.transcribe.conftest import writable_copy
 
 #: Not a timing assertion: how long to wait for the first checkpoint before giving up.
 HANG_GUARD_S = 600
@@ -36,19 +36,31 @@ def _wait_for_first_checkpoint(proc: subprocess.Popen, table: Path) -> list[dict
     raise AssertionError(f"no checkpoint in {table} after {HANG_GUARD_S} s")
 
 
-def test_a_killed_run_leaves_a_readable_table_and_a_rerun_completes(
-    sample_lu_prompted: Transcribed, tmp_path: Path
-) -> None:
-    root = writable_copy(sample_root(), tmp_path / "sample", only_type="LU")
-    table = root / "derived" / "transcripts.parquet"
+def _run_code(root: Path) -> list[str]:
+    """``python -c`` transcribing ``root`` in a fresh process, one job, a checkpoint per clip."""
     code = (
         "from dnia.transcribe import transcribe_root; "
         f"transcribe_root({str(root)!r}, jobs=1, checkpoint_s=0.0)"
     )
+    return [sys.executable, "-c", code]
+
+
+#: The killed run's and the reference run's environment: one thread setting for both.
+ENV = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "2")}
+
+
+def test_a_killed_run_leaves_a_readable_table_and_a_rerun_completes(tmp_path: Path) -> None:
+    """The reference is an uninterrupted run in a fresh process with the same environment:
+    CTranslate2's int8 decoding can differ by a word between a fresh process and one that has
+    run other models (a test process after the rest of the suite), which is not resuming."""
+    reference = writable_copy(sample_root(), tmp_path / "reference", only_type="LU")
+    subprocess.run(_run_code(reference), cwd=REPO, env=ENV, check=True, capture_output=True)
+    root = writable_copy(sample_root(), tmp_path / "sample", only_type="LU")
+    table = root / "derived" / "transcripts.parquet"
     proc = subprocess.Popen(
-        [sys.executable, "-c", code],
+        _run_code(root),
         cwd=REPO,
-        env={**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "2")},
+        env=ENV,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -67,12 +79,22 @@ def test_a_killed_run_leaves_a_readable_table_and_a_rerun_completes(
         p for p in table.parent.iterdir() if p.name != table.name and "transcripts" in p.name
     ]
 
-    report = transcribe_root(root, jobs=1)
-    status = {o.clip_id: o.status for o in report.outcomes}
+    # The rerun, in a fresh process as the reference was: it keeps the clips done, computes
+    # the rest, and its table is the one the uninterrupted run wrote.
+    code = (
+        "from dnia.transcribe import transcribe_root; "
+        f"r = transcribe_root({str(root)!r}, jobs=1); "
+        "print(r.exit_code, {o.clip_id: o.status for o in r.outcomes})"
+    )
+    rerun = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, env=ENV, capture_output=True, text=True
+    )
+    assert rerun.returncode == 0, rerun.stderr
+    exit_code, status = rerun.stdout.strip().splitlines()[-1].split(" ", 1)
+    status = ast.literal_eval(status)
     assert {c for c, s in status.items() if s == "up-to-date"} == set(done)
     assert {c for c, s in status.items() if s == "computed"} == set(status) - set(done)
-    assert report.exit_code == 0
-    # The resumed table is the one an uninterrupted run writes.
+    assert exit_code == "0"
     resumed = {r["clip_id"]: r["text"] for r in _rows(table)}
-    whole = {r["clip_id"]: r["text"] for r in _rows(sample_lu_prompted.table)}
+    whole = {r["clip_id"]: r["text"] for r in _rows(reference / "derived" / "transcripts.parquet")}
     assert resumed == whole
