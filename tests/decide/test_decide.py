@@ -77,6 +77,7 @@ def _check_types(d: dict) -> None:
     assert all(isinstance(t[k], float) and t[k] >= 0 for k in t if k != "generate")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not REAL_CLIP.is_file(), reason=f"no real clip at {REAL_CLIP}")
 def test_decide_json_on_a_real_clip() -> None:
     choices = "|".join(CHOICES)
@@ -132,6 +133,7 @@ def test_the_python_call_keeps_its_models_loaded(decider: Decider) -> None:
     assert math.isclose(sum(again.distribution), 1.0, abs_tol=1e-9)
 
 
+@pytest.mark.slow
 def test_permute_averages_the_rotations_of_the_options() -> None:
     """always-A answers the letter A in every order: cyclic spreads it over options A-D,
     all over A-E; the CLI prints the same as the Python call."""
@@ -207,6 +209,7 @@ def test_a_generator_writes_the_reasoning_and_choices(tmp_path: Path) -> None:
     assert isinstance(out["timings_s"]["generate"], float) and out["timings_s"]["generate"] > 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not REAL_CLIP.is_file(), reason=f"{REAL_CLIP} is absent")
 def test_pitch_tracker_changes_only_the_pitch_cue_of_a_real_clip() -> None:
     # VU_003's largest per-second change: about 56 Hz with Praat (no cue at 300 Hz),

@@ -83,6 +83,7 @@ def _ids(root: Path) -> list[str]:
     return [r.clip_id for r in read_annotation(root / "annotation.csv")]
 
 
+@pytest.mark.slow
 def test_a_set_failing_the_checks_is_retried_then_reported_never_replaced(sample, tiny) -> None:
     res, report = options(sample, tiny, "--shape", "no-cue", "--retries", "2", *SHORT)
     clips = {c["clip_id"]: c for c in report["clips"]}
@@ -116,6 +117,7 @@ def test_a_set_failing_the_checks_is_retried_then_reported_never_replaced(sample
     ).read_bytes()
 
 
+@pytest.mark.slow
 def test_pinned_fallback_passes_and_a_rerun_generates_nothing(sample, tiny) -> None:
     res, report = options(sample, tiny, "--shape", "no-cue", *PINNED)
     assert res.exit_code == 0, res.output
@@ -165,6 +167,7 @@ def test_an_extra_check_that_refuses_removes_the_earlier_rows(sample, tiny) -> N
     assert read_options(sample / "derived" / "options.parquet") == {}
 
 
+@pytest.mark.slow
 def test_the_cue_shape_puts_each_clips_cue_block_in_its_prompt(sample, tiny) -> None:
     res, _ = options(sample, tiny, *PINNED)
     assert res.exit_code == 0, res.output
@@ -198,6 +201,7 @@ def test_what_the_prompt_needs_is_named_in_one_line(tmp_path, sample, tiny) -> N
     assert f"dnia transcribe {root} --fill" in line
 
 
+@pytest.mark.slow
 def test_transcribe_fill_and_options_complete_new_recordings(tmp_path, tiny) -> None:
     root = recordings_root(tmp_path)
     res = dnia("transcribe", root, "--fill", "-j", "1")

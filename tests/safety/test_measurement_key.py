@@ -48,6 +48,7 @@ def _prov(root: Path, name: str) -> dict:
     return read_table(root / "derived" / f"{name}.parquet", name)[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tracker", ["pyin-filled", "piptrack"])
 def test_a_new_tracker_recomputes_frames_and_cues_and_keeps_the_words(tmp_path, tracker):
     root = copy_sample(tmp_path / "ROOT", clips=3)

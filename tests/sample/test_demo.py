@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.eval.tiny_models import build_long_tiny
 from tests.synth import REPO
 
@@ -25,6 +27,7 @@ def run_demo(*args: str) -> tuple[int, str]:
     return proc.returncode, proc.stdout + proc.stderr
 
 
+@pytest.mark.slow
 def test_demo_runs_every_step_and_a_second_run_reuses_them(tmp_path: Path) -> None:
     model = build_long_tiny(tmp_path / "tiny")
     out = tmp_path / "demo"

@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from dnia.paths import sample_root
 from dnia.store import read_table
 from tests.synth import REPO
@@ -49,6 +51,7 @@ def _run_code(root: Path) -> list[str]:
 ENV = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "2")}
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_a_readable_table_and_a_rerun_completes(tmp_path: Path) -> None:
     """The reference is an uninterrupted run in a fresh process with the same environment:
     CTranslate2's int8 decoding can differ by a word between a fresh process and one that has

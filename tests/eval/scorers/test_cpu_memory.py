@@ -59,10 +59,12 @@ def test_glibc_gives_freed_blocks_back_by_default():
     assert _faults("") > 0.9 * PAGES
 
 
+@pytest.mark.slow
 def test_loading_weights_on_the_cpu_keeps_freed_memory(tiny_lm_folder):
     assert _faults(LOAD.format(folder=str(tiny_lm_folder))) < 0.02 * PAGES
 
 
+@pytest.mark.slow
 def test_the_environment_turns_it_off(tiny_lm_folder):
     setup = LOAD.format(folder=str(tiny_lm_folder)) + (
         "from dnia.eval.scorers.hf.fast.cpu_memory import keep_freed_memory\n"

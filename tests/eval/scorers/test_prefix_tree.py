@@ -111,6 +111,7 @@ def assert_same(tree, plain, tol=1e-4):
     assert [pick(x) for x in tree] == [pick(y) for y in plain]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("batch_size", [1, 3, 8])
 def test_the_grid_on_the_tree_equals_each_prompt_alone_tiny(
     tiny_lm_folder: Path, batch_size: int
