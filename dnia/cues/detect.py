@@ -199,9 +199,10 @@ def detect_cues(
 
 
 def _kind_cue(
-    series: Any, settings: Any, *, kind: str, values: np.ndarray, threshold: str, up: str, down: str
+    series: Any, settings: Any, *, kind: str, column: str, threshold: str, up: str, down: str
 ) -> dict[str, Any]:
-    """One kind's ``cues`` columns: Algorithm 1 on one per-second series."""
+    """One kind's ``cues`` columns: Algorithm 1 on the series' ``column`` (None read as NaN)."""
+    values = np.asarray(_nan_for_none(getattr(series, column)), dtype=np.float64)
     theta = _check_threshold(threshold, getattr(settings, threshold))
     edge = _check_threshold("edge_s", settings.edge_exclusion_s)
     found = largest(
@@ -228,12 +229,11 @@ def loudness_cue(series: Any, settings: Any) -> dict[str, Any]:
         A :class:`dnia.cues.clip.CueSettings` (``loudness_threshold``, linear;
         ``edge_exclusion_s``, seconds).
     """
-    loud = np.asarray(_nan_for_none(series.loudness), dtype=np.float64)
     return _kind_cue(
         series,
         settings,
         kind="loudness",
-        values=loud,
+        column="loudness",
         threshold="loudness_threshold",
         up="increase",
         down="decrease",
@@ -242,12 +242,11 @@ def loudness_cue(series: Any, settings: Any) -> dict[str, Any]:
 
 def pitch_cue(series: Any, settings: Any) -> dict[str, Any]:
     """The pitch kind's detector: its ``cues`` columns (``pitch_threshold_hz``, Hz)."""
-    pitch = np.asarray(_nan_for_none(series.pitch_hz), dtype=np.float64)
     return _kind_cue(
         series,
         settings,
         kind="pitch",
-        values=pitch,
+        column="pitch_hz",
         threshold="pitch_threshold_hz",
         up="rise",
         down="fall",

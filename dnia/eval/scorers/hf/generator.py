@@ -83,6 +83,10 @@ class HfGenerator(LazyWeights, Generator):
         loader: Any = None,
     ) -> None:
         self.tokenizer = tokenizer
+        # The batches pad ids the tokenizer made once, deliberately: no "use __call__" notice.
+        notices = getattr(tokenizer, "deprecation_warnings", None)
+        if isinstance(notices, dict):
+            notices["Asking-to-pad-a-fast-tokenizer"] = True
         self.name = name
         self.spec = f"hf:{name}"
         self.revision = revision
@@ -306,9 +310,7 @@ class HfGenerator(LazyWeights, Generator):
                     enc = self._after_prefix(shared, rows, pad_id, max_new_tokens)
                 else:
                     # the ids tokenized once above, left-padded; no token types (all zero
-                    # for a decoder's prompt, and GPT-2 would add token 0's embedding).
-                    # Padding ids a fast tokenizer made is deliberate here: no notice.
-                    tok.deprecation_warnings["Asking-to-pad-a-fast-tokenizer"] = True
+                    # for a decoder's prompt, and GPT-2 would add token 0's embedding)
                     enc = tok.pad({"input_ids": [ids[i] for i in rows]}, return_tensors="pt")
                     enc = dict(enc.to(next(self.model.parameters()).device))
                     enc["past_key_values"] = reserved_cache(None, len(rows), max_new_tokens)
