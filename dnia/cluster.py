@@ -46,6 +46,8 @@ __all__ = [
     "Scheduler",
     "check_workers",
     "cluster_executor",
+    "environment_notice",
+    "nanny_fix",
     "package_versions",
     "parse_scheduler",
     "refusal",
@@ -130,7 +132,62 @@ def worker_facts(path: str) -> dict[str, Any]:
             fh.read(1)
     except OSError as exc:
         readable = exc.strerror or type(exc).__name__
-    return {"versions": package_versions(), "readable": readable}
+    env = {name: os.environ[name] for name in NANNY_DEFAULTS if name in os.environ}
+    return {"versions": package_versions(), "readable": readable, "environ": env}
+
+
+def nanny_fix(here: Mapping[str, str] | None = None) -> str:
+    """The environment to start a cluster's workers with so they run as this process.
+
+    Dask's nannies set ``MALLOC_TRIM_THRESHOLD_`` and the thread variables
+    (``distributed.nanny.pre-spawn-environ``) unless the worker's environment
+    has them already; a ``None`` in that setting removes one (an empty dict
+    would be merged into the defaults and change nothing).  The thread
+    variables are this process's (``here``, default ``os.environ``) where it
+    has them, else removed too.
+    """
+    here = os.environ if here is None else here
+    removed = ["MALLOC_TRIM_THRESHOLD_"] + [v for v in THREAD_VARIABLES if v not in here]
+    spec = ", ".join(f'"{name}": None' for name in removed)
+    exports = " ".join(f"{v}={here[v]}" for v in THREAD_VARIABLES if v in here)
+    fix = f"DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON='{{{spec}}}'"
+    return f"{exports} {fix}" if exports else fix
+
+
+def environment_notice(
+    facts: Mapping[str, Mapping[str, Any]], here: Mapping[str, str] | None = None
+) -> str | None:
+    """One line when some workers run with Dask's nanny environment, else None.
+
+    ``MALLOC_TRIM_THRESHOLD_`` set (Dask's nanny sets 65536) made the clip
+    work 1.5x slower here; an ``OMP_NUM_THREADS`` other than this process's
+    (the nanny sets 1) moves some of CTranslate2's word times by a frame
+    against a run on this machine.  ``here`` is this process's environment
+    (default ``os.environ``).  The line ends with :func:`nanny_fix`.
+    """
+    here = os.environ if here is None else here
+    trimmed = sorted(
+        a for a, f in facts.items() if "MALLOC_TRIM_THRESHOLD_" in f.get("environ", {})
+    )
+    threads = sorted(
+        a
+        for a, f in facts.items()
+        if f.get("environ", {}).get("OMP_NUM_THREADS") != here.get("OMP_NUM_THREADS")
+    )
+    if not trimmed and not threads:
+        return None
+    said = []
+    if trimmed:
+        said.append(
+            f"{len(trimmed)} of {len(facts)} workers run with MALLOC_TRIM_THRESHOLD_ "
+            f"(e.g. {trimmed[0]}), which made the clip work 1.5x slower here"
+        )
+    if threads:
+        said.append(
+            f"{len(threads)} of {len(facts)} workers have another OMP_NUM_THREADS than this "
+            f"machine (e.g. {threads[0]}), which moves some word times by a frame"
+        )
+    return "; ".join(said) + f" (Dask's nanny defaults): start the workers with {nanny_fix(here)}"
 
 
 def check_workers(
@@ -187,10 +244,20 @@ def refusal(versions: dict[str, str | None], path: str) -> str | None:
     return None
 
 
-#: The environment Dask's nannies set in a worker before it starts, here without their
-#: OMP_NUM_THREADS=1 (and MKL's, OpenBLAS's): CTranslate2's word times move by a frame
-#: with it, and the workers of ``local:N`` must give the numbers of ``-j N``.
-LOCAL_PRE_SPAWN_ENV = {"MALLOC_TRIM_THRESHOLD_": 65536}
+#: The environment Dask's nannies set in a worker before it starts, for ``local:N``: none
+#: of Dask's defaults.  Not OMP_NUM_THREADS=1 (and MKL's, OpenBLAS's): CTranslate2's word
+#: times move by a frame with it, and the workers of ``local:N`` must give the numbers of
+#: ``-j N``.  Not MALLOC_TRIM_THRESHOLD_=65536: it turns off glibc's adaptive mmap
+#: threshold, so every array over 128 KiB is mapped and unmapped again; ``-j 2`` with it
+#: took 27.4 s for 60 clips of ``precompute-cues`` instead of 17.5 s (2026-12-25).
+LOCAL_PRE_SPAWN_ENV: dict[str, Any] = {}
+
+#: What :func:`worker_facts` reports of a worker's environment: the variables Dask's nannies
+#: set by default that change dnia's speed or numbers (:func:`environment_notice`).
+NANNY_DEFAULTS = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS")
+
+#: The thread variables Dask's nannies set to 1 (``distributed.nanny.pre-spawn-environ``).
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
 def start_local_cluster(n_workers: int) -> Any:
@@ -286,7 +353,9 @@ def cluster_executor(
     worker_timeout_s:
         Seconds without any worker after which the clips not done fail.
     warn:
-        Called with one line per late worker refused (default: nothing).
+        Called with one line per late worker refused, and once with
+        :func:`environment_notice`'s line when the first workers run with
+        Dask's nanny environment (default: nothing).
 
     Raises
     ------
@@ -302,7 +371,11 @@ def cluster_executor(
             logger.setLevel(logging.CRITICAL)
         client = _connect(scheduler, connect_timeout_s, stack)
         versions = package_versions()
-        check_workers(versions, client.run(worker_facts, path), path)
+        facts = client.run(worker_facts, path)
+        check_workers(versions, facts, path)
+        notice = environment_notice(facts)
+        if notice and warn is not None:
+            warn(notice)
         from dnia.cluster_watch import ClusterExecutor, JoinCheck  # deferred: distributed
 
         client.register_plugin(JoinCheck(versions, path, refusal))

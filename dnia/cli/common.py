@@ -97,7 +97,10 @@ SCHEDULER_HELP = (
     "and need this machine's dnia, faster-whisper and ctranslate2 versions; this process "
     "alone writes the root.  A worker that joins later is checked the same way before it "
     "gets work (refused: it is closed, with its nanny, and named on stderr; the run goes on "
-    "with the others).  Not together with -j; the models' threads are shared out as "
+    "with the others).  Workers started with Dask's nanny defaults (MALLOC_TRIM_THRESHOLD_, "
+    "OMP_NUM_THREADS=1: slower, word times a frame off) are named in one warning line "
+    "with the environment to start them with.  Not together with -j; the models' threads "
+    "are shared out as "
     "for -j 0 (local:N: as for -j N).  Ctrl-C cancels the cluster's work (local:N: its "
     "workers stop) and keeps the clips done, as with -j."
 )

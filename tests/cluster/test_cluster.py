@@ -26,6 +26,8 @@ from dnia.cluster import (
     ClusterError,
     check_workers,
     cluster_executor,
+    environment_notice,
+    nanny_fix,
     package_versions,
     parse_scheduler,
     start_local_cluster,
@@ -99,6 +101,7 @@ def test_precompute_cues_on_the_cluster_equals_one_process(cluster: Any, tmp_pat
     assert _dnia("precompute-cues", str(one), "-j", "1")[0] == 0
     code, out = _dnia("precompute-cues", str(many), "--scheduler", cluster.scheduler.address)
     assert code == 0, out
+    assert "warning" not in out  # local:N's workers have none of Dask's nanny environment
     _same_tables(one, many, TABLES)
 
 
@@ -215,6 +218,111 @@ def test_a_worker_with_other_versions_is_refused(cluster: Any) -> None:
         driver = {**package_versions(), name: "0.0.1"}
         with pytest.raises(ClusterError, match=rf"^worker tcp://\S+ has {name} \S+, this machine"):
             check_workers(driver, facts, path)
+
+
+FIX_PREFIX = "DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON='"
+
+
+def test_the_environment_notice_names_what_a_worker_was_started_with() -> None:
+    here = {"OMP_NUM_THREADS": "2"}
+    plain = {"environ": {"OMP_NUM_THREADS": "2"}}
+    assert environment_notice({"tcp://h:1": plain, "tcp://h:2": plain}, here) is None
+    dask = {"environ": {"MALLOC_TRIM_THRESHOLD_": "65536", "OMP_NUM_THREADS": "1"}}
+    line = environment_notice({"tcp://h:1": plain, "tcp://h:2": dask}, here)
+    assert line is not None and "\n" not in line
+    assert line.startswith("1 of 2 workers run with MALLOC_TRIM_THRESHOLD_ (e.g. tcp://h:2)")
+    assert "1 of 2 workers have another OMP_NUM_THREADS than this machine (e.g. tcp://h:2)" in line
+    assert line.endswith(
+        "(Dask's nanny defaults): start the workers with OMP_NUM_THREADS=2 "
+        + FIX_PREFIX
+        + '{"MALLOC_TRIM_THRESHOLD_": None, "MKL_NUM_THREADS": None, '
+        + '"OPENBLAS_NUM_THREADS": None}\''
+    )
+    assert nanny_fix({}) == FIX_PREFIX + (
+        '{"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": None, '
+        '"MKL_NUM_THREADS": None, "OPENBLAS_NUM_THREADS": None}\''
+    )
+    # a thread setting only: named alone
+    line = environment_notice({"tcp://h:1": {"environ": {}}}, here)
+    assert line is not None and line.startswith("1 of 1 workers have another OMP_NUM_THREADS")
+
+
+def _fix_env(fix: str) -> dict[str, str | None]:
+    """The variables of :func:`nanny_fix`'s ``A=1 B='{...}'`` line, as a job script sets them."""
+    import shlex
+
+    return dict(word.split("=", 1) for word in shlex.split(fix))
+
+
+def _dask_worker(address: str, env: dict[str, str | None]) -> subprocess.Popen[bytes]:
+    """``dask worker ADDRESS`` (the command a user's job script runs), one thread, with
+    this environment changed by ``env`` (None: the variable removed)."""
+    changed = {**os.environ, **env}
+    return subprocess.Popen(
+        [
+            str(Path(sys.executable).parent / "dask"),
+            "worker",
+            address,
+            "--nthreads",
+            "1",
+            "--no-dashboard",
+            "--host",
+            "127.0.0.1",
+        ],
+        env={k: v for k, v in changed.items() if v is not None},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+@pytest.mark.slow
+def test_workers_started_with_dask_defaults_are_named_and_the_readme_fix_works(
+    tmp_path: Path,
+) -> None:
+    """A ``dask worker`` as a job script starts it has the nanny's MALLOC_TRIM_THRESHOLD_
+    and OMP_NUM_THREADS=1: the command warns once and works; started with the fix the
+    README gives, no warning, and the tables are equal to this machine's ``-j 1``."""
+    one, root = _sample(tmp_path / "one"), _sample(tmp_path / "root")
+    assert _dnia("precompute-cues", str(one), "-j", "1")[0] == 0
+    # a scheduler alone, the workers joined as processes of their own
+    scheduler = distributed.LocalCluster(
+        n_workers=0, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
+    )
+    client = distributed.Client(scheduler, set_as_default=False)
+    try:
+        for env, warned in (
+            # a job script's fresh environment: no thread setting, so the nanny sets its 1
+            ({"OMP_NUM_THREADS": None}, True),
+            (_fix_env(nanny_fix()), False),
+        ):
+            worker = _dask_worker(scheduler.scheduler_address, env)
+            try:
+                client.wait_for_workers(1, timeout=60)
+                code, out = _dnia(
+                    "precompute-cues",
+                    str(root),
+                    "--scheduler",
+                    scheduler.scheduler_address,
+                    "--force",
+                )
+                assert code == 0, out
+                said = [line for line in out.splitlines() if line.startswith("dnia: warning:")]
+                if warned:
+                    assert len(said) == 1 and "MALLOC_TRIM_THRESHOLD_" in said[0], out
+                    assert said[0].endswith(nanny_fix())
+                    assert "another OMP_NUM_THREADS than this machine" in said[0]
+                else:  # the fix: no notice, and the numbers of this machine's -j 1
+                    assert said == [], out
+                    _same_tables(one, root, TABLES)
+            finally:
+                worker.terminate()
+                worker.wait(timeout=60)
+                deadline = time.monotonic() + 60
+                while client.nthreads() and time.monotonic() < deadline:
+                    time.sleep(0.2)
+    finally:
+        client.close()
+        scheduler.close()
 
 
 def test_import_dnia_cli_and_help_load_no_dask() -> None:
