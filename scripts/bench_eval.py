@@ -279,7 +279,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--grid", action="store_true", help="the paper's whole grid (22 modes) per clip"
     )
     parser.add_argument(
-        "--generator", default="hf:smollm2", help="--grid: the model writing the reasonings"
+        "--generator",
+        default="hf:smollm2",
+        help="--grid: the model writing the reasonings (template: written from a template, "
+        "no model; see bench_grid)",
     )
     parser.add_argument(
         "--cache-dir",
@@ -326,8 +329,10 @@ def bench_items(args, records, torch) -> tuple[list, str]:
 
     from dnia.eval.scorers import load_generator
 
-    gen = load_generator(args.generator, threads=args.threads, device=args.device, batch_size=8)
-    if args.gen_clips:
+    gen = None
+    if args.generator != "template":
+        gen = load_generator(args.generator, threads=args.threads, device=args.device, batch_size=8)
+    if args.gen_clips and gen is not None:
         line = bench_grid.generation_comparison(gen, records[: args.gen_clips], args.max_new_tokens)
         print(line, flush=True)
     if args.no_scoring:

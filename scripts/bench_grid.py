@@ -12,7 +12,11 @@ threshold setting of the study; the blocks have the release's lines and
 lengths, which is what the token counts and times depend on.  The
 reasonings are generated once with ``--generator`` (the paper's generation
 prompts, cached in ``--cache-dir``) and shared by both tools, so generation
-is not in the ratio.
+is not in the ratio.  ``--generator template`` writes them from a template
+instead (no model, seconds instead of minutes on a CPU: about
+``max_new_tokens`` tokens of text per clip and mode, different for each),
+for profiling the scorer where the generated ones are not cached yet; the
+prompts then have the grid's shape but not its exact lengths.
 """
 
 from __future__ import annotations
@@ -46,6 +50,17 @@ def cue_text(record: Any, seed: int) -> str:
     return "\n".join(lines)
 
 
+def template_reasoning(record: Any, mode: str, max_new_tokens: int) -> str:
+    """A stand-in reasoning of about ``max_new_tokens`` tokens for ``record`` in ``mode``."""
+    rng = random.Random(f"{record.clip_id}-{mode}")
+    words = record.transcription.split() or ["the", "instruction"]
+    out = [f"In {mode} the speaker of {record.clip_id}"]
+    while sum(len(w) for w in out) < 3.5 * max_new_tokens:
+        out.append(rng.choice(["hesitates", "says", "stresses", "then", "so", "maybe"]))
+        out.append(rng.choice(words))
+    return " ".join(out) + "."
+
+
 def grid_items(records: Sequence[Any], generator: Any, cache_dir: str, max_new_tokens: int):
     """Every grid mode's prompts of ``records``, reasonings from ``generator`` (cached)."""
     from dnia.eval import attack
@@ -63,7 +78,11 @@ def grid_items(records: Sequence[Any], generator: Any, cache_dir: str, max_new_t
         if mode.attack:
             paraphrases = attack.rule_attack(attack.attack_requests(records, texts))
         reasonings = None
-        if mode.reasoning:
+        if mode.reasoning and generator is None:
+            reasonings = {
+                r.clip_id: template_reasoning(r, mode.name, max_new_tokens) for r in records
+            }
+        elif mode.reasoning:
             found = reasoning_mod.generate_reasonings(
                 reasoning_mod.reasoning_requests(records, mode, texts, paraphrases),
                 generator,

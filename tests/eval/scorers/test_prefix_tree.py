@@ -64,6 +64,23 @@ def test_a_branch_needs_a_token_left_for_each_item() -> None:
         build_tree([[1], []])
 
 
+@pytest.mark.parametrize("start", [1, 3])
+def test_groups_that_start_alike_still_share_their_own_runs(start: int) -> None:
+    """Two clips whose runs after the head begin with the same ``start`` tokens (the same
+    first word) and a third that does not: too short a run for a pass, but each clip's long
+    run is still its own branch, computed once, not once per mode."""
+    head, word = list(range(100, 120)), list(range(200, 200 + start))
+    runs = [word + [c * 1000 + k for k in range(40)] for c in (1, 2)] + [list(range(3000, 3040))]
+    seqs = [head + run + [5000 + c * 10 + m, 9] for c, run in enumerate(runs) for m in range(3)]
+    tree = build_tree(seqs)
+    (system,) = tree.children
+    assert system.depth == len(head) and system.leaves == []
+    assert sorted(sorted(c.items()) for c in system.children) == [[0, 1, 2], [3, 4, 5], [6, 7, 8]]
+    assert sorted(c.depth for c in system.children) == [60] + [60 + start] * 2
+    # the head once, each clip's run once (the shared first word once per clip), 2 per item
+    assert computed_tokens(tree, seqs) == len(head) + 2 * start + 3 * 40 + 9 * 2
+
+
 def grid_items(records, root):
     """The paper's grid of prompts for ``records`` (reasonings written here, per mode)."""
     modes = grid_modes()

@@ -8,7 +8,10 @@ is computed once: a :class:`Node` covers the first ``depth`` tokens its
 items share; its ``children`` extend it by a further shared run, its
 ``leaves`` are the items scored from it directly (their remaining tokens
 batched).  A branch is kept only where it saves at least ``min_saving``
-token computations (a forward pass has a fixed cost too).
+token computations (a forward pass has a fixed cost too); where the run a
+group shares is shorter than that, the group is split where its items part
+and each part branched on its own (so two clips whose transcriptions start
+with the same word still each get their transcription computed once).
 
 Pure Python: no model, no torch (:class:`dnia.eval.scorers.hf.scorer.HfScorer`
 runs the tree).
@@ -98,18 +101,39 @@ def build_tree(
     for i in chosen:
         by_next.setdefault(seqs[i][depth], []).append(i)
     for group in by_next.values():
-        if len(group) == 1:
-            node.leaves += group
-            continue
-        # Keep at least one token per item after the shared run: its logits are the output.
-        shared = min(
-            common_prefix([seqs[i] for i in group], depth), *(len(seqs[i]) - 1 for i in group)
-        )
-        if shared > depth and (shared - depth) * (len(group) - 1) >= min_saving:
-            node.children.append(build_tree(seqs, group, shared, min_saving))
-        else:
-            node.leaves += group
+        _branch(seqs, group, node, min_saving)
     return node
+
+
+def _branch(seqs: Sequence[Sequence[int]], group: list[int], node: Node, min_saving: int) -> None:
+    """Put ``group`` (items of ``node`` whose next tokens agree) below ``node``: one child
+    where the run they share saves ``min_saving``, else split where they part.
+
+    A short shared run (the same first word of two clips' transcriptions,
+    say) is not worth a pass of its own, but the items after it may still
+    share long runs in smaller groups (each clip's transcription, read by
+    all its modes or rotations): each such group is branched on its own,
+    from ``node``, so only the short run is computed more than once.
+    """
+    depth = node.depth
+    if len(group) == 1:
+        node.leaves += group
+        return
+    # Keep at least one token per item after the shared run: its logits are the output.
+    parted = common_prefix([seqs[i] for i in group], depth)
+    shared = min(parted, *(len(seqs[i]) - 1 for i in group))
+    if shared > depth and (shared - depth) * (len(group) - 1) >= min_saving:
+        node.children.append(build_tree(seqs, group, shared, min_saving))
+        return
+    parts: dict[int, list[int]] = {}
+    if parted < min(len(seqs[i]) for i in group):  # they part at ``parted``: split there
+        for i in group:
+            parts.setdefault(seqs[i][parted], []).append(i)
+    if len(parts) < 2:
+        node.leaves += group
+        return
+    for part in parts.values():
+        _branch(seqs, part, node, min_saving)
 
 
 def computed_tokens(tree: Node, seqs: Sequence[Sequence[int]]) -> int:
