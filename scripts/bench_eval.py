@@ -68,7 +68,9 @@ Usage::
 ``--profile`` runs dnia alone (no lm-eval) in the first ``--dtypes`` entry and
 prints where its time goes by stage (:mod:`bench_profile`: model load, set-up
 per call, tokenising, tree build, the verify pass, each forward pass by size
-with its count and tokens, Python between passes).
+with its count and tokens, Python between passes); with ``--profile-ops``
+it scores once more under ``torch.profiler`` and prints the self time by
+kind of operator (matmul, attention kernel, element-wise and norms, copies).
 """
 
 from __future__ import annotations
@@ -311,6 +313,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="store_true",
         help="dnia alone, its time by stage (tokenising, tree build, passes by size, verify)",
     )
+    parser.add_argument(
+        "--profile-ops",
+        action="store_true",
+        help="with --profile: score once more under torch.profiler, time by kind of operator",
+    )
     args = parser.parse_args(argv)
     args.lmeval_batch_sizes = [
         int(b) for b in (args.lmeval_batch_size or ("1,4,8" if args.grid else "1")).split(",")
@@ -489,7 +496,14 @@ def profile_run(args, folder, items, scorer_cls) -> int:
 
     profile, _ = bench_profile.profile_scoring(make, items)
     print(f"dnia hf {dtype} batch {args.batch_size}, {len(items)} prompts, by stage:")
-    print(bench_profile.profile_table(profile))
+    print(bench_profile.profile_table(profile), flush=True)
+    if args.profile_ops:
+        scorer = make()
+        scorer.load()
+        scorer.score(items[:1])  # the first-call check and warm-up outside the profile
+        scorer.forget_prefixes()
+        print("the same call again under torch.profiler, by kind of operator (self time):")
+        print(bench_profile.op_table(bench_profile.op_profile(scorer, items)))
     return 0
 
 

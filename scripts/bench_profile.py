@@ -186,3 +186,57 @@ def profile_table(profile: StageProfile) -> str:
 def _bucket_order(key: str) -> int:
     digits = "".join(c if c.isdigit() else " " for c in key).split()
     return int(digits[0]) if digits else 0
+
+
+#: torch operators by kind, for :func:`op_table` (self time; anything else is "other").
+OP_KINDS: dict[str, tuple[str, ...]] = {
+    "matmul (linear layers)": ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"),
+    "attention kernel": (
+        "aten::_scaled_dot_product_flash_attention_for_cpu",
+        "aten::_scaled_dot_product_attention_math",
+        "aten::_softmax",
+    ),
+    "element-wise and norms": (
+        "aten::mul", "aten::add", "aten::add_", "aten::silu", "aten::rsqrt", "aten::pow",
+        "aten::mean", "aten::neg", "aten::sub", "aten::div", "aten::exp", "aten::sum",
+        "aten::log_softmax", "aten::_log_softmax", "aten::where", "aten::masked_fill",
+    ),
+    "copies, cat, indexing": (
+        "aten::copy_", "aten::cat", "aten::index", "aten::index_select", "aten::embedding",
+        "aten::clone", "aten::contiguous", "aten::fill_", "aten::zero_", "aten::empty",
+        "aten::gather", "aten::scatter", "aten::_to_copy", "aten::index_put_",
+    ),
+}  # fmt: skip
+
+
+def op_profile(scorer: Any, items: list) -> dict[str, float]:
+    """Self CPU seconds of one ``scorer.score(items)`` by kind of torch operator (:data:`OP_KINDS`).
+
+    Runs the call under ``torch.profiler`` (CPU activities, no shapes): the
+    profiler adds some overhead per operator, so the shares, not the
+    seconds, are the measure.  The key ``"score() wall"`` holds the call's
+    wall seconds.
+    """
+    import torch
+
+    kind_of = {name: kind for kind, names in OP_KINDS.items() for name in names}
+    t0 = time.perf_counter()
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        scorer.score(items)
+    wall = time.perf_counter() - t0
+    out: dict[str, float] = defaultdict(float)
+    for event in prof.key_averages():
+        out[kind_of.get(event.key, "other")] += event.self_cpu_time_total / 1e6
+    out["score() wall"] = wall
+    return dict(out)
+
+
+def op_table(ops: dict[str, float]) -> str:
+    """:func:`op_profile` as a table: kind, self CPU seconds (all threads), share."""
+    total = sum(v for k, v in ops.items() if k != "score() wall") or 1.0
+    lines = [f"{'operator kind':<26} {'self cpu s':>10} {'share':>6}"]
+    for kind in [*OP_KINDS, "other"]:
+        if kind in ops:
+            lines.append(f"{kind:<26} {ops[kind]:10.2f} {ops[kind] / total:6.1%}")
+    lines.append(f"under the profiler the call took {ops['score() wall']:.2f} s wall")
+    return "\n".join(lines)
