@@ -19,6 +19,12 @@
 
 Seconds are wall seconds of this process (``time.perf_counter``); on a
 shared machine the counts (passes, tokens) are the steadier measure.
+
+:func:`op_profile` (``bench_eval.py --profile --profile-ops``) runs the call
+once more under ``torch.profiler`` and sums each operator's self time
+(the time in it, not in the operators it calls; an operator's own threads
+counted once) by kind (:data:`OP_KINDS`): the linear layers' matmuls, the
+attention kernel, element-wise ops and norms, copies and indexing, other.
 """
 
 from __future__ import annotations
@@ -210,7 +216,7 @@ OP_KINDS: dict[str, tuple[str, ...]] = {
 
 
 def op_profile(scorer: Any, items: list) -> dict[str, float]:
-    """Self CPU seconds of one ``scorer.score(items)`` by kind of torch operator (:data:`OP_KINDS`).
+    """Self seconds of one ``scorer.score(items)`` by kind of torch operator (:data:`OP_KINDS`).
 
     Runs the call under ``torch.profiler`` (CPU activities, no shapes): the
     profiler adds some overhead per operator, so the shares, not the
@@ -232,9 +238,9 @@ def op_profile(scorer: Any, items: list) -> dict[str, float]:
 
 
 def op_table(ops: dict[str, float]) -> str:
-    """:func:`op_profile` as a table: kind, self CPU seconds (all threads), share."""
+    """:func:`op_profile` as a table: kind, self seconds of its operators, share of them all."""
     total = sum(v for k, v in ops.items() if k != "score() wall") or 1.0
-    lines = [f"{'operator kind':<26} {'self cpu s':>10} {'share':>6}"]
+    lines = [f"{'operator kind':<26} {'self s':>10} {'share':>6}"]
     for kind in [*OP_KINDS, "other"]:
         if kind in ops:
             lines.append(f"{kind:<26} {ops[kind]:10.2f} {ops[kind] / total:6.1%}")
