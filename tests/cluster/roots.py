@@ -1,10 +1,18 @@
-"""A root of many clips made of a few real ones repeated (for the cluster tests and bench)."""
+"""A root of many clips made of a few real ones repeated (for the cluster tests and bench),
+and the environment a user's ``dask worker`` is started with."""
 
 from __future__ import annotations
 
 import csv
+import shlex
 import shutil
 from pathlib import Path
+
+
+def fix_env(fix: str) -> dict[str, str]:
+    """The variables of :func:`dnia.cluster.nanny_fix`'s ``A=1 B='{...}'`` line, as a job
+    script sets them."""
+    return dict(word.split("=", 1) for word in shlex.split(fix))
 
 
 def repeated_root(source: Path, dest: Path, n_clips: int) -> Path:

@@ -36,7 +36,7 @@ from dnia.cluster import (
 from dnia.cues.pipeline import TABLES, precompute
 from dnia.paths import sample_root
 from dnia.store import read_table
-from tests.cluster.roots import repeated_root
+from tests.cluster.roots import fix_env, repeated_root
 
 distributed = pytest.importorskip("distributed", reason="pip install dnia[cluster]")
 pytest.importorskip("faster_whisper", reason="pip install dnia[asr]")
@@ -247,13 +247,6 @@ def test_the_environment_notice_names_what_a_worker_was_started_with() -> None:
     assert line is not None and line.startswith("1 of 1 workers have another OMP_NUM_THREADS")
 
 
-def _fix_env(fix: str) -> dict[str, str | None]:
-    """The variables of :func:`nanny_fix`'s ``A=1 B='{...}'`` line, as a job script sets them."""
-    import shlex
-
-    return dict(word.split("=", 1) for word in shlex.split(fix))
-
-
 def _dask_worker(address: str, env: dict[str, str | None]) -> subprocess.Popen[bytes]:
     """``dask worker ADDRESS`` (the command a user's job script runs), one thread, with
     this environment changed by ``env`` (None: the variable removed)."""
@@ -293,7 +286,7 @@ def test_workers_started_with_dask_defaults_are_named_and_the_readme_fix_works(
         for env, warned in (
             # a job script's fresh environment: no thread setting, so the nanny sets its 1
             ({"OMP_NUM_THREADS": None}, True),
-            (_fix_env(nanny_fix()), False),
+            (fix_env(nanny_fix()), False),
         ):
             worker = _dask_worker(scheduler.scheduler_address, env)
             try:

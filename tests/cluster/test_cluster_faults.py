@@ -23,10 +23,11 @@ from typing import Any
 
 import pytest
 
+from dnia.cluster import nanny_fix
 from dnia.cues.pipeline import TABLES
 from dnia.paths import sample_root
 from dnia.store import read_table
-from tests.cluster.roots import repeated_root
+from tests.cluster.roots import fix_env, repeated_root
 
 distributed = pytest.importorskip("distributed", reason="pip install dnia[cluster]")
 psutil = pytest.importorskip("psutil")
@@ -34,6 +35,9 @@ pytest.importorskip("faster_whisper", reason="pip install dnia[asr]")
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
+#: The workers' environment: as the README says to start them (without Dask's nanny
+#: defaults, this process's threads), so the driver warns of nothing and says one line.
+WORKER_ENV = {**ENV, **fix_env(nanny_fix(ENV))}
 SUMMARY = re.compile(r"(\d+) clips in the cue tables \((\d+) computed, (\d+) up to date")
 
 
@@ -52,7 +56,7 @@ def _start_worker(scheduler_file: Path) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file",
          str(scheduler_file), "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
-        env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env=WORKER_ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
 
 
