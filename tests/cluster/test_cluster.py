@@ -253,8 +253,9 @@ def _dask_worker(address: str, env: dict[str, str | None]) -> subprocess.Popen[b
     changed = {**os.environ, **env}
     return subprocess.Popen(
         [
-            str(Path(sys.executable).parent / "dask"),
-            "worker",
+            sys.executable,
+            "-m",
+            "distributed.cli.dask_worker",
             address,
             "--nthreads",
             "1",
