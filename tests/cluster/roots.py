@@ -6,7 +6,21 @@ from __future__ import annotations
 import csv
 import shlex
 import shutil
+import subprocess
+import sys
+from collections.abc import Mapping
 from pathlib import Path
+
+
+def start_dask_worker(target: list[str], env: Mapping[str, str]) -> subprocess.Popen[bytes]:
+    """``dask worker TARGET`` (a nanny process and its worker process, as a user's job script
+    starts it), one thread, on 127.0.0.1; ``target`` is the scheduler's address or
+    ``["--scheduler-file", PATH]``."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "distributed.cli.dask_worker", *target,
+         "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
+        env=dict(env), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
 
 
 def fix_env(fix: str) -> dict[str, str]:

@@ -36,7 +36,7 @@ from dnia.cluster import (
 from dnia.cues.pipeline import TABLES, precompute
 from dnia.paths import sample_root
 from dnia.store import read_table
-from tests.cluster.roots import fix_env, repeated_root
+from tests.cluster.roots import fix_env, repeated_root, start_dask_worker
 
 distributed = pytest.importorskip("distributed", reason="pip install dnia[cluster]")
 pytest.importorskip("faster_whisper", reason="pip install dnia[asr]")
@@ -248,25 +248,10 @@ def test_the_environment_notice_names_what_a_worker_was_started_with() -> None:
 
 
 def _dask_worker(address: str, env: dict[str, str | None]) -> subprocess.Popen[bytes]:
-    """``dask worker ADDRESS`` (the command a user's job script runs), one thread, with
-    this environment changed by ``env`` (None: the variable removed)."""
+    """A user's ``dask worker ADDRESS`` with this environment changed by ``env`` (None: the
+    variable removed)."""
     changed = {**os.environ, **env}
-    return subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "distributed.cli.dask_worker",
-            address,
-            "--nthreads",
-            "1",
-            "--no-dashboard",
-            "--host",
-            "127.0.0.1",
-        ],
-        env={k: v for k, v in changed.items() if v is not None},
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    return start_dask_worker([address], {k: v for k, v in changed.items() if v is not None})
 
 
 @pytest.mark.slow

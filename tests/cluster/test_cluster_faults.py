@@ -27,7 +27,7 @@ from dnia.cluster import nanny_fix
 from dnia.cues.pipeline import TABLES
 from dnia.paths import sample_root
 from dnia.store import read_table
-from tests.cluster.roots import fix_env, repeated_root
+from tests.cluster.roots import fix_env, repeated_root, start_dask_worker
 
 distributed = pytest.importorskip("distributed", reason="pip install dnia[cluster]")
 psutil = pytest.importorskip("psutil")
@@ -53,11 +53,7 @@ class UserCluster:
 
 def _start_worker(scheduler_file: Path) -> subprocess.Popen:
     """``dask worker`` (a nanny process and its worker process), one thread, on 127.0.0.1."""
-    return subprocess.Popen(
-        [sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file",
-         str(scheduler_file), "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
-        env=WORKER_ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+    return start_dask_worker(["--scheduler-file", str(scheduler_file)], WORKER_ENV)
 
 
 def _kill_tree(proc: subprocess.Popen) -> None:
